@@ -1,0 +1,123 @@
+//! The library's one error type.
+//!
+//! Every fallible function in `vkvol` returns [`Result`]. Variants say which layer failed and carry
+//! enough context (the Vulkan call, the file, the scene key) for a one-line message a user can act
+//! on. The CLI prints them with `anyhow`; nothing in the library panics on user input.
+
+use std::path::PathBuf;
+
+use ash::vk;
+
+/// What went wrong, in words a user can act on.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A Vulkan entry point returned an error code.
+    #[error("Vulkan call {call} failed: {result}")]
+    Vulkan {
+        /// The entry point, e.g. `vkCreateImage`.
+        call: &'static str,
+        /// The code it returned.
+        result: vk::Result,
+    },
+    /// The Vulkan loader (`libvulkan.so.1`) could not be opened.
+    #[error(
+        "cannot load the Vulkan library ({0}); install a Vulkan driver, e.g. `apt-get install mesa-vulkan-drivers libvulkan1`"
+    )]
+    Loader(String),
+    /// No physical device fits, or the requested one does not exist.
+    #[error("no usable Vulkan device: {0}")]
+    NoDevice(String),
+    /// The chosen device lacks a feature, format capability or limit we rely on.
+    #[error("device `{device}` lacks {feature}")]
+    MissingFeature {
+        /// The device name.
+        device: String,
+        /// What is missing, e.g. "linear filtering of R16_UNORM 3D images".
+        feature: String,
+    },
+    /// GPU memory could not be allocated.
+    #[error("GPU memory allocation failed ({what}): {reason}")]
+    Allocation {
+        /// The object being allocated.
+        what: String,
+        /// The allocator's message.
+        reason: String,
+    },
+    /// A volume file is missing, malformed, or unsupported.
+    #[error("volume {path}: {reason}")]
+    Volume {
+        /// The file (or the synthetic volume's name).
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A scene file has a bad or unsupported value.
+    #[error("scene key `{key}`: {reason}")]
+    Scene {
+        /// The dotted key, e.g. `render.step`.
+        key: String,
+        /// What is wrong and what is allowed.
+        reason: String,
+    },
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// An image could not be encoded or decoded.
+    #[error("image {path}: {reason}")]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// The codec's message.
+        reason: String,
+    },
+    /// The Vulkan validation layer reported problems (only when validation is on and
+    /// `fail_on_validation` asked for it).
+    #[error("Vulkan validation reported {} message(s); first: {}", .0.len(), .0.first().map(String::as_str).unwrap_or(""))]
+    Validation(Vec<String>),
+}
+
+impl Error {
+    /// Builds a [`Error::Scene`] from a key and a reason.
+    pub fn scene(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Scene {
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Builds a [`Error::Volume`] from a path and a reason.
+    pub fn volume(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Error::Volume {
+            path: path.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Builds an [`Error::Io`] for `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}
+
+/// Extension to turn `ash` results into [`Error::Vulkan`] with the call's name.
+pub(crate) trait VkResultExt<T> {
+    /// Names the call that produced this result.
+    fn call(self, call: &'static str) -> Result<T>;
+}
+
+impl<T> VkResultExt<T> for std::result::Result<T, vk::Result> {
+    fn call(self, call: &'static str) -> Result<T> {
+        self.map_err(|result| Error::Vulkan { call, result })
+    }
+}
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

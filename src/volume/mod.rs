@@ -1,0 +1,232 @@
+//! Volumes: dimensions, spacing, voxels in their own precision, and where they came from.
+//!
+//! A [`Volume`] is what every renderer consumes: `dims` voxels with x fastest, a physical
+//! `spacing`, and the voxels as unsigned 8- or 16-bit integers (the GPU texture formats R8_UNORM
+//! and R16_UNORM). Signed and float data are mapped into 16 bits by their scanned min and max, as
+//! SPEC §2 says. File formats live in [`formats`], analytic fields in [`synthetic`]. No Vulkan.
+
+pub mod formats;
+pub mod synthetic;
+
+use crate::error::{Error, Result};
+
+/// The largest voxel count we accept from any header (2^34 = 16 Gi voxels): past this a
+/// header is lying or the volume would not fit any device anyway.
+pub const MAX_VOXELS: u64 = 1 << 34;
+
+/// The voxels, in the precision the texture will have.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Voxels {
+    /// 8-bit data, uploaded as R8_UNORM; density = v / 255.
+    U8(Vec<u8>),
+    /// 16-bit data, uploaded as R16_UNORM; density = v / 65535.
+    U16(Vec<u16>),
+}
+
+impl Voxels {
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        match self {
+            Voxels::U8(v) => v.len(),
+            Voxels::U16(v) => v.len(),
+        }
+    }
+
+    /// True when there are no voxels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Bytes per voxel (1 or 2).
+    pub fn bytes_per_voxel(&self) -> usize {
+        match self {
+            Voxels::U8(_) => 1,
+            Voxels::U16(_) => 2,
+        }
+    }
+
+    /// The voxel at linear index `i`, normalized to [0, 1] by its type's range.
+    #[inline]
+    pub fn normalized(&self, i: usize) -> f64 {
+        match self {
+            Voxels::U8(v) => f64::from(v[i]) / 255.0,
+            Voxels::U16(v) => f64::from(v[i]) / 65535.0,
+        }
+    }
+
+    /// The raw bytes in little-endian order, x fastest (what the GPU upload and the SHA-256 use).
+    pub fn to_le_bytes(&self) -> Vec<u8> {
+        match self {
+            Voxels::U8(v) => v.clone(),
+            Voxels::U16(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+        }
+    }
+}
+
+/// The numeric type the voxels had in their file, before any mapping into 8 or 16 bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SourceType {
+    /// Unsigned 8-bit.
+    U8,
+    /// Signed 8-bit.
+    I8,
+    /// Unsigned 16-bit.
+    U16,
+    /// Signed 16-bit.
+    I16,
+    /// Unsigned 32-bit.
+    U32,
+    /// Signed 32-bit.
+    I32,
+    /// 32-bit float.
+    F32,
+    /// 64-bit float.
+    F64,
+}
+
+impl SourceType {
+    /// Bytes per voxel in the file.
+    pub fn size(self) -> usize {
+        match self {
+            SourceType::U8 | SourceType::I8 => 1,
+            SourceType::U16 | SourceType::I16 => 2,
+            SourceType::U32 | SourceType::I32 | SourceType::F32 => 4,
+            SourceType::F64 => 8,
+        }
+    }
+
+    /// The conventional lowercase name (`uint8`, `int16`, `float32`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            SourceType::U8 => "uint8",
+            SourceType::I8 => "int8",
+            SourceType::U16 => "uint16",
+            SourceType::I16 => "int16",
+            SourceType::U32 => "uint32",
+            SourceType::I32 => "int32",
+            SourceType::F32 => "float32",
+            SourceType::F64 => "float64",
+        }
+    }
+}
+
+/// A volume: what one scene renders.
+#[derive(Clone, Debug)]
+pub struct Volume {
+    /// Voxel counts (nx, ny, nz), x fastest in memory.
+    pub dims: [u32; 3],
+    /// Physical voxel spacing (sx, sy, sz), all finite and > 0.
+    pub spacing: [f64; 3],
+    /// The voxels, `dims[0] * dims[1] * dims[2]` of them.
+    pub voxels: Voxels,
+    /// Where the voxels came from.
+    pub info: SourceInfo,
+}
+
+/// Facts about a volume's origin, for `vkvol info` and for mapping values back to file units.
+#[derive(Clone, Debug)]
+pub struct SourceInfo {
+    /// The format's name (`PVM3`, `NRRD`, `synthetic sphere`, ...).
+    pub format: String,
+    /// The type the file stored.
+    pub source_type: SourceType,
+    /// Min and max of the file's values, in file units (before any mapping to 8/16 bits).
+    pub value_range: (f64, f64),
+    /// Credits, descriptions and comments the file carries, one string each.
+    pub credits: Vec<String>,
+}
+
+impl Volume {
+    /// Builds a volume, checking that the voxel count matches the dimensions and the spacing is
+    /// sane.
+    ///
+    /// # Errors
+    /// [`Error::Volume`] naming `name` when a dimension is zero, the count does not match, or a
+    /// spacing is not finite and positive.
+    pub fn new(
+        name: &str,
+        dims: [u32; 3],
+        spacing: [f64; 3],
+        voxels: Voxels,
+        info: SourceInfo,
+    ) -> Result<Self> {
+        let count = checked_voxel_count(name, dims)?;
+        if count != voxels.len() as u64 {
+            return Err(Error::volume(
+                name,
+                format!(
+                    "{}x{}x{} needs {count} voxels, got {}",
+                    dims[0],
+                    dims[1],
+                    dims[2],
+                    voxels.len()
+                ),
+            ));
+        }
+        if let Some(s) = spacing.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+            return Err(Error::volume(
+                name,
+                format!("spacing {s} must be finite and > 0"),
+            ));
+        }
+        Ok(Volume {
+            dims,
+            spacing,
+            voxels,
+            info,
+        })
+    }
+
+    /// Linear index of voxel (x, y, z).
+    #[inline]
+    pub fn index(&self, x: u32, y: u32, z: u32) -> usize {
+        let [nx, ny, _] = self.dims;
+        (x as usize) + (nx as usize) * ((y as usize) + (ny as usize) * (z as usize))
+    }
+
+    /// Normalized voxel value at (x, y, z), in [0, 1].
+    #[inline]
+    pub fn at(&self, x: u32, y: u32, z: u32) -> f64 {
+        self.voxels.normalized(self.index(x, y, z))
+    }
+
+    /// The box half-extent `e = n s / max(n s)` (SPEC §2): the longest side has half-length 1.
+    pub fn extent(&self) -> [f64; 3] {
+        let size = [0, 1, 2].map(|i| f64::from(self.dims[i]) * self.spacing[i]);
+        let longest = size.iter().cloned().fold(0.0, f64::max);
+        size.map(|s| s / longest)
+    }
+
+    /// Bytes the 3D texture takes on the GPU.
+    pub fn gpu_bytes(&self) -> u64 {
+        self.voxels.len() as u64 * self.voxels.bytes_per_voxel() as u64
+    }
+}
+
+/// `nx * ny * nz` as u64, or an error when a dimension is zero or the product passes
+/// [`MAX_VOXELS`].
+///
+/// # Errors
+/// [`Error::Volume`] naming `name`.
+pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
+    if dims.contains(&0) {
+        return Err(Error::volume(
+            name,
+            format!(
+                "dimensions {}x{}x{} contain a zero",
+                dims[0], dims[1], dims[2]
+            ),
+        ));
+    }
+    let count = dims.iter().map(|&d| u64::from(d)).product::<u64>();
+    if count > MAX_VOXELS {
+        return Err(Error::volume(
+            name,
+            format!(
+                "dimensions {}x{}x{} give {count} voxels, more than the limit {MAX_VOXELS}",
+                dims[0], dims[1], dims[2]
+            ),
+        ));
+    }
+    Ok(count)
+}
