@@ -9,6 +9,26 @@
 #![warn(missing_docs)]
 
 pub mod error;
+pub mod frame;
+pub mod reference;
+pub mod render;
+pub mod scene;
+pub mod transfer;
+pub mod vk;
 pub mod volume;
 
 pub use error::{Error, Result};
+
+/// Loads (or generates) the volume a scene names.
+///
+/// # Errors
+/// [`Error::Volume`] when the file cannot be read or is malformed.
+pub fn load_scene_volume(scene: &scene::Scene) -> Result<volume::Volume> {
+    if let Some(syn) = &scene.volume.synthetic {
+        return volume::synthetic::generate(syn.kind, syn.n.get(), syn.spacing.get());
+    }
+    match scene.volume_path() {
+        Some(path) => volume::formats::load(&path, &volume::formats::LoadOptions::default()),
+        None => Err(Error::scene("volume", "no volume given")),
+    }
+}

@@ -1,0 +1,170 @@
+//! Compiles `glsl/*.comp` to SPIR-V with naga (glsl-in, validator, spv-out).
+//!
+//! naga has no `#include`, so `#include "file"` lines are expanded here and every line of the
+//! expanded text remembers its file and line; naga's diagnostics are printed against the right
+//! file. Each pass is built once per output format (`OUT_FORMAT` = `rgba8` or `rgba32f`: a storage
+//! image's format qualifier must match its view). Modules go to `OUT_DIR` (what the crate embeds);
+//! with `VKVOL_WRITE_SPIRV=1` they are also written to `spirv/`, the committed copy that a test
+//! checks for staleness and CI runs `spirv-val` on.
+
+use std::collections::HashSet;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The passes: one compute shader each.
+const PASSES: &[&str] = &["dvr", "mip", "ceiling"];
+/// Output storage-image formats each pass is built for.
+const FORMATS: &[&str] = &["rgba8", "rgba32f"];
+
+/// The expanded source and, for each of its lines, where it came from.
+struct Expanded {
+    text: String,
+    origin: Vec<(PathBuf, usize)>,
+}
+
+fn expand(path: &Path, seen: &mut HashSet<PathBuf>, out: &mut Expanded) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !seen.insert(path.to_path_buf()) {
+        return Err(format!("{}: included twice (include cycle?)", path.display()));
+    }
+    println!("cargo:rerun-if-changed={}", path.display());
+    for (i, line) in text.lines().enumerate() {
+        let trimmed = line.trim_start();
+        if let Some(rest) = trimmed.strip_prefix("#include") {
+            let name = rest.trim().trim_matches('"');
+            let dir = path.parent().unwrap_or(Path::new("."));
+            expand(&dir.join(name), seen, out)
+                .map_err(|e| format!("{e}\n  included from {}:{}", path.display(), i + 1))?;
+        } else {
+            out.text.push_str(line);
+            out.text.push('\n');
+            out.origin.push((path.to_path_buf(), i + 1));
+        }
+    }
+    Ok(())
+}
+
+/// Turns naga's "line N" of the expanded text into "file:line".
+fn locate(exp: &Expanded, line: usize) -> String {
+    match exp.origin.get(line.saturating_sub(1)) {
+        Some((file, l)) => format!("{}:{l}", file.display()),
+        None => format!("<expanded>:{line}"),
+    }
+}
+
+/// Writes `params_layout.rs`: the member names and std140 offsets of the `Params` block as naga
+/// laid it out, so a unit test can hold the Rust struct to the shader's layout.
+fn write_params_layout(module: &naga::Module, out_dir: &Path) {
+    let mut text = String::from("/// `(member, offset)` of the shader's `Params` block, from naga.\n");
+    text.push_str("pub const PARAMS_LAYOUT: &[(&str, u32)] = &[\n");
+    let mut span = 0;
+    for (_, ty) in module.types.iter() {
+        if ty.name.as_deref() != Some("Params") {
+            continue;
+        }
+        if let naga::TypeInner::Struct { members, span: s } = &ty.inner {
+            span = *s;
+            for m in members {
+                let _ = writeln!(text, "    ({:?}, {}),", m.name.as_deref().unwrap_or(""), m.offset);
+            }
+        }
+    }
+    text.push_str("];\n/// Size of the shader's `Params` block in bytes.\n");
+    let _ = writeln!(text, "pub const PARAMS_SIZE: u32 = {span};");
+    std::fs::write(out_dir.join("params_layout.rs"), text).expect("OUT_DIR is writable");
+}
+
+fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> {
+    let path = PathBuf::from("glsl").join(format!("{pass}.comp"));
+    let mut exp = Expanded {
+        text: String::new(),
+        origin: Vec::new(),
+    };
+    expand(&path, &mut HashSet::new(), &mut exp)?;
+
+    let mut options = naga::front::glsl::Options::from(naga::ShaderStage::Compute);
+    options
+        .defines
+        .insert("OUT_FORMAT".to_string(), format.to_string());
+    let module = naga::front::glsl::Frontend::default()
+        .parse(&options, &exp.text)
+        .map_err(|errors| {
+            let mut msg = String::new();
+            for e in &errors.errors {
+                let loc = e.location(&exp.text).map(|l| l.line_number as usize).unwrap_or(0);
+                let _ = writeln!(msg, "{}: error: {}", locate(&exp, loc), e.kind);
+            }
+            msg
+        })?;
+
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default(),
+    )
+    .validate(&module)
+    .map_err(|e| {
+        let mut msg = String::new();
+        for (span, label) in e.spans() {
+            let loc = span.location(&exp.text).line_number as usize;
+            let _ = writeln!(msg, "{}: {label}", locate(&exp, loc));
+        }
+        let _ = write!(msg, "validation error in {pass}.comp ({format}): {}", e.as_inner());
+        let mut source = std::error::Error::source(e.as_inner());
+        while let Some(s) = source {
+            let _ = write!(msg, ": {s}");
+            source = s.source();
+        }
+        msg.push('\n');
+        msg
+    })?;
+
+    let spv_options = naga::back::spv::Options {
+        lang_version: (1, 3),
+        // Our loops are bounded by max_steps already; the injected counters would only cost time.
+        force_loop_bounding: false,
+        ..Default::default()
+    };
+    let pipeline = naga::back::spv::PipelineOptions {
+        shader_stage: naga::ShaderStage::Compute,
+        entry_point: "main".to_string(),
+    };
+    let words = naga::back::spv::write_vec(&module, &info, &spv_options, Some(&pipeline))
+        .map_err(|e| format!("{pass}.comp ({format}): SPIR-V output failed: {e}"))?;
+    Ok((words.iter().flat_map(|w| w.to_le_bytes()).collect(), module))
+}
+
+fn main() {
+    println!("cargo:rerun-if-changed=glsl");
+    println!("cargo:rerun-if-env-changed=VKVOL_WRITE_SPIRV");
+    let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    let write_committed = std::env::var("VKVOL_WRITE_SPIRV").is_ok_and(|v| v == "1");
+    let mut failed = false;
+    for pass in PASSES {
+        for format in FORMATS {
+            match compile(pass, format) {
+                Ok((bytes, module)) => {
+                    if *pass == "dvr" {
+                        write_params_layout(&module, &out_dir);
+                    }
+                    let name = format!("{pass}.{format}.spv");
+                    std::fs::write(out_dir.join(&name), &bytes).expect("OUT_DIR is writable");
+                    if write_committed {
+                        std::fs::create_dir_all("spirv").expect("spirv/ can be created");
+                        std::fs::write(Path::new("spirv").join(&name), &bytes)
+                            .expect("spirv/ is writable");
+                    }
+                }
+                Err(msg) => {
+                    for line in msg.lines() {
+                        println!("cargo:warning={line}");
+                    }
+                    eprintln!("{msg}");
+                    failed = true;
+                }
+            }
+        }
+    }
+    if failed {
+        panic!("shader compilation failed (see the messages above, with file and line)");
+    }
+}

@@ -1,0 +1,111 @@
+// Shared by every ray-marching pass: bindings, parameters, ray setup, sampling, classification,
+// output (SPEC.md sections 2-4). Included by build.rs, which maps errors back to this file.
+
+// 8x8 = 64 invocations: a whole wave on most GPUs, square for coherent neighbouring rays.
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+// Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1.
+layout(set = 0, binding = 0) uniform texture3D volume_tex;
+// Binding 1: linear filtering, clamp to edge: SPEC 2's trilinear rule.
+layout(set = 0, binding = 1) uniform sampler linear_clamp;
+// Binding 2: the transfer function LUT (256 x RGBA), sampled with binding 1.
+layout(set = 0, binding = 2) uniform texture1D lut_tex;
+// Binding 3: the output image; its format is fixed per build (OUT_FORMAT: rgba8 or rgba32f).
+layout(set = 0, binding = 3, OUT_FORMAT) uniform writeonly image2D out_image;
+// Binding 4: samples taken per pixel (one uint each), for samples-per-second figures.
+layout(set = 0, binding = 4, std430) buffer SampleCounts { uint sample_counts[]; };
+
+// Flag bits in Params.flags (src/render/params.rs has the same values).
+const uint FLAG_CLIP = 1u;
+const uint FLAG_JITTER = 2u;
+const uint FLAG_TF = 4u;
+const uint FLAG_OPACITY_CORRECTION = 8u;
+
+// Binding 5: per-frame parameters; field for field the Rust struct `Params`.
+layout(set = 0, binding = 5, std140) uniform Params {
+    mat4 unit_from_world;
+    vec4 eye_unit;          // xyz
+    vec4 cam_forward;       // xyz world, w = tan(fov_y / 2)
+    vec4 cam_right;         // xyz world, w = width / height
+    vec4 cam_up;            // xyz world
+    vec4 background;        // rgb
+    vec4 color;             // rgb multiplies the composited colour, a unused
+    vec4 clip_plane;        // (a, b, c, d) in U
+    vec4 volume_size;       // xyz voxel counts as floats
+    float step;             // world units
+    float threshold;
+    float early_termination;
+    float intensity;
+    float window_lo;
+    float window_scale;     // 1 / (hi - lo)
+    float opacity_exponent; // step / reference_step
+    uint max_steps;
+    uint width;
+    uint height;
+    uint flags;
+    uint pad0;
+} p;
+
+struct Ray {
+    vec3 eye_unit;
+    vec3 dir_unit;   // the world unit direction carried into U: t stays world distance
+    float t_enter;
+    float t_exit;
+    float jitter;
+};
+
+// SPEC 3: the ray through the centre of pixel `pix`, entering and leaving U by the slab test.
+bool setup_ray(uvec2 pix, out Ray ray) {
+    vec2 ndc = vec2(2.0 * (float(pix.x) + 0.5) / float(p.width) - 1.0,
+                    1.0 - 2.0 * (float(pix.y) + 0.5) / float(p.height));
+    float k = p.cam_forward.w;
+    vec3 dir_world = normalize(p.cam_forward.xyz + ndc.x * k * p.cam_right.w * p.cam_right.xyz
+                               + ndc.y * k * p.cam_up.xyz);
+    ray.eye_unit = p.eye_unit.xyz;
+    ray.dir_unit = (p.unit_from_world * vec4(dir_world, 0.0)).xyz;
+    // IEEE division by a zero component gives +-inf, which the min/max below handle.
+    vec3 inv = 1.0 / ray.dir_unit;
+    vec3 ta = (vec3(-1.0) - ray.eye_unit) * inv;
+    vec3 tb = (vec3(1.0) - ray.eye_unit) * inv;
+    vec3 t_lo = min(ta, tb);
+    vec3 t_hi = max(ta, tb);
+    ray.t_enter = max(max(max(t_lo.x, t_lo.y), t_lo.z), 0.0);
+    ray.t_exit = min(min(t_hi.x, t_hi.y), t_hi.z);
+    // Interleaved gradient noise (Jimenez 2014), SPEC 3.
+    ray.jitter = (p.flags & FLAG_JITTER) != 0u
+        ? fract(52.9829189 * fract(0.06711056 * float(pix.x) + 0.00583715 * float(pix.y)))
+        : 0.0;
+    return ray.t_enter < ray.t_exit;
+}
+
+// SPEC 3: the clip plane hides samples on its positive side.
+bool clipped(vec3 u) {
+    return (p.flags & FLAG_CLIP) != 0u && dot(p.clip_plane.xyz, u) + p.clip_plane.w > 0.0;
+}
+
+// SPEC 2: trilinear sample at u in U (uvw = (u + 1) / 2), through the window.
+float density(vec3 u) {
+    float v = textureLod(sampler3D(volume_tex, linear_clamp), u * 0.5 + 0.5, 0.0).r;
+    return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
+}
+
+// SPEC 4: (d, d, d, d) or LUT(d), the LUT read at texel coordinate d N - 0.5 by the sampler.
+vec4 classify(float d) {
+    return (p.flags & FLAG_TF) != 0u ? textureLod(sampler1D(lut_tex, linear_clamp), d, 0.0)
+                                     : vec4(d);
+}
+
+// SPEC 4: the output rule for premultiplied colour c and opacity a.
+vec4 output_color(vec3 c, float a) {
+    vec3 rgb = c * p.intensity * p.color.rgb + (1.0 - a) * p.background.rgb;
+    return vec4(clamp(rgb, 0.0, 1.0), a);
+}
+
+bool outside_image(uvec2 pix) {
+    return pix.x >= p.width || pix.y >= p.height;
+}
+
+void write_pixel(uvec2 pix, vec4 value, uint samples) {
+    imageStore(out_image, ivec2(pix), value);
+    sample_counts[pix.y * p.width + pix.x] = samples;
+}

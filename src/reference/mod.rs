@@ -1,0 +1,189 @@
+//! The CPU reference renderer: SPEC §3–6 in f64, one pixel at a time, rows in parallel.
+//!
+//! It is the oracle for every GPU pass and the ground truth for studies, so it favours clarity
+//! over speed: no skipping, no tables, exact trilinear weights. No Vulkan.
+
+mod sampling;
+
+pub use sampling::Field;
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::frame::Frame;
+use crate::scene::camera::{View, intersect_unit_box, jitter};
+use crate::scene::{Classification, Mode, Scene};
+use crate::transfer::Lut;
+use crate::volume::Volume;
+
+/// Everything a reference render reads.
+pub struct Reference<'a> {
+    scene: &'a Scene,
+    field: Field<'a>,
+    lut: Lut,
+    view: View,
+}
+
+/// One ray through the unit cube: `u(t) = eye_unit + t dir_unit`, `t` in world units.
+#[derive(Clone, Copy, Debug)]
+pub struct Ray {
+    /// Camera position in U.
+    pub eye_unit: DVec3,
+    /// The world unit direction carried into U (not unit length in U).
+    pub dir_unit: DVec3,
+    /// The world unit direction.
+    pub dir_world: DVec3,
+    /// Box entry.
+    pub t_enter: f64,
+    /// Box exit.
+    pub t_exit: f64,
+    /// Sample offset `j` in [0, 1).
+    pub jitter: f64,
+}
+
+impl<'a> Reference<'a> {
+    /// Prepares a reference render of `scene` over `volume`.
+    pub fn new(scene: &'a Scene, volume: &'a Volume) -> Self {
+        Reference {
+            scene,
+            field: Field::new(volume, scene.volume.window),
+            lut: scene.transfer_function.bake(),
+            view: View::new(scene, volume.extent()),
+        }
+    }
+
+    /// Renders the whole image.
+    pub fn render(&self) -> Frame {
+        let (w, h) = (self.view.width, self.view.height);
+        let pixels: Vec<[f32; 4]> = (0..h)
+            .into_par_iter()
+            .flat_map_iter(|py| (0..w).map(move |px| (px, py)))
+            .map(|(px, py)| self.pixel(px, py).map(|v| v as f32))
+            .collect();
+        Frame {
+            width: w,
+            height: h,
+            pixels,
+        }
+    }
+
+    /// The ray through pixel `(px, py)`, or `None` when it misses the box.
+    pub fn ray(&self, px: u32, py: u32) -> Option<Ray> {
+        let dir_world = self.view.dir_world(px, py);
+        let eye_unit = self.view.eye_unit();
+        let dir_unit = self.view.unit_from_world.transform_vector3(dir_world);
+        let (t_enter, t_exit) = intersect_unit_box(eye_unit, dir_unit)?;
+        Some(Ray {
+            eye_unit,
+            dir_unit,
+            dir_world,
+            t_enter,
+            t_exit,
+            jitter: if self.scene.render.jitter {
+                jitter(px, py)
+            } else {
+                0.0
+            },
+        })
+    }
+
+    /// The background as an output pixel (alpha 0).
+    fn background(&self) -> [f64; 4] {
+        let [r, g, b] = self.scene.background;
+        [r, g, b, 0.0]
+    }
+
+    /// One pixel's RGBA.
+    pub fn pixel(&self, px: u32, py: u32) -> [f64; 4] {
+        let Some(ray) = self.ray(px, py) else {
+            return self.background();
+        };
+        match self.scene.render.mode {
+            Mode::Dvr => self.dvr(&ray),
+            Mode::Mip => self.mip(&ray),
+            Mode::Iso => self.background(),
+        }
+    }
+
+    /// Calls `visit(t, u, d)` for each visible sample (in range, not clipped, `d > threshold`)
+    /// in order, until it returns `false`.
+    fn march(&self, ray: &Ray, mut visit: impl FnMut(f64, DVec3, f64) -> bool) {
+        let r = &self.scene.render;
+        let clip = &self.scene.clip;
+        for k in 0..r.max_steps {
+            let t = ray.t_enter + (f64::from(k) + ray.jitter) * r.step;
+            if t >= ray.t_exit {
+                break;
+            }
+            let u = ray.eye_unit + t * ray.dir_unit;
+            if clip.enabled {
+                let [a, b, c, dc] = clip.plane;
+                if a * u.x + b * u.y + c * u.z + dc > 0.0 {
+                    continue;
+                }
+            }
+            let d = self.field.density(u);
+            if d <= r.threshold {
+                continue;
+            }
+            if !visit(t, u, d) {
+                break;
+            }
+        }
+    }
+
+    /// Classification: `(d, d, d, d)` or `LUT(d)`.
+    fn classify(&self, d: f64) -> [f64; 4] {
+        match self.scene.render.classification {
+            Classification::Gray => [d; 4],
+            Classification::Tf => self.lut.sample(d),
+        }
+    }
+
+    /// The output rule (SPEC §4) for accumulated premultiplied colour `c` and opacity `a`.
+    fn output(&self, c: [f64; 3], a: f64) -> [f64; 4] {
+        let r = &self.scene.render;
+        let bg = self.scene.background;
+        let ch = |i: usize| (c[i] * r.intensity * r.color[i] + (1.0 - a) * bg[i]).clamp(0.0, 1.0);
+        [ch(0), ch(1), ch(2), a]
+    }
+
+    fn dvr(&self, ray: &Ray) -> [f64; 4] {
+        let r = &self.scene.render;
+        let mut color = [0.0; 3];
+        let mut alpha = 0.0;
+        self.march(ray, |_, _, d| {
+            let c = self.classify(d);
+            let a = match &r.opacity_correction {
+                Some(oc) => 1.0 - (1.0 - c[3]).powf(r.step / oc.reference_step),
+                None => c[3],
+            };
+            for i in 0..3 {
+                color[i] += (1.0 - alpha) * c[i] * a;
+            }
+            alpha += (1.0 - alpha) * a;
+            alpha < r.early_termination
+        });
+        self.output(color, alpha)
+    }
+
+    fn mip(&self, ray: &Ray) -> [f64; 4] {
+        let mut max_d: Option<f64> = None;
+        self.march(ray, |_, _, d| {
+            max_d = Some(max_d.map_or(d, |m: f64| m.max(d)));
+            true
+        });
+        match max_d {
+            None => self.background(),
+            Some(m) => {
+                let c = self.classify(m);
+                self.output([c[0] * c[3], c[1] * c[3], c[2] * c[3]], c[3])
+            }
+        }
+    }
+}
+
+/// Renders `scene` over `volume` on the CPU.
+pub fn render(scene: &Scene, volume: &Volume) -> Frame {
+    Reference::new(scene, volume).render()
+}

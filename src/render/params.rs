@@ -1,0 +1,145 @@
+//! The per-frame parameter block every pass reads (binding 5, std140), built from a scene.
+//!
+//! Field for field the `Params` block in `glsl/common.glsl`; a test holds the offsets to the
+//! layout naga computed for the shader.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::scene::camera::View;
+use crate::scene::{Classification, Scene};
+
+/// Clip plane on.
+pub const FLAG_CLIP: u32 = 1;
+/// Jitter on.
+pub const FLAG_JITTER: u32 = 2;
+/// Classify through the LUT (else gray).
+pub const FLAG_TF: u32 = 4;
+/// Opacity correction on.
+pub const FLAG_OPACITY_CORRECTION: u32 = 8;
+
+/// The shader's `Params` block.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Params {
+    /// Column-major U-from-world matrix.
+    pub unit_from_world: [[f32; 4]; 4],
+    /// Eye in U (xyz).
+    pub eye_unit: [f32; 4],
+    /// Forward (world), w = tan(fov_y / 2).
+    pub cam_forward: [f32; 4],
+    /// Right (world), w = aspect.
+    pub cam_right: [f32; 4],
+    /// True up (world).
+    pub cam_up: [f32; 4],
+    /// Background rgb.
+    pub background: [f32; 4],
+    /// Colour multiplier rgba.
+    pub color: [f32; 4],
+    /// Clip plane (a, b, c, d) in U.
+    pub clip_plane: [f32; 4],
+    /// Voxel counts.
+    pub volume_size: [f32; 4],
+    /// Step (world).
+    pub step: f32,
+    /// Threshold.
+    pub threshold: f32,
+    /// Early termination opacity.
+    pub early_termination: f32,
+    /// Intensity.
+    pub intensity: f32,
+    /// Window low end.
+    pub window_lo: f32,
+    /// `1 / (hi - lo)`.
+    pub window_scale: f32,
+    /// `step / reference_step` (1 when off).
+    pub opacity_exponent: f32,
+    /// Samples per ray at most.
+    pub max_steps: u32,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// std140 padding to 16 bytes.
+    pub pad0: u32,
+}
+
+fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
+    [v.x as f32, v.y as f32, v.z as f32, w as f32]
+}
+
+impl Params {
+    /// The parameters for `scene` over a volume with `dims` voxels and box half-extent `extent`.
+    pub fn new(scene: &Scene, dims: [u32; 3], extent: [f64; 3]) -> Params {
+        let view = View::new(scene, extent);
+        let r = &scene.render;
+        let mut flags = 0;
+        if scene.clip.enabled {
+            flags |= FLAG_CLIP;
+        }
+        if r.jitter {
+            flags |= FLAG_JITTER;
+        }
+        if r.classification == Classification::Tf {
+            flags |= FLAG_TF;
+        }
+        let opacity_exponent = match &r.opacity_correction {
+            Some(oc) => {
+                flags |= FLAG_OPACITY_CORRECTION;
+                r.step / oc.reference_step
+            }
+            None => 1.0,
+        };
+        let [lo, hi] = scene.volume.window;
+        let bg = scene.background;
+        Params {
+            unit_from_world: view.unit_from_world.as_mat4().to_cols_array_2d(),
+            eye_unit: v4(view.eye_unit(), 1.0),
+            cam_forward: v4(view.forward, view.tan_half_fov),
+            cam_right: v4(view.right, view.aspect),
+            cam_up: v4(view.up, 0.0),
+            background: [bg[0] as f32, bg[1] as f32, bg[2] as f32, 0.0],
+            color: r.color.map(|c| c as f32),
+            clip_plane: scene.clip.plane.map(|c| c as f32),
+            volume_size: [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0],
+            step: r.step as f32,
+            threshold: r.threshold as f32,
+            early_termination: r.early_termination as f32,
+            intensity: r.intensity as f32,
+            window_lo: lo as f32,
+            window_scale: (1.0 / (hi - lo)) as f32,
+            opacity_exponent: opacity_exponent as f32,
+            max_steps: r.max_steps,
+            width: scene.camera.width,
+            height: scene.camera.height,
+            flags,
+            pad0: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    mod shader {
+        include!(concat!(env!("OUT_DIR"), "/params_layout.rs"));
+    }
+
+    #[test]
+    fn rust_struct_matches_the_shader_block() {
+        macro_rules! rust_layout {
+            ($($field:ident),*) => {
+                vec![$((stringify!($field), std::mem::offset_of!(Params, $field) as u32)),*]
+            };
+        }
+        let rust = rust_layout!(
+            unit_from_world, eye_unit, cam_forward, cam_right, cam_up, background, color,
+            clip_plane, volume_size, step, threshold, early_termination, intensity, window_lo,
+            window_scale, opacity_exponent, max_steps, width, height, flags, pad0
+        );
+        assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
+        assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);
+    }
+}

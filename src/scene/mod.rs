@@ -1,0 +1,441 @@
+//! The scene file (SPEC §1): what one image needs and nothing more, and its validation.
+//!
+//! A [`Scene`] is read from JSON with every key optional (defaults are SPEC's) and unknown keys
+//! rejected. [`Scene::validate`] checks every number and names the key and the allowed range on
+//! failure. The camera and model math lives in [`camera`]. No Vulkan, no file formats.
+
+pub mod camera;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::transfer::TransferFunction;
+use crate::volume::synthetic::FieldKind;
+
+/// One scene: one volume, one transfer function, one camera, one light, one clip plane.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scene {
+    /// The volume and its value window.
+    pub volume: VolumeDesc,
+    /// Placement of the volume's unit cube in the world.
+    pub model: Model,
+    /// The pinhole camera and the image size.
+    pub camera: Camera,
+    /// Background colour, each channel in [0, 1].
+    pub background: [f64; 3],
+    /// Render mode and ray-march settings.
+    pub render: RenderSettings,
+    /// Density to colour and opacity.
+    pub transfer_function: TransferFunction,
+    /// The clip plane.
+    pub clip: Clip,
+    /// Isosurface settings.
+    pub iso: Iso,
+    /// The one point light.
+    pub light: Light,
+    /// Folder that relative paths are resolved against (the scene file's folder).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+/// Where the voxels come from, and the value window.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VolumeDesc {
+    /// A volume file, relative to the scene file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path: Option<PathBuf>,
+    /// An analytic volume.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub synthetic: Option<SyntheticDesc>,
+    /// `[lo, hi]`: density `d = clamp((v - lo) / (hi - lo), 0, 1)` of the normalized value `v`.
+    pub window: [f64; 2],
+}
+
+/// An analytic volume: `{"kind": "sphere", "n": 64, "spacing": [1, 1, 2]}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SyntheticDesc {
+    /// Which field.
+    pub kind: FieldKind,
+    /// Voxel counts: one size for a cube, or three.
+    pub n: OneOrThree<u32>,
+    /// Voxel spacing: one value or three (default 1).
+    #[serde(default = "one_spacing")]
+    pub spacing: OneOrThree<f64>,
+}
+
+fn one_spacing() -> OneOrThree<f64> {
+    OneOrThree::One(1.0)
+}
+
+/// A value given once for all three axes, or per axis.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum OneOrThree<T> {
+    /// The same on every axis.
+    One(T),
+    /// Per axis.
+    Three([T; 3]),
+}
+
+impl<T: Copy> OneOrThree<T> {
+    /// The three per-axis values.
+    pub fn get(&self) -> [T; 3] {
+        match *self {
+            OneOrThree::One(v) => [v; 3],
+            OneOrThree::Three(v) => v,
+        }
+    }
+}
+
+/// World placement: world = T * R * S(scale * e) * U (SPEC §2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Model {
+    /// Translation T.
+    pub translation: [f64; 3],
+    /// Rotation R in degrees: about X first, then Y, then Z.
+    pub rotation_deg: [f64; 3],
+    /// Uniform scale of the box.
+    pub scale: f64,
+}
+
+/// A pinhole camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Camera {
+    /// Eye position (world).
+    pub eye: [f64; 3],
+    /// Point looked at (world).
+    pub target: [f64; 3],
+    /// Up hint (world).
+    pub up: [f64; 3],
+    /// Vertical field of view, degrees, in (0, 180).
+    pub fov_y_deg: f64,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+/// How rays are marched and composited.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSettings {
+    /// `dvr`, `mip` or `iso`.
+    pub mode: Mode,
+    /// Step length in world units.
+    pub step: f64,
+    /// Upper bound on samples per ray.
+    pub max_steps: u32,
+    /// Stop once accumulated opacity reaches this.
+    pub early_termination: f64,
+    /// Samples with `d <= threshold` add nothing (the isovalue in `iso`).
+    pub threshold: f64,
+    /// Multiplies the composited colour.
+    pub intensity: f64,
+    /// Multiplies the composited colour (rgb) per channel; alpha is kept for the lab's layout.
+    pub color: [f64; 4],
+    /// `tf` or `gray`.
+    pub classification: Classification,
+    /// Interleaved-gradient-noise start offsets.
+    pub jitter: bool,
+    /// `null` (off) or `{"reference_step": s}`.
+    pub opacity_correction: Option<OpacityCorrection>,
+    /// Pre-integrated classification.
+    pub preintegrated: bool,
+    /// Skip empty bricks (an optimization: the image does not change).
+    pub empty_space_skipping: bool,
+}
+
+/// Render mode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Direct volume rendering (front-to-back compositing).
+    Dvr,
+    /// Maximum intensity projection.
+    Mip,
+    /// First-hit isosurface with Phong lighting.
+    Iso,
+}
+
+/// How a density becomes a colour.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Classification {
+    /// Through the transfer function's LUT.
+    Tf,
+    /// `(d, d, d, d)`.
+    Gray,
+}
+
+/// Opacity correction for a step that differs from the one the TF was designed for.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpacityCorrection {
+    /// The step at which the TF's alpha is meant.
+    pub reference_step: f64,
+}
+
+/// The clip plane `a x + b y + c z + d > 0` (in U) hides a sample.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Clip {
+    /// On or off.
+    pub enabled: bool,
+    /// `(a, b, c, d)`.
+    pub plane: [f64; 4],
+}
+
+/// Isosurface settings (SPEC §6).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Iso {
+    /// Central-difference offset in U.
+    pub gradient_h: f64,
+    /// Bisection halvings that refine a hit.
+    pub refine_steps: u32,
+    /// Show normals as colours.
+    pub show_normals: bool,
+    /// With `tf`, candidates whose LUT alpha is below this are skipped.
+    pub min_alpha: f64,
+    /// `hardware` (the sampler's weights) or `exact` (f32 weights in the shader).
+    pub gradient_filter: GradientFilter,
+    /// Phong material.
+    pub material: Material,
+}
+
+/// Which trilinear filter the gradient uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GradientFilter {
+    /// The texture unit's fixed-point weights.
+    Hardware,
+    /// Eight texel fetches with f32 weights.
+    Exact,
+}
+
+/// Phong material coefficients.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Material {
+    /// ka.
+    pub ambient: [f64; 3],
+    /// kd.
+    pub diffuse: [f64; 3],
+    /// ks.
+    pub specular: [f64; 3],
+    /// Specular exponent.
+    pub shininess: f64,
+}
+
+/// The one point light.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Light {
+    /// Position (world).
+    pub position: [f64; 3],
+    /// La.
+    pub ambient: [f64; 3],
+    /// Ld.
+    pub diffuse: [f64; 3],
+    /// Ls.
+    pub specular: [f64; 3],
+}
+
+impl Default for Scene {
+    fn default() -> Self {
+        Scene {
+            volume: VolumeDesc::default(),
+            model: Model::default(),
+            camera: Camera::default(),
+            background: [0.0; 3],
+            render: RenderSettings::default(),
+            transfer_function: TransferFunction::default(),
+            clip: Clip::default(),
+            iso: Iso::default(),
+            light: Light::default(),
+            base_dir: PathBuf::from("."),
+        }
+    }
+}
+
+impl Default for VolumeDesc {
+    fn default() -> Self {
+        VolumeDesc {
+            path: None,
+            synthetic: None,
+            window: [0.0, 1.0],
+        }
+    }
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Model {
+            translation: [0.0; 3],
+            rotation_deg: [0.0; 3],
+            scale: 1.0,
+        }
+    }
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            eye: [0.0, 0.0, 3.5],
+            target: [0.0; 3],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 45.0,
+            width: 512,
+            height: 512,
+        }
+    }
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            mode: Mode::Dvr,
+            step: 0.01,
+            max_steps: 100_000,
+            early_termination: 0.99,
+            threshold: 0.0,
+            intensity: 1.0,
+            color: [1.0; 4],
+            classification: Classification::Tf,
+            jitter: false,
+            opacity_correction: None,
+            preintegrated: false,
+            empty_space_skipping: true,
+        }
+    }
+}
+
+impl Default for Clip {
+    fn default() -> Self {
+        Clip {
+            enabled: false,
+            plane: [0.0, 0.0, 1.0, 0.0],
+        }
+    }
+}
+
+impl Default for Iso {
+    fn default() -> Self {
+        Iso {
+            gradient_h: 0.01,
+            refine_steps: 0,
+            show_normals: false,
+            min_alpha: 1.0,
+            gradient_filter: GradientFilter::Hardware,
+            material: Material::default(),
+        }
+    }
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Material {
+            ambient: [1.0; 3],
+            diffuse: [1.0; 3],
+            specular: [1.0; 3],
+            shininess: 256.0,
+        }
+    }
+}
+
+impl Default for Light {
+    fn default() -> Self {
+        Light {
+            position: [2.0, 2.0, 2.0],
+            ambient: [0.1; 3],
+            diffuse: [1.0; 3],
+            specular: [1.0; 3],
+        }
+    }
+}
+
+/// The largest image side we accept (a 16k image is already 1 GiB in RGBA32F).
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+/// The largest synthetic volume side.
+pub const MAX_SYNTHETIC_SIDE: u32 = 2048;
+
+impl Scene {
+    /// Reads and validates a scene file; relative paths resolve against its folder.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when the file cannot be read, [`Error::Scene`] for bad JSON or values.
+    pub fn load(path: &Path) -> Result<Scene> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        Scene::from_json(&text, base_dir)
+    }
+
+    /// Parses and validates scene JSON; relative paths resolve against `base_dir`.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] for bad JSON, unknown keys or bad values.
+    pub fn from_json(text: &str, base_dir: PathBuf) -> Result<Scene> {
+        let mut scene: Scene = serde_json::from_str(text).map_err(|e| {
+            Error::scene(
+                "(file)",
+                format!("{e} (line {}, column {})", e.line(), e.column()),
+            )
+        })?;
+        scene.base_dir = base_dir;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// The scene as pretty JSON (what `Scene::from_json` reads back to the same scene).
+    pub fn to_json(&self) -> String {
+        // A Scene holds only plain numbers, strings and enums: serializing cannot fail.
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// The built-in default scene: a Marschner-Lobb volume with a banded transfer function,
+    /// seen from above at an angle. Needs no files.
+    pub fn builtin_default() -> Scene {
+        let mut scene = Scene::default();
+        scene.volume.synthetic = Some(SyntheticDesc {
+            kind: FieldKind::MarschnerLobb,
+            n: OneOrThree::One(64),
+            spacing: OneOrThree::One(1.0),
+        });
+        scene.camera.eye = [2.2, 1.9, 2.2];
+        scene.model.rotation_deg = [-90.0, 0.0, 0.0];
+        scene.transfer_function = TransferFunction::default_banded();
+        scene.background = [0.05, 0.05, 0.08];
+        scene.render.opacity_correction = Some(OpacityCorrection {
+            reference_step: 0.01,
+        });
+        scene
+    }
+
+    /// The volume file path resolved against the scene's folder.
+    pub fn volume_path(&self) -> Option<PathBuf> {
+        self.volume.path.as_ref().map(|p| {
+            if p.is_absolute() {
+                p.clone()
+            } else {
+                self.base_dir.join(p)
+            }
+        })
+    }
+
+    /// Checks every value; the error names the key and the allowed range.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] for the first bad value found.
+    pub fn validate(&self) -> Result<()> {
+        validate::scene(self)
+    }
+}
+
+mod validate;

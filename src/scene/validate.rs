@@ -1,0 +1,221 @@
+//! Range checks for every scene value. Each failure names the dotted key and the allowed range.
+
+use super::{MAX_IMAGE_SIDE, MAX_SYNTHETIC_SIDE, Scene};
+use crate::error::{Error, Result};
+
+fn finite(key: &str, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::scene(key, format!("{v} is not a finite number")))
+    }
+}
+
+fn in_range(key: &str, v: f64, lo: f64, hi: f64, what: &str) -> Result<()> {
+    finite(key, v)?;
+    if v < lo || v > hi {
+        return Err(Error::scene(key, format!("{v} is outside {what}")));
+    }
+    Ok(())
+}
+
+fn positive(key: &str, v: f64) -> Result<()> {
+    finite(key, v)?;
+    if v <= 0.0 {
+        return Err(Error::scene(key, format!("{v} must be > 0")));
+    }
+    Ok(())
+}
+
+fn finite_all(key: &str, v: &[f64]) -> Result<()> {
+    for (i, x) in v.iter().enumerate() {
+        finite(&format!("{key}[{i}]"), *x)?;
+    }
+    Ok(())
+}
+
+fn unit_all(key: &str, v: &[f64]) -> Result<()> {
+    for (i, x) in v.iter().enumerate() {
+        in_range(&format!("{key}[{i}]"), *x, 0.0, 1.0, "[0, 1]")?;
+    }
+    Ok(())
+}
+
+fn nonnegative_all(key: &str, v: &[f64]) -> Result<()> {
+    for (i, x) in v.iter().enumerate() {
+        in_range(&format!("{key}[{i}]"), *x, 0.0, f64::MAX, "[0, inf)")?;
+    }
+    Ok(())
+}
+
+fn length(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+pub(super) fn scene(s: &Scene) -> Result<()> {
+    volume(s)?;
+    finite_all("model.translation", &s.model.translation)?;
+    finite_all("model.rotation_deg", &s.model.rotation_deg)?;
+    positive("model.scale", s.model.scale)?;
+    camera(s)?;
+    unit_all("background", &s.background)?;
+    render(s)?;
+    s.transfer_function.validate()?;
+    finite_all("clip.plane", &s.clip.plane)?;
+    if s.clip.enabled && length([s.clip.plane[0], s.clip.plane[1], s.clip.plane[2]]) == 0.0 {
+        return Err(Error::scene(
+            "clip.plane",
+            "the normal (a, b, c) must not be zero when the clip plane is enabled",
+        ));
+    }
+    iso(s)?;
+    finite_all("light.position", &s.light.position)?;
+    nonnegative_all("light.ambient", &s.light.ambient)?;
+    nonnegative_all("light.diffuse", &s.light.diffuse)?;
+    nonnegative_all("light.specular", &s.light.specular)?;
+    Ok(())
+}
+
+fn volume(s: &Scene) -> Result<()> {
+    let v = &s.volume;
+    match (&v.path, &v.synthetic) {
+        (Some(_), Some(_)) => {
+            return Err(Error::scene(
+                "volume",
+                "give either `path` or `synthetic`, not both",
+            ));
+        }
+        (None, None) => {
+            return Err(Error::scene(
+                "volume",
+                "give `path` (a volume file) or `synthetic` (an analytic field)",
+            ));
+        }
+        _ => {}
+    }
+    if let Some(syn) = &v.synthetic {
+        for (i, n) in syn.n.get().iter().enumerate() {
+            if *n == 0 || *n > MAX_SYNTHETIC_SIDE {
+                return Err(Error::scene(
+                    format!("volume.synthetic.n[{i}]"),
+                    format!("{n} is outside [1, {MAX_SYNTHETIC_SIDE}]"),
+                ));
+            }
+        }
+        for (i, sp) in syn.spacing.get().iter().enumerate() {
+            positive(&format!("volume.synthetic.spacing[{i}]"), *sp)?;
+        }
+    }
+    finite_all("volume.window", &v.window)?;
+    if v.window[0] >= v.window[1] {
+        return Err(Error::scene(
+            "volume.window",
+            format!(
+                "lo {} must be below hi {}",
+                v.window[0], v.window[1]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn camera(s: &Scene) -> Result<()> {
+    let c = &s.camera;
+    finite_all("camera.eye", &c.eye)?;
+    finite_all("camera.target", &c.target)?;
+    finite_all("camera.up", &c.up)?;
+    let forward = [0, 1, 2].map(|i| c.target[i] - c.eye[i]);
+    if length(forward) == 0.0 {
+        return Err(Error::scene(
+            "camera.target",
+            "must differ from camera.eye",
+        ));
+    }
+    let cross = [
+        forward[1] * c.up[2] - forward[2] * c.up[1],
+        forward[2] * c.up[0] - forward[0] * c.up[2],
+        forward[0] * c.up[1] - forward[1] * c.up[0],
+    ];
+    if length(cross) <= 1e-9 * length(forward) * length(c.up) {
+        return Err(Error::scene(
+            "camera.up",
+            "must not be zero or parallel to the view direction",
+        ));
+    }
+    finite("camera.fov_y_deg", c.fov_y_deg)?;
+    if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {
+        return Err(Error::scene(
+            "camera.fov_y_deg",
+            format!("{} is outside (0, 180)", c.fov_y_deg),
+        ));
+    }
+    for (key, v) in [("camera.width", c.width), ("camera.height", c.height)] {
+        if v == 0 || v > MAX_IMAGE_SIDE {
+            return Err(Error::scene(
+                key,
+                format!("{v} is outside [1, {MAX_IMAGE_SIDE}]"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn render(s: &Scene) -> Result<()> {
+    let r = &s.render;
+    in_range("render.step", r.step, f64::MIN_POSITIVE, 10.0, "(0, 10]")?;
+    if r.step <= 0.0 {
+        return Err(Error::scene("render.step", format!("{} must be > 0", r.step)));
+    }
+    if r.max_steps == 0 {
+        return Err(Error::scene("render.max_steps", "0 is outside [1, 4294967295]"));
+    }
+    in_range(
+        "render.early_termination",
+        r.early_termination,
+        f64::MIN_POSITIVE,
+        1.0,
+        "(0, 1]",
+    )?;
+    in_range("render.threshold", r.threshold, 0.0, 1.0, "[0, 1)")?;
+    if r.threshold >= 1.0 {
+        return Err(Error::scene(
+            "render.threshold",
+            "1 is outside [0, 1): no density is above it",
+        ));
+    }
+    in_range("render.intensity", r.intensity, 0.0, 1e6, "[0, 1e6]")?;
+    unit_all("render.color", &r.color)?;
+    if let Some(oc) = &r.opacity_correction {
+        in_range(
+            "render.opacity_correction.reference_step",
+            oc.reference_step,
+            f64::MIN_POSITIVE,
+            10.0,
+            "(0, 10]",
+        )?;
+    }
+    if r.preintegrated {
+        return Err(Error::scene(
+            "render.preintegrated",
+            "pre-integrated classification is not supported yet",
+        ));
+    }
+    Ok(())
+}
+
+fn iso(s: &Scene) -> Result<()> {
+    let i = &s.iso;
+    in_range("iso.gradient_h", i.gradient_h, f64::MIN_POSITIVE, 1.0, "(0, 1]")?;
+    if i.refine_steps > 32 {
+        return Err(Error::scene(
+            "iso.refine_steps",
+            format!("{} is outside [0, 32] (32 halvings reach f32 precision)", i.refine_steps),
+        ));
+    }
+    in_range("iso.min_alpha", i.min_alpha, 0.0, 1.0, "[0, 1]")?;
+    nonnegative_all("iso.material.ambient", &i.material.ambient)?;
+    nonnegative_all("iso.material.diffuse", &i.material.diffuse)?;
+    nonnegative_all("iso.material.specular", &i.material.specular)?;
+    in_range("iso.material.shininess", i.material.shininess, 0.0, 1e4, "[0, 10000]")?;
+    Ok(())
+}

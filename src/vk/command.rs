@@ -1,0 +1,147 @@
+//! Command recording and submission: a pool with one reusable command buffer and its fence,
+//! and barrier helpers.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::Device;
+use super::image::color_range;
+use crate::error::{Result, VkResultExt};
+
+/// A command pool with one primary command buffer and a fence, for work that is submitted and
+/// waited on (uploads, headless frames, readbacks).
+pub struct CommandPool {
+    pool: vk::CommandPool,
+    cmd: vk::CommandBuffer,
+    fence: vk::Fence,
+    device: Arc<Device>,
+}
+
+impl CommandPool {
+    /// Creates the pool, its command buffer and fence.
+    ///
+    /// # Errors
+    /// [`crate::Error::Vulkan`].
+    pub fn new(device: &Arc<Device>, name: &str) -> Result<CommandPool> {
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(device.queue_family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        // SAFETY: valid create info.
+        let pool = unsafe { device.raw.create_command_pool(&pool_info, None) }
+            .call("vkCreateCommandPool")?;
+        let mut this = CommandPool {
+            pool,
+            cmd: vk::CommandBuffer::null(),
+            fence: vk::Fence::null(),
+            device: device.clone(),
+        };
+        device.set_name(pool, name);
+        let alloc_info = vk::CommandBufferAllocateInfo::default()
+            .command_pool(pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        // SAFETY: the pool is live; one buffer is requested.
+        this.cmd = unsafe { device.raw.allocate_command_buffers(&alloc_info) }
+            .call("vkAllocateCommandBuffers")?[0];
+        // SAFETY: plain fence creation.
+        this.fence = unsafe {
+            device
+                .raw
+                .create_fence(&vk::FenceCreateInfo::default(), None)
+        }
+        .call("vkCreateFence")?;
+        Ok(this)
+    }
+
+    /// Records `record` into the command buffer, submits it and waits for it to finish.
+    ///
+    /// # Errors
+    /// [`crate::Error::Vulkan`] from recording, submission or the wait; an error from
+    /// `record` is returned after the buffer is reset.
+    pub fn submit_and_wait(
+        &mut self,
+        record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<()>,
+    ) -> Result<()> {
+        let dev = &self.device.raw;
+        let cmd = self.cmd;
+        // SAFETY: the previous submission (if any) was waited on, so the buffer is not in use.
+        unsafe {
+            dev.reset_command_buffer(cmd, vk::CommandBufferResetFlags::empty())
+                .call("vkResetCommandBuffer")?;
+            dev.begin_command_buffer(
+                cmd,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+            .call("vkBeginCommandBuffer")?;
+        }
+        let recorded = record(dev, cmd);
+        // SAFETY: recording began above.
+        let ended = unsafe { dev.end_command_buffer(cmd) }.call("vkEndCommandBuffer");
+        recorded?;
+        ended?;
+        let cmds = [cmd];
+        let submit = vk::SubmitInfo::default().command_buffers(&cmds);
+        {
+            let _queue = self.device.lock_queue();
+            // SAFETY: the fence is unsignalled (reset after every wait) and the buffer is
+            // fully recorded; the queue lock serializes queue access.
+            unsafe { dev.queue_submit(self.device.queue, &[submit], self.fence) }
+                .call("vkQueueSubmit")?;
+        }
+        // SAFETY: the fence was submitted above.
+        unsafe {
+            dev.wait_for_fences(&[self.fence], true, u64::MAX)
+                .call("vkWaitForFences")?;
+            dev.reset_fences(&[self.fence]).call("vkResetFences")?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for CommandPool {
+    fn drop(&mut self) {
+        // SAFETY: every submission was waited on in `submit_and_wait`; destroying the pool
+        // frees its command buffer.
+        unsafe {
+            if self.fence != vk::Fence::null() {
+                self.device.raw.destroy_fence(self.fence, None);
+            }
+            self.device.raw.destroy_command_pool(self.pool, None);
+        }
+    }
+}
+
+/// Records a layout transition / memory dependency on the whole colour range of `image`.
+#[allow(clippy::too_many_arguments)]
+pub fn cmd_image_barrier(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    image: vk::Image,
+    (old_layout, new_layout): (vk::ImageLayout, vk::ImageLayout),
+    (src_stage, src_access): (vk::PipelineStageFlags, vk::AccessFlags),
+    (dst_stage, dst_access): (vk::PipelineStageFlags, vk::AccessFlags),
+) {
+    let barrier = vk::ImageMemoryBarrier::default()
+        .old_layout(old_layout)
+        .new_layout(new_layout)
+        .src_access_mask(src_access)
+        .dst_access_mask(dst_access)
+        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+        .image(image)
+        .subresource_range(color_range());
+    // SAFETY: `cmd` is recording and `image` is live.
+    unsafe {
+        dev.cmd_pipeline_barrier(
+            cmd,
+            src_stage,
+            dst_stage,
+            vk::DependencyFlags::empty(),
+            &[],
+            &[],
+            &[barrier],
+        )
+    };
+}

@@ -1,0 +1,522 @@
+//! The device root: instance, validation messenger, physical device choice, logical device,
+//! the compute queue and the memory allocator. Everything else holds an `Arc<Device>`.
+
+use std::ffi::{CStr, CString, c_void};
+use std::mem::ManuallyDrop;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+
+use crate::error::{Error, Result, VkResultExt};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// How to open a device.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceDesc {
+    /// Enable `VK_LAYER_KHRONOS_validation` (with synchronization validation) and collect its
+    /// messages in the [`ValidationLog`].
+    pub validation: bool,
+    /// Pick the first device whose name contains this (case-insensitive); `None` reads
+    /// `VKVOL_DEVICE`, and without it the best device wins (discrete first).
+    pub name: Option<String>,
+}
+
+/// Facts about the chosen device that the renderer and `vkvol info` need.
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    /// Device name.
+    pub name: String,
+    /// Discrete, integrated, CPU, ...
+    pub kind: String,
+    /// Vulkan version the device supports.
+    pub api_version: String,
+    /// Driver name and info.
+    pub driver: String,
+    /// `maxImageDimension3D`.
+    pub max_image_dimension_3d: u32,
+    /// `maxImageDimension2D`.
+    pub max_image_dimension_2d: u32,
+    /// Nanoseconds per timestamp tick.
+    pub timestamp_period: f64,
+    /// Valid bits of compute-queue timestamps (0: no timestamps).
+    pub timestamp_valid_bits: u32,
+    /// Size of the largest device-local heap, bytes.
+    pub device_local_bytes: u64,
+    /// `maxComputeWorkGroupCount`.
+    pub max_work_group_count: [u32; 3],
+}
+
+/// Messages the validation layer reported, shared with the debug callback.
+#[derive(Debug, Default)]
+pub struct ValidationLog {
+    messages: Mutex<Vec<String>>,
+}
+
+impl ValidationLog {
+    /// Takes all messages reported so far.
+    pub fn take(&self) -> Vec<String> {
+        std::mem::take(&mut *self.lock())
+    }
+
+    /// Number of messages reported so far.
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// True when nothing was reported.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Vec<String>> {
+        // A panic while holding this lock cannot leave the Vec inconsistent: keep using it.
+        self.messages.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+unsafe extern "system" fn debug_callback(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    // SAFETY: the layer passes valid callback data for the duration of the call, and `user` is
+    // the `ValidationLog` that the `Device` keeps alive (in an Arc) until the messenger is gone.
+    let (data, log) = unsafe { (&*data, &*(user as *const ValidationLog)) };
+    let id = if data.p_message_id_name.is_null() {
+        String::new()
+    } else {
+        // SAFETY: a non-null id name is a NUL-terminated string owned by the layer.
+        unsafe { CStr::from_ptr(data.p_message_id_name) }
+            .to_string_lossy()
+            .into_owned()
+    };
+    let message = if data.p_message.is_null() {
+        String::new()
+    } else {
+        // SAFETY: as above.
+        unsafe { CStr::from_ptr(data.p_message) }
+            .to_string_lossy()
+            .into_owned()
+    };
+    log.lock().push(format!("[{severity:?}] {id}: {message}"));
+    vk::FALSE
+}
+
+/// The shared device root. Field order is not drop order here: `Drop` tears down by hand, in
+/// the only valid order.
+pub struct Device {
+    /// The logical device.
+    pub raw: ash::Device,
+    /// The one queue (compute, also used for transfers and presentation).
+    pub queue: vk::Queue,
+    /// Its family.
+    pub queue_family: u32,
+    /// The physical device.
+    pub physical: vk::PhysicalDevice,
+    /// What we know about it.
+    pub info: DeviceInfo,
+    /// The instance.
+    pub instance: ash::Instance,
+    /// The loader.
+    pub entry: ash::Entry,
+    allocator: ManuallyDrop<Mutex<Allocator>>,
+    debug_utils: Option<ash::ext::debug_utils::Device>,
+    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    log: Arc<ValidationLog>,
+    queue_lock: Mutex<()>,
+}
+
+fn load_entry() -> Result<ash::Entry> {
+    // SAFETY: loading the system Vulkan loader runs its initialisers; it is the documented way
+    // to use a loader that is not linked at build time.
+    unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))
+}
+
+fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+    let app_name = c"vkvol";
+    let app_info = vk::ApplicationInfo::default()
+        .application_name(app_name)
+        .application_version(1)
+        .engine_name(app_name)
+        .api_version(vk::API_VERSION_1_2);
+    let mut layers = Vec::new();
+    let mut extensions = Vec::new();
+    if validation {
+        // SAFETY: plain enumeration call on a loaded entry.
+        let available = unsafe { entry.enumerate_instance_layer_properties() }
+            .call("vkEnumerateInstanceLayerProperties")?;
+        let found = available
+            .iter()
+            .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
+        if !found {
+            return Err(Error::MissingFeature {
+                device: "Vulkan instance".into(),
+                feature: "VK_LAYER_KHRONOS_validation (install vulkan-validationlayers)".into(),
+            });
+        }
+        layers.push(VALIDATION_LAYER.as_ptr());
+        extensions.push(ash::ext::debug_utils::NAME.as_ptr());
+    }
+    let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+    let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
+    let mut instance_info = vk::InstanceCreateInfo::default()
+        .application_info(&app_info)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&extensions);
+    if validation {
+        instance_info = instance_info.push_next(&mut features);
+    }
+    // SAFETY: the create info and everything it points to live until the call returns.
+    unsafe { entry.create_instance(&instance_info, None) }.call("vkCreateInstance")
+}
+
+fn device_name(props: &vk::PhysicalDeviceProperties) -> String {
+    props
+        .device_name_as_c_str()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|_| "unnamed device".into())
+}
+
+fn kind_rank(kind: vk::PhysicalDeviceType) -> u32 {
+    match kind {
+        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+        vk::PhysicalDeviceType::CPU => 3,
+        _ => 4,
+    }
+}
+
+fn compute_family(instance: &ash::Instance, physical: vk::PhysicalDevice) -> Option<u32> {
+    // SAFETY: `physical` came from this instance.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
+    families
+        .iter()
+        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+        .map(|i| i as u32)
+}
+
+/// Names and kinds of every Vulkan device, for `vkvol info` (no device is opened).
+///
+/// # Errors
+/// [`Error::Loader`] when there is no Vulkan loader, [`Error::Vulkan`] on a failing call.
+pub fn list_devices() -> Result<Vec<(String, String, String)>> {
+    let entry = load_entry()?;
+    let instance = create_instance(&entry, false)?;
+    // SAFETY: valid instance; it is destroyed below and nothing derived from it outlives it.
+    let out = unsafe { instance.enumerate_physical_devices() }
+        .call("vkEnumeratePhysicalDevices")
+        .map(|devices| {
+            devices
+                .iter()
+                .map(|&pd| {
+                    // SAFETY: `pd` came from this instance.
+                    let props = unsafe { instance.get_physical_device_properties(pd) };
+                    (
+                        device_name(&props),
+                        format!("{:?}", props.device_type),
+                        version_string(props.api_version),
+                    )
+                })
+                .collect()
+        });
+    // SAFETY: no objects were created from the instance.
+    unsafe { instance.destroy_instance(None) };
+    out
+}
+
+fn version_string(v: u32) -> String {
+    format!(
+        "{}.{}.{}",
+        vk::api_version_major(v),
+        vk::api_version_minor(v),
+        vk::api_version_patch(v)
+    )
+}
+
+impl Device {
+    /// Opens the Vulkan device `desc` asks for.
+    ///
+    /// # Errors
+    /// [`Error::Loader`] without a loader, [`Error::NoDevice`] when no device has a compute
+    /// queue and Vulkan 1.2 or the named one does not exist, [`Error::MissingFeature`] without
+    /// the validation layer when asked for, [`Error::Vulkan`] on failing calls.
+    pub fn new(desc: &DeviceDesc) -> Result<Arc<Device>> {
+        let entry = load_entry()?;
+        let instance = create_instance(&entry, desc.validation)?;
+        // From here on a failure destroys the instance (and messenger): the guard does that.
+        let mut guard = PartialInstance {
+            instance: instance.clone(),
+            messenger: None,
+        };
+        let log = Arc::new(ValidationLog::default());
+        if desc.validation {
+            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            let messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                .message_severity(
+                    vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                        | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+                )
+                .message_type(
+                    vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                        | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                        | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+                )
+                .pfn_user_callback(Some(debug_callback))
+                .user_data(Arc::as_ptr(&log) as *mut c_void);
+            // SAFETY: the callback's user data is the log, which outlives the messenger (the
+            // Device holds both and destroys the messenger first).
+            let m = unsafe { loader.create_debug_utils_messenger(&messenger_info, None) }
+                .call("vkCreateDebugUtilsMessengerEXT")?;
+            guard.messenger = Some((loader, m));
+        }
+        let chosen = choose_physical(&instance, desc.name.clone())?;
+        let (physical, queue_family, info) = chosen;
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(queue_family)
+            .queue_priorities(&priorities)];
+        let device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queue_info);
+        // SAFETY: `physical` belongs to `instance`; the create info lives until the call ends.
+        let raw = unsafe { instance.create_device(physical, &device_info, None) }
+            .call("vkCreateDevice")?;
+        // SAFETY: family and index 0 were requested in the create info.
+        let queue = unsafe { raw.get_device_queue(queue_family, 0) };
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: raw.clone(),
+            physical_device: physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        });
+        let allocator = match allocator {
+            Ok(a) => a,
+            Err(e) => {
+                // SAFETY: nothing was created from the device yet.
+                unsafe { raw.destroy_device(None) };
+                return Err(Error::Allocation {
+                    what: "allocator".into(),
+                    reason: e.to_string(),
+                });
+            }
+        };
+        let debug_utils = desc
+            .validation
+            .then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
+        let messenger = guard.disarm();
+        Ok(Arc::new(Device {
+            raw,
+            queue,
+            queue_family,
+            physical,
+            info,
+            instance,
+            entry,
+            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            debug_utils,
+            messenger,
+            log,
+            queue_lock: Mutex::new(()),
+        }))
+    }
+
+    /// The validation messages (always empty without validation).
+    pub fn validation_log(&self) -> &ValidationLog {
+        &self.log
+    }
+
+    /// Locks the allocator.
+    pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
+        // The allocator's state is consistent between calls: a poisoned lock is still usable.
+        self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Locks the queue (Vulkan requires external synchronization of queue use).
+    pub(crate) fn lock_queue(&self) -> MutexGuard<'_, ()> {
+        self.queue_lock.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Gives `handle` a debug name, so validation messages speak in our words.
+    pub(crate) fn set_name<H: vk::Handle>(&self, handle: H, name: &str) {
+        let Some(utils) = &self.debug_utils else {
+            return;
+        };
+        let Ok(name) = CString::new(name) else {
+            return;
+        };
+        let name_info = vk::DebugUtilsObjectNameInfoEXT::default()
+            .object_handle(handle)
+            .object_name(&name);
+        // SAFETY: the handle belongs to this device. Naming is best effort: a failure only loses
+        // the name in messages, so its result is ignored.
+        let _ = unsafe { utils.set_debug_utils_object_name(&name_info) };
+    }
+
+    /// The format features of `format` with optimal tiling.
+    pub fn format_features(&self, format: vk::Format) -> vk::FormatFeatureFlags {
+        // SAFETY: valid physical device of this instance.
+        unsafe {
+            self.instance
+                .get_physical_device_format_properties(self.physical, format)
+        }
+        .optimal_tiling_features
+    }
+
+    /// Fails with [`Error::MissingFeature`] unless `format` has all of `needed`.
+    ///
+    /// # Errors
+    /// As above, naming the format, the features and what they are for.
+    pub fn require_format(
+        &self,
+        format: vk::Format,
+        needed: vk::FormatFeatureFlags,
+        purpose: &str,
+    ) -> Result<()> {
+        let have = self.format_features(format);
+        if have.contains(needed) {
+            Ok(())
+        } else {
+            Err(Error::MissingFeature {
+                device: self.info.name.clone(),
+                feature: format!("{format:?} with {:?} ({purpose})", needed & !have),
+            })
+        }
+    }
+
+    /// Waits until the device is idle.
+    ///
+    /// # Errors
+    /// [`Error::Vulkan`] on device loss.
+    pub fn wait_idle(&self) -> Result<()> {
+        let _queue = self.lock_queue();
+        // SAFETY: the queue lock is held, so no submission races the wait.
+        unsafe { self.raw.device_wait_idle() }.call("vkDeviceWaitIdle")
+    }
+}
+
+/// Destroys the messenger and the instance if device creation fails; disarmed on success.
+struct PartialInstance {
+    instance: ash::Instance,
+    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+}
+
+impl PartialInstance {
+    fn disarm(self) -> Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)> {
+        let mut this = ManuallyDrop::new(self);
+        this.messenger.take()
+    }
+}
+
+impl Drop for PartialInstance {
+    fn drop(&mut self) {
+        // SAFETY: device creation failed: the messenger and instance have no other users.
+        unsafe {
+            if let Some((loader, m)) = self.messenger.take() {
+                loader.destroy_debug_utils_messenger(m, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
+
+fn choose_physical(
+    instance: &ash::Instance,
+    name: Option<String>,
+) -> Result<(vk::PhysicalDevice, u32, DeviceInfo)> {
+    let wanted = name
+        .or_else(|| std::env::var("VKVOL_DEVICE").ok())
+        .filter(|n| !n.is_empty())
+        .map(|n| n.to_lowercase());
+    // SAFETY: valid instance.
+    let devices =
+        unsafe { instance.enumerate_physical_devices() }.call("vkEnumeratePhysicalDevices")?;
+    let mut candidates = Vec::new();
+    let mut names = Vec::new();
+    for pd in devices {
+        // SAFETY: `pd` came from this instance.
+        let props = unsafe { instance.get_physical_device_properties(pd) };
+        let name = device_name(&props);
+        names.push(name.clone());
+        if props.api_version < vk::API_VERSION_1_2 {
+            continue;
+        }
+        let Some(family) = compute_family(instance, pd) else {
+            continue;
+        };
+        if let Some(w) = &wanted {
+            if !name.to_lowercase().contains(w) {
+                continue;
+            }
+        }
+        candidates.push((kind_rank(props.device_type), pd, family, props));
+    }
+    candidates.sort_by_key(|c| c.0);
+    let Some((_, pd, family, props)) = candidates.into_iter().next() else {
+        return Err(Error::NoDevice(match wanted {
+            Some(w) => format!(
+                "no Vulkan 1.2 device with a compute queue matches `{w}`; devices: {}",
+                names.join(", ")
+            ),
+            None => format!(
+                "none has Vulkan 1.2 and a compute queue (devices: {})",
+                if names.is_empty() { "none".into() } else { names.join(", ") }
+            ),
+        }));
+    };
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver);
+    // SAFETY: valid physical device; Vulkan 1.2 has driver properties in core.
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let driver_name = driver
+        .driver_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let driver_info = driver
+        .driver_info_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    // SAFETY: valid physical device.
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    // SAFETY: valid physical device.
+    let memory = unsafe { instance.get_physical_device_memory_properties(pd) };
+    let device_local_bytes = memory.memory_heaps[..memory.memory_heap_count as usize]
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
+        .unwrap_or(0);
+    let limits = props.limits;
+    let info = DeviceInfo {
+        name: device_name(&props),
+        kind: format!("{:?}", props.device_type),
+        api_version: version_string(props.api_version),
+        driver: format!("{driver_name} {driver_info}").trim().to_string(),
+        max_image_dimension_3d: limits.max_image_dimension3_d,
+        max_image_dimension_2d: limits.max_image_dimension2_d,
+        timestamp_period: f64::from(limits.timestamp_period),
+        timestamp_valid_bits: families[family as usize].timestamp_valid_bits,
+        device_local_bytes,
+        max_work_group_count: limits.max_compute_work_group_count,
+    };
+    Ok((pd, family, info))
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // SAFETY: every other wrapper holds an Arc to this root, so when it drops nothing else
+        // uses the device: wait for the GPU, then destroy in reverse creation order.
+        unsafe {
+            let _ = self.raw.device_wait_idle();
+            ManuallyDrop::drop(&mut self.allocator);
+            self.raw.destroy_device(None);
+            if let Some((loader, m)) = self.messenger.take() {
+                loader.destroy_debug_utils_messenger(m, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
