@@ -1,0 +1,131 @@
+//! Shared harness for GPU tests: one validated device and renderer per test binary, GPU against
+//! CPU reference comparison, and failure artefacts (actual, expected and difference images).
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+
+use vkvol::frame::{Diff, Frame, compare, difference_image};
+use vkvol::render::{OutputFormat, Renderer};
+use vkvol::scene::Scene;
+use vkvol::vk::{Device, DeviceDesc};
+use vkvol::volume::Volume;
+
+static RENDERER: OnceLock<Option<Mutex<Renderer>>> = OnceLock::new();
+
+/// The shared renderer on a device with validation on. Without a Vulkan device the tests fail,
+/// unless `VKVOL_SKIP_GPU=1` says to skip them (and they print that they did).
+pub fn renderer() -> Option<MutexGuard<'static, Renderer>> {
+    let slot = RENDERER.get_or_init(|| {
+        if std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1") {
+            return None;
+        }
+        let device = Device::new(&DeviceDesc {
+            validation: true,
+            name: None,
+        })
+        .unwrap_or_else(|e| panic!("no Vulkan device with validation ({e}); set VKVOL_SKIP_GPU=1 to skip GPU tests"));
+        eprintln!("GPU tests on {} ({})", device.info.name, device.info.driver);
+        Some(Mutex::new(Renderer::new(&device).expect("renderer")))
+    });
+    match slot {
+        Some(m) => Some(m.lock().unwrap_or_else(|e| e.into_inner())),
+        None => {
+            eprintln!("skipping GPU test: VKVOL_SKIP_GPU=1");
+            None
+        }
+    }
+}
+
+/// Fails the test if the validation layer said anything since the last call.
+pub fn assert_validation_silent(device: &Arc<Device>) {
+    let messages = device.validation_log().take();
+    assert!(
+        messages.is_empty(),
+        "validation layer reported {} message(s):\n{}",
+        messages.len(),
+        messages.join("\n")
+    );
+}
+
+/// Renders `scene` over `volume` on the GPU in RGBA32F, with validation checked.
+pub fn gpu_render(renderer: &mut Renderer, scene: &Scene, volume: &Volume) -> vkvol::render::Rendered {
+    renderer.upload_volume(volume).expect("upload");
+    let out = renderer.render(scene, OutputFormat::Rgba32f).expect("render");
+    assert_validation_silent(renderer.device());
+    out
+}
+
+/// Where failure artefacts go.
+pub fn artefact_dir() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("test-images");
+    std::fs::create_dir_all(&dir).expect("artefact dir");
+    dir
+}
+
+/// How close a GPU image must be to the reference.
+#[derive(Clone, Copy, Debug)]
+pub struct Tolerance {
+    /// Bound on the RGB RMSE.
+    pub rmse: f64,
+    /// Level above which a pixel is an outlier.
+    pub outlier: f64,
+    /// Bound on the fraction of outliers.
+    pub outlier_fraction: f64,
+    /// Bound on any single channel difference.
+    pub max_abs: f64,
+}
+
+/// lavapipe (like most GPUs) filters with 8 fractional bits in the trilinear weights: each
+/// sample's density is off by up to ~1/512 of the local voxel difference. Summed over a ray's
+/// samples and through a TF's slope, a pixel typically moves by under 1/255; at the edges of
+/// thresholds and early termination a sample can flip, which moves single pixels further. The
+/// bounds: RMSE 0.006 (1.5 PNG levels), under 1% of pixels beyond 4/255, none beyond 0.25.
+/// Measured on lavapipe: R8 volumes (8-bit weights) reach RMSE 0.0038 with a threshold;
+/// R16 volumes are filtered in float there and differ by under 1e-4.
+pub const TEXTURE_FILTER: Tolerance = Tolerance {
+    rmse: 0.006,
+    outlier: 4.0 / 255.0,
+    outlier_fraction: 0.01,
+    max_abs: 0.25,
+};
+
+/// Compares a GPU frame with the reference; on failure writes both and the difference.
+pub fn assert_close(name: &str, gpu: &Frame, cpu: &Frame, tol: Tolerance) -> Diff {
+    let d = compare(gpu, cpu, tol.outlier).expect("same size");
+    eprintln!("{name}: {d}");
+    if std::env::var("VKVOL_TEST_IMAGES").is_ok_and(|v| v == "1") {
+        let _ = gpu.save_png(&artefact_dir().join(format!("{name}.gpu.png")), true);
+    }
+    let ok = d.rmse <= tol.rmse
+        && d.outlier_fraction() <= tol.outlier_fraction
+        && d.max_abs <= tol.max_abs
+        && gpu.non_finite_count() == 0;
+    if !ok {
+        let dir = artefact_dir();
+        let paths = [
+            (dir.join(format!("{name}.gpu.png")), gpu.clone()),
+            (dir.join(format!("{name}.cpu.png")), cpu.clone()),
+            (dir.join(format!("{name}.diff.png")), difference_image(gpu, cpu, 8.0)),
+        ];
+        for (p, f) in &paths {
+            let _ = f.save_png(p, true);
+        }
+        panic!(
+            "{name}: GPU and reference differ beyond {tol:?}: {d}; non-finite channels: {}; images: {}",
+            gpu.non_finite_count(),
+            paths.iter().map(|(p, _)| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    d
+}
+
+/// A small scene over a synthetic volume, for tests.
+pub fn small_scene(json_extra: &str, width: u32, height: u32) -> Scene {
+    let text = format!(
+        r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 41}}}},
+            "camera": {{"eye": [1.6, 1.9, 2.6], "width": {width}, "height": {height}}}
+            {json_extra}}}"#
+    );
+    Scene::from_json(&text, PathBuf::from(".")).expect("test scene parses")
+}
