@@ -144,7 +144,11 @@ mod tests {
                 a[axis] += h;
                 b[axis] -= h;
                 let numeric = (f.eval(a) - f.eval(b)) / (2.0 * h);
-                assert!((numeric - g[axis]).abs() < 1e-5, "axis {axis}: {numeric} vs {}", g[axis]);
+                assert!(
+                    (numeric - g[axis]).abs() < 1e-5,
+                    "axis {axis}: {numeric} vs {}",
+                    g[axis]
+                );
             }
         }
     }

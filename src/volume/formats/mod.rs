@@ -1,18 +1,243 @@
-//! Volume file formats. (Being written: see issue 3.)
+//! Volume file formats: readers for PVM (plain and DDS), PNG slice atlases, raw (with scivis
+//! names, QVis `.dat` headers, gzip), NRRD, NIfTI-1 and MetaImage; writers for NRRD, raw,
+//! NIfTI-1 and MetaImage. One file per format; this one dispatches.
+//!
+//! [`load`] picks the format by magic bytes first (`DDS v3d`, `PVM`, `NRRD`, PNG, the NIfTI
+//! header size) and by extension second; unknown files are read as raw. Every reader checks
+//! header dimensions with [`crate::volume::checked_voxel_count`] and against the bytes actually
+//! present before it allocates, and answers malformed input with [`Error::Volume`] naming the
+//! file and the problem. Loading holds at most the file bytes, the decoded voxels and one
+//! conversion copy. No Vulkan, no rendering.
+
+mod atlas;
+mod convert;
+pub mod dds;
+mod metaimage;
+mod nifti;
+mod nrrd;
+mod pvm;
+mod raw;
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::volume::Volume;
+use crate::volume::{SourceType, Volume};
 
-/// Options that change how a file is read.
+/// Byte order of multi-byte samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Endian {
+    /// Least significant byte first (x86, most raw files).
+    #[default]
+    Little,
+    /// Most significant byte first (PVM, some NRRD/NIfTI files).
+    Big,
+}
+
+/// Options that change how a file is read. The default reads every self-describing format as
+/// it says; raw files need `dims` unless their name, a `.dat` beside them, or their size tells.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct LoadOptions {}
+pub struct LoadOptions {
+    /// Raw files: voxel counts (nx, ny, nz). Wins over the name and a `.dat` header.
+    pub dims: Option<[u32; 3]>,
+    /// Raw files: sample type (default from the name or `.dat`, else uint8).
+    pub source_type: Option<SourceType>,
+    /// Raw files: byte order (default little-endian).
+    pub endian: Option<Endian>,
+    /// Any format: voxel spacing, replacing the file's (atlases and raw files have none).
+    pub spacing: Option<[f64; 3]>,
+    /// Raw files: bytes to skip before the voxels (after decompression).
+    pub header_skip: u64,
+    /// Atlases: tile grid (columns, rows), replacing the `_CxR` name suffix.
+    pub atlas_grid: Option<[u32; 2]>,
+    /// Atlases: number of slices, replacing the "drop trailing all-zero tiles" rule.
+    pub atlas_slices: Option<u32>,
+    /// Atlases: the PNG channel holding the data (0 = red or gray, ..., 3 = alpha), replacing
+    /// the detection.
+    pub atlas_channel: Option<u8>,
+    /// Box-filter factor on each axis; 0 and 1 both mean none (see [`downsample`]).
+    pub downsample: u32,
+}
 
-/// Loads the volume at `path`, choosing the format by its name and content.
+/// Loads the volume at `path`, choosing the format by its content and name.
 ///
 /// # Errors
-/// [`Error::Volume`] when the format is unknown or the file is malformed.
-pub fn load(path: &Path, _options: &LoadOptions) -> Result<Volume> {
-    Err(Error::volume(path, "no file formats are supported yet"))
+/// [`Error::Io`] when the file cannot be read; [`Error::Volume`] when the format is unknown or
+/// the file is malformed.
+pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
+    let mut volume = match sniff_format(path) {
+        Format::Pvm => pvm::load_bytes(path, read(path)?)?,
+        Format::Atlas => atlas::load(path, options)?,
+        Format::Nrrd => nrrd::load(path)?,
+        Format::Nifti => nifti::load(path)?,
+        Format::MetaImage => metaimage::load(path)?,
+        Format::QvisDat => raw::load_dat(path, options)?,
+        Format::Raw => raw::load(path, options)?,
+    };
+    if let Some(spacing) = options.spacing {
+        volume = Volume::new(
+            &path.display().to_string(),
+            volume.dims,
+            spacing,
+            volume.voxels,
+            volume.info,
+        )
+        .map_err(|e| convert::rename(e, path))?;
+    }
+    downsample(volume, options.downsample).map_err(|e| convert::rename(e, path))
+}
+
+/// Box-filters `volume` by `k` on each axis (`k <= 1` returns it unchanged). The new size is
+/// `ceil(n / k)` per axis: a block cut short by the edge averages the voxels it has. The
+/// spacing is multiplied by `k`; averages round to nearest.
+///
+/// # Errors
+/// Only if the result is not a valid volume (it always is for a valid input).
+pub fn downsample(volume: Volume, k: u32) -> Result<Volume> {
+    convert::downsample(volume, k)
+}
+
+/// Writes `volume` to `path`, choosing the format by extension: `.nrrd` (attached, raw
+/// encoding), `.nhdr` (with a `.raw` beside it), `.raw` (with a QVis `.dat` beside it), `.nii`
+/// or `.nii.gz`, `.mha` (data inside) or `.mhd` (with a `.raw` beside it). Voxels are written in
+/// their stored 8/16-bit type, little-endian.
+///
+/// # Errors
+/// [`Error::Volume`] for an unknown extension, [`Error::Io`] when writing fails.
+pub fn save(volume: &Volume, path: &Path) -> Result<()> {
+    save_with(volume, path, Endian::Little)
+}
+
+/// [`save`] with a chosen byte order for 16-bit voxels.
+///
+/// # Errors
+/// As [`save`].
+pub fn save_with(volume: &Volume, path: &Path, endian: Endian) -> Result<()> {
+    let name = lower_name(path);
+    if name.ends_with(".nrrd") {
+        nrrd::save(volume, path, endian, false)
+    } else if name.ends_with(".nhdr") {
+        nrrd::save(volume, path, endian, true)
+    } else if name.ends_with(".raw") {
+        raw::save(volume, path, endian)
+    } else if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        nifti::save(volume, path, endian)
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        metaimage::save(volume, path, endian)
+    } else {
+        Err(Error::volume(
+            path,
+            "unknown output format: use .nrrd, .nhdr, .raw, .nii, .nii.gz, .mha or .mhd",
+        ))
+    }
+}
+
+/// The formats [`load`] knows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// PVM, plain or DDS-compressed.
+    Pvm,
+    /// A PNG slice atlas (or a single PNG slice).
+    Atlas,
+    /// NRRD, attached (`.nrrd`) or detached (`.nhdr`).
+    Nrrd,
+    /// NIfTI-1 (`.nii`, `.nii.gz`).
+    Nifti,
+    /// MetaImage (`.mha`, `.mhd`).
+    MetaImage,
+    /// A QVis `.dat` header naming a raw file.
+    QvisDat,
+    /// Headerless raw voxels, optionally gzipped.
+    Raw,
+}
+
+impl Format {
+    /// A short human-readable name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Pvm => "PVM",
+            Format::Atlas => "PNG slice atlas",
+            Format::Nrrd => "NRRD",
+            Format::Nifti => "NIfTI-1",
+            Format::MetaImage => "MetaImage",
+            Format::QvisDat => "QVis .dat + raw",
+            Format::Raw => "raw",
+        }
+    }
+}
+
+/// Which reader [`load`] will use for `path`: magic bytes first, then the extension, raw when
+/// nothing matches (also when the file cannot be read: [`load`] then reports the I/O error).
+pub fn sniff_format(path: &Path) -> Format {
+    let mut head = [0u8; 348];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| read_up_to(&mut f, &mut head))
+        .unwrap_or(0);
+    let head = &head[..n];
+    let name = lower_name(path);
+    if head.starts_with(b"DDS ") || head.starts_with(b"PVM") {
+        Format::Pvm
+    } else if head.starts_with(b"NRRD") {
+        Format::Nrrd
+    } else if head.starts_with(b"\x89PNG") {
+        Format::Atlas
+    } else if nifti::looks_like(head) || name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        Format::Nifti
+    } else if name.ends_with(".nhdr") || name.ends_with(".nrrd") {
+        Format::Nrrd
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        Format::MetaImage
+    } else if name.ends_with(".dat") {
+        Format::QvisDat
+    } else if name.ends_with(".pvm") {
+        Format::Pvm
+    } else if name.ends_with(".png") {
+        Format::Atlas
+    } else {
+        Format::Raw
+    }
+}
+
+/// Reads as many bytes as fit `buf` (fewer at the end of the file).
+fn read_up_to(file: &mut impl std::io::Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match file.read(&mut buf[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    Ok(n)
+}
+
+/// Reads the whole file.
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+/// The file name, lowercase (for extension checks).
+fn lower_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default()
+}
+
+/// Parses a sample type from the names the formats use (`uint8`, `uchar`, `short`, `float`,
+/// `MET_USHORT`, `USHORT`, ...), case-insensitive; `None` when unknown.
+pub fn parse_type(name: &str) -> Option<SourceType> {
+    let n = name.trim().to_ascii_lowercase();
+    let n = n.strip_prefix("met_").unwrap_or(&n);
+    Some(match n {
+        "uint8" | "uint8_t" | "uchar" | "unsigned char" | "u8" | "ubyte" => SourceType::U8,
+        "int8" | "int8_t" | "char" | "signed char" | "i8" | "byte" => SourceType::I8,
+        "uint16" | "uint16_t" | "ushort" | "unsigned short" | "unsigned short int" | "u16" => {
+            SourceType::U16
+        }
+        "int16" | "int16_t" | "short" | "short int" | "signed short" | "signed short int"
+        | "i16" => SourceType::I16,
+        "uint32" | "uint32_t" | "uint" | "unsigned int" | "u32" => SourceType::U32,
+        "int32" | "int32_t" | "int" | "signed int" | "i32" => SourceType::I32,
+        "float32" | "float" | "f32" => SourceType::F32,
+        "float64" | "double" | "f64" => SourceType::F64,
+        _ => return None,
+    })
 }
