@@ -206,3 +206,357 @@ fn dds_streams_decode_to_the_sizes_in_sources_md() {
         assert_eq!(dds::decode(&path, &file).unwrap().len(), bytes, "{name}");
     }
 }
+
+#[test]
+fn real_raw_and_atlas_files_load() {
+    let Some(dir) = volumes_dir() else { return };
+    let none = LoadOptions::default();
+    let nucleon = e("nucleon.dat", [41; 3], [1.0; 3], U8, (0.0, 249.0), None);
+    check(
+        &formats::load(&dir.join("nucleon.dat"), &none).unwrap(),
+        &nucleon,
+    );
+    // The .raw alone finds its .dat beside it.
+    let raw = formats::load(&dir.join("nucleon.raw"), &none).unwrap();
+    assert_eq!(raw.dims, [41; 3]);
+    assert!(raw.info.format.contains("QVis"), "{}", raw.info.format);
+
+    let aneurism = dir.join("aneurism.raw.gz");
+    let given = LoadOptions {
+        dims: Some([256; 3]),
+        source_type: Some(SourceType::U8),
+        ..LoadOptions::default()
+    };
+    let a = formats::load(&aneurism, &given).unwrap();
+    let expect = e(
+        "aneurism.raw.gz",
+        [256; 3],
+        [1.0; 3],
+        U8,
+        a.info.value_range,
+        None,
+    );
+    check(&a, &expect);
+    let nonzero = match &a.voxels {
+        Voxels::U8(v) => v.iter().filter(|&&x| x != 0).count(),
+        Voxels::U16(_) => panic!("8-bit expected"),
+    };
+    // SOURCES.md: about 1 % of voxels are non-zero.
+    assert!((50_000..500_000).contains(&nonzero), "{nonzero}");
+    // Without dims the cube rule finds the same volume.
+    let cubed = formats::load(&aneurism, &none).unwrap();
+    assert_eq!(cubed.dims, [256; 3]);
+    assert_eq!(cubed.voxels, a.voxels);
+
+    // SOURCES.md: tiles 0-177 hold the 178 slices, but slices 176 and 177 are blank, so the
+    // trailing-zero rule finds 176; the slice count option restores the full 178.
+    let teapot = formats::load(&dir.join("teapot_16_16.png"), &none).unwrap();
+    let t = e(
+        "teapot_16_16.png",
+        [256, 256, 176],
+        [1.0; 3],
+        U8,
+        teapot.info.value_range,
+        None,
+    );
+    check(&teapot, &t);
+    let slices = LoadOptions {
+        atlas_slices: Some(178),
+        ..LoadOptions::default()
+    };
+    let full = formats::load(&dir.join("teapot_16_16.png"), &slices).unwrap();
+    let t = e(
+        "teapot_16_16.png",
+        [256, 256, 178],
+        [1.0; 3],
+        U8,
+        teapot.info.value_range,
+        None,
+    );
+    check(&full, &t);
+    let plane = 256 * 256;
+    assert!((175 * plane..176 * plane).any(|i| full.voxels.normalized(i) > 0.0));
+    assert!((176 * plane..178 * plane).all(|i| full.voxels.normalized(i) == 0.0));
+    let brain = formats::load(&dir.join("brain_16_16.png"), &none).unwrap();
+    let b = e(
+        "brain_16_16.png",
+        [256, 256, 198],
+        [1.0; 3],
+        U8,
+        brain.info.value_range,
+        None,
+    );
+    check(&brain, &b);
+    assert!(brain.info.format.contains("alpha"), "{}", brain.info.format);
+    // Tiles 0..32 of the brain are empty and kept.
+    assert!((0..256 * 256 * 32).all(|i| brain.voxels.normalized(i) == 0.0));
+
+    for (name, n) in [("blueNoise.png", 128), ("BlueNoise470.png", 470)] {
+        let v = formats::load(&dir.join(name), &none).unwrap();
+        check(&v, &e(name, [n, n, 1], [1.0; 3], U8, (0.0, 255.0), None));
+    }
+    let noise = formats::load(&dir.join("blueNoise.png"), &none).unwrap();
+    let Voxels::U8(v) = &noise.voxels else {
+        panic!()
+    };
+    let mut histogram = [0u32; 256];
+    v.iter().for_each(|&x| histogram[x as usize] += 1);
+    assert!(histogram.iter().all(|&c| c == 64), "each value 64 times");
+}
+
+/// A small test volume with distinct, non-trivial voxels.
+fn test_volume(sixteen: bool) -> Volume {
+    let dims = [7, 5, 3];
+    let n = 7 * 5 * 3;
+    let voxels = if sixteen {
+        Voxels::U16((0..n).map(|i| (i * 977 % 65536) as u16 ^ 0x8001).collect())
+    } else {
+        Voxels::U8((0..n).map(|i| (i * 37 % 256) as u8).collect())
+    };
+    let info = SourceInfo {
+        format: "test".into(),
+        source_type: if sixteen { SourceType::U16 } else { U8 },
+        value_range: (0.0, 0.0),
+        credits: Vec::new(),
+    };
+    Volume::new("test", dims, [0.5, 1.25, 3.0], voxels, info).unwrap()
+}
+
+#[test]
+fn writers_round_trip_bit_exact() {
+    let dir = temp_dir("roundtrip");
+    for sixteen in [false, true] {
+        let v = test_volume(sixteen);
+        for ext in ["nrrd", "nhdr", "raw", "nii", "nii.gz", "mha", "mhd"] {
+            for endian in [Endian::Little, Endian::Big] {
+                let path = dir.join(format!("v{}_{endian:?}.{ext}", u8::from(sixteen)));
+                formats::save_with(&v, &path, endian).unwrap();
+                let options = LoadOptions {
+                    endian: (ext == "raw").then_some(endian),
+                    ..LoadOptions::default()
+                };
+                let back = formats::load(&path, &options)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert_eq!(back.dims, v.dims, "{}", path.display());
+                assert_eq!(back.spacing, v.spacing, "{}", path.display());
+                assert_eq!(back.voxels, v.voxels, "{}", path.display());
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Values of every type, the bytes that store them, and the voxels they must load as.
+fn typed_samples(ty: SourceType, endian: Endian) -> (Vec<u8>, Voxels, (f64, f64)) {
+    let values: Vec<f64> = (0..24).map(|i| f64::from((i * 53) % 97) - 40.0).collect();
+    let values: Vec<f64> = match ty {
+        SourceType::U8 | SourceType::U16 | SourceType::U32 => {
+            values.iter().map(|v| v + 40.0).collect()
+        }
+        SourceType::F32 | SourceType::F64 => values.iter().map(|v| v * 0.25).collect(),
+        _ => values,
+    };
+    let mut bytes = Vec::new();
+    for &v in &values {
+        let le: Vec<u8> = match ty {
+            SourceType::U8 => vec![v as u8],
+            SourceType::I8 => vec![v as i8 as u8],
+            SourceType::U16 => (v as u16).to_le_bytes().to_vec(),
+            SourceType::I16 => (v as i16).to_le_bytes().to_vec(),
+            SourceType::U32 => (v as u32).to_le_bytes().to_vec(),
+            SourceType::I32 => (v as i32).to_le_bytes().to_vec(),
+            SourceType::F32 => (v as f32).to_le_bytes().to_vec(),
+            SourceType::F64 => v.to_le_bytes().to_vec(),
+        };
+        match endian {
+            Endian::Little => bytes.extend(le),
+            Endian::Big => bytes.extend(le.into_iter().rev()),
+        }
+    }
+    let lo = values.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let voxels = match ty {
+        SourceType::U8 => Voxels::U8(values.iter().map(|&v| v as u8).collect()),
+        SourceType::U16 => Voxels::U16(values.iter().map(|&v| v as u16).collect()),
+        _ => Voxels::U16(
+            values
+                .iter()
+                .map(|&v| (65535.0 * (v - lo) / (hi - lo)).round() as u16)
+                .collect(),
+        ),
+    };
+    (bytes, voxels, (lo, hi))
+}
+
+const TYPES: [SourceType; 8] = [
+    SourceType::U8,
+    SourceType::I8,
+    SourceType::U16,
+    SourceType::I16,
+    SourceType::U32,
+    SourceType::I32,
+    SourceType::F32,
+    SourceType::F64,
+];
+
+/// A NIfTI-1 header for a 4x3x2 volume of `ty` with the given scaling.
+fn nifti_header(ty: SourceType, endian: Endian, slope: f32, inter: f32) -> Vec<u8> {
+    let code: i16 = match ty {
+        SourceType::U8 => 2,
+        SourceType::I16 => 4,
+        SourceType::I32 => 8,
+        SourceType::F32 => 16,
+        SourceType::F64 => 64,
+        SourceType::I8 => 256,
+        SourceType::U16 => 512,
+        SourceType::U32 => 768,
+    };
+    let mut h = vec![0u8; 352];
+    let mut put = |at: usize, le: Vec<u8>| {
+        let b: Vec<u8> = if endian == Endian::Big {
+            le.into_iter().rev().collect()
+        } else {
+            le
+        };
+        h[at..at + b.len()].copy_from_slice(&b);
+    };
+    put(0, 348i32.to_le_bytes().to_vec());
+    for (i, d) in [3i16, 4, 3, 2, 1, 1, 1, 1].into_iter().enumerate() {
+        put(40 + 2 * i, d.to_le_bytes().to_vec());
+    }
+    put(70, code.to_le_bytes().to_vec());
+    put(72, (ty.size() as i16 * 8).to_le_bytes().to_vec());
+    for (i, p) in [1.0f32, 0.5, 2.0, 4.0].into_iter().enumerate() {
+        put(76 + 4 * i, p.to_le_bytes().to_vec());
+    }
+    put(108, 352f32.to_le_bytes().to_vec());
+    put(112, slope.to_le_bytes().to_vec());
+    put(116, inter.to_le_bytes().to_vec());
+    h[344..348].copy_from_slice(b"n+1\0");
+    h
+}
+
+#[test]
+fn every_type_and_byte_order_reads_in_every_format() {
+    let dir = temp_dir("types");
+    for ty in TYPES {
+        for endian in [Endian::Little, Endian::Big] {
+            let (bytes, voxels, range) = typed_samples(ty, endian);
+            let tag = format!("{}_{endian:?}", ty.name());
+            let e_name = if endian == Endian::Big {
+                "big"
+            } else {
+                "little"
+            };
+            let msb = if endian == Endian::Big {
+                "True"
+            } else {
+                "False"
+            };
+            let met = match ty {
+                SourceType::U8 => "MET_UCHAR",
+                SourceType::I8 => "MET_CHAR",
+                SourceType::U16 => "MET_USHORT",
+                SourceType::I16 => "MET_SHORT",
+                SourceType::U32 => "MET_UINT",
+                SourceType::I32 => "MET_INT",
+                SourceType::F32 => "MET_FLOAT",
+                SourceType::F64 => "MET_DOUBLE",
+            };
+            let mut files = Vec::new();
+            let mut nrrd = format!(
+                "NRRD0004\ntype: {}\ndimension: 3\nsizes: 4 3 2\nspacings: 0.5 2 4\n\
+                 endian: {e_name}\nencoding: raw\n\n",
+                ty.name()
+            )
+            .into_bytes();
+            nrrd.extend(&bytes);
+            files.push((
+                dir.join(format!("{tag}.nrrd")),
+                nrrd,
+                LoadOptions::default(),
+            ));
+            let mut mha = format!(
+                "ObjectType = Image\nNDims = 3\nDimSize = 4 3 2\nElementSpacing = 0.5 2 4\n\
+                 BinaryDataByteOrderMSB = {msb}\nElementType = {met}\nElementDataFile = LOCAL\n"
+            )
+            .into_bytes();
+            mha.extend(&bytes);
+            files.push((dir.join(format!("{tag}.mha")), mha, LoadOptions::default()));
+            let mut nii = nifti_header(ty, endian, 0.0, 0.0);
+            nii.extend(&bytes);
+            files.push((dir.join(format!("{tag}.nii")), nii, LoadOptions::default()));
+            let raw_options = LoadOptions {
+                endian: Some(endian),
+                spacing: Some([0.5, 2.0, 4.0]),
+                ..LoadOptions::default()
+            };
+            let named = dir.join(format!(
+                "t{}_4x3x2_{}.raw",
+                u8::from(endian == Endian::Big),
+                ty.name()
+            ));
+            files.push((named, bytes.clone(), raw_options.clone()));
+            for (path, content, options) in files {
+                std::fs::write(&path, content).unwrap();
+                let v = formats::load(&path, &options)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let what = path.display().to_string();
+                assert_eq!(v.dims, [4, 3, 2], "{what}");
+                assert_eq!(v.spacing, [0.5, 2.0, 4.0], "{what}");
+                assert_eq!(v.info.source_type, ty, "{what}");
+                assert_eq!(v.info.value_range, range, "{what}");
+                assert_eq!(v.voxels, voxels, "{what}");
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn nifti_scaling_applies_to_the_range() {
+    let dir = temp_dir("scl");
+    let (bytes, voxels, (lo, hi)) = typed_samples(SourceType::I16, Endian::Little);
+    let mut nii = nifti_header(SourceType::I16, Endian::Little, 2.0, -1.0);
+    nii.extend(&bytes);
+    let path = dir.join("scaled.nii");
+    std::fs::write(&path, nii).unwrap();
+    let v = formats::load(&path, &LoadOptions::default()).unwrap();
+    assert_eq!(v.info.value_range, (lo * 2.0 - 1.0, hi * 2.0 - 1.0));
+    assert_eq!(v.voxels, voxels, "a positive slope keeps the mapping");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn downsample_box_filters_with_ceil_dims() {
+    let dir = temp_dir("down");
+    let v = test_volume(false);
+    let path = dir.join("d.nrrd");
+    formats::save(&v, &path).unwrap();
+    let options = LoadOptions {
+        downsample: 2,
+        ..LoadOptions::default()
+    };
+    let d = formats::load(&path, &options).unwrap();
+    assert_eq!(d.dims, [4, 3, 2]);
+    assert_eq!(d.spacing, [1.0, 2.5, 6.0]);
+    // Block (0,0,0) averages voxels x 0..2, y 0..2, z 0..2 of the 7x5x3 grid.
+    let mut sum = 0u32;
+    for z in 0..2 {
+        for y in 0..2 {
+            for x in 0..2 {
+                sum += (v.at(x, y, z) * 255.0).round() as u32;
+            }
+        }
+    }
+    assert_eq!((d.at(0, 0, 0) * 255.0).round() as u32, (sum + 4) / 8);
+    // The last block in x holds only voxel 6.
+    assert_eq!(d.at(3, 2, 1), {
+        let mut s = 0.0;
+        for (y, z) in [(4, 2)] {
+            s += v.at(6, y, z);
+        }
+        s
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -218,8 +218,12 @@ pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
             ),
         ));
     }
-    let count = dims.iter().map(|&d| u64::from(d)).product::<u64>();
-    if count > MAX_VOXELS {
+    // Three u32 factors can pass u64: multiply checked, and treat an overflow as over the limit.
+    let count = dims
+        .iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)));
+    let Some(count) = count.filter(|&c| c <= MAX_VOXELS) else {
+        let count = count.map_or_else(|| "more than 2^64".to_string(), |c| c.to_string());
         return Err(Error::volume(
             name,
             format!(
@@ -227,6 +231,6 @@ pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
                 dims[0], dims[1], dims[2]
             ),
         ));
-    }
+    };
     Ok(count)
 }
