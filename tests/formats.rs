@@ -551,12 +551,201 @@ fn downsample_box_filters_with_ceil_dims() {
     }
     assert_eq!((d.at(0, 0, 0) * 255.0).round() as u32, (sum + 4) / 8);
     // The last block in x holds only voxel 6.
-    assert_eq!(d.at(3, 2, 1), {
-        let mut s = 0.0;
-        for (y, z) in [(4, 2)] {
-            s += v.at(6, y, z);
-        }
-        s
+    assert_eq!(d.at(3, 2, 1), v.at(6, 4, 2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Loads `path`, expecting an error; returns its message.
+fn load_err(path: &Path, options: &LoadOptions) -> String {
+    match formats::load(path, options) {
+        Ok(v) => panic!(
+            "{} loaded as {:?}, expected an error",
+            path.display(),
+            v.dims
+        ),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// A small DDS-compressed PVM3 file (8x8x8, 8-bit) made here.
+pub fn small_pvm() -> Vec<u8> {
+    let mut payload = b"PVM3\n8 8 8\n1 1 2\n1\n".to_vec();
+    payload.extend((0..512u32).map(|i| ((i % 8) * 20 + (i / 64) * 3) as u8));
+    payload.extend(b"tiny\0vkvol tests\0\0\0");
+    dds::encode(&payload, 1, 8, false).unwrap()
+}
+
+/// A 64x64 RGBA atlas of 4x4 tiles (16x16x12 data, 4 trailing empty tiles).
+fn small_atlas_png() -> Vec<u8> {
+    let img = image::RgbaImage::from_fn(64, 64, |x, y| {
+        let tile = (y / 16) * 4 + x / 16;
+        let v = if tile < 12 {
+            ((x * 3 + y * 5 + tile) % 251 + 1) as u8
+        } else {
+            0
+        };
+        image::Rgba([v, v, v, 255])
     });
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
+    out.into_inner()
+}
+
+#[test]
+fn small_generated_pvm_and_atlas_load() {
+    let dir = temp_dir("small");
+    let pvm = dir.join("small.pvm");
+    std::fs::write(&pvm, small_pvm()).unwrap();
+    let v = formats::load(&pvm, &LoadOptions::default()).unwrap();
+    assert_eq!((v.dims, v.spacing), ([8; 3], [1.0, 1.0, 2.0]));
+    assert_eq!(v.info.credits, vec!["tiny", "vkvol tests"]);
+    let atlas = dir.join("small_4_4.png");
+    std::fs::write(&atlas, small_atlas_png()).unwrap();
+    let v = formats::load(&atlas, &LoadOptions::default()).unwrap();
+    assert_eq!(v.dims, [16, 16, 12]);
+    // No flip: voxel (x, y, z) is pixel (x, y) of tile z, counted from the top-left.
+    assert_eq!(
+        v.at(3, 2, 5),
+        f64::from((16 + 3) * 3 + (16 + 2) * 5 + 5) % 251.0 / 255.0 + 1.0 / 255.0
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn truncated_files_are_errors_at_every_offset() {
+    let dir = temp_dir("trunc");
+    let v = test_volume(true);
+    let mut cases: Vec<(PathBuf, Vec<u8>, LoadOptions)> = Vec::new();
+    for ext in ["nrrd", "nii", "nii.gz", "mha", "raw"] {
+        let path = dir.join(format!("whole.{ext}"));
+        formats::save(&v, &path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        cases.push((
+            dir.join(format!("cut.{ext}")),
+            bytes,
+            LoadOptions::default(),
+        ));
+        if ext == "raw" {
+            // The cut raw file needs its .dat beside it.
+            let dat = std::fs::read_to_string(dir.join("whole.dat")).unwrap();
+            std::fs::write(dir.join("cut.dat"), dat.replace("whole.raw", "cut.raw")).unwrap();
+        }
+    }
+    cases.push((dir.join("cut.pvm"), small_pvm(), LoadOptions::default()));
+    cases.push((
+        dir.join("cut_4_4.png"),
+        small_atlas_png(),
+        LoadOptions::default(),
+    ));
+    for (path, bytes, options) in &cases {
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        // The PVM's last bytes hold only its credit strings: cut within the first 80 %.
+        let usable = if name.ends_with(".pvm") {
+            bytes.len() * 4 / 5
+        } else {
+            bytes.len()
+        };
+        for k in 0..50 {
+            let cut = usable * k / 50;
+            std::fs::write(path, &bytes[..cut]).unwrap();
+            let msg = load_err(path, options);
+            assert!(msg.contains(&name), "{name} cut at {cut}: {msg}");
+            let named = [
+                "truncated",
+                "corrupt",
+                "not ",
+                "no ",
+                "bad PNG",
+                "empty",
+                "cannot",
+                "unknown",
+            ];
+            assert!(
+                named.iter().any(|w| msg.contains(w)),
+                "{name} cut at {cut}: {msg}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn lying_headers_are_errors_naming_the_problem() {
+    let dir = temp_dir("lies");
+    let none = LoadOptions::default();
+    let write = |name: &str, bytes: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    };
+    let nrrd = |sizes: &str| {
+        format!("NRRD0004\ntype: uint8\ndimension: 3\nsizes: {sizes}\nencoding: raw\n\n0123456789")
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (write("more.nrrd", nrrd("100 100 100").as_bytes()), "truncated"),
+        (write("overflow.nrrd", nrrd("4294967295 4294967295 4294967295").as_bytes()), "more than the limit"),
+        (write("big.nrrd", nrrd("65536 65536 65536").as_bytes()), "more than the limit"),
+        (write("zero.nrrd", nrrd("0 4 4").as_bytes()), "contain a zero"),
+        (write("enc.nrrd", b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 1 1 1\nencoding: bzip2\n\nx"), "bzip2"),
+        (write("pvm.pvm", b"PVM3\n4294967295 4294967295 4294967295\n1 1 1\n1\nxx"), "more than the limit"),
+        (write("pvm0.pvm", b"PVM2\n0 1 1\n1 1 1\n1\nxx"), "contain a zero"),
+        (write("rgb.pvm", b"PVM2\n1 1 1\n1 1 1\n3\nxxx"), "3 bytes per voxel"),
+        (write("scale.pvm", b"PVM2\n1 1 1\n1 -1 1\n1\nx"), "scale"),
+        (write("v3x.pvm", b"DDS v3x\n\x00\x00\x00\x00"), "unknown DDS version"),
+        (write("mha.mha", b"NDims = 3\nDimSize = 9 9 9\nElementType = MET_UCHAR\nElementDataFile = LOCAL\nabc"), "truncated"),
+        (write("mha2.mha", b"NDims = 3\nDimSize = 9 9 9\nElementType = MET_UCHAR\n"), "ElementDataFile"),
+        (write("mha3.mha", b"NDims = 3\nDimSize = 9 9\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n"), "DimSize"),
+        (write("junk.raw", &[1u8; 1001]), "cannot tell the dimensions"),
+        (write("rawname_10x10x10_uint16.raw", &[1u8; 1000]), "truncated"),
+        (write("huge.nii", &{
+            let mut h = vec![0u8; 352];
+            h[..4].copy_from_slice(&348i32.to_le_bytes());
+            for (i, d) in [3i16, 30000, 30000, 30000].into_iter().enumerate() {
+                h[40 + 2 * i..42 + 2 * i].copy_from_slice(&d.to_le_bytes());
+            }
+            h[70..72].copy_from_slice(&2i16.to_le_bytes());
+            h[108..112].copy_from_slice(&352f32.to_le_bytes());
+            h[344..348].copy_from_slice(b"n+1\0");
+            h
+        }), "more than the limit"),
+    ];
+    for (path, want) in cases {
+        let msg = load_err(&path, &none);
+        assert!(
+            msg.contains(want),
+            "{}: `{msg}` lacks `{want}`",
+            path.display()
+        );
+        assert!(
+            msg.contains(&*path.file_name().unwrap().to_string_lossy()),
+            "{msg}"
+        );
+    }
+
+    // Corrupt gzip: flip bytes in the middle of a gzipped raw volume.
+    let v = test_volume(false);
+    let raw = dir.join("c.raw");
+    formats::save(&v, &raw).unwrap();
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    std::io::Write::write_all(&mut gz, &std::fs::read(&raw).unwrap()).unwrap();
+    let mut gz = gz.finish().unwrap();
+    let mid = gz.len() / 2;
+    gz[mid..mid + 4].iter_mut().for_each(|b| *b ^= 0x5a);
+    let options = LoadOptions {
+        dims: Some(v.dims),
+        ..LoadOptions::default()
+    };
+    let msg = load_err(&write("corrupt.raw.gz", &gz), &options);
+    assert!(msg.contains("gzip"), "{msg}");
+
+    // An atlas whose size is not a multiple of its tile grid.
+    let img = image::GrayImage::from_pixel(100, 100, image::Luma([7]));
+    let png = dir.join("odd_16_16.png");
+    img.save(&png).unwrap();
+    let msg = load_err(&png, &none);
+    assert!(
+        msg.contains("not a multiple of the 16x16 tile grid"),
+        "{msg}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
