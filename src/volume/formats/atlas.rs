@@ -54,6 +54,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
     checked_voxel_count(&path.display().to_string(), [tile_w, tile_h, 1])
         .map_err(|e| rename(e, path))?;
     let image = image::DynamicImage::from_decoder(decoder).map_err(png_error)?;
+    drop(file); // the decoded image is all we need now
     let channels = usize::from(image.color().channel_count());
     let has_alpha = image.color().has_alpha();
     // Samples widened to u16 only for 16-bit images: 8-bit ones stay bytes.

@@ -241,3 +241,69 @@ pub fn parse_type(name: &str) -> Option<SourceType> {
         _ => return None,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn type_aliases_of_nrrd_metaimage_and_qvis() {
+        let cases: &[(&[&str], SourceType)] = &[
+            (
+                &[
+                    "uchar",
+                    "unsigned char",
+                    "uint8",
+                    "uint8_t",
+                    "MET_UCHAR",
+                    "UCHAR",
+                ],
+                SourceType::U8,
+            ),
+            (
+                &["signed char", "int8", "int8_t", "MET_CHAR"],
+                SourceType::I8,
+            ),
+            (
+                &[
+                    "ushort",
+                    "unsigned short",
+                    "unsigned short int",
+                    "uint16",
+                    "uint16_t",
+                    "USHORT",
+                ],
+                SourceType::U16,
+            ),
+            (
+                &[
+                    "short",
+                    "short int",
+                    "signed short",
+                    "signed short int",
+                    "int16",
+                    "int16_t",
+                    "MET_SHORT",
+                ],
+                SourceType::I16,
+            ),
+            (
+                &["uint", "unsigned int", "uint32", "uint32_t", "MET_UINT"],
+                SourceType::U32,
+            ),
+            (
+                &["int", "signed int", "int32", "int32_t", "MET_INT"],
+                SourceType::I32,
+            ),
+            (&["float", "float32", "MET_FLOAT", "FLOAT"], SourceType::F32),
+            (&["double", "float64", "MET_DOUBLE"], SourceType::F64),
+        ];
+        for (names, ty) in cases {
+            for name in *names {
+                assert_eq!(parse_type(name), Some(*ty), "{name}");
+            }
+        }
+        assert_eq!(parse_type("longlong"), None);
+        assert_eq!(parse_type("MET_LONG"), None);
+    }
+}

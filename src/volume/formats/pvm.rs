@@ -35,6 +35,7 @@ pub fn load_bytes(path: &Path, file: Vec<u8>) -> Result<Volume> {
     let (payload, wrapper) = match dds::version(path, &file)? {
         Some(v3e) => {
             let payload = dds::decode(path, &file)?;
+            drop(file); // hold the compressed bytes no longer than needed
             (payload, if v3e { " (DDS v3e)" } else { " (DDS v3d)" })
         }
         None => (file, ""),

@@ -174,7 +174,9 @@ fn load_with(path: &Path, options: &LoadOptions, spec: RawSpec) -> Result<Volume
             Some(d) => Some(skip.saturating_add(data_bytes(path, d, ty)?)),
             None => gzip_isize(&file),
         };
-        inflate(path, &file, false, expected, u64::MAX)?
+        let inflated = inflate(path, &file, false, expected, u64::MAX)?;
+        drop(file); // hold the compressed bytes no longer than needed
+        inflated
     } else {
         file
     };
