@@ -25,7 +25,10 @@ struct Expanded {
 fn expand(path: &Path, seen: &mut HashSet<PathBuf>, out: &mut Expanded) -> Result<(), String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if !seen.insert(path.to_path_buf()) {
-        return Err(format!("{}: included twice (include cycle?)", path.display()));
+        return Err(format!(
+            "{}: included twice (include cycle?)",
+            path.display()
+        ));
     }
     println!("cargo:rerun-if-changed={}", path.display());
     for (i, line) in text.lines().enumerate() {
@@ -55,7 +58,8 @@ fn locate(exp: &Expanded, line: usize) -> String {
 /// Writes `params_layout.rs`: the member names and std140 offsets of the `Params` block as naga
 /// laid it out, so a unit test can hold the Rust struct to the shader's layout.
 fn write_params_layout(module: &naga::Module, out_dir: &Path) {
-    let mut text = String::from("/// `(member, offset)` of the shader's `Params` block, from naga.\n");
+    let mut text =
+        String::from("/// `(member, offset)` of the shader's `Params` block, from naga.\n");
     text.push_str("pub const PARAMS_LAYOUT: &[(&str, u32)] = &[\n");
     let mut span = 0;
     for (_, ty) in module.types.iter() {
@@ -65,7 +69,12 @@ fn write_params_layout(module: &naga::Module, out_dir: &Path) {
         if let naga::TypeInner::Struct { members, span: s } = &ty.inner {
             span = *s;
             for m in members {
-                let _ = writeln!(text, "    ({:?}, {}),", m.name.as_deref().unwrap_or(""), m.offset);
+                let _ = writeln!(
+                    text,
+                    "    ({:?}, {}),",
+                    m.name.as_deref().unwrap_or(""),
+                    m.offset
+                );
             }
         }
     }
@@ -91,7 +100,10 @@ fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> 
         .map_err(|errors| {
             let mut msg = String::new();
             for e in &errors.errors {
-                let loc = e.location(&exp.text).map(|l| l.line_number as usize).unwrap_or(0);
+                let loc = e
+                    .location(&exp.text)
+                    .map(|l| l.line_number as usize)
+                    .unwrap_or(0);
                 let _ = writeln!(msg, "{}: error: {}", locate(&exp, loc), e.kind);
             }
             msg
@@ -108,7 +120,11 @@ fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> 
             let loc = span.location(&exp.text).line_number as usize;
             let _ = writeln!(msg, "{}: {label}", locate(&exp, loc));
         }
-        let _ = write!(msg, "validation error in {pass}.comp ({format}): {}", e.as_inner());
+        let _ = write!(
+            msg,
+            "validation error in {pass}.comp ({format}): {}",
+            e.as_inner()
+        );
         let mut source = std::error::Error::source(e.as_inner());
         while let Some(s) = source {
             let _ = write!(msg, ": {s}");

@@ -63,12 +63,17 @@ impl Frame {
         if opaque {
             bytes.iter_mut().skip(3).step_by(4).for_each(|a| *a = 255);
         }
-        image::save_buffer(path, &bytes, self.width, self.height, image::ColorType::Rgba8).map_err(
-            |e| Error::Image {
-                path: path.to_path_buf(),
-                reason: e.to_string(),
-            },
+        image::save_buffer(
+            path,
+            &bytes,
+            self.width,
+            self.height,
+            image::ColorType::Rgba8,
         )
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
     }
 
     /// Reads an 8-bit PNG as a frame.
@@ -81,12 +86,20 @@ impl Frame {
             reason: e.to_string(),
         })?;
         let rgba = img.to_rgba8();
-        Ok(Frame::from_rgba8(rgba.width(), rgba.height(), rgba.as_raw()))
+        Ok(Frame::from_rgba8(
+            rgba.width(),
+            rgba.height(),
+            rgba.as_raw(),
+        ))
     }
 
     /// Number of pixel channels that are NaN or infinite.
     pub fn non_finite_count(&self) -> usize {
-        self.pixels.iter().flatten().filter(|v| !v.is_finite()).count()
+        self.pixels
+            .iter()
+            .flatten()
+            .filter(|v| !v.is_finite())
+            .count()
     }
 }
 
@@ -148,9 +161,7 @@ pub fn compare(a: &Frame, b: &Frame, outlier: f64) -> Option<Diff> {
             sum_sq += e * e;
         }
         d.max_abs = d.max_abs.max(worst);
-        d.max_alpha = d
-            .max_alpha
-            .max((f64::from(p[3]) - f64::from(q[3])).abs());
+        d.max_alpha = d.max_alpha.max((f64::from(p[3]) - f64::from(q[3])).abs());
         if worst > outlier {
             d.outliers += 1;
         }

@@ -151,7 +151,10 @@ impl TransferFunction {
                     if !(iv.upto.is_finite() && iv.upto > previous && iv.upto <= 1.0) {
                         return Err(Error::scene(
                             format!("{key}.upto"),
-                            format!("{} is outside ({previous}, 1]: `upto` must increase", iv.upto),
+                            format!(
+                                "{} is outside ({previous}, 1]: `upto` must increase",
+                                iv.upto
+                            ),
                         ));
                     }
                     previous = iv.upto;
@@ -161,7 +164,10 @@ impl TransferFunction {
                 if intervals[last].upto != 1.0 {
                     return Err(Error::scene(
                         format!("transfer_function.intervals[{last}].upto"),
-                        format!("{} must be 1: the last interval ends at 1", intervals[last].upto),
+                        format!(
+                            "{} must be 1: the last interval ends at 1",
+                            intervals[last].upto
+                        ),
                     ));
                 }
             }
@@ -223,10 +229,7 @@ impl Lut {
 
     /// The entries as f32 RGBA, for upload.
     pub fn to_f32(&self) -> Vec<[f32; 4]> {
-        self.entries
-            .iter()
-            .map(|e| e.map(|v| v as f32))
-            .collect()
+        self.entries.iter().map(|e| e.map(|v| v as f32)).collect()
     }
 }
 
@@ -266,10 +269,16 @@ mod tests {
 
     #[test]
     fn validation_names_the_key() {
-        let tf = TransferFunction::Points(vec![point(0.0, [0.0; 4]), point(0.7, [0.0; 4]), point(0.5, [0.0; 4]), point(1.0, [0.0; 4])]);
+        let tf = TransferFunction::Points(vec![
+            point(0.0, [0.0; 4]),
+            point(0.7, [0.0; 4]),
+            point(0.5, [0.0; 4]),
+            point(1.0, [0.0; 4]),
+        ]);
         let e = tf.validate().unwrap_err().to_string();
         assert!(e.contains("transfer_function.points[2].d"), "{e}");
-        let tf = TransferFunction::Points(vec![point(0.0, [0.0; 4]), point(0.9, [0.0, 0.0, 2.0, 0.0])]);
+        let tf =
+            TransferFunction::Points(vec![point(0.0, [0.0; 4]), point(0.9, [0.0, 0.0, 2.0, 0.0])]);
         let e = tf.validate().unwrap_err().to_string();
         assert!(e.contains("points[1].rgba[2]"), "{e}");
     }

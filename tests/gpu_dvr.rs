@@ -23,7 +23,11 @@ fn check(name: &str, scene: &Scene) -> vkvol::render::Rendered {
 fn eight_bit(scene: &Scene) -> Volume {
     let mut volume = vkvol::load_scene_volume(scene).expect("volume");
     let n = volume.voxels.len();
-    volume.voxels = Voxels::U8((0..n).map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8).collect());
+    volume.voxels = Voxels::U8(
+        (0..n)
+            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
+            .collect(),
+    );
     volume
 }
 
@@ -62,20 +66,33 @@ fn dvr_tf() {
 fn dvr_8bit_volume() {
     let scene = small_scene(BANDED_TF, 96, 96);
     check_volume("dvr_tf_8bit", &scene, &eight_bit(&scene));
-    let gray = small_scene(r#", "render": {"classification": "gray", "threshold": 0.3}"#, 96, 96);
+    let gray = small_scene(
+        r#", "render": {"classification": "gray", "threshold": 0.3}"#,
+        96,
+        96,
+    );
     check_volume("dvr_gray_8bit", &gray, &eight_bit(&gray));
 }
 
 #[test]
 fn dvr_clip_plane() {
-    let extra = format!(r#"{BANDED_TF}, "clip": {{"enabled": true, "plane": [0.3, 0.2, 1.0, -0.1]}}"#);
+    let extra =
+        format!(r#"{BANDED_TF}, "clip": {{"enabled": true, "plane": [0.3, 0.2, 1.0, -0.1]}}"#);
     let clipped = small_scene(&extra, 96, 96);
     check("dvr_clip_plane", &clipped);
     // The plane must matter: without it the image differs.
     let open = small_scene(BANDED_TF, 96, 96);
     let volume = vkvol::load_scene_volume(&open).unwrap();
-    let d = compare(&reference::render(&open, &volume), &reference::render(&clipped, &volume), 0.02).unwrap();
-    assert!(d.outlier_fraction() > 0.05, "clip plane changed too little: {d}");
+    let d = compare(
+        &reference::render(&open, &volume),
+        &reference::render(&clipped, &volume),
+        0.02,
+    )
+    .unwrap();
+    assert!(
+        d.outlier_fraction() > 0.05,
+        "clip plane changed too little: {d}"
+    );
 }
 
 #[test]
@@ -99,27 +116,46 @@ fn dvr_early_termination() {
     let stopped = check("dvr_early_termination", &early);
     // Early termination must matter in this scene: running to the end gives another image and
     // takes more samples.
-    let late = small_scene(r#", "render": {"classification": "gray", "early_termination": 1.0}"#, 96, 96);
+    let late = small_scene(
+        r#", "render": {"classification": "gray", "early_termination": 1.0}"#,
+        96,
+        96,
+    );
     let volume = vkvol::load_scene_volume(&late).unwrap();
     let d = compare(&reference::render(&late, &volume), &stopped.frame, 0.02).unwrap();
     assert!(d.max_abs > 0.1, "early termination made no difference: {d}");
     if let Some(mut r) = renderer() {
         let full = common::gpu_render(&mut r, &late, &volume);
-        assert!(full.samples > stopped.samples, "{} vs {}", full.samples, stopped.samples);
+        assert!(
+            full.samples > stopped.samples,
+            "{} vs {}",
+            full.samples,
+            stopped.samples
+        );
     }
 }
 
 #[test]
 fn mip_gray_and_tf() {
-    check("mip_gray", &small_scene(r#", "render": {"mode": "mip", "classification": "gray"}"#, 80, 80));
+    check(
+        "mip_gray",
+        &small_scene(
+            r#", "render": {"mode": "mip", "classification": "gray"}"#,
+            80,
+            80,
+        ),
+    );
     let extra = format!(r#"{BANDED_TF}, "render": {{"mode": "mip", "threshold": 0.4}}"#);
     check("mip_tf", &small_scene(&extra, 80, 80));
 }
 
 #[test]
 fn camera_inside_the_volume() {
-    let extra = format!(r#"{BANDED_TF}, "camera": {{"eye": [0.1, 0.2, 0.3], "target": [1, 0.5, -1], "width": 96, "height": 96, "fov_y_deg": 70}}"#);
-    let text = format!(r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 41}}}}{extra}}}"#);
+    let extra = format!(
+        r#"{BANDED_TF}, "camera": {{"eye": [0.1, 0.2, 0.3], "target": [1, 0.5, -1], "width": 96, "height": 96, "fov_y_deg": 70}}"#
+    );
+    let text =
+        format!(r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 41}}}}{extra}}}"#);
     let scene = Scene::from_json(&text, ".".into()).unwrap();
     check("camera_inside", &scene);
 }
@@ -147,12 +183,10 @@ fn non_square_image() {
 fn ray_grazing_a_box_edge() {
     // Look straight down the edge x = 1, y = 1 of the box: rays there enter and leave through
     // faces at nearly the same t, or touch only an edge.
-    let text = format!(
-        r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 32}}}},
-            "camera": {{"eye": [1.0, 1.0, 4.0], "target": [1.0, 1.0, 0.0], "fov_y_deg": 10, "width": 64, "height": 64}},
-            "render": {{"classification": "gray"}}, "background": [0.2, 0.3, 0.4]}}"#
-    );
-    let scene = Scene::from_json(&text, ".".into()).unwrap();
+    let text = r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 32}},
+            "camera": {"eye": [1.0, 1.0, 4.0], "target": [1.0, 1.0, 0.0], "fov_y_deg": 10, "width": 64, "height": 64},
+            "render": {"classification": "gray"}, "background": [0.2, 0.3, 0.4]}"#;
+    let scene = Scene::from_json(text, ".".into()).unwrap();
     check("grazing_edge", &scene);
 }
 
@@ -218,7 +252,9 @@ fn validation_canary_catches_a_bad_call() {
     }
     let messages = device.validation_log().take();
     assert!(
-        messages.iter().any(|m| m.contains("VUID-VkBufferCreateInfo-size")),
+        messages
+            .iter()
+            .any(|m| m.contains("VUID-VkBufferCreateInfo-size")),
         "validation layer did not report the zero-size buffer: {messages:?}"
     );
 }

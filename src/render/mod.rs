@@ -326,10 +326,10 @@ impl Renderer {
 
 /// Copies `bytes` into `image` through a staging buffer and leaves it shader-readable.
 fn upload_image(
-device: &Arc<Device>,
-commands: &mut CommandPool,
-image: &Image,
-bytes: &[u8],
+    device: &Arc<Device>,
+    commands: &mut CommandPool,
+    image: &Image,
+    bytes: &[u8],
 ) -> Result<()> {
     let mut staging = Buffer::new(
         device,
@@ -348,9 +348,18 @@ bytes: &[u8],
             dev,
             cmd,
             raw_image,
-            (vk::ImageLayout::UNDEFINED, vk::ImageLayout::TRANSFER_DST_OPTIMAL),
-            (vk::PipelineStageFlags::TOP_OF_PIPE, vk::AccessFlags::empty()),
-            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+            (
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            ),
+            (
+                vk::PipelineStageFlags::TOP_OF_PIPE,
+                vk::AccessFlags::empty(),
+            ),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
         );
         let region = vk::BufferImageCopy::default()
             .image_subresource(vk::ImageSubresourceLayers {
@@ -379,14 +388,19 @@ bytes: &[u8],
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
             ),
-            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
-            (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_READ),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
+            (
+                vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::AccessFlags::SHADER_READ,
+            ),
         );
         Ok(())
     })
     // The staging buffer drops here, after the wait.
 }
-
 
 /// GPU timings of repeated dispatches of one pass.
 #[derive(Clone, Debug)]
@@ -437,7 +451,12 @@ impl Renderer {
     ///
     /// # Errors
     /// As [`Renderer::render`].
-    pub fn render_pass(&mut self, scene: &Scene, pass: Pass, format: OutputFormat) -> Result<Rendered> {
+    pub fn render_pass(
+        &mut self,
+        scene: &Scene,
+        pass: Pass,
+        format: OutputFormat,
+    ) -> Result<Rendered> {
         self.prepare(scene, format)?;
         let gpu_ms = self.run(pass, format, true)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
@@ -476,9 +495,10 @@ impl Renderer {
 
     /// Uploads the LUT and parameters and makes sure a target of the right size exists.
     fn prepare(&mut self, scene: &Scene, format: OutputFormat) -> Result<()> {
-        let volume = self.volume.as_ref().ok_or_else(|| {
-            Error::scene("volume", "no volume was uploaded to the renderer")
-        })?;
+        let volume = self
+            .volume
+            .as_ref()
+            .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
         let params = Params::new(scene, volume.dims, volume.extent);
         self.params.write(bytemuck::bytes_of(&params))?;
         self.update_lut(scene)?;
@@ -582,9 +602,18 @@ fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
         dev,
         cmd,
         target.image.raw,
-        (vk::ImageLayout::UNDEFINED, vk::ImageLayout::TRANSFER_DST_OPTIMAL),
-        (vk::PipelineStageFlags::TOP_OF_PIPE, vk::AccessFlags::empty()),
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+        (
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+        ),
+        (
+            vk::PipelineStageFlags::TOP_OF_PIPE,
+            vk::AccessFlags::empty(),
+        ),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+        ),
     );
     let poison = match target.format {
         OutputFormat::Rgba8 => [1.0, 0.0, 1.0, 0.5],
@@ -607,15 +636,30 @@ fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
         dev,
         cmd,
         target.image.raw,
-        (vk::ImageLayout::TRANSFER_DST_OPTIMAL, vk::ImageLayout::GENERAL),
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
-        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+        (
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            vk::ImageLayout::GENERAL,
+        ),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+        ),
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
     );
     cmd_memory_barrier(
         dev,
         cmd,
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
-        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+        ),
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
     );
 }
 
@@ -626,15 +670,30 @@ fn cmd_read_back(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
         dev,
         cmd,
         target.image.raw,
-        (vk::ImageLayout::GENERAL, vk::ImageLayout::TRANSFER_SRC_OPTIMAL),
-        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_READ),
+        (
+            vk::ImageLayout::GENERAL,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+        ),
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        ),
     );
     cmd_memory_barrier(
         dev,
         cmd,
-        (vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_WRITE),
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_READ),
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        ),
     );
     let region = vk::BufferImageCopy::default()
         .image_subresource(vk::ImageSubresourceLayers {
@@ -660,7 +719,10 @@ fn cmd_read_back(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
     cmd_memory_barrier(
         dev,
         cmd,
-        (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+        ),
         (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
     );
 }

@@ -135,9 +135,27 @@ mod tests {
             };
         }
         let rust = rust_layout!(
-            unit_from_world, eye_unit, cam_forward, cam_right, cam_up, background, color,
-            clip_plane, volume_size, step, threshold, early_termination, intensity, window_lo,
-            window_scale, opacity_exponent, max_steps, width, height, flags, pad0
+            unit_from_world,
+            eye_unit,
+            cam_forward,
+            cam_right,
+            cam_up,
+            background,
+            color,
+            clip_plane,
+            volume_size,
+            step,
+            threshold,
+            early_termination,
+            intensity,
+            window_lo,
+            window_scale,
+            opacity_exponent,
+            max_steps,
+            width,
+            height,
+            flags,
+            pad0
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);

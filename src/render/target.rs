@@ -28,7 +28,12 @@ fn bytes_per_pixel(format: OutputFormat) -> u64 {
 }
 
 impl Target {
-    pub fn new(device: &Arc<Device>, width: u32, height: u32, format: OutputFormat) -> Result<Target> {
+    pub fn new(
+        device: &Arc<Device>,
+        width: u32,
+        height: u32,
+        format: OutputFormat,
+    ) -> Result<Target> {
         let pixels = u64::from(width) * u64::from(height);
         let image = Image::new(
             device,

@@ -84,7 +84,8 @@ impl View {
 pub fn world_from_unit(scene: &Scene, extent: [f64; 3]) -> DMat4 {
     let m = &scene.model;
     let [rx, ry, rz] = m.rotation_deg.map(f64::to_radians);
-    let rotation = DMat4::from_rotation_z(rz) * DMat4::from_rotation_y(ry) * DMat4::from_rotation_x(rx);
+    let rotation =
+        DMat4::from_rotation_z(rz) * DMat4::from_rotation_y(ry) * DMat4::from_rotation_x(rx);
     DMat4::from_translation(DVec3::from(m.translation))
         * rotation
         * DMat4::from_scale(DVec3::from(extent) * m.scale)
@@ -139,16 +140,20 @@ mod tests {
 
     #[test]
     fn box_entry_and_exit() {
-        let (t0, t1) = intersect_unit_box(DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, -1.0)).unwrap();
+        let (t0, t1) =
+            intersect_unit_box(DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, -1.0)).unwrap();
         assert!((t0 - 2.0).abs() < 1e-12 && (t1 - 4.0).abs() < 1e-12);
         // Inside: starts at 0.
         let (t0, t1) = intersect_unit_box(DVec3::ZERO, DVec3::X).unwrap();
         assert_eq!((t0, t1), (0.0, 1.0));
         // Behind and beside.
         assert!(intersect_unit_box(DVec3::new(0.0, 0.0, 3.0), DVec3::Z).is_none());
-        assert!(intersect_unit_box(DVec3::new(0.0, 2.0, 3.0), DVec3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(
+            intersect_unit_box(DVec3::new(0.0, 2.0, 3.0), DVec3::new(0.0, 0.0, -1.0)).is_none()
+        );
         // Scaled direction: t is in the direction's units.
-        let (t0, _) = intersect_unit_box(DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, -2.0)).unwrap();
+        let (t0, _) =
+            intersect_unit_box(DVec3::new(0.0, 0.0, 3.0), DVec3::new(0.0, 0.0, -2.0)).unwrap();
         assert!((t0 - 1.0).abs() < 1e-12);
     }
 

@@ -110,10 +110,7 @@ fn volume(s: &Scene) -> Result<()> {
     if v.window[0] >= v.window[1] {
         return Err(Error::scene(
             "volume.window",
-            format!(
-                "lo {} must be below hi {}",
-                v.window[0], v.window[1]
-            ),
+            format!("lo {} must be below hi {}", v.window[0], v.window[1]),
         ));
     }
     Ok(())
@@ -126,10 +123,7 @@ fn camera(s: &Scene) -> Result<()> {
     finite_all("camera.up", &c.up)?;
     let forward = [0, 1, 2].map(|i| c.target[i] - c.eye[i]);
     if length(forward) == 0.0 {
-        return Err(Error::scene(
-            "camera.target",
-            "must differ from camera.eye",
-        ));
+        return Err(Error::scene("camera.target", "must differ from camera.eye"));
     }
     let cross = [
         forward[1] * c.up[2] - forward[2] * c.up[1],
@@ -164,10 +158,16 @@ fn render(s: &Scene) -> Result<()> {
     let r = &s.render;
     in_range("render.step", r.step, f64::MIN_POSITIVE, 10.0, "(0, 10]")?;
     if r.step <= 0.0 {
-        return Err(Error::scene("render.step", format!("{} must be > 0", r.step)));
+        return Err(Error::scene(
+            "render.step",
+            format!("{} must be > 0", r.step),
+        ));
     }
     if r.max_steps == 0 {
-        return Err(Error::scene("render.max_steps", "0 is outside [1, 4294967295]"));
+        return Err(Error::scene(
+            "render.max_steps",
+            "0 is outside [1, 4294967295]",
+        ));
     }
     in_range(
         "render.early_termination",
@@ -205,17 +205,32 @@ fn render(s: &Scene) -> Result<()> {
 
 fn iso(s: &Scene) -> Result<()> {
     let i = &s.iso;
-    in_range("iso.gradient_h", i.gradient_h, f64::MIN_POSITIVE, 1.0, "(0, 1]")?;
+    in_range(
+        "iso.gradient_h",
+        i.gradient_h,
+        f64::MIN_POSITIVE,
+        1.0,
+        "(0, 1]",
+    )?;
     if i.refine_steps > 32 {
         return Err(Error::scene(
             "iso.refine_steps",
-            format!("{} is outside [0, 32] (32 halvings reach f32 precision)", i.refine_steps),
+            format!(
+                "{} is outside [0, 32] (32 halvings reach f32 precision)",
+                i.refine_steps
+            ),
         ));
     }
     in_range("iso.min_alpha", i.min_alpha, 0.0, 1.0, "[0, 1]")?;
     nonnegative_all("iso.material.ambient", &i.material.ambient)?;
     nonnegative_all("iso.material.diffuse", &i.material.diffuse)?;
     nonnegative_all("iso.material.specular", &i.material.specular)?;
-    in_range("iso.material.shininess", i.material.shininess, 0.0, 1e4, "[0, 10000]")?;
+    in_range(
+        "iso.material.shininess",
+        i.material.shininess,
+        0.0,
+        1e4,
+        "[0, 10000]",
+    )?;
     Ok(())
 }

@@ -447,10 +447,11 @@ fn choose_physical(
         let Some(family) = compute_family(instance, pd) else {
             continue;
         };
-        if let Some(w) = &wanted {
-            if !name.to_lowercase().contains(w) {
-                continue;
-            }
+        if wanted
+            .as_ref()
+            .is_some_and(|w| !name.to_lowercase().contains(w))
+        {
+            continue;
         }
         candidates.push((kind_rank(props.device_type), pd, family, props));
     }
@@ -463,7 +464,11 @@ fn choose_physical(
             ),
             None => format!(
                 "none has Vulkan 1.2 and a compute queue (devices: {})",
-                if names.is_empty() { "none".into() } else { names.join(", ") }
+                if names.is_empty() {
+                    "none".into()
+                } else {
+                    names.join(", ")
+                }
             ),
         }));
     };

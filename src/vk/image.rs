@@ -113,10 +113,7 @@ impl Image {
                 allocation_scheme: AllocationScheme::GpuAllocatorManaged,
             })
             .map_err(|e| Error::Allocation {
-                what: format!(
-                    "image `{}` ({} bytes)",
-                    desc.name, requirements.size
-                ),
+                what: format!("image `{}` ({} bytes)", desc.name, requirements.size),
                 reason: e.to_string(),
             })?;
         // SAFETY: the allocation satisfies the image's requirements.
@@ -133,8 +130,8 @@ impl Image {
             .format(desc.format)
             .subresource_range(color_range());
         // SAFETY: the image is live and bound.
-        image.view = unsafe { device.raw.create_image_view(&view_info, None) }
-            .call("vkCreateImageView")?;
+        image.view =
+            unsafe { device.raw.create_image_view(&view_info, None) }.call("vkCreateImageView")?;
         device.set_name(image.view, &format!("{} view", desc.name));
         Ok(image)
     }

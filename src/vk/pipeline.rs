@@ -180,12 +180,11 @@ impl ComputePipeline {
         spirv: &[u8],
         set_layout: &SetLayout,
     ) -> Result<ComputePipeline> {
-        let code = ash::util::read_spv(&mut std::io::Cursor::new(spirv)).map_err(|_| {
-            Error::Vulkan {
+        let code =
+            ash::util::read_spv(&mut std::io::Cursor::new(spirv)).map_err(|_| Error::Vulkan {
                 call: "ash::util::read_spv",
                 result: vk::Result::ERROR_INVALID_SHADER_NV,
-            }
-        })?;
+            })?;
         let layouts = [set_layout.raw];
         let layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts);
         // SAFETY: valid create info.
@@ -210,11 +209,9 @@ impl ComputePipeline {
             .layout(layout);
         // SAFETY: module and layout are live for the call.
         let created = unsafe {
-            device.raw.create_compute_pipelines(
-                vk::PipelineCache::null(),
-                &[pipeline_info],
-                None,
-            )
+            device
+                .raw
+                .create_compute_pipelines(vk::PipelineCache::null(), &[pipeline_info], None)
         };
         // SAFETY: a module may be destroyed once pipelines from it are created.
         unsafe { device.raw.destroy_shader_module(module, None) };

@@ -33,14 +33,18 @@ impl TimestampPool {
             .query_type(vk::QueryType::TIMESTAMP)
             .query_count(count);
         // SAFETY: valid create info.
-        let raw = unsafe { device.raw.create_query_pool(&pool_info, None) }
-            .call("vkCreateQueryPool")?;
+        let raw =
+            unsafe { device.raw.create_query_pool(&pool_info, None) }.call("vkCreateQueryPool")?;
         device.set_name(raw, "timestamps");
         Ok(TimestampPool {
             raw,
             count,
             period_ns: device.info.timestamp_period,
-            valid_mask: if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 },
+            valid_mask: if bits >= 64 {
+                u64::MAX
+            } else {
+                (1u64 << bits) - 1
+            },
             device: device.clone(),
         })
     }

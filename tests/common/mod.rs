@@ -24,7 +24,9 @@ pub fn renderer() -> Option<MutexGuard<'static, Renderer>> {
             validation: true,
             name: None,
         })
-        .unwrap_or_else(|e| panic!("no Vulkan device with validation ({e}); set VKVOL_SKIP_GPU=1 to skip GPU tests"));
+        .unwrap_or_else(|e| {
+            panic!("no Vulkan device with validation ({e}); set VKVOL_SKIP_GPU=1 to skip GPU tests")
+        });
         eprintln!("GPU tests on {} ({})", device.info.name, device.info.driver);
         Some(Mutex::new(Renderer::new(&device).expect("renderer")))
     });
@@ -49,9 +51,15 @@ pub fn assert_validation_silent(device: &Arc<Device>) {
 }
 
 /// Renders `scene` over `volume` on the GPU in RGBA32F, with validation checked.
-pub fn gpu_render(renderer: &mut Renderer, scene: &Scene, volume: &Volume) -> vkvol::render::Rendered {
+pub fn gpu_render(
+    renderer: &mut Renderer,
+    scene: &Scene,
+    volume: &Volume,
+) -> vkvol::render::Rendered {
     renderer.upload_volume(volume).expect("upload");
-    let out = renderer.render(scene, OutputFormat::Rgba32f).expect("render");
+    let out = renderer
+        .render(scene, OutputFormat::Rgba32f)
+        .expect("render");
     assert_validation_silent(renderer.device());
     out
 }
@@ -106,7 +114,10 @@ pub fn assert_close(name: &str, gpu: &Frame, cpu: &Frame, tol: Tolerance) -> Dif
         let paths = [
             (dir.join(format!("{name}.gpu.png")), gpu.clone()),
             (dir.join(format!("{name}.cpu.png")), cpu.clone()),
-            (dir.join(format!("{name}.diff.png")), difference_image(gpu, cpu, 8.0)),
+            (
+                dir.join(format!("{name}.diff.png")),
+                difference_image(gpu, cpu, 8.0),
+            ),
         ];
         for (p, f) in &paths {
             let _ = f.save_png(p, true);
@@ -114,7 +125,11 @@ pub fn assert_close(name: &str, gpu: &Frame, cpu: &Frame, tol: Tolerance) -> Dif
         panic!(
             "{name}: GPU and reference differ beyond {tol:?}: {d}; non-finite channels: {}; images: {}",
             gpu.non_finite_count(),
-            paths.iter().map(|(p, _)| p.display().to_string()).collect::<Vec<_>>().join(", ")
+            paths
+                .iter()
+                .map(|(p, _)| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     d
