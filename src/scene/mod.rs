@@ -408,7 +408,8 @@ impl Scene {
             n: OneOrThree::One(64),
             spacing: OneOrThree::One(1.0),
         });
-        scene.camera.eye = [2.2, 1.9, 2.2];
+        scene.camera.eye = [2.9, 2.1, 2.9];
+        scene.camera.target = [0.0, -0.15, 0.0];
         scene.model.rotation_deg = [-90.0, 0.0, 0.0];
         scene.transfer_function = TransferFunction::default_banded();
         scene.background = [0.05, 0.05, 0.08];

@@ -1,0 +1,149 @@
+//! End-to-end runs of the `vkvol` binary.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn vkvol() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vkvol"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn gpu_skipped() -> bool {
+    let skip = std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1");
+    if skip {
+        eprintln!("skipping GPU CLI test: VKVOL_SKIP_GPU=1");
+    }
+    skip
+}
+
+#[test]
+fn render_without_arguments_writes_the_default_scene() {
+    if gpu_skipped() {
+        return;
+    }
+    let out = tmp("default.png");
+    let _ = std::fs::remove_file(&out);
+    let run = vkvol()
+        .args([
+            "--validate",
+            "render",
+            "--width",
+            "128",
+            "--height",
+            "128",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let frame = vkvol::frame::Frame::load_png(&out).unwrap();
+    assert_eq!((frame.width, frame.height), (128, 128));
+    // Not just the background: the volume covers a good part of the image.
+    let bg = frame.at(0, 0);
+    let covered = frame
+        .pixels
+        .iter()
+        .filter(|p| (p[0] - bg[0]).abs() > 0.05)
+        .count();
+    assert!(
+        covered > 128 * 128 / 8,
+        "only {covered} pixels differ from the background"
+    );
+}
+
+#[test]
+fn repeat_prints_the_timing_line() {
+    if gpu_skipped() {
+        return;
+    }
+    let run = vkvol()
+        .args([
+            "render", "--width", "64", "--height", "64", "--repeat", "3", "--out",
+        ])
+        .arg(tmp("repeat.png"))
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("gpu_ms_median="))
+        .unwrap_or_else(|| panic!("no timing line in: {stdout}"));
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    let ms: f64 = fields[0]
+        .trim_start_matches("gpu_ms_median=")
+        .parse()
+        .unwrap();
+    let samples: u64 = fields[1].trim_start_matches("samples=").parse().unwrap();
+    assert!(ms > 0.0 && samples > 0, "{line}");
+}
+
+#[test]
+fn the_gpu_image_matches_the_reference_image() {
+    if gpu_skipped() {
+        return;
+    }
+    let (gpu, cpu) = (tmp("gpu.png"), tmp("cpu.png"));
+    for (path, extra) in [(&gpu, None), (&cpu, Some("--reference"))] {
+        let mut cmd = vkvol();
+        cmd.args(["render", "--width", "96", "--height", "96", "--out"])
+            .arg(path);
+        if let Some(flag) = extra {
+            cmd.arg(flag);
+        }
+        let run = cmd.output().unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let a = vkvol::frame::Frame::load_png(&gpu).unwrap();
+    let b = vkvol::frame::Frame::load_png(&cpu).unwrap();
+    let d = vkvol::frame::compare(&a, &b, 2.5 / 255.0).unwrap();
+    // 16-bit volume (filtered in float on lavapipe): PNG bytes agree to a level or two; a
+    // handful of pixels where an f32 sample lands on the other side of early termination
+    // move further (measured: 2 of 9216 pixels by 7/255).
+    assert!(d.outlier_fraction() < 0.002 && d.max_abs <= 0.05, "{d}");
+}
+
+#[test]
+fn bad_input_gives_one_line_and_no_panic() {
+    let scene = tmp("bad.json");
+    std::fs::write(
+        &scene,
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": 8}}, "render": {"step": -1}}"#,
+    )
+    .unwrap();
+    let missing = tmp("does-not-exist.json");
+    let volume_missing = tmp("missing-volume.json");
+    std::fs::write(&volume_missing, r#"{"volume": {"path": "nowhere.pvm"}}"#).unwrap();
+    for (args, expect) in [
+        (vec![scene.to_str().unwrap()], "render.step"),
+        (vec![missing.to_str().unwrap()], "does-not-exist.json"),
+        (vec![volume_missing.to_str().unwrap()], "nowhere.pvm"),
+    ] {
+        let run = vkvol().arg("render").args(&args).output().unwrap();
+        assert!(!run.status.success());
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(stderr.contains(expect), "expected `{expect}` in: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert_eq!(stderr.trim().lines().count(), 1, "one line: {stderr}");
+    }
+    let run = vkvol().args(["render", "--repeat", "0"]).output().unwrap();
+    assert!(!run.status.success());
+}
