@@ -136,6 +136,11 @@ fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> 
 
     let spv_options = naga::back::spv::Options {
         lang_version: (1, 3),
+        // Explicit flags: naga's default depends on the build profile, and the output must not.
+        // DEBUG keeps names in the module, so spirv-dis and validation messages read well.
+        flags: naga::back::spv::WriterFlags::DEBUG,
+        // No binding map: every resource keeps the set and binding its GLSL declares.
+        fake_missing_bindings: true,
         // Our loops are bounded by max_steps already; the injected counters would only cost time.
         force_loop_bounding: false,
         ..Default::default()

@@ -13,6 +13,7 @@ pub mod frame;
 pub mod reference;
 pub mod render;
 pub mod scene;
+pub mod study;
 pub mod transfer;
 pub mod vk;
 pub mod volume;
