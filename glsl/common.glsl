@@ -20,6 +20,9 @@ const uint FLAG_CLIP = 1u;
 const uint FLAG_JITTER = 2u;
 const uint FLAG_TF = 4u;
 const uint FLAG_OPACITY_CORRECTION = 8u;
+const uint FLAG_SHOW_NORMALS = 16u;
+const uint FLAG_EXACT_GRADIENT = 32u;
+const uint FLAG_ISO_DEPTH = 64u;
 
 // Binding 5: per-frame parameters; field for field the Rust struct `Params`.
 layout(set = 0, binding = 5, std140) uniform Params {
@@ -44,11 +47,26 @@ layout(set = 0, binding = 5, std140) uniform Params {
     uint height;
     uint flags;
     uint pad0;
+    // Isosurface pass (SPEC 6); the other passes ignore these.
+    mat4 normal_from_unit;  // M^-T in the upper 3x3: gradients from U to the world
+    vec4 eye_world;         // xyz
+    vec4 light_position;    // xyz world
+    vec4 light_ambient;     // rgb La
+    vec4 light_diffuse;     // rgb Ld
+    vec4 light_specular;    // rgb Ls
+    vec4 material_ambient;  // rgb ka
+    vec4 material_diffuse;  // rgb kd
+    vec4 material_specular; // rgb ks
+    float shininess;
+    float gradient_h;       // central-difference offset in U
+    float min_alpha;
+    uint refine_steps;      // bisection halvings, at most 32 (the scene check)
 } p;
 
 struct Ray {
     vec3 eye_unit;
     vec3 dir_unit;   // the world unit direction carried into U: t stays world distance
+    vec3 dir_world;  // unit length
     float t_enter;
     float t_exit;
     float jitter;
@@ -62,6 +80,7 @@ bool setup_ray(uvec2 pix, out Ray ray) {
     vec3 dir_world = normalize(p.cam_forward.xyz + ndc.x * k * p.cam_right.w * p.cam_right.xyz
                                + ndc.y * k * p.cam_up.xyz);
     ray.eye_unit = p.eye_unit.xyz;
+    ray.dir_world = dir_world;
     ray.dir_unit = (p.unit_from_world * vec4(dir_world, 0.0)).xyz;
     // IEEE division by a zero component gives +-inf, which the min/max below handle.
     vec3 inv = 1.0 / ray.dir_unit;

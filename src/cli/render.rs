@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use vkvol::render::{OutputFormat, Pass, Renderer};
-use vkvol::scene::Scene;
+use vkvol::scene::{GradientFilter, Scene};
 
 use super::{GpuArgs, check_validation};
 
@@ -29,9 +29,21 @@ pub struct Args {
     /// Override the image height.
     #[arg(long)]
     height: Option<u32>,
+    /// Override `iso.gradient_filter`: the sampler's weights or f32 weights from 8 texels.
+    #[arg(long, value_enum, value_name = "FILTER")]
+    gradient_filter: Option<FilterArg>,
     /// Write the scene actually rendered (after overrides) as JSON.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
+}
+
+/// `--gradient-filter` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum FilterArg {
+    /// The sampler: 6 filtered reads (fixed-point weights on most GPUs).
+    Hardware,
+    /// 8 texel fetches per read, interpolated with f32 weights.
+    Exact,
 }
 
 /// Runs `vkvol render`.
@@ -45,6 +57,12 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     if let Some(h) = args.height {
         scene.camera.height = h;
+    }
+    if let Some(filter) = args.gradient_filter {
+        scene.iso.gradient_filter = match filter {
+            FilterArg::Hardware => GradientFilter::Hardware,
+            FilterArg::Exact => GradientFilter::Exact,
+        };
     }
     scene.validate()?;
     if args.repeat == Some(0) {

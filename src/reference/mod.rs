@@ -3,8 +3,10 @@
 //! It is the oracle for every GPU pass and the ground truth for studies, so it favours clarity
 //! over speed: no skipping, no tables, exact trilinear weights. No Vulkan.
 
+mod iso;
 mod sampling;
 
+pub use iso::Hit;
 pub use sampling::Field;
 
 use glam::DVec3;
@@ -101,7 +103,7 @@ impl<'a> Reference<'a> {
         match self.scene.render.mode {
             Mode::Dvr => self.dvr(&ray),
             Mode::Mip => self.mip(&ray),
-            Mode::Iso => self.background(),
+            Mode::Iso => self.iso(&ray),
         }
     }
 

@@ -40,6 +40,8 @@ pub enum Pass {
     Dvr,
     /// Maximum intensity projection.
     Mip,
+    /// First-hit isosurface with Phong lighting (SPEC §6).
+    Iso,
     /// The sampling ceiling: the DVR rays' samples and nothing else.
     Ceiling,
 }
@@ -48,15 +50,12 @@ impl Pass {
     /// The pass for a scene's mode.
     ///
     /// # Errors
-    /// [`Error::Scene`] for modes that have no GPU pass yet.
+    /// None today: every mode has a pass (the `Result` stays for modes still to come).
     pub fn for_mode(mode: Mode) -> Result<Pass> {
         match mode {
             Mode::Dvr => Ok(Pass::Dvr),
             Mode::Mip => Ok(Pass::Mip),
-            Mode::Iso => Err(Error::scene(
-                "render.mode",
-                "`iso` is not supported yet by the GPU renderer",
-            )),
+            Mode::Iso => Ok(Pass::Iso),
         }
     }
 
@@ -65,11 +64,12 @@ impl Pass {
         match self {
             Pass::Dvr => "dvr",
             Pass::Mip => "mip",
+            Pass::Iso => "iso",
             Pass::Ceiling => "ceiling",
         }
     }
 
-    const ALL: [Pass; 3] = [Pass::Dvr, Pass::Mip, Pass::Ceiling];
+    const ALL: [Pass; 4] = [Pass::Dvr, Pass::Mip, Pass::Iso, Pass::Ceiling];
 }
 
 /// The output image's format.
@@ -457,7 +457,7 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
     ) -> Result<Rendered> {
-        self.prepare(scene, format)?;
+        self.prepare(scene, format, 0)?;
         let gpu_ms = self.run(pass, format, true)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -466,6 +466,19 @@ impl Renderer {
             samples,
             gpu_ms,
         })
+    }
+
+    /// The isosurface pass's hits instead of its colours, for tests: each pixel is
+    /// `(t_hit, d_hit, 0, 1)` (world distance and density at the refined hit), or the background
+    /// with alpha 0 where the ray hits nothing. RGBA32F, so `t` is not clamped.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn render_iso_hits(&mut self, scene: &Scene) -> Result<Frame> {
+        let format = OutputFormat::Rgba32f;
+        self.prepare(scene, format, params::FLAG_ISO_DEPTH)?;
+        self.run(Pass::Iso, format, true)?;
+        self.target.as_ref().ok_or_else(no_target)?.frame()
     }
 
     /// Runs `pass` `warmup + repeats` times and returns the GPU time of the last `repeats`.
@@ -480,7 +493,7 @@ impl Renderer {
         repeats: usize,
     ) -> Result<Timing> {
         let format = OutputFormat::Rgba8;
-        self.prepare(scene, format)?;
+        self.prepare(scene, format, 0)?;
         for _ in 0..warmup {
             self.run(pass, format, false)?;
         }
@@ -493,13 +506,15 @@ impl Renderer {
         Ok(Timing { ms, samples })
     }
 
-    /// Uploads the LUT and parameters and makes sure a target of the right size exists.
-    fn prepare(&mut self, scene: &Scene, format: OutputFormat) -> Result<()> {
+    /// Uploads the LUT and parameters (with `extra_flags` set) and makes sure a target of the
+    /// right size exists.
+    fn prepare(&mut self, scene: &Scene, format: OutputFormat, extra_flags: u32) -> Result<()> {
         let volume = self
             .volume
             .as_ref()
             .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
-        let params = Params::new(scene, volume.dims, volume.extent);
+        let mut params = Params::new(scene, volume.dims, volume.extent);
+        params.flags |= extra_flags;
         self.params.write(bytemuck::bytes_of(&params))?;
         self.update_lut(scene)?;
         let (w, h) = (scene.camera.width, scene.camera.height);

@@ -6,7 +6,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::scene::camera::View;
-use crate::scene::{Classification, Scene};
+use crate::scene::{Classification, GradientFilter, Scene};
 
 /// Clip plane on.
 pub const FLAG_CLIP: u32 = 1;
@@ -16,6 +16,12 @@ pub const FLAG_JITTER: u32 = 2;
 pub const FLAG_TF: u32 = 4;
 /// Opacity correction on.
 pub const FLAG_OPACITY_CORRECTION: u32 = 8;
+/// Isosurfaces: paint `N * 0.5 + 0.5` instead of Phong.
+pub const FLAG_SHOW_NORMALS: u32 = 16;
+/// Isosurfaces: gradients from 8 fetched texels with f32 weights, not the sampler.
+pub const FLAG_EXACT_GRADIENT: u32 = 32;
+/// Isosurfaces, tests only: write `(t_hit, d_hit, 0, 1)` (RGBA32F) instead of a colour.
+pub const FLAG_ISO_DEPTH: u32 = 64;
 
 /// The shader's `Params` block.
 #[repr(C)]
@@ -63,6 +69,32 @@ pub struct Params {
     pub flags: u32,
     /// std140 padding to 16 bytes.
     pub pad0: u32,
+    /// `M^-T` (column-major, upper 3x3): gradients from U to the world.
+    pub normal_from_unit: [[f32; 4]; 4],
+    /// Eye (world, xyz).
+    pub eye_world: [f32; 4],
+    /// Light position (world, xyz).
+    pub light_position: [f32; 4],
+    /// Light ambient `La` (rgb).
+    pub light_ambient: [f32; 4],
+    /// Light diffuse `Ld` (rgb).
+    pub light_diffuse: [f32; 4],
+    /// Light specular `Ls` (rgb).
+    pub light_specular: [f32; 4],
+    /// Material ambient `ka` (rgb).
+    pub material_ambient: [f32; 4],
+    /// Material diffuse `kd` (rgb).
+    pub material_diffuse: [f32; 4],
+    /// Material specular `ks` (rgb).
+    pub material_specular: [f32; 4],
+    /// Phong exponent.
+    pub shininess: f32,
+    /// Central-difference offset in U.
+    pub gradient_h: f32,
+    /// Isosurface candidates with LUT alpha below this are skipped (tf only).
+    pub min_alpha: f32,
+    /// Bisection halvings.
+    pub refine_steps: u32,
 }
 
 fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
@@ -91,6 +123,16 @@ impl Params {
             }
             None => 1.0,
         };
+        let iso = &scene.iso;
+        if iso.show_normals {
+            flags |= FLAG_SHOW_NORMALS;
+        }
+        if iso.gradient_filter == GradientFilter::Exact {
+            flags |= FLAG_EXACT_GRADIENT;
+        }
+        let normal_from_unit = glam::DMat4::from_mat3(view.normal_from_unit());
+        let (light, mat) = (&scene.light, &iso.material);
+        let rgb = |c: [f64; 3]| v4(glam::DVec3::from(c), 0.0);
         let [lo, hi] = scene.volume.window;
         let bg = scene.background;
         Params {
@@ -115,6 +157,19 @@ impl Params {
             height: scene.camera.height,
             flags,
             pad0: 0,
+            normal_from_unit: normal_from_unit.as_mat4().to_cols_array_2d(),
+            eye_world: v4(view.eye_world, 1.0),
+            light_position: rgb(light.position),
+            light_ambient: rgb(light.ambient),
+            light_diffuse: rgb(light.diffuse),
+            light_specular: rgb(light.specular),
+            material_ambient: rgb(mat.ambient),
+            material_diffuse: rgb(mat.diffuse),
+            material_specular: rgb(mat.specular),
+            shininess: mat.shininess as f32,
+            gradient_h: iso.gradient_h as f32,
+            min_alpha: iso.min_alpha as f32,
+            refine_steps: iso.refine_steps,
         }
     }
 }
@@ -155,7 +210,20 @@ mod tests {
             width,
             height,
             flags,
-            pad0
+            pad0,
+            normal_from_unit,
+            eye_world,
+            light_position,
+            light_ambient,
+            light_diffuse,
+            light_specular,
+            material_ambient,
+            material_diffuse,
+            material_specular,
+            shininess,
+            gradient_h,
+            min_alpha,
+            refine_steps
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);

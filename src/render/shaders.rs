@@ -14,6 +14,8 @@ pub const ALL: &[(&str, &[u8])] = &[
     ("dvr.rgba32f.spv", spv!("dvr.rgba32f")),
     ("mip.rgba8.spv", spv!("mip.rgba8")),
     ("mip.rgba32f.spv", spv!("mip.rgba32f")),
+    ("iso.rgba8.spv", spv!("iso.rgba8")),
+    ("iso.rgba32f.spv", spv!("iso.rgba32f")),
     ("ceiling.rgba8.spv", spv!("ceiling.rgba8")),
     ("ceiling.rgba32f.spv", spv!("ceiling.rgba32f")),
 ];

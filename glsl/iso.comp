@@ -1,0 +1,172 @@
+#version 450
+// Isosurfaces (SPEC 6): the first accepted sample above the isovalue, refined by bisection,
+// shaded with Phong in world space from a central-difference gradient in U.
+//
+// Where SPEC 6 leaves room (src/reference/iso.rs decides the same way):
+// - One predicate, accepted(t), says what a hit is: the sample at t is not clipped, its density
+//   d > threshold and, with tf, LUT(d).a >= min_alpha. "The first visible sample" is the first
+//   march sample that passes it; hidden (clipped) and skipped (transparent) samples go on.
+// - Refinement bisects [t_prev, t_k] on the same predicate, t_prev being the previous march
+//   sample (which failed it: below the isovalue, clipped or skipped) or the box entry for
+//   k = 0. The hit is the bracket's upper end after r halvings: always an accepted point, so
+//   a refined hit never lands in the clipped half-space or a skipped layer; r = 0 is the lab's
+//   t_k. At a clip plane that cuts a solid, the hit converges onto the plane.
+// - The colour is LUT(d) at the refined hit's density.
+// - Gradient samples ignore the clip plane: the normal is the field's, not the plane's.
+// - V = normalize(eye - p) = -ray direction exactly (p lies on the ray), which also covers a
+//   hit at t = 0 (camera inside the volume) without a NaN.
+#include "common.glsl"
+
+// LUT filtering in f32 may land an ulp under an entry equal to min_alpha (the default 1.0):
+// 2^-16 of slack, far under any TF's meaningful resolution. The reference uses the same.
+const float ALPHA_SLACK = 1.0 / 65536.0;
+// SPEC 6: a gradient shorter than this has no direction; the normal faces the camera.
+const float MIN_GRADIENT = 1e-6;
+// Vectors shorter than this are not normalized (their squares stay normal f32 numbers).
+const float MIN_LENGTH = 1e-12;
+// Validation caps iso.refine_steps at 32; the loop states the bound itself too.
+const uint MAX_REFINE = 32u;
+
+bool accepted_density(float d) {
+    return d > p.threshold
+        && ((p.flags & FLAG_TF) == 0u || classify(d).a >= p.min_alpha - ALPHA_SLACK);
+}
+
+// SPEC 2's trilinear density at u from the 8 texels with f32 weights, instead of the sampler's
+// fixed-point weights (8 fractional bits on lavapipe's R8 path).
+float density_exact(vec3 u) {
+    vec3 x = (u * 0.5 + 0.5) * p.volume_size.xyz - 0.5;
+    vec3 f = floor(x);
+    vec3 w = x - f;
+    ivec3 hi = ivec3(p.volume_size.xyz) - 1;
+    ivec3 i0 = clamp(ivec3(f), ivec3(0), hi);
+    ivec3 i1 = clamp(ivec3(f) + 1, ivec3(0), hi);
+    float c000 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i0.z), 0).r;
+    float c100 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i0.z), 0).r;
+    float c010 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i0.z), 0).r;
+    float c110 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i0.z), 0).r;
+    float c001 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i1.z), 0).r;
+    float c101 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i1.z), 0).r;
+    float c011 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i1.z), 0).r;
+    float c111 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i1.z), 0).r;
+    float c00 = mix(c000, c100, w.x);
+    float c10 = mix(c010, c110, w.x);
+    float c01 = mix(c001, c101, w.x);
+    float c11 = mix(c011, c111, w.x);
+    float v = mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z);
+    return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
+}
+
+float gradient_sample(vec3 u) {
+    return (p.flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
+}
+
+// SPEC 6: central differences in U with offset h along U's axes.
+vec3 gradient_unit(vec3 u) {
+    float h = p.gradient_h;
+    return vec3(gradient_sample(u + vec3(h, 0.0, 0.0)) - gradient_sample(u - vec3(h, 0.0, 0.0)),
+                gradient_sample(u + vec3(0.0, h, 0.0)) - gradient_sample(u - vec3(0.0, h, 0.0)),
+                gradient_sample(u + vec3(0.0, 0.0, h)) - gradient_sample(u - vec3(0.0, 0.0, h)))
+        / (2.0 * h);
+}
+
+vec3 normalize_or(vec3 v, vec3 fallback) {
+    float len = length(v);
+    return len > MIN_LENGTH ? v / len : fallback;
+}
+
+// max(R.V, 0)^s with 0^0 = 1 (GLSL leaves pow(0, 0) undefined).
+float specular_power(float rv, float s) {
+    if (s == 0.0) {
+        return 1.0;
+    }
+    return rv > 0.0 ? pow(rv, s) : 0.0;
+}
+
+void main() {
+    uvec2 pix = gl_GlobalInvocationID.xy;
+    if (outside_image(pix)) {
+        return;
+    }
+    Ray ray;
+    if (!setup_ray(pix, ray)) {
+        write_pixel(pix, vec4(p.background.rgb, 0.0), 0u);
+        return;
+    }
+    uint samples = 0u;
+    bool hit = false;
+    float t_prev = ray.t_enter; // the bracket's lower end: the previous sample, or the entry
+    float t_hit = 0.0;
+    float d_hit = 0.0;
+    for (uint k = 0u; k < p.max_steps; k++) {
+        float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
+        if (t >= ray.t_exit) {
+            break;
+        }
+        vec3 u = ray.eye_unit + t * ray.dir_unit;
+        if (!clipped(u)) {
+            float d = density(u);
+            samples++;
+            if (accepted_density(d)) {
+                hit = true;
+                t_hit = t;
+                d_hit = d;
+                break;
+            }
+        }
+        t_prev = t;
+    }
+    if (!hit) {
+        write_pixel(pix, vec4(p.background.rgb, 0.0), samples);
+        return;
+    }
+    // Bisection: accepted(t_hit) holds, accepted(t_prev) does not.
+    float t_lo = t_prev;
+    for (uint i = 0u; i < min(p.refine_steps, MAX_REFINE); i++) {
+        float t_mid = 0.5 * (t_lo + t_hit);
+        vec3 u = ray.eye_unit + t_mid * ray.dir_unit;
+        bool ok = false;
+        float d = 0.0;
+        if (!clipped(u)) {
+            d = density(u);
+            samples++;
+            ok = accepted_density(d);
+        }
+        if (ok) {
+            t_hit = t_mid;
+            d_hit = d;
+        } else {
+            t_lo = t_mid;
+        }
+    }
+    if ((p.flags & FLAG_ISO_DEPTH) != 0u) {
+        // Debug view for tests (RGBA32F): hit distance and density, unclamped.
+        write_pixel(pix, vec4(t_hit, d_hit, 0.0, 1.0), samples);
+        return;
+    }
+    vec3 u_hit = ray.eye_unit + t_hit * ray.dir_unit;
+    vec3 g = gradient_unit(u_hit);
+    samples += 6u;
+    vec3 v = -ray.dir_world;
+    vec3 n = v;
+    if (length(g) >= MIN_GRADIENT) {
+        vec3 m = p.normal_from_unit[0].xyz * -g.x + p.normal_from_unit[1].xyz * -g.y
+            + p.normal_from_unit[2].xyz * -g.z;
+        n = normalize_or(m, v);
+    }
+    vec3 rgb;
+    if ((p.flags & FLAG_SHOW_NORMALS) != 0u) {
+        rgb = n * 0.5 + 0.5;
+    } else {
+        vec3 p_world = p.eye_world.xyz + t_hit * ray.dir_world;
+        vec3 l = normalize_or(p.light_position.xyz - p_world, n);
+        vec3 r = reflect(-l, n);
+        vec3 base = (p.flags & FLAG_TF) != 0u ? classify(d_hit).rgb : p.color.rgb;
+        rgb = p.material_ambient.rgb * p.light_ambient.rgb * base
+            + p.material_diffuse.rgb * p.light_diffuse.rgb * base * max(dot(n, l), 0.0)
+            + p.material_specular.rgb * p.light_specular.rgb
+                * specular_power(max(dot(r, v), 0.0), p.shininess);
+    }
+    // A = 1 on a hit: the background does not show; intensity does not apply (SPEC 6).
+    write_pixel(pix, vec4(clamp(rgb, 0.0, 1.0), 1.0), samples);
+}
