@@ -508,4 +508,10 @@ fn thin_shell_missed_by_large_steps() {
     }
     assert_validation_silent(r.device());
     eprintln!("thin shell (0.04 thick): first misses at step {onset:?}");
+    // Measured on lavapipe: the first misses at step 0.04, the shell's thickness.
+    let onset = onset.expect("large steps miss the shell");
+    assert!(
+        (0.035..=0.05).contains(&onset),
+        "misses start at step {onset}"
+    );
 }
