@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 const PASSES: &[&str] = &["dvr", "mip", "iso", "ceiling"];
 /// Output storage-image formats each pass is built for.
 const FORMATS: &[&str] = &["rgba8", "rgba32f"];
+/// Compute shaders that write no image: built once (the shared include still needs a format).
+const UTILITIES: &[&str] = &["minmax"];
 
 /// The expanded source and, for each of its lines, where it came from.
 struct Expanded {
@@ -160,28 +162,37 @@ fn main() {
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     let write_committed = std::env::var("VKVOL_WRITE_SPIRV").is_ok_and(|v| v == "1");
     let mut failed = false;
-    for pass in PASSES {
-        for format in FORMATS {
-            match compile(pass, format) {
-                Ok((bytes, module)) => {
-                    if *pass == "dvr" {
-                        write_params_layout(&module, &out_dir);
-                    }
-                    let name = format!("{pass}.{format}.spv");
-                    std::fs::write(out_dir.join(&name), &bytes).expect("OUT_DIR is writable");
-                    if write_committed {
-                        std::fs::create_dir_all("spirv").expect("spirv/ can be created");
-                        std::fs::write(Path::new("spirv").join(&name), &bytes)
-                            .expect("spirv/ is writable");
-                    }
+    let builds = PASSES
+        .iter()
+        .flat_map(|pass| {
+            FORMATS
+                .iter()
+                .map(move |f| (*pass, *f, format!("{pass}.{f}.spv")))
+        })
+        .chain(
+            UTILITIES
+                .iter()
+                .map(|u| (*u, "rgba32f", format!("{u}.spv"))),
+        );
+    for (pass, format, name) in builds {
+        match compile(pass, format) {
+            Ok((bytes, module)) => {
+                if pass == "dvr" {
+                    write_params_layout(&module, &out_dir);
                 }
-                Err(msg) => {
-                    for line in msg.lines() {
-                        println!("cargo:warning={line}");
-                    }
-                    eprintln!("{msg}");
-                    failed = true;
+                std::fs::write(out_dir.join(&name), &bytes).expect("OUT_DIR is writable");
+                if write_committed {
+                    std::fs::create_dir_all("spirv").expect("spirv/ can be created");
+                    std::fs::write(Path::new("spirv").join(&name), &bytes)
+                        .expect("spirv/ is writable");
                 }
+            }
+            Err(msg) => {
+                for line in msg.lines() {
+                    println!("cargo:warning={line}");
+                }
+                eprintln!("{msg}");
+                failed = true;
             }
         }
     }

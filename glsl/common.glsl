@@ -23,6 +23,14 @@ const uint FLAG_OPACITY_CORRECTION = 8u;
 const uint FLAG_SHOW_NORMALS = 16u;
 const uint FLAG_EXACT_GRADIENT = 32u;
 const uint FLAG_ISO_DEPTH = 64u;
+const uint FLAG_SKIP = 128u;
+
+// Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron
+// (written by minmax.comp once per volume, read back by the host).
+layout(set = 0, binding = 6, std430) buffer BrickRanges { vec2 brick_range[]; };
+// Binding 7: per brick, 1 where no sample in it can add anything for the current transfer
+// function, threshold and pass (built by the host from binding 6).
+layout(set = 0, binding = 7, std430) readonly buffer BrickMask { uint brick_empty[]; };
 
 // Binding 5: per-frame parameters; field for field the Rust struct `Params`.
 layout(set = 0, binding = 5, std140) uniform Params {
@@ -61,6 +69,8 @@ layout(set = 0, binding = 5, std140) uniform Params {
     float gradient_h;       // central-difference offset in U
     float min_alpha;
     uint refine_steps;      // bisection halvings, at most 32 (the scene check)
+    // Empty-space skipping.
+    uvec4 brick_grid;       // xyz bricks per axis, w voxels per brick side
 } p;
 
 struct Ray {
@@ -118,6 +128,36 @@ vec4 classify(float d) {
 vec4 output_color(vec3 c, float a) {
     vec3 rgb = c * p.intensity * p.color.rgb + (1.0 - a) * p.background.rgb;
     return vec4(clamp(rgb, 0.0, 1.0), a);
+}
+
+// Empty-space skipping. When the lattice sample k at distance t is in an empty brick, returns
+// the index of the first sample past that brick (always > k): every sample in between lies in
+// the same brick, adds nothing, and may be skipped without changing the image. Otherwise
+// returns k and records where the current brick ends, so the next test waits until then.
+uint skip_empty(Ray ray, uint k, float t, inout float brick_end) {
+    if ((p.flags & FLAG_SKIP) == 0u || t < brick_end) {
+        return k;
+    }
+    vec3 n = p.volume_size.xyz;
+    float side = float(p.brick_grid.w);
+    ivec3 last = ivec3(p.brick_grid.xyz) - 1;
+    vec3 x = ((ray.eye_unit + t * ray.dir_unit) * 0.5 + 0.5) * n - 0.5;  // texel space
+    ivec3 b = clamp(ivec3(floor(x / side)), ivec3(0), last);
+    // The brick spans texel x in [b side, (b + 1) side); the outer bricks reach the box faces.
+    vec3 lo = mix(2.0 * (vec3(b) * side + 0.5) / n - 1.0, vec3(-1.0), equal(b, ivec3(0)));
+    vec3 hi = mix(2.0 * (vec3(b + 1) * side + 0.5) / n - 1.0, vec3(1.0), equal(b, last));
+    vec3 face = mix(lo, hi, greaterThan(ray.dir_unit, vec3(0.0)));
+    vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
+    // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
+    t_face = mix(t_face, vec3(3.0e38), equal(ray.dir_unit, vec3(0.0)));
+    brick_end = min(min(t_face.x, t_face.y), t_face.z);
+    if (brick_empty[b.x + p.brick_grid.x * (b.y + p.brick_grid.y * b.z)] == 0u) {
+        return k;
+    }
+    // The first lattice index at or past the exit, clamped so the float stays in range.
+    float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
+    uint next = uint(clamp(first, 0.0, float(p.max_steps)));
+    return max(next, k + 1u);
 }
 
 bool outside_image(uvec2 pix) {

@@ -16,10 +16,16 @@ void main() {
     vec3 acc = vec3(0.0);
     float alpha = 0.0;
     uint samples = 0u;
+    float brick_end = -1.0;
     for (uint k = 0u; k < p.max_steps; k++) {
         float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
         if (t >= ray.t_exit) {
             break;
+        }
+        uint next = skip_empty(ray, k, t, brick_end);
+        if (next != k) {
+            k = next - 1u;  // the loop's increment lands on `next`
+            continue;
         }
         vec3 u = ray.eye_unit + t * ray.dir_unit;
         if (clipped(u)) {

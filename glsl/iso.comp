@@ -98,10 +98,18 @@ void main() {
     float t_prev = ray.t_enter; // the bracket's lower end: the previous sample, or the entry
     float t_hit = 0.0;
     float d_hit = 0.0;
+    float brick_end = -1.0;
     for (uint k = 0u; k < p.max_steps; k++) {
         float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
         if (t >= ray.t_exit) {
             break;
+        }
+        uint next = skip_empty(ray, k, t, brick_end);
+        if (next != k) {
+            // The bracket's lower end is the last skipped sample, as without skipping.
+            t_prev = ray.t_enter + (float(next - 1u) + ray.jitter) * p.step;
+            k = next - 1u;
+            continue;
         }
         vec3 u = ray.eye_unit + t * ray.dir_unit;
         if (!clipped(u)) {

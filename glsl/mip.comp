@@ -15,10 +15,16 @@ void main() {
     // -1 marks "no visible sample yet": every density is >= 0.
     float max_d = -1.0;
     uint samples = 0u;
+    float brick_end = -1.0;
     for (uint k = 0u; k < p.max_steps; k++) {
         float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
         if (t >= ray.t_exit) {
             break;
+        }
+        uint next = skip_empty(ray, k, t, brick_end);
+        if (next != k) {
+            k = next - 1u;  // the loop's increment lands on `next`
+            continue;
         }
         vec3 u = ray.eye_unit + t * ray.dir_unit;
         if (clipped(u)) {

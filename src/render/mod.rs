@@ -15,6 +15,7 @@
 
 pub mod params;
 pub mod shaders;
+pub mod skipping;
 mod target;
 
 use std::sync::Arc;
@@ -31,6 +32,7 @@ use crate::vk::{
 };
 use crate::volume::{Volume, Voxels};
 use params::Params;
+use skipping::{BrickGrid, MaskKey};
 use target::Target;
 
 /// A compute pass.
@@ -67,6 +69,11 @@ impl Pass {
             Pass::Iso => "iso",
             Pass::Ceiling => "ceiling",
         }
+    }
+
+    /// Whether the pass can skip empty bricks (the ceiling, by definition, samples everything).
+    pub fn skips(self) -> bool {
+        matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
     }
 
     const ALL: [Pass; 4] = [Pass::Dvr, Pass::Mip, Pass::Iso, Pass::Ceiling];
@@ -118,6 +125,18 @@ struct GpuVolume {
     _image: Image,
     dims: [u32; 3],
     extent: [f64; 3],
+    bricks: Bricks,
+}
+
+/// The volume's occupancy grid and the current empty-brick mask.
+struct Bricks {
+    grid: BrickGrid,
+    /// Owned here; binding 6, written by `minmax.comp`.
+    _ranges: Buffer,
+    /// Binding 7, written by the host.
+    mask: Buffer,
+    /// What the mask in `mask` was built for.
+    key: Option<MaskKey>,
 }
 
 /// The headless renderer: pipelines, the volume, the LUT, the output target.
@@ -126,6 +145,7 @@ struct GpuVolume {
 /// last (each wrapper also holds an `Arc` to it).
 pub struct Renderer {
     pipelines: Vec<((Pass, OutputFormat), ComputePipeline)>,
+    minmax: ComputePipeline,
     set: DescriptorSet,
     /// Owned here; the set and the pipelines were made from it.
     _set_layout: SetLayout,
@@ -142,13 +162,15 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 6] = [
+const BINDINGS: [(u32, vk::DescriptorType); 8] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
     (3, vk::DescriptorType::STORAGE_IMAGE),
     (4, vk::DescriptorType::STORAGE_BUFFER),
     (5, vk::DescriptorType::UNIFORM_BUFFER),
+    (6, vk::DescriptorType::STORAGE_BUFFER),
+    (7, vk::DescriptorType::STORAGE_BUFFER),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -188,6 +210,7 @@ impl Renderer {
                 ));
             }
         }
+        let minmax = ComputePipeline::new(device, "minmax", shaders::MINMAX, &set_layout)?;
         let set = DescriptorSet::new(device, &set_layout)?;
         let sampler = Sampler::linear_clamp(device)?;
         let lut = Image::new(
@@ -218,6 +241,7 @@ impl Renderer {
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
         Ok(Renderer {
             pipelines,
+            minmax,
             set,
             _set_layout: set_layout,
             volume: None,
@@ -298,11 +322,120 @@ impl Renderer {
             image.view,
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
         );
+        let bricks = self.build_bricks(volume.dims)?;
         self.volume = Some(GpuVolume {
             _image: image,
             dims: volume.dims,
             extent: volume.extent(),
+            bricks,
         });
+        Ok(())
+    }
+
+    /// Runs `minmax.comp` over the just-uploaded volume (binding 0) and reads the grid back.
+    fn build_bricks(&mut self, dims: [u32; 3]) -> Result<Bricks> {
+        let grid_dims = skipping::grid_dims(dims);
+        let bricks = grid_dims.iter().map(|&g| u64::from(g)).product::<u64>();
+        let storage = |name: &str, size: u64, location| {
+            Buffer::new(
+                &self.device,
+                &BufferDesc {
+                    name,
+                    size,
+                    usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                    location,
+                },
+            )
+        };
+        let ranges = storage("brick ranges", 8 * bricks, MemoryLocation::GpuToCpu)?;
+        let mut mask = storage("brick mask", 4 * bricks, MemoryLocation::CpuToGpu)?;
+        // Nothing is empty until a scene says what is visible.
+        mask.write(&vec![0u8; 4 * bricks as usize])?;
+        self.set
+            .write_buffer(6, vk::DescriptorType::STORAGE_BUFFER, ranges.raw);
+        self.set
+            .write_buffer(7, vk::DescriptorType::STORAGE_BUFFER, mask.raw);
+        let mut params = <Params as bytemuck::Zeroable>::zeroed();
+        params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
+        params.brick_grid = [
+            grid_dims[0],
+            grid_dims[1],
+            grid_dims[2],
+            skipping::BRICK_SIDE,
+        ];
+        self.params.write(bytemuck::bytes_of(&params))?;
+        let (pipeline, layout, set) = (self.minmax.raw, self.minmax.layout, self.set.raw);
+        self.commands.submit_and_wait(|dev, cmd| {
+            // SAFETY: recording; the pipeline and a set with bindings 0, 5 and 6 are live.
+            unsafe {
+                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+                dev.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    layout,
+                    0,
+                    &[set],
+                    &[],
+                );
+                dev.cmd_dispatch(
+                    cmd,
+                    grid_dims[0].div_ceil(8),
+                    grid_dims[1].div_ceil(8),
+                    grid_dims[2],
+                );
+            }
+            // The shader's writes must be visible to the host's read after the fence.
+            cmd_memory_barrier(
+                dev,
+                cmd,
+                (
+                    vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::AccessFlags::SHADER_WRITE,
+                ),
+                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+            );
+            Ok(())
+        })?;
+        let bytes = ranges.mapped().ok_or_else(|| Error::Allocation {
+            what: "brick ranges".into(),
+            reason: "not host visible".into(),
+        })?;
+        let ranges_host = bytes
+            .chunks_exact(8)
+            .map(|c| {
+                [
+                    f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                    f32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+                ]
+            })
+            .collect();
+        Ok(Bricks {
+            grid: BrickGrid {
+                dims: grid_dims,
+                ranges: ranges_host,
+            },
+            _ranges: ranges,
+            mask,
+            key: None,
+        })
+    }
+
+    /// Rebuilds the empty-brick mask when what decides it changed (TF, window, threshold,
+    /// classification, pass).
+    fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<()> {
+        let Some(lut) = self.lut_baked.as_ref() else {
+            return Ok(());
+        };
+        let key = MaskKey::new(scene, pass, lut);
+        let Some(bricks) = self.volume.as_mut().map(|v| &mut v.bricks) else {
+            return Ok(());
+        };
+        if bricks.key.as_ref() == Some(&key) {
+            return Ok(());
+        }
+        let mask = bricks.grid.empty_mask(&key);
+        bricks.mask.write(bytemuck::cast_slice(&mask))?;
+        bricks.key = Some(key);
         Ok(())
     }
 
@@ -457,7 +590,7 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
     ) -> Result<Rendered> {
-        self.prepare(scene, format, 0)?;
+        self.prepare(scene, pass, format, 0)?;
         let gpu_ms = self.run(pass, format, true)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -476,7 +609,7 @@ impl Renderer {
     /// As [`Renderer::render`].
     pub fn render_iso_hits(&mut self, scene: &Scene) -> Result<Frame> {
         let format = OutputFormat::Rgba32f;
-        self.prepare(scene, format, params::FLAG_ISO_DEPTH)?;
+        self.prepare(scene, Pass::Iso, format, params::FLAG_ISO_DEPTH)?;
         self.run(Pass::Iso, format, true)?;
         self.target.as_ref().ok_or_else(no_target)?.frame()
     }
@@ -493,7 +626,7 @@ impl Renderer {
         repeats: usize,
     ) -> Result<Timing> {
         let format = OutputFormat::Rgba8;
-        self.prepare(scene, format, 0)?;
+        self.prepare(scene, pass, format, 0)?;
         for _ in 0..warmup {
             self.run(pass, format, false)?;
         }
@@ -506,17 +639,27 @@ impl Renderer {
         Ok(Timing { ms, samples })
     }
 
-    /// Uploads the LUT and parameters (with `extra_flags` set) and makes sure a target of the
-    /// right size exists.
-    fn prepare(&mut self, scene: &Scene, format: OutputFormat, extra_flags: u32) -> Result<()> {
+    /// Uploads the LUT, the empty-brick mask and the parameters (with `extra_flags` set) for
+    /// `pass`, and makes sure a target of the right size exists.
+    fn prepare(
+        &mut self,
+        scene: &Scene,
+        pass: Pass,
+        format: OutputFormat,
+        extra_flags: u32,
+    ) -> Result<()> {
         let volume = self
             .volume
             .as_ref()
             .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
         let mut params = Params::new(scene, volume.dims, volume.extent);
         params.flags |= extra_flags;
+        if scene.render.empty_space_skipping && pass.skips() {
+            params.flags |= params::FLAG_SKIP;
+        }
         self.params.write(bytemuck::bytes_of(&params))?;
         self.update_lut(scene)?;
+        self.update_mask(scene, pass)?;
         let (w, h) = (scene.camera.width, scene.camera.height);
         let fits = self
             .target

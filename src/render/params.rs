@@ -22,6 +22,8 @@ pub const FLAG_SHOW_NORMALS: u32 = 16;
 pub const FLAG_EXACT_GRADIENT: u32 = 32;
 /// Isosurfaces, tests only: write `(t_hit, d_hit, 0, 1)` (RGBA32F) instead of a colour.
 pub const FLAG_ISO_DEPTH: u32 = 64;
+/// Skip empty bricks (set by the renderer when the scene asks and the pass supports it).
+pub const FLAG_SKIP: u32 = 128;
 
 /// The shader's `Params` block.
 #[repr(C)]
@@ -95,6 +97,8 @@ pub struct Params {
     pub min_alpha: f32,
     /// Bisection halvings.
     pub refine_steps: u32,
+    /// Bricks per axis (xyz) and voxels per brick side (w).
+    pub brick_grid: [u32; 4],
 }
 
 fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
@@ -170,6 +174,10 @@ impl Params {
             gradient_h: iso.gradient_h as f32,
             min_alpha: iso.min_alpha as f32,
             refine_steps: iso.refine_steps,
+            brick_grid: {
+                let [gx, gy, gz] = super::skipping::grid_dims(dims);
+                [gx, gy, gz, super::skipping::BRICK_SIDE]
+            },
         }
     }
 }
@@ -223,7 +231,8 @@ mod tests {
             shininess,
             gradient_h,
             min_alpha,
-            refine_steps
+            refine_steps,
+            brick_grid
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);

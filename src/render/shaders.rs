@@ -10,6 +10,7 @@ macro_rules! spv {
 
 /// Every module `build.rs` produces, by file name (what `spirv/` must hold).
 pub const ALL: &[(&str, &[u8])] = &[
+    ("minmax.spv", spv!("minmax")),
     ("dvr.rgba8.spv", spv!("dvr.rgba8")),
     ("dvr.rgba32f.spv", spv!("dvr.rgba32f")),
     ("mip.rgba8.spv", spv!("mip.rgba8")),
@@ -19,6 +20,9 @@ pub const ALL: &[(&str, &[u8])] = &[
     ("ceiling.rgba8.spv", spv!("ceiling.rgba8")),
     ("ceiling.rgba32f.spv", spv!("ceiling.rgba32f")),
 ];
+
+/// The occupancy-grid builder (one format: it writes no image).
+pub const MINMAX: &[u8] = spv!("minmax");
 
 /// The SPIR-V of `pass` writing `format`.
 pub fn spirv(pass: Pass, format: OutputFormat) -> &'static [u8] {

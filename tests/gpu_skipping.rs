@@ -1,0 +1,202 @@
+//! Empty-space skipping changes nothing but the sample count (issue 7), on lavapipe with
+//! validation on.
+
+mod common;
+
+use common::{assert_validation_silent, renderer};
+use vkvol::render::{OutputFormat, Rendered, Renderer};
+use vkvol::scene::Scene;
+use vkvol::volume::{SourceInfo, SourceType, Volume, Voxels};
+
+fn render(r: &mut Renderer, scene: &Scene, skip: bool) -> Rendered {
+    let mut scene = scene.clone();
+    scene.render.empty_space_skipping = skip;
+    let out = r.render(&scene, OutputFormat::Rgba32f).expect("render");
+    assert_validation_silent(r.device());
+    out
+}
+
+/// Renders with and without skipping and requires bit-identical images: skipped samples sit on
+/// the same lattice and would have added exactly nothing. Returns (samples off, samples on).
+fn same_with_and_without(name: &str, scene: &Scene, volume: &Volume) -> Option<(u64, u64)> {
+    let mut r = renderer()?;
+    r.upload_volume(volume).expect("upload");
+    let off = render(&mut r, scene, false);
+    let on = render(&mut r, scene, true);
+    let differing = off
+        .frame
+        .pixels
+        .iter()
+        .zip(&on.frame.pixels)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert_eq!(
+        differing, 0,
+        "{name}: {differing} pixels change with skipping"
+    );
+    assert!(
+        on.samples <= off.samples,
+        "{name}: skipping took more samples"
+    );
+    eprintln!("{name}: samples {} -> {}", off.samples, on.samples);
+    Some((off.samples, on.samples))
+}
+
+fn scene(json: &str) -> Scene {
+    Scene::from_json(json, ".".into()).expect("test scene")
+}
+
+const SPHERE: &str = r#""volume": {"synthetic": {"kind": "sphere", "n": 40}},
+    "camera": {"eye": [1.2, 1.5, 2.8], "width": 64, "height": 64}"#;
+
+/// Opaque only for d above 0.5: the sphere's outer half (d < 0.5) is empty space.
+const CORE_TF: &str = r#""transfer_function": {"points": [{"d": 0, "rgba": [0, 0, 0, 0]},
+    {"d": 0.5, "rgba": [0, 0, 0, 0]}, {"d": 0.7, "rgba": [1, 0.5, 0.2, 0.2]},
+    {"d": 1, "rgba": [1, 1, 1, 0.8]}]}"#;
+
+#[test]
+fn every_pass_gives_the_same_image() {
+    let cases = [
+        ("dvr_tf", format!("{{{SPHERE}, {CORE_TF}}}")),
+        (
+            "dvr_tf_jitter_clip_corrected",
+            format!(
+                r#"{{{SPHERE}, {CORE_TF}, "render": {{"jitter": true, "step": 0.013,
+                "opacity_correction": {{"reference_step": 0.01}}}},
+                "clip": {{"enabled": true, "plane": [1, 0.3, 0, -0.1]}}}}"#
+            ),
+        ),
+        ("dvr_gray_threshold", format!(r#"{{{SPHERE}, "render": {{"classification": "gray", "threshold": 0.6}}}}"#)),
+        ("mip_threshold", format!(r#"{{{SPHERE}, "render": {{"mode": "mip", "threshold": 0.55}}}}"#)),
+        ("iso_refined", format!(r#"{{{SPHERE}, "render": {{"mode": "iso", "threshold": 0.6, "classification": "gray"}}, "iso": {{"refine_steps": 4}}}}"#)),
+        ("iso_tf", format!(r#"{{{SPHERE}, {CORE_TF}, "render": {{"mode": "iso", "threshold": 0.55}}, "iso": {{"min_alpha": 0.1, "refine_steps": 2}}}}"#)),
+        (
+            "dvr_rotated_anisotropic",
+            r#"{"volume": {"synthetic": {"kind": "sphere", "n": [40, 28, 20], "spacing": [1, 1, 2]}},
+               "model": {"rotation_deg": [20, 35, -10], "translation": [0.1, 0, 0]},
+               "camera": {"eye": [0.5, 1.0, 3.5], "width": 64, "height": 48},
+               "transfer_function": {"points": [{"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.45, "rgba": [0, 0, 0, 0]}, {"d": 1, "rgba": [1, 1, 1, 1]}]}}"#
+                .to_string(),
+        ),
+    ];
+    for (name, json) in cases {
+        let s = scene(&json);
+        let volume = vkvol::load_scene_volume(&s).unwrap();
+        let Some((off, on)) = same_with_and_without(name, &s, &volume) else {
+            return;
+        };
+        // Half the sphere's radius is transparent: a good share of samples must go.
+        if !name.starts_with("dvr_rotated") {
+            assert!(
+                on * 10 < off * 9,
+                "{name}: skipping saved under 10% ({off} -> {on})"
+            );
+        }
+    }
+}
+
+#[test]
+fn marschner_lobb_with_the_default_scene() {
+    let s = Scene::builtin_default();
+    let mut s = s;
+    s.camera.width = 64;
+    s.camera.height = 64;
+    let volume = vkvol::load_scene_volume(&s).unwrap();
+    same_with_and_without("default_scene", &s, &volume);
+}
+
+/// A volume of zeros with one plane of full voxels at x = 8: the first voxel of the second
+/// brick. Trilinear samples at texel x in (7, 8) lie in the first brick but read voxel 8.
+fn plane_at_brick_border() -> Volume {
+    let n = 24u32;
+    let mut data = vec![0u8; (n * n * n) as usize];
+    for z in 0..n {
+        for y in 0..n {
+            data[(8 + n * (y + n * z)) as usize] = 255;
+        }
+    }
+    Volume::new(
+        "plane",
+        [n; 3],
+        [1.0; 3],
+        Voxels::U8(data),
+        SourceInfo {
+            format: "test".into(),
+            source_type: SourceType::U8,
+            value_range: (0.0, 255.0),
+            credits: vec![],
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_sample_straddling_a_brick_border_is_kept() {
+    // Looking along z, every ray is at fixed x: the columns whose texel x is in (7, 8) see the
+    // plane only through samples in brick 0, whose own voxels (0..=7) are all zero. Without the
+    // one-voxel apron that brick would be empty and those columns would lose the plane.
+    let volume = plane_at_brick_border();
+    let s = scene(
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": 4}},
+            "camera": {"eye": [0, 0, 40], "fov_y_deg": 0.2625, "width": 96, "height": 8},
+            "transfer_function": {"points": [{"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.01, "rgba": [0, 0, 0, 0]}, {"d": 0.02, "rgba": [1, 1, 1, 0.3]}, {"d": 1, "rgba": [1, 1, 1, 0.3]}]}}"#,
+    );
+    let Some((off, on)) = same_with_and_without("brick_border", &s, &volume) else {
+        return;
+    };
+    assert!(
+        on < off,
+        "the empty bricks around the plane should be skipped"
+    );
+    // And the columns in question do show the plane.
+    let mut r = renderer().unwrap();
+    let frame = render(&mut r, &s, true).frame;
+    let lit: Vec<u32> = (0..96).filter(|&x| frame.at(x, 4)[0] > 0.01).collect();
+    assert!(!lit.is_empty(), "the plane is invisible");
+}
+
+#[test]
+fn the_mask_follows_the_transfer_function() {
+    let hidden = scene(&format!("{{{SPHERE}, {CORE_TF}}}"));
+    let volume = vkvol::load_scene_volume(&hidden).unwrap();
+    let Some(mut r) = renderer() else { return };
+    r.upload_volume(&volume).unwrap();
+    let before = render(&mut r, &hidden, true);
+    // Now the outer shell (d in 0.1..0.4) becomes visible: bricks skipped a moment ago must
+    // be sampled again, and the image must match a render without skipping.
+    let mut shown = hidden.clone();
+    shown.transfer_function = vkvol::transfer::TransferFunction::Points(vec![
+        vkvol::transfer::Point {
+            d: 0.0,
+            rgba: [0.0; 4],
+        },
+        vkvol::transfer::Point {
+            d: 0.1,
+            rgba: [0.0, 0.4, 1.0, 0.3],
+        },
+        vkvol::transfer::Point {
+            d: 0.4,
+            rgba: [0.0, 0.4, 1.0, 0.3],
+        },
+        vkvol::transfer::Point {
+            d: 0.5,
+            rgba: [0.0; 4],
+        },
+        vkvol::transfer::Point {
+            d: 1.0,
+            rgba: [0.0; 4],
+        },
+    ]);
+    let after = render(&mut r, &shown, true);
+    let reference = render(&mut r, &shown, false);
+    assert_eq!(
+        after.frame.pixels, reference.frame.pixels,
+        "stale mask after a TF change"
+    );
+    assert_ne!(after.frame.pixels, before.frame.pixels);
+    assert!(
+        after.samples > before.samples,
+        "the newly visible shell was not sampled"
+    );
+    drop(r);
+}
