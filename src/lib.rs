@@ -19,16 +19,18 @@ pub mod volume;
 
 pub use error::{Error, Result};
 
-/// Loads (or generates) the volume a scene names.
+/// Loads (or generates) the volume a scene names, with the scene's `volume.load` options.
+/// To share loads between scenes, use [`volume::cache::Cache::load_scene`] instead.
 ///
 /// # Errors
-/// [`Error::Volume`] when the file cannot be read or is malformed.
+/// [`Error::Volume`] when the file cannot be read or is malformed, [`Error::Scene`] for bad
+/// load options.
 pub fn load_scene_volume(scene: &scene::Scene) -> Result<volume::Volume> {
     if let Some(syn) = &scene.volume.synthetic {
         return volume::synthetic::generate(syn.kind, syn.n.get(), syn.spacing.get());
     }
     match scene.volume_path() {
-        Some(path) => volume::formats::load(&path, &volume::formats::LoadOptions::default()),
+        Some(path) => volume::formats::load(&path, &scene.load_options()?),
         None => Err(Error::scene("volume", "no volume given")),
     }
 }

@@ -25,6 +25,8 @@ enum Command {
     Info(cli::info::Args),
     /// Time the passes: ms per frame, samples per second, the sampling ceiling.
     Bench(cli::bench::Args),
+    /// Convert a volume to NRRD, raw (+ .dat), NIfTI-1 or MetaImage by OUT's extension.
+    Convert(cli::convert::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +35,7 @@ fn main() -> ExitCode {
         Command::Render(args) => cli::render::run(&cli.gpu, args),
         Command::Info(args) => cli::info::run(&cli.gpu, args),
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
+        Command::Convert(args) => cli::convert::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,9 +7,14 @@ use anyhow::{Context, Result};
 
 use vkvol::render::{Pass, Renderer, Timing, percentile};
 use vkvol::scene::{OneOrThree, Scene, SyntheticDesc};
+use vkvol::volume::cache::Cache;
 use vkvol::volume::synthetic::FieldKind;
 
 use super::{GpuArgs, check_validation};
+
+/// Host memory the bench keeps for volumes shared between its scenes (least recently used
+/// ones go first).
+const BENCH_CACHE_BYTES: u64 = 2 << 30;
 
 /// Arguments of `vkvol bench`.
 #[derive(clap::Args, Debug)]
@@ -65,6 +70,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .map(|p| Ok((p.display().to_string(), Scene::load(p)?)))
             .collect::<Result<Vec<_>>>()?
     };
+    // Scenes that share a volume (the same file at several sizes or steps) load it once.
+    let cache = Cache::new(BENCH_CACHE_BYTES);
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
     println!("device: {} ({})", device.info.name, device.info.driver);
@@ -77,7 +84,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     for (name, scene) in &mut scenes {
         scene.camera.width = args.size;
         scene.camera.height = args.size;
-        let volume = vkvol::load_scene_volume(scene)?;
+        let volume = cache.load_scene(scene)?;
         renderer.upload_volume(&volume)?;
         let pass = Pass::for_mode(scene.render.mode)?;
         let main = renderer.time_pass(scene, pass, 3, args.repeats)?;

@@ -1,17 +1,43 @@
-//! `vkvol info`: the Vulkan devices, the chosen one's limits and formats.
+//! `vkvol info`: the Vulkan devices, the chosen one's limits and formats; with a volume, facts
+//! about the volume (format, size, type, range, histogram, credits, SHA-256, GPU fit).
 
-use anyhow::Result;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
 
 use vkvol::vk::raw::Format;
+use vkvol::volume::formats::{self, LoadOptions};
+use vkvol::volume::stats::{self, Histogram};
+use vkvol::volume::{Volume, Voxels};
 
-use super::{GpuArgs, check_validation};
+use super::{GpuArgs, LoadArgs, check_validation};
+
+/// Histogram bins (one text column each).
+const BINS: usize = 32;
+/// Histogram height in text rows.
+const ROWS: usize = 6;
 
 /// Arguments of `vkvol info`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// A volume file: print facts about it instead of the device list.
+    volume: Option<PathBuf>,
+    #[command(flatten)]
+    load: LoadArgs,
+    /// With a volume: do not open a GPU to check whether it fits.
+    #[arg(long)]
+    no_gpu: bool,
+}
 
 /// Runs `vkvol info`.
-pub fn run(gpu: &GpuArgs, _args: Args) -> Result<()> {
+pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
+    match &args.volume {
+        Some(path) => volume_info(gpu, path, &args.load.to_options()?, args.no_gpu),
+        None => device_info(gpu),
+    }
+}
+
+fn device_info(gpu: &GpuArgs) -> Result<()> {
     for (name, kind, api) in vkvol::vk::list_devices()? {
         println!("device: {name} ({kind}, Vulkan {api})");
     }
@@ -37,4 +63,110 @@ pub fn run(gpu: &GpuArgs, _args: Args) -> Result<()> {
         println!("format {name}: {:?}", device.format_features(format));
     }
     check_validation(&device)
+}
+
+fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) -> Result<()> {
+    let file_bytes = std::fs::metadata(path)
+        .with_context(|| format!("reading {}", path.display()))?
+        .len();
+    let volume = formats::load(path, options)?;
+    let [nx, ny, nz] = volume.dims;
+    let [sx, sy, sz] = volume.spacing;
+    let [ex, ey, ez] = volume.extent();
+    let stored = match volume.voxels {
+        Voxels::U8(_) => "8-bit (R8_UNORM)",
+        Voxels::U16(_) => "16-bit (R16_UNORM)",
+    };
+    let (lo, hi) = volume.info.value_range;
+    println!("file:      {} ({file_bytes} bytes)", path.display());
+    println!("format:    {}", volume.info.format);
+    println!("dims:      {nx}x{ny}x{nz} ({} voxels)", volume.voxels.len());
+    println!("spacing:   {sx} {sy} {sz}");
+    println!("extent:    {ex:.4} {ey:.4} {ez:.4} (half-lengths in the unit cube's frame)");
+    println!(
+        "type:      {} in the file, stored {stored}",
+        volume.info.source_type.name()
+    );
+    println!("range:     {lo} .. {hi} (file units)");
+    let max = match volume.voxels {
+        Voxels::U8(_) => 255.0,
+        Voxels::U16(_) => 65535.0,
+    };
+    if let Some((slo, shi)) = stats::stored_range(&volume.voxels) {
+        let (dlo, dhi) = (f64::from(slo) / max, f64::from(shi) / max);
+        println!("density:   {dlo:.4} .. {dhi:.4} (stored {slo} .. {shi} of {max})");
+        print_histogram(&Histogram::new(&volume.voxels, BINS, 0.0, 1.0));
+        // Data that fill little of the type's range (16-bit scans) get a second, zoomed view:
+        // the window to put in `volume.window`.
+        if dhi - dlo < 0.25 && dhi > dlo {
+            println!("zoomed to the data's range (use \"window\": [{dlo:.4}, {dhi:.4}]):");
+            print_histogram(&Histogram::new(&volume.voxels, BINS, dlo, dhi));
+        }
+    }
+    if volume.info.credits.is_empty() {
+        println!("credits:   (none in the file)");
+    }
+    for c in &volume.info.credits {
+        println!("credit:    {}", c.replace('\n', " "));
+    }
+    println!("sha256:    {}", stats::hex(&stats::sha256(&volume.voxels)));
+    gpu_fit(gpu, &volume, no_gpu);
+    Ok(())
+}
+
+fn print_histogram(h: &Histogram) {
+    let peak = h.bins.iter().copied().max().unwrap_or(0);
+    println!(
+        "histogram: {} bins over density {:.4} .. {:.4}, one row per decade, tallest bin {peak} voxels",
+        h.bins.len(),
+        h.lo,
+        h.hi
+    );
+    for row in h.bars(ROWS) {
+        println!("  |{row}|");
+    }
+    // Axis labels under the first and past the last column.
+    let left = format!("{:.3}", h.lo);
+    let right = format!("{:.3}", h.hi);
+    let gap = (h.bins.len() + 2).saturating_sub(left.len() + right.len());
+    println!("  {left}{}{right}", " ".repeat(gap));
+    if h.below + h.above > 0 {
+        println!("  ({} voxels below, {} above)", h.below, h.above);
+    }
+}
+
+/// What the volume takes on the GPU and whether the device takes it; never fails.
+fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) {
+    let bytes = volume.gpu_bytes();
+    print!(
+        "gpu:       {bytes} bytes ({:.1} MiB) as a 3D texture",
+        bytes as f64 / f64::from(1 << 20)
+    );
+    if no_gpu {
+        println!("; device not checked (--no-gpu)");
+        return;
+    }
+    let device = match gpu.open() {
+        Ok(d) => d,
+        Err(e) => {
+            println!("; no device to check against ({e:#})");
+            return;
+        }
+    };
+    let i = &device.info;
+    let largest = volume.dims.iter().copied().max().unwrap_or(0);
+    let dims_ok = largest <= i.max_image_dimension_3d;
+    let mem_ok = bytes <= i.device_local_bytes;
+    println!();
+    println!(
+        "fits:      {} on {}: largest side {largest} vs maxImageDimension3D {} ({}), \
+         {} MiB of {} MiB device-local memory ({})",
+        if dims_ok && mem_ok { "yes" } else { "NO" },
+        i.name,
+        i.max_image_dimension_3d,
+        if dims_ok { "ok" } else { "too large: use --downsample" },
+        bytes >> 20,
+        i.device_local_bytes >> 20,
+        if mem_ok { "ok" } else { "too large: use --downsample" },
+    );
 }

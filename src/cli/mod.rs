@@ -1,14 +1,17 @@
 //! Subcommands of the `vkvol` binary. `anyhow` lives here and in `main.rs` only.
 
 pub mod bench;
+pub mod convert;
 pub mod info;
 pub mod render;
 
 use std::sync::Arc;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 
+use vkvol::scene::LoadDesc;
 use vkvol::vk::{Device, DeviceDesc};
+use vkvol::volume::formats::LoadOptions;
 
 /// Options every GPU subcommand shares.
 #[derive(clap::Args, Clone, Debug)]
@@ -44,4 +47,77 @@ pub fn check_validation(device: &Device) -> Result<()> {
         "the validation layer reported {} message(s)",
         messages.len()
     )
+}
+
+/// How to read a volume file: the command-line form of the scene's `volume.load` block.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct LoadArgs {
+    /// Raw files: voxel counts, `X,Y,Z`.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_list::<u32, 3>)]
+    pub dims: Option<[u32; 3]>,
+    /// Raw files: sample type (uint8, int8, uint16, int16, uint32, int32, float32, float64).
+    #[arg(long = "type", value_name = "TYPE")]
+    pub source_type: Option<String>,
+    /// Raw files: byte order, `little` or `big`.
+    #[arg(long)]
+    pub endian: Option<String>,
+    /// Raw files: bytes to skip before the voxels.
+    #[arg(long, value_name = "BYTES")]
+    pub header_skip: Option<u64>,
+    /// Voxel spacing replacing the file's, `X,Y,Z`.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_list::<f64, 3>)]
+    pub spacing: Option<[f64; 3]>,
+    /// Atlases: tile grid, `COLUMNS,ROWS`.
+    #[arg(long, value_name = "C,R", value_parser = parse_list::<u32, 2>)]
+    pub atlas_grid: Option<[u32; 2]>,
+    /// Atlases: number of slices.
+    #[arg(long, value_name = "N")]
+    pub atlas_slices: Option<u32>,
+    /// Atlases: PNG channel with the data (0 = red or gray, 3 = alpha).
+    #[arg(long, value_name = "C")]
+    pub atlas_channel: Option<u8>,
+    /// Box-filter the volume by K on each axis.
+    #[arg(long, value_name = "K")]
+    pub downsample: Option<u32>,
+}
+
+impl LoadArgs {
+    /// The scene-file form (so the checks and messages are the scene's).
+    pub fn to_desc(&self) -> LoadDesc {
+        LoadDesc {
+            dims: self.dims,
+            source_type: self.source_type.clone(),
+            endian: self.endian.clone(),
+            header_skip: self.header_skip,
+            spacing: self.spacing,
+            atlas_grid: self.atlas_grid,
+            atlas_slices: self.atlas_slices,
+            atlas_channel: self.atlas_channel,
+            downsample: self.downsample,
+        }
+    }
+
+    /// The loader options, checked.
+    pub fn to_options(&self) -> Result<LoadOptions> {
+        self.to_desc()
+            .to_options()
+            .context("bad load option (volume.load.<key> is --<key> here)")
+    }
+}
+
+/// Parses `N` comma-separated numbers.
+fn parse_list<T: std::str::FromStr, const N: usize>(text: &str) -> Result<[T; N], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(format!(
+            "`{text}` is not {N} comma-separated numbers"
+        ));
+    }
+    let values: Vec<T> = parts
+        .iter()
+        .map(|p| p.parse::<T>().map_err(|_| format!("`{p}` is not a number")))
+        .collect::<Result<_, _>>()?;
+    values
+        .try_into()
+        .map_err(|_| format!("`{text}` is not {N} numbers"))
 }

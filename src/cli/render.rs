@@ -29,6 +29,9 @@ pub struct Args {
     /// Override the image height.
     #[arg(long)]
     height: Option<u32>,
+    /// Box-filter the volume by K on each axis (overrides the scene's `volume.load.downsample`).
+    #[arg(long, value_name = "K")]
+    downsample: Option<u32>,
     /// Write the scene actually rendered (after overrides) as JSON.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
@@ -45,6 +48,9 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     if let Some(h) = args.height {
         scene.camera.height = h;
+    }
+    if let Some(k) = args.downsample {
+        scene.volume.load.get_or_insert_with(Default::default).downsample = Some(k);
     }
     scene.validate()?;
     if args.repeat == Some(0) {

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::transfer::TransferFunction;
+use crate::volume::formats::{Endian, LoadOptions, parse_type};
 use crate::volume::synthetic::FieldKind;
 
 /// One scene: one volume, one transfer function, one camera, one light, one clip plane.
@@ -53,6 +54,141 @@ pub struct VolumeDesc {
     pub synthetic: Option<SyntheticDesc>,
     /// `[lo, hi]`: density `d = clamp((v - lo) / (hi - lo), 0, 1)` of the normalized value `v`.
     pub window: [f64; 2],
+    /// How to read the file (raw layout, atlas layout, downsampling); absent: as the file says.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub load: Option<LoadDesc>,
+}
+
+/// `volume.load`: the scene-file form of [`LoadOptions`]. Every key is optional.
+///
+/// ```json
+/// "load": { "dims": [256, 256, 256], "type": "uint16", "endian": "big", "header_skip": 0,
+///           "spacing": [1, 1, 2], "atlas_grid": [16, 16], "atlas_slices": 178,
+///           "atlas_channel": 3, "downsample": 2 }
+/// ```
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoadDesc {
+    /// Raw files: voxel counts (nx, ny, nz).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dims: Option<[u32; 3]>,
+    /// Raw files: sample type (`uint8`, `int16`, `float32`, ... or the C names).
+    #[serde(rename = "type", skip_serializing_if = "Option::is_none")]
+    pub source_type: Option<String>,
+    /// Raw files: `little` or `big`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub endian: Option<String>,
+    /// Raw files: bytes to skip before the voxels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub header_skip: Option<u64>,
+    /// Any file: voxel spacing replacing the file's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spacing: Option<[f64; 3]>,
+    /// Atlases: tile grid (columns, rows).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub atlas_grid: Option<[u32; 2]>,
+    /// Atlases: number of slices.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub atlas_slices: Option<u32>,
+    /// Atlases: PNG channel holding the data (0..3).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub atlas_channel: Option<u8>,
+    /// Box-filter factor per axis (1: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub downsample: Option<u32>,
+}
+
+/// The largest `volume.load.downsample` factor.
+pub const MAX_DOWNSAMPLE: u32 = 64;
+
+impl LoadDesc {
+    /// The loader options this block asks for, checked; errors name `volume.load.<key>`.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] for an unknown type or byte order, a zero dimension, a bad spacing,
+    /// an atlas channel past 3 or a downsample factor outside [1, 64].
+    pub fn to_options(&self) -> Result<LoadOptions> {
+        let key = |k: &str| format!("volume.load.{k}");
+        if let Some(dims) = self.dims {
+            if let Some(i) = dims.iter().position(|&d| d == 0) {
+                return Err(Error::scene(
+                    format!("volume.load.dims[{i}]"),
+                    "0 is outside [1, 4294967295]",
+                ));
+            }
+        }
+        let source_type = match &self.source_type {
+            None => None,
+            Some(t) => Some(parse_type(t).ok_or_else(|| {
+                Error::scene(
+                    key("type"),
+                    format!(
+                        "unknown sample type `{t}`: use uint8, int8, uint16, int16, uint32, \
+                         int32, float32 or float64"
+                    ),
+                )
+            })?),
+        };
+        let endian = match self.endian.as_deref() {
+            None => None,
+            Some("little") => Some(Endian::Little),
+            Some("big") => Some(Endian::Big),
+            Some(e) => {
+                return Err(Error::scene(
+                    key("endian"),
+                    format!("`{e}` is not `little` or `big`"),
+                ));
+            }
+        };
+        if let Some(spacing) = self.spacing {
+            for (i, s) in spacing.iter().enumerate() {
+                if !(s.is_finite() && *s > 0.0) {
+                    return Err(Error::scene(
+                        format!("volume.load.spacing[{i}]"),
+                        format!("{s} must be finite and > 0"),
+                    ));
+                }
+            }
+        }
+        if let Some(grid) = self.atlas_grid {
+            if let Some(i) = grid.iter().position(|&g| g == 0) {
+                return Err(Error::scene(
+                    format!("volume.load.atlas_grid[{i}]"),
+                    "0 is outside [1, 4294967295]",
+                ));
+            }
+        }
+        if self.atlas_slices == Some(0) {
+            return Err(Error::scene(
+                key("atlas_slices"),
+                "0 is outside [1, 4294967295]",
+            ));
+        }
+        if let Some(c) = self.atlas_channel.filter(|&c| c > 3) {
+            return Err(Error::scene(
+                key("atlas_channel"),
+                format!("{c} is outside [0, 3] (0 = red or gray, 3 = alpha)"),
+            ));
+        }
+        let downsample = self.downsample.unwrap_or(1);
+        if !(1..=MAX_DOWNSAMPLE).contains(&downsample) {
+            return Err(Error::scene(
+                key("downsample"),
+                format!("{downsample} is outside [1, {MAX_DOWNSAMPLE}]"),
+            ));
+        }
+        Ok(LoadOptions {
+            dims: self.dims,
+            source_type,
+            endian,
+            spacing: self.spacing,
+            header_skip: self.header_skip.unwrap_or(0),
+            atlas_grid: self.atlas_grid,
+            atlas_slices: self.atlas_slices,
+            atlas_channel: self.atlas_channel,
+            downsample,
+        })
+    }
 }
 
 /// An analytic volume: `{"kind": "sphere", "n": 64, "spacing": [1, 1, 2]}`.
@@ -271,6 +407,7 @@ impl Default for VolumeDesc {
             path: None,
             synthetic: None,
             window: [0.0, 1.0],
+            load: None,
         }
     }
 }
@@ -427,6 +564,17 @@ impl Scene {
                 self.base_dir.join(p)
             }
         })
+    }
+
+    /// The loader options `volume.load` asks for (the defaults without it).
+    ///
+    /// # Errors
+    /// [`Error::Scene`] naming the bad `volume.load` key.
+    pub fn load_options(&self) -> Result<LoadOptions> {
+        match &self.volume.load {
+            Some(load) => load.to_options(),
+            None => Ok(LoadOptions::default()),
+        }
     }
 
     /// Checks every value; the error names the key and the allowed range.

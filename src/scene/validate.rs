@@ -106,6 +106,15 @@ fn volume(s: &Scene) -> Result<()> {
             positive(&format!("volume.synthetic.spacing[{i}]"), *sp)?;
         }
     }
+    if let Some(load) = &v.load {
+        if v.synthetic.is_some() {
+            return Err(Error::scene(
+                "volume.load",
+                "load options apply to `path` volumes, not `synthetic` ones",
+            ));
+        }
+        load.to_options()?;
+    }
     finite_all("volume.window", &v.window)?;
     if v.window[0] >= v.window[1] {
         return Err(Error::scene(

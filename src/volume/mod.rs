@@ -3,9 +3,12 @@
 //! A [`Volume`] is what every renderer consumes: `dims` voxels with x fastest, a physical
 //! `spacing`, and the voxels as unsigned 8- or 16-bit integers (the GPU texture formats R8_UNORM
 //! and R16_UNORM). Signed and float data are mapped into 16 bits by their scanned min and max, as
-//! SPEC §2 says. File formats live in [`formats`], analytic fields in [`synthetic`]. No Vulkan.
+//! SPEC §2 says. File formats live in [`formats`], analytic fields in [`synthetic`], histograms and
+//! hashes in [`stats`], the shared LRU cache in [`cache`]. No Vulkan.
 
+pub mod cache;
 pub mod formats;
+pub mod stats;
 pub mod synthetic;
 
 use crate::error::{Error, Result};
