@@ -126,7 +126,10 @@ fn background_requests_deliver_without_blocking() {
     assert!(cache.poll(&key).is_none(), "never requested: nothing");
     cache.request(&key);
     cache.request(&key); // a second request while loading starts nothing
-    assert!(cache.poll(&key).is_none(), "still loading: no answer, no block");
+    assert!(
+        cache.poll(&key).is_none(),
+        "still loading: no answer, no block"
+    );
     assert!(cache.is_loading(&key));
     gate.wait();
     let v = wait_for(&cache, &key).unwrap();

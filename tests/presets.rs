@@ -111,7 +111,10 @@ fn volume_load_block_maps_to_load_options_and_names_bad_keys() {
     assert_eq!((o.header_skip, o.downsample), (16, 2));
     // Old scenes: no block, default options.
     let plain = Scene::from_json(r#"{"volume": {"path": "v.raw"}}"#, ".".into()).unwrap();
-    assert_eq!(plain.load_options().unwrap(), formats::LoadOptions::default());
+    assert_eq!(
+        plain.load_options().unwrap(),
+        formats::LoadOptions::default()
+    );
     assert!(!plain.to_json().contains("load"));
     for (load, key) in [
         (r#"{"type": "complex"}"#, "volume.load.type"),
@@ -166,7 +169,9 @@ fn vkvol_info_prints_the_sha256_of_the_voxels() {
     use sha2::{Digest, Sha256};
     let dir = std::env::temp_dir().join(format!("vkvol-info-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let voxels: Vec<u16> = (0..5 * 4 * 3).map(|i: u32| (i * 2741 % 65536) as u16).collect();
+    let voxels: Vec<u16> = (0..5 * 4 * 3)
+        .map(|i: u32| (i * 2741 % 65536) as u16)
+        .collect();
     let volume = Volume::new(
         "generated",
         [5, 4, 3],
@@ -180,10 +185,15 @@ fn vkvol_info_prints_the_sha256_of_the_voxels() {
         },
     )
     .unwrap();
-    let expected: String = Sha256::digest(voxels.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let expected: String = Sha256::digest(
+        voxels
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect::<Vec<u8>>(),
+    )
+    .iter()
+    .map(|b| format!("{b:02x}"))
+    .collect();
     // Big-endian on disk: the hash is of the decoded voxels, not the file.
     let path = dir.join("gen.nrrd");
     formats::save_with(&volume, &path, formats::Endian::Big).unwrap();
@@ -193,12 +203,20 @@ fn vkvol_info_prints_the_sha256_of_the_voxels() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let line = stdout
         .lines()
         .find(|l| l.starts_with("sha256:"))
         .unwrap_or_else(|| panic!("no sha256 line in:\n{stdout}"));
-    assert_eq!(line.split_whitespace().nth(1), Some(expected.as_str()), "{stdout}");
+    assert_eq!(
+        line.split_whitespace().nth(1),
+        Some(expected.as_str()),
+        "{stdout}"
+    );
     assert!(stdout.contains("dims:      5x4x3"), "{stdout}");
     assert!(stdout.contains("spacing:   1 1 2"), "{stdout}");
     // And `convert` keeps the voxels: the converted file hashes the same.
@@ -209,7 +227,11 @@ fn vkvol_info_prints_the_sha256_of_the_voxels() {
         .arg(&raw)
         .output()
         .unwrap();
-    assert!(conv.status.success(), "{}", String::from_utf8_lossy(&conv.stderr));
+    assert!(
+        conv.status.success(),
+        "{}",
+        String::from_utf8_lossy(&conv.stderr)
+    );
     assert!(String::from_utf8_lossy(&conv.stdout).contains(&expected));
     let back = formats::load(&raw, &formats::LoadOptions::default()).unwrap();
     assert_eq!(back.voxels, volume.voxels);

@@ -164,9 +164,17 @@ fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) {
         if dims_ok && mem_ok { "yes" } else { "NO" },
         i.name,
         i.max_image_dimension_3d,
-        if dims_ok { "ok" } else { "too large: use --downsample" },
+        if dims_ok {
+            "ok"
+        } else {
+            "too large: use --downsample"
+        },
         bytes >> 20,
         i.device_local_bytes >> 20,
-        if mem_ok { "ok" } else { "too large: use --downsample" },
+        if mem_ok {
+            "ok"
+        } else {
+            "too large: use --downsample"
+        },
     );
 }

@@ -109,9 +109,7 @@ impl LoadArgs {
 fn parse_list<T: std::str::FromStr, const N: usize>(text: &str) -> Result<[T; N], String> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != N {
-        return Err(format!(
-            "`{text}` is not {N} comma-separated numbers"
-        ));
+        return Err(format!("`{text}` is not {N} comma-separated numbers"));
     }
     let values: Vec<T> = parts
         .iter()

@@ -50,7 +50,11 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         scene.camera.height = h;
     }
     if let Some(k) = args.downsample {
-        scene.volume.load.get_or_insert_with(Default::default).downsample = Some(k);
+        scene
+            .volume
+            .load
+            .get_or_insert_with(Default::default)
+            .downsample = Some(k);
     }
     scene.validate()?;
     if args.repeat == Some(0) {

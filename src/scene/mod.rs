@@ -109,13 +109,11 @@ impl LoadDesc {
     /// an atlas channel past 3 or a downsample factor outside [1, 64].
     pub fn to_options(&self) -> Result<LoadOptions> {
         let key = |k: &str| format!("volume.load.{k}");
-        if let Some(dims) = self.dims {
-            if let Some(i) = dims.iter().position(|&d| d == 0) {
-                return Err(Error::scene(
-                    format!("volume.load.dims[{i}]"),
-                    "0 is outside [1, 4294967295]",
-                ));
-            }
+        if let Some(i) = self.dims.and_then(|d| d.iter().position(|&n| n == 0)) {
+            return Err(Error::scene(
+                format!("volume.load.dims[{i}]"),
+                "0 is outside [1, 4294967295]",
+            ));
         }
         let source_type = match &self.source_type {
             None => None,
@@ -150,13 +148,11 @@ impl LoadDesc {
                 }
             }
         }
-        if let Some(grid) = self.atlas_grid {
-            if let Some(i) = grid.iter().position(|&g| g == 0) {
-                return Err(Error::scene(
-                    format!("volume.load.atlas_grid[{i}]"),
-                    "0 is outside [1, 4294967295]",
-                ));
-            }
+        if let Some(i) = self.atlas_grid.and_then(|g| g.iter().position(|&n| n == 0)) {
+            return Err(Error::scene(
+                format!("volume.load.atlas_grid[{i}]"),
+                "0 is outside [1, 4294967295]",
+            ));
         }
         if self.atlas_slices == Some(0) {
             return Err(Error::scene(
