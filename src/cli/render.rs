@@ -32,6 +32,9 @@ pub struct Args {
     /// Override `iso.gradient_filter`: the sampler's weights or f32 weights from 8 texels.
     #[arg(long, value_enum, value_name = "FILTER")]
     gradient_filter: Option<FilterArg>,
+    /// Box-filter the volume by K on each axis (overrides the scene's `volume.load.downsample`).
+    #[arg(long, value_name = "K")]
+    downsample: Option<u32>,
     /// Write the scene actually rendered (after overrides) as JSON.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
@@ -63,6 +66,13 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             FilterArg::Hardware => GradientFilter::Hardware,
             FilterArg::Exact => GradientFilter::Exact,
         };
+    }
+    if let Some(k) = args.downsample {
+        scene
+            .volume
+            .load
+            .get_or_insert_with(Default::default)
+            .downsample = Some(k);
     }
     scene.validate()?;
     if args.repeat == Some(0) {
