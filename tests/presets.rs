@@ -30,11 +30,6 @@ fn every_preset_parses_and_validates() {
     for path in &files {
         let scene = Scene::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         scene.validate().unwrap();
-        assert!(
-            scene.volume.path.is_some(),
-            "{}: presets name a file",
-            path.display()
-        );
         // The scene writes back to itself.
         let again = Scene::from_json(&scene.to_json(), scene.base_dir.clone()).unwrap();
         assert_eq!(again, scene, "{}", path.display());
@@ -46,8 +41,9 @@ fn presets_with_their_volume_render_more_than_background() {
     let mut present = Vec::new();
     for path in preset_files() {
         let mut scene = Scene::load(&path).unwrap();
-        let volume = scene.volume_path().unwrap();
-        if volume.exists() {
+        // Analytic volumes are always here; files may not be.
+        let volume = scene.volume_path().unwrap_or_default();
+        if scene.volume.synthetic.is_some() || volume.exists() {
             scene.camera.width = 64;
             scene.camera.height = 64;
             present.push((path, scene));

@@ -16,10 +16,6 @@ use super::Pass;
 /// Voxels per brick side. Measured against 16 in `docs/perf.md`.
 pub const BRICK_SIDE: u32 = 8;
 
-/// Slack on each end of a brick's density range: the host maps voxel values through the window
-/// in f64, the GPU in f32, so the range is widened by more than their difference.
-const RANGE_SLACK: f64 = 1e-5;
-
 /// Bricks per axis for a volume of `dims` voxels.
 pub fn grid_dims(dims: [u32; 3]) -> [u32; 3] {
     dims.map(|n| n.div_ceil(BRICK_SIDE))
@@ -66,12 +62,16 @@ impl BrickGrid {
         for a in &key.alpha {
             prefix.push(prefix[prefix.len() - 1] + a.max(0.0));
         }
+        // The window exactly as the shaders apply it, in f32: `clamp((v - lo) * scale, 0, 1)`.
+        // Every sample interpolates voxels of its brick, so its density lies in the range of
+        // the brick's min and max mapped this way (the map is monotonic).
         let [lo, hi] = key.window;
-        let density = |v: f32| ((f64::from(v) - lo) / (hi - lo)).clamp(0.0, 1.0);
+        let (lo32, scale32) = (lo as f32, (1.0 / (hi - lo)) as f32);
+        let density = |v: f32| f64::from(((v - lo32) * scale32).clamp(0.0, 1.0));
         self.ranges
             .iter()
             .map(|&[v_min, v_max]| {
-                let d_max = density(v_max) + RANGE_SLACK;
+                let d_max = density(v_max);
                 // Samples at or below the threshold add nothing, in every pass.
                 if d_max <= key.threshold {
                     return 1;
@@ -82,10 +82,12 @@ impl BrickGrid {
                     // MIP and isosurfaces look at d alone; gray opacity is d, > 0 above it.
                     return 0;
                 }
-                let d_min = (density(v_min) - RANGE_SLACK).max(key.threshold);
-                // LUT(d) interpolates entries floor(x) and floor(x) + 1 at x = d N - 0.5.
+                let d_min = density(v_min).max(key.threshold);
+                // LUT(d) interpolates entries floor(x) and floor(x) + 1 at x = d N - 0.5; one
+                // more entry below covers a sampler that rounds x down by a sub-texel step.
                 let n = LUT_SIZE as f64;
-                let first = (d_min * n - 0.5).clamp(0.0, n - 1.0).floor() as usize;
+                let first =
+                    ((d_min * n - 0.5).clamp(0.0, n - 1.0).floor() as usize).saturating_sub(1);
                 let last =
                     ((d_max * n - 0.5).clamp(0.0, n - 1.0).floor() as usize + 1).min(LUT_SIZE - 1);
                 u32::from(prefix[last + 1] - prefix[first] == 0.0)
@@ -135,7 +137,8 @@ mod tests {
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Mip)), vec![1, 0, 0]);
         scene.render.threshold = 0.95;
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Mip)), vec![1, 1, 1]);
-        // The identity ramp is opaque everywhere but 0.
+        // The identity ramp's LUT is opaque even at 0 (entry 0 holds d = 0.5 / 256), but
+        // d = 0 is at the threshold 0 and adds nothing: only the all-zero brick is empty.
         scene.render.threshold = 0.0;
         scene.transfer_function = TransferFunction::default();
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![1, 0, 0]);
