@@ -1,31 +1,33 @@
-//! `vkvol bench`: GPU ms per frame and samples per second for benchmark scenes, beside the
-//! device's sampling ceiling measured in the same run.
+//! `vkvol bench`: GPU ms per frame and samples per second for a benchmark set, with and without
+//! empty-space skipping side by side, beside the device's sampling ceiling measured in the same
+//! run (a pass that only takes the DVR rays' trilinear samples).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 
 use vkvol::render::{Pass, Renderer, Timing, percentile};
 use vkvol::scene::{OneOrThree, Scene, SyntheticDesc};
+use vkvol::transfer::{Point, TransferFunction};
 use vkvol::volume::cache::Cache;
 use vkvol::volume::synthetic::FieldKind;
 
 use super::{GpuArgs, check_validation};
 
-/// Host memory the bench keeps for volumes shared between its scenes (least recently used
-/// ones go first).
+/// Host memory the bench keeps for volumes shared between its runs.
 const BENCH_CACHE_BYTES: u64 = 2 << 30;
 
 /// Arguments of `vkvol bench`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scene files to time (default: Marschner-Lobb at 256^3, and Engine.pvm when the shared
-    /// volumes folder is at ../shared/volumes or VKVOL_VOLUMES).
+    /// Scene files to time. Default: every preset in `scenes/` whose volume file is here (the
+    /// real datasets), Marschner-Lobb at 256^3 and a sparse synthetic (a small opaque core in a
+    /// 256^3 sphere field).
     scenes: Vec<PathBuf>,
-    /// Image side in pixels (square images).
-    #[arg(long, default_value_t = 512)]
-    size: u32,
-    /// Timed dispatches per pass (after 3 warm-up dispatches).
+    /// Image sides in pixels (square images), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [512, 1024])]
+    sizes: Vec<u32>,
+    /// Timed dispatches per measurement (after 3 warm-up dispatches); the median is reported.
     #[arg(long, default_value_t = 20)]
     repeats: usize,
     /// Also write the table as CSV here.
@@ -33,91 +35,209 @@ pub struct Args {
     csv: Option<PathBuf>,
 }
 
-fn default_scenes() -> Vec<(String, Scene)> {
-    let mut ml = Scene::builtin_default();
-    ml.volume.synthetic = Some(SyntheticDesc {
-        kind: FieldKind::MarschnerLobb,
-        n: OneOrThree::One(256),
+fn synthetic(kind: FieldKind, n: u32) -> Scene {
+    let mut scene = Scene::builtin_default();
+    scene.volume.synthetic = Some(SyntheticDesc {
+        kind,
+        n: OneOrThree::One(n),
         spacing: OneOrThree::One(1.0),
     });
-    let mut out = vec![("marschner_lobb_256".to_string(), ml)];
-    let dir = std::env::var("VKVOL_VOLUMES")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/volumes"));
-    let engine = dir.join("Engine.pvm");
-    if engine.exists() {
-        let mut scene = Scene::builtin_default();
-        scene.volume.synthetic = None;
-        scene.volume.path = Some(engine);
-        scene.model.rotation_deg = [0.0; 3];
-        out.push(("Engine.pvm".to_string(), scene));
-    } else {
-        eprintln!(
-            "note: {} not found; timing the synthetic volume only",
-            engine.display()
-        );
+    scene
+}
+
+fn default_scenes() -> Result<Vec<(String, Scene)>> {
+    let mut out = vec![(
+        "marschner_lobb_256".to_string(),
+        synthetic(FieldKind::MarschnerLobb, 256),
+    )];
+    // Sparse: only d > 0.85 of the sphere field is visible, a core of radius 0.15 in U.
+    let mut sparse = synthetic(FieldKind::Sphere, 256);
+    sparse.model.rotation_deg = [0.0; 3];
+    sparse.transfer_function = TransferFunction::Points(vec![
+        Point {
+            d: 0.0,
+            rgba: [0.0; 4],
+        },
+        Point {
+            d: 0.85,
+            rgba: [0.0; 4],
+        },
+        Point {
+            d: 1.0,
+            rgba: [1.0, 0.8, 0.5, 0.6],
+        },
+    ]);
+    out.push(("sparse_core_256".to_string(), sparse));
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut presets: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    presets.sort();
+    for path in presets {
+        let scene = Scene::load(&path)?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        match (scene.volume_path(), name) {
+            // The dataset presets: DVR over a real file that is here.
+            (Some(volume), Some(name)) if volume.exists() && !name.starts_with("iso_") => {
+                out.push((name, scene));
+            }
+            (Some(volume), Some(name)) if !name.starts_with("iso_") => {
+                eprintln!("note: skipping {name}: {} not here", volume.display());
+            }
+            _ => {}
+        }
     }
-    out
+    Ok(out)
+}
+
+/// One line of the table.
+struct Row {
+    name: String,
+    size: u32,
+    pass: Pass,
+    off: Timing,
+    on: Timing,
+    ceiling: Timing,
+}
+
+impl Row {
+    fn speedup(&self) -> f64 {
+        self.off.median_ms() / self.on.median_ms()
+    }
+
+    /// Samples per second without skipping, as a fraction of the ceiling's: how close the
+    /// marcher itself comes to what the device can sample.
+    fn of_ceiling(&self) -> f64 {
+        self.off.samples_per_second() / self.ceiling.samples_per_second()
+    }
+
+    /// The naive marcher's samples over the time with skipping, as a fraction of the ceiling:
+    /// above 1 where skipping beats the naive bound.
+    fn effective_of_ceiling(&self) -> f64 {
+        (self.off.samples as f64 / (self.on.median_ms() / 1e3)) / self.ceiling.samples_per_second()
+    }
 }
 
 /// Runs `vkvol bench`.
 pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
-    let mut scenes = if args.scenes.is_empty() {
-        default_scenes()
+    if args.repeats < 1 || args.sizes.is_empty() {
+        bail!("--repeats and --sizes need at least one value");
+    }
+    let scenes = if args.scenes.is_empty() {
+        default_scenes()?
     } else {
         args.scenes
             .iter()
             .map(|p| Ok((p.display().to_string(), Scene::load(p)?)))
             .collect::<Result<Vec<_>>>()?
     };
-    // Scenes that share a volume (the same file at several sizes or steps) load it once.
     let cache = Cache::new(BENCH_CACHE_BYTES);
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
     println!("device: {} ({})", device.info.name, device.info.driver);
     println!(
-        "{:<22} {:>9} {:>9} {:>9} {:>9} {:>12} {:>10} {:>12} {:>7}",
-        "scene", "size", "dvr_ms", "p10", "p90", "samples", "Msamp/s", "ceiling_Ms/s", "ratio"
+        "median of {} dispatches after 3 warm-up ones, GPU timestamps; skip = empty-space skipping",
+        args.repeats
     );
-    let mut csv =
-        String::from("scene,width,height,pass,ms_median,ms_p10,ms_p90,samples,samples_per_s\n");
-    for (name, scene) in &mut scenes {
-        scene.camera.width = args.size;
-        scene.camera.height = args.size;
+    println!(
+        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7}",
+        "scene",
+        "size",
+        "pass",
+        "ms_noskip",
+        "ms_skip",
+        "speedup",
+        "samples",
+        "samp_skip",
+        "Ms/s",
+        "ceil_Ms/s",
+        "of_ceil",
+        "eff_ceil",
+        "fps"
+    );
+    let mut rows = Vec::new();
+    for (name, scene) in &scenes {
         let volume = cache.load_scene(scene)?;
         renderer.upload_volume(&volume)?;
         let pass = Pass::for_mode(scene.render.mode)?;
-        let main = renderer.time_pass(scene, pass, 3, args.repeats)?;
-        let ceiling = renderer.time_pass(scene, Pass::Ceiling, 3, args.repeats)?;
-        println!(
-            "{:<22} {:>9} {:>9.3} {:>9.3} {:>9.3} {:>12} {:>10.1} {:>12.1} {:>7.3}",
-            name,
-            format!("{}x{}", args.size, args.size),
-            main.median_ms(),
-            percentile(&main.ms, 0.1),
-            percentile(&main.ms, 0.9),
-            main.samples,
-            main.samples_per_second() / 1e6,
-            ceiling.samples_per_second() / 1e6,
-            main.samples_per_second() / ceiling.samples_per_second()
-        );
-        for (pass_name, t) in [(pass.name(), &main), ("ceiling", &ceiling)] {
-            csv.push_str(&csv_row(name, args.size, pass_name, t));
+        for &size in &args.sizes {
+            let mut scene = scene.clone();
+            scene.camera.width = size;
+            scene.camera.height = size;
+            scene.render.empty_space_skipping = false;
+            let off = renderer.time_pass(&scene, pass, 3, args.repeats)?;
+            let ceiling = renderer.time_pass(&scene, Pass::Ceiling, 3, args.repeats)?;
+            scene.render.empty_space_skipping = true;
+            let on = renderer.time_pass(&scene, pass, 3, args.repeats)?;
+            let row = Row {
+                name: name.clone(),
+                size,
+                pass,
+                off,
+                on,
+                ceiling,
+            };
+            print_row(&row);
+            rows.push(row);
         }
     }
     if let Some(path) = &args.csv {
-        std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, csv(&rows)).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
     }
     check_validation(&device)
 }
 
-fn csv_row(name: &str, size: u32, pass: &str, t: &Timing) -> String {
-    format!(
-        "{name},{size},{size},{pass},{:.4},{:.4},{:.4},{},{:.0}\n",
-        t.median_ms(),
-        percentile(&t.ms, 0.1),
-        percentile(&t.ms, 0.9),
-        t.samples,
-        t.samples_per_second()
-    )
+fn print_row(r: &Row) {
+    println!(
+        "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2}",
+        r.name,
+        r.size,
+        r.pass.name(),
+        r.off.median_ms(),
+        r.on.median_ms(),
+        r.speedup(),
+        r.off.samples,
+        r.on.samples,
+        r.off.samples_per_second() / 1e6,
+        r.ceiling.samples_per_second() / 1e6,
+        r.of_ceiling(),
+        r.effective_of_ceiling(),
+        1e3 / r.on.median_ms()
+    );
+}
+
+fn csv(rows: &[Row]) -> String {
+    let mut out = String::from(
+        "scene,width,height,pass,ms_noskip,ms_noskip_p10,ms_noskip_p90,ms_skip,ms_skip_p10,\
+         ms_skip_p90,speedup,samples_noskip,samples_skip,samples_per_s_skip,ceiling_ms,\
+         ceiling_samples,ceiling_samples_per_s,fraction_of_ceiling,effective_fraction_of_ceiling\n",
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4}\n",
+            r.name,
+            r.size,
+            r.size,
+            r.pass.name(),
+            r.off.median_ms(),
+            percentile(&r.off.ms, 0.1),
+            percentile(&r.off.ms, 0.9),
+            r.on.median_ms(),
+            percentile(&r.on.ms, 0.1),
+            percentile(&r.on.ms, 0.9),
+            r.speedup(),
+            r.off.samples,
+            r.on.samples,
+            r.on.samples_per_second(),
+            r.ceiling.median_ms(),
+            r.ceiling.samples,
+            r.ceiling.samples_per_second(),
+            r.of_ceiling(),
+            r.effective_of_ceiling()
+        ));
+    }
+    out
 }
