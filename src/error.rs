@@ -75,6 +75,9 @@ pub enum Error {
         /// The codec's message.
         reason: String,
     },
+    /// The interactive viewer cannot start or was given bad input (no display, a bad script).
+    #[error("viewer: {0}")]
+    Viewer(String),
     /// The Vulkan validation layer reported problems (only when validation is on and
     /// `fail_on_validation` asked for it).
     #[error("Vulkan validation reported {} message(s); first: {}", .0.len(), .0.first().map(String::as_str).unwrap_or(""))]

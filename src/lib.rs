@@ -4,7 +4,8 @@
 //! follows is fixed by the render contract (`SPEC.md`): [`scene`] holds the scene file and the
 //! camera and model math, [`volume`] the data, [`transfer`] the transfer function, [`reference`] a
 //! CPU renderer in f64 that is the oracle for every GPU pass, [`vk`] the only code that calls
-//! Vulkan, and [`render`] the passes and the headless renderer.
+//! Vulkan, [`render`] the passes and the headless renderer, and [`viewer`] the interactive
+//! window (the only code that touches winit and egui).
 #![deny(unsafe_op_in_unsafe_fn)]
 #![warn(missing_docs)]
 
@@ -14,6 +15,7 @@ pub mod reference;
 pub mod render;
 pub mod scene;
 pub mod transfer;
+pub mod viewer;
 pub mod vk;
 pub mod volume;
 

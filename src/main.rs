@@ -25,6 +25,9 @@ enum Command {
     Info(cli::info::Args),
     /// Time the passes: ms per frame, samples per second, the sampling ceiling.
     Bench(cli::bench::Args),
+    /// Open a window on a scene or volume, with controls (needs a display; headless under
+    /// `xvfb-run`).
+    View(cli::view::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
         Command::Render(args) => cli::render::run(&cli.gpu, args),
         Command::Info(args) => cli::info::run(&cli.gpu, args),
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
+        Command::View(args) => cli::view::run(&cli.gpu, args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod info;
 pub mod render;
+pub mod view;
 
 use std::sync::Arc;
 
@@ -27,6 +28,7 @@ impl GpuArgs {
         Ok(Device::new(&DeviceDesc {
             validation: self.validate,
             name: self.device.clone(),
+            ..Default::default()
         })?)
     }
 }

@@ -13,6 +13,7 @@
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader.
 
+mod interactive;
 pub mod params;
 pub mod shaders;
 mod target;
@@ -458,7 +459,7 @@ impl Renderer {
         format: OutputFormat,
     ) -> Result<Rendered> {
         self.prepare(scene, format)?;
-        let gpu_ms = self.run(pass, format, true)?;
+        let gpu_ms = self.run(pass, format, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
         Ok(Rendered {
@@ -482,11 +483,16 @@ impl Renderer {
         let format = OutputFormat::Rgba8;
         self.prepare(scene, format)?;
         for _ in 0..warmup {
-            self.run(pass, format, false)?;
+            self.run(pass, format, Finish::Nothing)?;
         }
         let mut ms = Vec::with_capacity(repeats);
         for i in 0..repeats {
-            ms.push(self.run(pass, format, i + 1 == repeats)?);
+            let finish = if i + 1 == repeats {
+                Finish::ReadBack
+            } else {
+                Finish::Nothing
+            };
+            ms.push(self.run(pass, format, finish)?);
         }
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -525,8 +531,8 @@ impl Renderer {
     }
 
     /// Records and runs one frame of `pass`: poison the output, dispatch between two
-    /// timestamps, optionally copy the results to the host. Returns the GPU milliseconds.
-    fn run(&mut self, pass: Pass, format: OutputFormat, readback: bool) -> Result<f64> {
+    /// timestamps, then what `finish` asks. Returns the GPU milliseconds.
+    fn run(&mut self, pass: Pass, format: OutputFormat, finish: Finish) -> Result<f64> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let pipeline = self
             .pipelines
@@ -557,13 +563,26 @@ impl Renderer {
             // SAFETY: recording with a compute pipeline bound.
             unsafe { dev.cmd_dispatch(cmd, groups.0, groups.1, 1) };
             timestamps.cmd_write(dev, cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, 1);
-            if readback {
-                cmd_read_back(dev, cmd, target);
+            match finish {
+                Finish::Nothing => {}
+                Finish::ReadBack => cmd_read_back(dev, cmd, target),
+                Finish::ForTransfer => interactive::cmd_ready_for_transfer(dev, cmd, target),
             }
             Ok(())
         })?;
         Ok(self.timestamps.read_intervals_ms(2)?[0])
     }
+}
+
+/// What a run does after the dispatch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Finish {
+    /// Nothing: the image stays in GENERAL (timing runs).
+    Nothing,
+    /// Copy the image and counts to their host buffers.
+    ReadBack,
+    /// Leave the image in TRANSFER_SRC_OPTIMAL for a later blit or copy, in another submission.
+    ForTransfer,
 }
 
 fn no_target() -> Error {

@@ -54,6 +54,13 @@ impl CommandPool {
         Ok(this)
     }
 
+    /// The pool's handle, for libraries that record their own one-time uploads from it (the
+    /// overlay's texture uploads). Using it requires the same external synchronization as this
+    /// wrapper: one thread at a time.
+    pub fn raw_pool(&self) -> vk::CommandPool {
+        self.pool
+    }
+
     /// Records `record` into the command buffer, submits it and waits for it to finish.
     ///
     /// # Errors
@@ -142,6 +149,152 @@ pub fn cmd_image_barrier(
             &[],
             &[],
             &[barrier],
+        )
+    };
+}
+
+/// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the whole of `dst` (in
+/// TRANSFER_DST_OPTIMAL), scaling with `filter` and converting formats (e.g. RGBA to BGRA).
+pub fn cmd_blit_image(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    (src, src_extent): (vk::Image, vk::Extent2D),
+    (dst, dst_extent): (vk::Image, vk::Extent2D),
+    filter: vk::Filter,
+) {
+    let corner = |e: vk::Extent2D| vk::Offset3D {
+        x: e.width as i32,
+        y: e.height as i32,
+        z: 1,
+    };
+    let region = vk::ImageBlit::default()
+        .src_subresource(color_layers())
+        .src_offsets([vk::Offset3D::default(), corner(src_extent)])
+        .dst_subresource(color_layers())
+        .dst_offsets([vk::Offset3D::default(), corner(dst_extent)]);
+    // SAFETY: `cmd` is recording; both images are live, in the layouts named above, and the
+    // regions lie inside them.
+    unsafe {
+        dev.cmd_blit_image(
+            cmd,
+            src,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            dst,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            &[region],
+            filter,
+        )
+    };
+}
+
+/// Records a copy of the top-left `extent` of `src` (TRANSFER_SRC_OPTIMAL) to `dst`
+/// (TRANSFER_DST_OPTIMAL): the fallback when blits are not supported and the formats match.
+pub fn cmd_copy_image(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    src: vk::Image,
+    dst: vk::Image,
+    extent: vk::Extent2D,
+) {
+    let region = vk::ImageCopy::default()
+        .src_subresource(color_layers())
+        .dst_subresource(color_layers())
+        .extent(vk::Extent3D {
+            width: extent.width,
+            height: extent.height,
+            depth: 1,
+        });
+    // SAFETY: `cmd` is recording; both images are live, in the layouts named above, of the same
+    // format, and at least `extent` large.
+    unsafe {
+        dev.cmd_copy_image(
+            cmd,
+            src,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            dst,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            &[region],
+        )
+    };
+}
+
+/// Records a copy of the whole of `image` (TRANSFER_SRC_OPTIMAL, 4 bytes per texel) into
+/// `buffer`, tightly packed.
+pub fn cmd_copy_image_to_buffer(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    image: vk::Image,
+    extent: vk::Extent2D,
+    buffer: vk::Buffer,
+) {
+    let region = vk::BufferImageCopy::default()
+        .image_subresource(color_layers())
+        .image_extent(vk::Extent3D {
+            width: extent.width,
+            height: extent.height,
+            depth: 1,
+        });
+    // SAFETY: `cmd` is recording; the buffer holds the whole image (the caller sized it).
+    unsafe {
+        dev.cmd_copy_image_to_buffer(
+            cmd,
+            image,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            buffer,
+            &[region],
+        )
+    };
+}
+
+/// Records a clear of the whole colour range of `image` (TRANSFER_DST_OPTIMAL).
+pub fn cmd_clear_image(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    image: vk::Image,
+    rgba: [f32; 4],
+) {
+    let clear = vk::ClearColorValue { float32: rgba };
+    // SAFETY: `cmd` is recording and the image is live in TRANSFER_DST_OPTIMAL.
+    unsafe {
+        dev.cmd_clear_color_image(
+            cmd,
+            image,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            &clear,
+            &[color_range()],
+        )
+    };
+}
+
+fn color_layers() -> vk::ImageSubresourceLayers {
+    vk::ImageSubresourceLayers {
+        aspect_mask: vk::ImageAspectFlags::COLOR,
+        mip_level: 0,
+        base_array_layer: 0,
+        layer_count: 1,
+    }
+}
+
+/// Records a global memory dependency between two stages.
+pub fn cmd_memory_barrier(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    (src_stage, src_access): (vk::PipelineStageFlags, vk::AccessFlags),
+    (dst_stage, dst_access): (vk::PipelineStageFlags, vk::AccessFlags),
+) {
+    let barrier = vk::MemoryBarrier::default()
+        .src_access_mask(src_access)
+        .dst_access_mask(dst_access);
+    // SAFETY: `cmd` is recording.
+    unsafe {
+        dev.cmd_pipeline_barrier(
+            cmd,
+            src_stage,
+            dst_stage,
+            vk::DependencyFlags::empty(),
+            &[barrier],
+            &[],
+            &[],
         )
     };
 }

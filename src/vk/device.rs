@@ -8,6 +8,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
+use super::physical::{
+    MakeSurface, SurfaceProbe, choose_physical, device_name, require_window_support, version_string,
+};
 use crate::error::{Error, Result, VkResultExt};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
@@ -21,6 +24,12 @@ pub struct DeviceDesc {
     /// Pick the first device whose name contains this (case-insensitive); `None` reads
     /// `VKVOL_DEVICE`, and without it the best device wins (discrete first).
     pub name: Option<String>,
+    /// Extra instance extensions, e.g. the surface extensions a window needs
+    /// ([`crate::vk::surface_extensions`]).
+    pub instance_extensions: Vec<&'static CStr>,
+    /// Enable `VK_KHR_swapchain` and `VK_KHR_dynamic_rendering` (for presenting to a window);
+    /// the queue must then also do graphics.
+    pub swapchain: bool,
 }
 
 /// Facts about the chosen device that the renderer and `vkvol info` need.
@@ -124,7 +133,9 @@ pub struct Device {
     pub entry: ash::Entry,
     allocator: ManuallyDrop<Mutex<Allocator>>,
     debug_utils: Option<ash::ext::debug_utils::Device>,
-    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    /// `VK_KHR_dynamic_rendering`, loaded when the device was opened for a swapchain.
+    pub(crate) dynamic_rendering: Option<ash::khr::dynamic_rendering::Device>,
+    messenger: Option<Messenger>,
     log: Arc<ValidationLog>,
     queue_lock: Mutex<()>,
 }
@@ -135,7 +146,11 @@ fn load_entry() -> Result<ash::Entry> {
     unsafe { ash::Entry::load() }.map_err(|e| Error::Loader(e.to_string()))
 }
 
-fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+fn create_instance(
+    entry: &ash::Entry,
+    validation: bool,
+    extra_extensions: &[&'static CStr],
+) -> Result<ash::Instance> {
     let app_name = c"vkvol";
     let app_info = vk::ApplicationInfo::default()
         .application_name(app_name)
@@ -143,7 +158,7 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .engine_name(app_name)
         .api_version(vk::API_VERSION_1_2);
     let mut layers = Vec::new();
-    let mut extensions = Vec::new();
+    let mut extensions: Vec<_> = extra_extensions.iter().map(|e| e.as_ptr()).collect();
     if validation {
         // SAFETY: plain enumeration call on a loaded entry.
         let available = unsafe { entry.enumerate_instance_layer_properties() }
@@ -173,39 +188,13 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
     unsafe { entry.create_instance(&instance_info, None) }.call("vkCreateInstance")
 }
 
-fn device_name(props: &vk::PhysicalDeviceProperties) -> String {
-    props
-        .device_name_as_c_str()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|_| "unnamed device".into())
-}
-
-fn kind_rank(kind: vk::PhysicalDeviceType) -> u32 {
-    match kind {
-        vk::PhysicalDeviceType::DISCRETE_GPU => 0,
-        vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
-        vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
-        vk::PhysicalDeviceType::CPU => 3,
-        _ => 4,
-    }
-}
-
-fn compute_family(instance: &ash::Instance, physical: vk::PhysicalDevice) -> Option<u32> {
-    // SAFETY: `physical` came from this instance.
-    let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
-    families
-        .iter()
-        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-        .map(|i| i as u32)
-}
-
 /// Names and kinds of every Vulkan device, for `vkvol info` (no device is opened).
 ///
 /// # Errors
 /// [`Error::Loader`] when there is no Vulkan loader, [`Error::Vulkan`] on a failing call.
 pub fn list_devices() -> Result<Vec<(String, String, String)>> {
     let entry = load_entry()?;
-    let instance = create_instance(&entry, false)?;
+    let instance = create_instance(&entry, false, &[])?;
     // SAFETY: valid instance; it is destroyed below and nothing derived from it outlives it.
     let out = unsafe { instance.enumerate_physical_devices() }
         .call("vkEnumeratePhysicalDevices")
@@ -228,15 +217,6 @@ pub fn list_devices() -> Result<Vec<(String, String, String)>> {
     out
 }
 
-fn version_string(v: u32) -> String {
-    format!(
-        "{}.{}.{}",
-        vk::api_version_major(v),
-        vk::api_version_minor(v),
-        vk::api_version_patch(v)
-    )
-}
-
 impl Device {
     /// Opens the Vulkan device `desc` asks for.
     ///
@@ -245,12 +225,22 @@ impl Device {
     /// queue and Vulkan 1.2 or the named one does not exist, [`Error::MissingFeature`] without
     /// the validation layer when asked for, [`Error::Vulkan`] on failing calls.
     pub fn new(desc: &DeviceDesc) -> Result<Arc<Device>> {
+        Device::open(desc, None).map(|(device, _)| device)
+    }
+
+    /// Opens the device, and with `make_surface` also a surface that the chosen queue family
+    /// can present to (the caller wraps it at once).
+    pub(crate) fn open(
+        desc: &DeviceDesc,
+        make_surface: Option<MakeSurface<'_>>,
+    ) -> Result<(Arc<Device>, Option<SurfaceProbe>)> {
         let entry = load_entry()?;
-        let instance = create_instance(&entry, desc.validation)?;
-        // From here on a failure destroys the instance (and messenger): the guard does that.
+        let instance = create_instance(&entry, desc.validation, &desc.instance_extensions)?;
+        // From here on a failure destroys the instance (messenger, surface): the guard does that.
         let mut guard = PartialInstance {
             instance: instance.clone(),
             messenger: None,
+            surface: None,
         };
         let log = Arc::new(ValidationLog::default());
         if desc.validation {
@@ -273,13 +263,37 @@ impl Device {
                 .call("vkCreateDebugUtilsMessengerEXT")?;
             guard.messenger = Some((loader, m));
         }
-        let chosen = choose_physical(&instance, desc.name.clone())?;
+        if let Some(make) = make_surface {
+            let raw = make(&entry, &instance)?;
+            guard.surface = Some(SurfaceProbe {
+                loader: ash::khr::surface::Instance::new(&entry, &instance),
+                raw,
+            });
+        }
+        let needs = if desc.swapchain {
+            // The blit and the overlay's draw need a graphics queue.
+            vk::QueueFlags::COMPUTE | vk::QueueFlags::GRAPHICS
+        } else {
+            vk::QueueFlags::COMPUTE
+        };
+        let chosen = choose_physical(&instance, desc.name.clone(), needs, guard.surface.as_ref())?;
         let (physical, queue_family, info) = chosen;
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(queue_family)
             .queue_priorities(&priorities)];
-        let device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queue_info);
+        let mut extensions = Vec::new();
+        let mut dynamic_rendering =
+            vk::PhysicalDeviceDynamicRenderingFeaturesKHR::default().dynamic_rendering(true);
+        let mut device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queue_info);
+        if desc.swapchain {
+            require_window_support(&instance, physical, &info.name)?;
+            extensions.push(ash::khr::swapchain::NAME.as_ptr());
+            extensions.push(ash::khr::dynamic_rendering::NAME.as_ptr());
+            device_info = device_info
+                .enabled_extension_names(&extensions)
+                .push_next(&mut dynamic_rendering);
+        }
         // SAFETY: `physical` belongs to `instance`; the create info lives until the call ends.
         let raw = unsafe { instance.create_device(physical, &device_info, None) }
             .call("vkCreateDevice")?;
@@ -307,8 +321,11 @@ impl Device {
         let debug_utils = desc
             .validation
             .then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
-        let messenger = guard.disarm();
-        Ok(Arc::new(Device {
+        let dynamic_rendering = desc
+            .swapchain
+            .then(|| ash::khr::dynamic_rendering::Device::new(&instance, &raw));
+        let (messenger, surface) = guard.disarm();
+        let device = Arc::new(Device {
             raw,
             queue,
             queue_family,
@@ -318,10 +335,12 @@ impl Device {
             entry,
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             debug_utils,
+            dynamic_rendering,
             messenger,
             log,
             queue_lock: Mutex::new(()),
-        }))
+        });
+        Ok((device, surface))
     }
 
     /// The validation messages (always empty without validation).
@@ -335,7 +354,8 @@ impl Device {
         self.allocator.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Locks the queue (Vulkan requires external synchronization of queue use).
+    /// Locks the queue (Vulkan requires external synchronization of queue use). Code that
+    /// hands the raw queue to a library (the overlay's uploads) holds this while it runs.
     pub(crate) fn lock_queue(&self) -> MutexGuard<'_, ()> {
         self.queue_lock.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -398,116 +418,36 @@ impl Device {
     }
 }
 
-/// Destroys the messenger and the instance if device creation fails; disarmed on success.
+type Messenger = (ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT);
+
+/// Destroys the surface, messenger and instance if device creation fails; disarmed on success.
 struct PartialInstance {
     instance: ash::Instance,
-    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    messenger: Option<Messenger>,
+    surface: Option<SurfaceProbe>,
 }
 
 impl PartialInstance {
-    fn disarm(self) -> Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)> {
+    fn disarm(self) -> (Option<Messenger>, Option<SurfaceProbe>) {
         let mut this = ManuallyDrop::new(self);
-        this.messenger.take()
+        (this.messenger.take(), this.surface.take())
     }
 }
 
 impl Drop for PartialInstance {
     fn drop(&mut self) {
-        // SAFETY: device creation failed: the messenger and instance have no other users.
+        // SAFETY: device creation failed: the surface, messenger and instance have no other
+        // users.
         unsafe {
+            if let Some(s) = self.surface.take() {
+                s.loader.destroy_surface(s.raw, None);
+            }
             if let Some((loader, m)) = self.messenger.take() {
                 loader.destroy_debug_utils_messenger(m, None);
             }
             self.instance.destroy_instance(None);
         }
     }
-}
-
-fn choose_physical(
-    instance: &ash::Instance,
-    name: Option<String>,
-) -> Result<(vk::PhysicalDevice, u32, DeviceInfo)> {
-    let wanted = name
-        .or_else(|| std::env::var("VKVOL_DEVICE").ok())
-        .filter(|n| !n.is_empty())
-        .map(|n| n.to_lowercase());
-    // SAFETY: valid instance.
-    let devices =
-        unsafe { instance.enumerate_physical_devices() }.call("vkEnumeratePhysicalDevices")?;
-    let mut candidates = Vec::new();
-    let mut names = Vec::new();
-    for pd in devices {
-        // SAFETY: `pd` came from this instance.
-        let props = unsafe { instance.get_physical_device_properties(pd) };
-        let name = device_name(&props);
-        names.push(name.clone());
-        if props.api_version < vk::API_VERSION_1_2 {
-            continue;
-        }
-        let Some(family) = compute_family(instance, pd) else {
-            continue;
-        };
-        if wanted
-            .as_ref()
-            .is_some_and(|w| !name.to_lowercase().contains(w))
-        {
-            continue;
-        }
-        candidates.push((kind_rank(props.device_type), pd, family, props));
-    }
-    candidates.sort_by_key(|c| c.0);
-    let Some((_, pd, family, props)) = candidates.into_iter().next() else {
-        return Err(Error::NoDevice(match wanted {
-            Some(w) => format!(
-                "no Vulkan 1.2 device with a compute queue matches `{w}`; devices: {}",
-                names.join(", ")
-            ),
-            None => format!(
-                "none has Vulkan 1.2 and a compute queue (devices: {})",
-                if names.is_empty() {
-                    "none".into()
-                } else {
-                    names.join(", ")
-                }
-            ),
-        }));
-    };
-    let mut driver = vk::PhysicalDeviceDriverProperties::default();
-    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver);
-    // SAFETY: valid physical device; Vulkan 1.2 has driver properties in core.
-    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
-    let driver_name = driver
-        .driver_name_as_c_str()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let driver_info = driver
-        .driver_info_as_c_str()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    // SAFETY: valid physical device.
-    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
-    // SAFETY: valid physical device.
-    let memory = unsafe { instance.get_physical_device_memory_properties(pd) };
-    let device_local_bytes = memory.memory_heaps[..memory.memory_heap_count as usize]
-        .iter()
-        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
-        .map(|h| h.size)
-        .max()
-        .unwrap_or(0);
-    let limits = props.limits;
-    let info = DeviceInfo {
-        name: device_name(&props),
-        kind: format!("{:?}", props.device_type),
-        api_version: version_string(props.api_version),
-        driver: format!("{driver_name} {driver_info}").trim().to_string(),
-        max_image_dimension_3d: limits.max_image_dimension3_d,
-        max_image_dimension_2d: limits.max_image_dimension2_d,
-        timestamp_period: f64::from(limits.timestamp_period),
-        timestamp_valid_bits: families[family as usize].timestamp_valid_bits,
-        device_local_bytes,
-        max_work_group_count: limits.max_compute_work_group_count,
-    };
-    Ok((pd, family, info))
 }
 
 impl Drop for Device {

@@ -4,21 +4,30 @@
 //! owns. Everything holds an `Arc<Device>` (the shared root), so nothing outlives the device; the
 //! root's `Drop` waits for idle, then frees the allocator, the device, the messenger and the
 //! instance. Dropping a wrapper means the GPU is done with it: this crate's headless work always
-//! waits on a fence before a resource can be dropped.
+//! waits on a fence before a resource can be dropped; the window's frames in flight
+//! ([`Frames`]) wait on their frame's fence, or the viewer waits for idle (see `viewer::present`).
 
 mod buffer;
 mod command;
 mod device;
+mod frames;
 mod image;
+mod physical;
 mod pipeline;
 mod query;
+mod swapchain;
 
 pub use buffer::{Buffer, BufferDesc};
-pub use command::{CommandPool, cmd_image_barrier};
+pub use command::{
+    CommandPool, cmd_blit_image, cmd_clear_image, cmd_copy_image, cmd_copy_image_to_buffer,
+    cmd_image_barrier, cmd_memory_barrier,
+};
 pub use device::{Device, DeviceDesc, DeviceInfo, ValidationLog, list_devices};
+pub use frames::{FRAME_TIMESTAMPS, FrameCmd, Frames, cmd_begin_rendering, cmd_end_rendering};
 pub use image::{Image, ImageDesc, ImageKind, Sampler, color_range};
 pub use pipeline::{ComputePipeline, DescriptorSet, SetLayout};
 pub use query::TimestampPool;
+pub use swapchain::{Acquired, Presented, Surface, Swapchain, surface_extensions};
 
 pub use ash::vk as raw;
 pub use gpu_allocator::MemoryLocation;

@@ -23,6 +23,7 @@ pub fn renderer() -> Option<MutexGuard<'static, Renderer>> {
         let device = Device::new(&DeviceDesc {
             validation: true,
             name: None,
+            ..Default::default()
         })
         .unwrap_or_else(|e| {
             panic!("no Vulkan device with validation ({e}); set VKVOL_SKIP_GPU=1 to skip GPU tests")

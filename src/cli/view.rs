@@ -1,0 +1,73 @@
+//! `vkvol view`: the interactive viewer, and its headless mode for tests (`--frames`,
+//! `--screenshot`, `--script`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+
+use vkvol::viewer::{self, ViewerOptions};
+
+use super::GpuArgs;
+
+/// Arguments of `vkvol view`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A scene (.json) or a volume file. Without one, the built-in default scene.
+    file: Option<PathBuf>,
+    /// Present N frames (after the volume is shown and the script has run), then exit.
+    #[arg(long, value_name = "N")]
+    frames: Option<u32>,
+    /// On exit, write the rendered image (the pixels `vkvol render` gives) as PNG.
+    #[arg(long, value_name = "PNG")]
+    screenshot: Option<PathBuf>,
+    /// On exit, write the window as presented (with the overlay unless hidden) as PNG.
+    #[arg(long, value_name = "PNG")]
+    screenshot_window: Option<PathBuf>,
+    /// Scripted input, one command per line (drag, wheel, key, resize, frames, screenshot,
+    /// save, open).
+    #[arg(long, value_name = "FILE")]
+    script: Option<PathBuf>,
+    /// One scripted command, e.g. `--input "drag 100 100 150 120"` (repeatable; after
+    /// --script).
+    #[arg(long, value_name = "COMMAND")]
+    input: Vec<String>,
+    /// Start with the overlay hidden (key h toggles it).
+    #[arg(long)]
+    no_overlay: bool,
+    /// The folder the volume selector lists (default: the opened file's folder, else
+    /// ../shared/volumes beside the repository).
+    #[arg(long, value_name = "DIR")]
+    volumes: Option<PathBuf>,
+}
+
+/// Runs `vkvol view`.
+pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
+    let mut script = match &args.script {
+        Some(path) => std::fs::read_to_string(path)
+            .with_context(|| format!("reading the script {}", path.display()))?,
+        None => String::new(),
+    };
+    for line in &args.input {
+        script.push('\n');
+        script.push_str(line);
+    }
+    let headless = args.frames.is_some() || args.screenshot.is_some();
+    let frames = match (args.frames, headless) {
+        (Some(n), _) => Some(n),
+        // A screenshot without a frame count: one frame is enough.
+        (None, true) => Some(1),
+        (None, false) => None,
+    };
+    viewer::run(ViewerOptions {
+        open: args.file,
+        frames,
+        screenshot: args.screenshot,
+        screenshot_window: args.screenshot_window,
+        script,
+        validation: gpu.validate,
+        device: gpu.device.clone(),
+        hide_overlay: args.no_overlay,
+        volumes_dir: args.volumes,
+    })?;
+    Ok(())
+}

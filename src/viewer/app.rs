@@ -1,0 +1,477 @@
+//! The winit application: window creation, the event handlers and the frame. Input, scripts
+//! and file actions are in [`super::input`].
+//!
+//! Redraws happen only on a change (input, a finished load, egui asking for one), under
+//! `ControlFlow::Wait`; a timer (`WaitUntil`) refines the image after a wheel zoom.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use winit::application::ApplicationHandler;
+use winit::dpi::PhysicalSize;
+use winit::event::WindowEvent;
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy};
+use winit::window::{Window, WindowId};
+
+use super::ViewerOptions;
+use super::input::{Drag, Step, Wait};
+use super::loader::{Loader, volume_key};
+use super::present::{Drawn, Gpu, OverlayFrame};
+use super::script::Command;
+use super::ui::{self, Panel};
+use crate::error::{Error, Result};
+use crate::frame::Frame;
+use crate::scene::Scene;
+use crate::vk::DeviceDesc;
+
+/// How long after the last wheel step the image stays at interactive quality.
+pub(super) const WHEEL_SETTLE: Duration = Duration::from_millis(150);
+
+/// Events from other threads.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum UserEvent {
+    /// A background load finished.
+    Loaded,
+}
+
+/// The window and everything drawn into it.
+///
+/// Field order is drop order: the `Gpu` (swapchain, surface, device) goes before the egui
+/// state and the window it presents to.
+pub(super) struct Running {
+    pub gpu: Gpu,
+    pub egui: egui_winit::State,
+    pub ctx: egui::Context,
+    pub window: Arc<Window>,
+}
+
+/// The viewer's state.
+pub(super) struct App {
+    pub options: ViewerOptions,
+    pub steps: VecDeque<Step>,
+    pub wait: Wait,
+    pub scene: Scene,
+    /// The scene the camera resets to.
+    pub initial: Scene,
+    /// The scene of the image in the target, `None` when it must be rendered.
+    pub shown: Option<Scene>,
+    /// The key of the volume on the GPU.
+    pub loaded_key: Option<String>,
+    /// Why the shown scene could not be rendered (the old image stays on screen).
+    pub failed: Option<String>,
+    pub loader: Loader,
+    pub panel: Panel,
+    pub drag: Option<Drag>,
+    pub cursor: (f64, f64),
+    pub last_wheel: Option<Instant>,
+    pub textures: egui::TexturesDelta,
+    pub running: Option<Running>,
+    /// Frames still to present before a headless run ends (once ready and the script is done).
+    pub frames_left: Option<u32>,
+    pub last_present: Option<Instant>,
+    pub result: Result<()>,
+}
+
+/// Runs the event loop until the window closes or a headless run ends.
+pub(super) fn run(options: ViewerOptions, commands: Vec<Command>) -> Result<()> {
+    let event_loop = EventLoop::<UserEvent>::with_user_event()
+        .build()
+        .map_err(|e| Error::Viewer(format!("cannot open the display: {e}")))?;
+    event_loop.set_control_flow(ControlFlow::Wait);
+    let proxy = Arc::new(Mutex::new(event_loop.create_proxy()));
+    let mut app = App::new(options, commands, proxy)?;
+    let ran = event_loop.run_app(&mut app);
+    app.textures.clear();
+    ran.map_err(|e| Error::Viewer(format!("event loop: {e}")))?;
+    std::mem::replace(&mut app.result, Ok(()))
+}
+
+impl App {
+    fn new(
+        options: ViewerOptions,
+        commands: Vec<Command>,
+        proxy: Arc<Mutex<EventLoopProxy<UserEvent>>>,
+    ) -> Result<App> {
+        let scene = match &options.open {
+            Some(path) => super::input::open_scene(path)?,
+            None => Scene::builtin_default(),
+        };
+        let volumes_dir = options.volumes_dir.clone().unwrap_or_else(|| {
+            match options.open.as_ref().and_then(|p| p.parent()) {
+                Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
+                _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/volumes"),
+            }
+        });
+        let scenes_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes");
+        let mut panel = Panel::new(ui::list_sources(&volumes_dir, &scenes_dir));
+        panel.visible = !options.hide_overlay;
+        let loader = Loader::new(move || {
+            // A closed event loop cannot be woken: the viewer is exiting anyway.
+            let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());
+            let _ = proxy.send_event(UserEvent::Loaded);
+        });
+        let mut app = App {
+            frames_left: options.frames,
+            options,
+            steps: commands.into_iter().map(Step::Command).collect(),
+            wait: Wait::None,
+            initial: scene.clone(),
+            scene,
+            shown: None,
+            loaded_key: None,
+            failed: None,
+            loader,
+            panel,
+            drag: None,
+            cursor: (0.0, 0.0),
+            last_wheel: None,
+            textures: egui::TexturesDelta::default(),
+            running: None,
+            last_present: None,
+            result: Ok(()),
+        };
+        app.request_volume();
+        Ok(app)
+    }
+
+    /// A headless run (a frame count or a script) ends with an error instead of showing it.
+    pub fn headless(&self) -> bool {
+        self.options.frames.is_some() || !self.steps.is_empty()
+    }
+
+    /// Stops with `error` (kept for `run` to return).
+    pub fn fail(&mut self, event_loop: &ActiveEventLoop, error: Error) {
+        if self.result.is_ok() {
+            self.result = Err(error);
+        }
+        event_loop.exit();
+    }
+
+    /// Starts loading the scene's volume unless it is on the GPU already.
+    pub fn request_volume(&mut self) {
+        let key = volume_key(&self.scene);
+        if self.loaded_key.as_ref() == Some(&key) {
+            self.shown = None;
+            return;
+        }
+        let label = key
+            .rsplit(['/', '\\'])
+            .next()
+            .unwrap_or(&key)
+            .trim_start_matches("file ")
+            .to_string();
+        self.panel.loading = Some(label.clone());
+        self.loader.request(&self.scene, label);
+    }
+
+    /// The window's size in pixels.
+    pub fn window_size(&self) -> (u32, u32) {
+        self.running
+            .as_ref()
+            .map_or((self.scene.camera.width, self.scene.camera.height), |r| {
+                let s = r.window.inner_size();
+                (s.width, s.height)
+            })
+    }
+
+    /// Dragging, or zooming within the last [`WHEEL_SETTLE`].
+    pub fn interacting(&self) -> bool {
+        self.drag.is_some() || self.last_wheel.is_some_and(|t| t.elapsed() < WHEEL_SETTLE)
+    }
+
+    /// The scene to render now: the full scene, or a cheaper one while interacting.
+    fn render_scene(&self) -> Scene {
+        let mut s = self.scene.clone();
+        if self.interacting() {
+            let can_scale = self.running.as_ref().is_some_and(|r| r.gpu.can_scale());
+            if self.panel.interactive_half_res && can_scale {
+                s.camera.width = (s.camera.width / 2).max(1);
+                s.camera.height = (s.camera.height / 2).max(1);
+            }
+            if self.panel.interactive_double_step {
+                s.render.step = (s.render.step * 2.0).min(10.0);
+            }
+        }
+        s
+    }
+
+    /// Takes a finished load: uploads it if it is still the scene's volume.
+    fn take_loaded(&mut self, event_loop: &ActiveEventLoop) {
+        let Some(done) = self.loader.poll() else {
+            return;
+        };
+        self.panel.loading = None;
+        match done.result {
+            Ok((volume, histogram)) if done.key == volume_key(&self.scene) => {
+                let Some(r) = self.running.as_mut() else {
+                    return;
+                };
+                if let Err(e) = r.gpu.upload_volume(&volume) {
+                    self.panel.error = Some(format!("upload: {e}"));
+                    if self.headless() {
+                        self.fail(event_loop, e);
+                    }
+                    return;
+                }
+                self.loaded_key = Some(done.key);
+                self.panel.histogram = Some(histogram);
+                self.panel.error = None;
+                self.shown = None;
+            }
+            Ok(_) => {}
+            Err(e) => {
+                self.panel.error = Some(format!("loading failed: {e}"));
+                if self.headless() {
+                    self.fail(event_loop, e);
+                }
+            }
+        }
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
+        }
+    }
+
+    /// Renders the target if the scene (or its interactive quality) changed. Scene errors are
+    /// shown in the overlay; others end the viewer.
+    pub fn render_if_needed(&mut self) -> Result<()> {
+        if self.loaded_key.as_deref() != Some(volume_key(&self.scene).as_str()) {
+            return Ok(());
+        }
+        let wanted = self.render_scene();
+        if self.shown.as_ref() == Some(&wanted) {
+            return Ok(());
+        }
+        let Some(r) = self.running.as_mut() else {
+            return Ok(());
+        };
+        if let Err(e) = wanted.validate() {
+            self.panel.error = Some(e.to_string());
+            self.failed = Some(e.to_string());
+            self.shown = Some(wanted);
+            return Ok(());
+        }
+        match r.gpu.render(&wanted) {
+            Ok(ms) => {
+                self.panel.error = None;
+                self.failed = None;
+                self.panel.figures.march_ms = Some(ms);
+                self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                if wanted == self.scene {
+                    // Counted once the image settles, not every frame (a readback and a wait).
+                    let n = r.gpu.read_samples()?;
+                    self.panel.figures.samples =
+                        Some((n, wanted.camera.width, wanted.camera.height));
+                }
+            }
+            Err(e @ Error::Scene { .. }) => {
+                eprintln!("vkvol view: {e}");
+                self.panel.error = Some(e.to_string());
+                self.failed = Some(e.to_string());
+            }
+            Err(e) => return Err(e),
+        }
+        self.shown = Some(wanted);
+        Ok(())
+    }
+
+    /// One frame: the overlay's UI, a render if needed, the blit and present. With `capture`,
+    /// returns the presented image.
+    pub fn frame(&mut self, event_loop: &ActiveEventLoop, capture: bool) -> Option<Frame> {
+        match self.try_frame(capture) {
+            Ok(f) => f,
+            Err(e) => {
+                self.fail(event_loop, e);
+                None
+            }
+        }
+    }
+
+    fn try_frame(&mut self, capture: bool) -> Result<Option<Frame>> {
+        if self.panel.light_follows_camera {
+            self.scene.light.position = self.scene.camera.eye;
+        }
+        let Some(r) = self.running.as_mut() else {
+            return Ok(None);
+        };
+        let raw_input = r.egui.take_egui_input(&r.window);
+        let (scene, panel) = (&mut self.scene, &mut self.panel);
+        let mut actions = Vec::new();
+        let out = r
+            .ctx
+            .run_ui(raw_input, |ui| actions = ui::draw(ui.ctx(), scene, panel));
+        r.egui
+            .handle_platform_output(&r.window, out.platform_output);
+        let primitives = r.ctx.tessellate(out.shapes, out.pixels_per_point);
+        self.textures.append(out.textures_delta);
+        let repaint = out
+            .viewport_output
+            .get(&egui::ViewportId::ROOT)
+            .map(|v| v.repaint_delay);
+        for action in actions {
+            self.act(action)?;
+        }
+        self.render_if_needed()?;
+        let size = self.window_size();
+        let bg = self.scene.background;
+        let background = [bg[0] as f32, bg[1] as f32, bg[2] as f32, 1.0];
+        let visible = self.panel.visible;
+        let Some(r) = self.running.as_mut() else {
+            return Ok(None);
+        };
+        let overlay = visible.then_some(OverlayFrame {
+            primitives: &primitives,
+            pixels_per_point: out.pixels_per_point,
+            textures: &mut self.textures,
+        });
+        let (drawn, captured) = r.gpu.draw(size, background, overlay, capture)?;
+        self.panel.figures.frame_ms = r.gpu.frame_ms.clone();
+        match drawn {
+            Drawn::Presented => {
+                let now = Instant::now();
+                if let Some(t) = self.last_present {
+                    let fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
+                    let f = &mut self.panel.figures.fps;
+                    *f = if *f == 0.0 { fps } else { 0.8 * *f + 0.2 * fps };
+                }
+                self.last_present = Some(now);
+                self.presented();
+            }
+            Drawn::Retry => r.window.request_redraw(),
+            Drawn::Skipped => {}
+        }
+        if repaint == Some(Duration::ZERO) {
+            if let Some(r) = &self.running {
+                r.window.request_redraw();
+            }
+        }
+        Ok(captured)
+    }
+
+    fn create_window(&mut self, event_loop: &ActiveEventLoop) -> Result<()> {
+        let attributes = Window::default_attributes()
+            .with_title("vkvol")
+            .with_inner_size(PhysicalSize::new(
+                self.scene.camera.width,
+                self.scene.camera.height,
+            ));
+        let window = event_loop
+            .create_window(attributes)
+            .map_err(|e| Error::Viewer(format!("cannot create a window: {e}")))?;
+        let window = Arc::new(window);
+        let size = window.inner_size();
+        let desc = DeviceDesc {
+            validation: self.options.validation,
+            name: self.options.device.clone(),
+            ..Default::default()
+        };
+        // SAFETY: `Running` declares the window after the Gpu, so the window outlives it.
+        let gpu = unsafe { Gpu::new(window.as_ref(), (size.width, size.height), &desc) }?;
+        let ctx = egui::Context::default();
+        let egui = egui_winit::State::new(
+            ctx.clone(),
+            egui::ViewportId::ROOT,
+            &window,
+            Some(window.scale_factor() as f32),
+            None,
+            None,
+        );
+        if size.width > 0 && size.height > 0 {
+            self.scene.camera.width = size.width;
+            self.scene.camera.height = size.height;
+        }
+        self.running = Some(Running {
+            gpu,
+            egui,
+            ctx,
+            window,
+        });
+        Ok(())
+    }
+}
+
+impl ApplicationHandler<UserEvent> for App {
+    fn resumed(&mut self, event_loop: &ActiveEventLoop) {
+        if self.running.is_some() {
+            return;
+        }
+        if let Err(e) = self.create_window(event_loop) {
+            self.fail(event_loop, e);
+            return;
+        }
+        self.take_loaded(event_loop);
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
+        }
+    }
+
+    fn user_event(&mut self, event_loop: &ActiveEventLoop, event: UserEvent) {
+        match event {
+            UserEvent::Loaded => self.take_loaded(event_loop),
+        }
+    }
+
+    fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        let Some(r) = self.running.as_mut() else {
+            return;
+        };
+        let response = r.egui.on_window_event(&r.window, &event);
+        if response.repaint {
+            r.window.request_redraw();
+        }
+        match event {
+            WindowEvent::CloseRequested => event_loop.exit(),
+            WindowEvent::RedrawRequested => {
+                self.frame(event_loop, false);
+            }
+            WindowEvent::Resized(size) => {
+                if size.width > 0 && size.height > 0 {
+                    self.scene.camera.width = size.width;
+                    self.scene.camera.height = size.height;
+                }
+                if let Some(r) = &self.running {
+                    r.window.request_redraw();
+                }
+            }
+            other => self.input_event(event_loop, other, response.consumed),
+        }
+    }
+
+    fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
+        self.step_script(event_loop);
+        let mut flow = ControlFlow::Wait;
+        if let Some(t) = self.last_wheel {
+            let settle = t + WHEEL_SETTLE;
+            if Instant::now() >= settle {
+                // Zooming stopped: refine.
+                self.last_wheel = None;
+                if let Some(r) = &self.running {
+                    r.window.request_redraw();
+                }
+            } else {
+                flow = ControlFlow::WaitUntil(settle);
+            }
+        }
+        if let Wait::Resize { deadline, .. } = self.wait {
+            flow = ControlFlow::WaitUntil(deadline.min(Instant::now() + WHEEL_SETTLE));
+        }
+        event_loop.set_control_flow(flow);
+    }
+
+    fn exiting(&mut self, _event_loop: &ActiveEventLoop) {
+        let Some(r) = self.running.take() else {
+            return;
+        };
+        let device = r.gpu.device().clone();
+        drop(r);
+        let messages = device.validation_log().take();
+        drop(device);
+        if !messages.is_empty() && self.result.is_ok() {
+            for m in &messages {
+                eprintln!("validation: {m}");
+            }
+            self.result = Err(Error::Validation(messages));
+        }
+    }
+}

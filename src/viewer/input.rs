@@ -1,0 +1,466 @@
+//! Input for the viewer: mouse and keys (real or scripted, through the same functions), the
+//! script's progress, the overlay's actions, opening and saving files, and the end of a
+//! headless run.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use winit::dpi::PhysicalSize;
+use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event_loop::ActiveEventLoop;
+use winit::keyboard::Key;
+
+use super::app::App;
+use super::camera;
+use super::script::{Command, DragButton};
+use super::ui::{Action, SourceKind};
+use crate::error::{Error, Result};
+use crate::scene::{Mode, Scene};
+use crate::volume::synthetic::FieldKind;
+
+/// How long a scripted resize may take before the script fails.
+const RESIZE_TIMEOUT: Duration = Duration::from_secs(5);
+/// Wheel steps per pixel of a touchpad's pixel delta.
+const WHEEL_STEPS_PER_PIXEL: f64 = 1.0 / 40.0;
+
+/// A drag in progress.
+#[derive(Clone, Copy, Debug)]
+pub struct Drag {
+    /// Orbit (left) or pan (right, middle).
+    pub button: DragButton,
+    /// The cursor's last position.
+    pub last: (f64, f64),
+}
+
+/// One step of the script queue.
+#[derive(Clone, Debug)]
+pub enum Step {
+    /// A command from the script.
+    Command(Command),
+    /// The release that ends a scripted drag (after one frame at interactive quality).
+    Release,
+}
+
+/// What the script waits for before its next step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Wait {
+    /// Nothing.
+    None,
+    /// This many more presented frames.
+    Frames(u32),
+    /// The window to reach this size.
+    Resize {
+        /// Width asked for.
+        width: u32,
+        /// Height asked for.
+        height: u32,
+        /// When the script gives up.
+        deadline: Instant,
+    },
+}
+
+/// Reads a scene file, or builds the default scene around a volume file.
+///
+/// # Errors
+/// [`Error::Io`] or [`Error::Scene`] for a bad scene file.
+pub fn open_scene(path: &Path) -> Result<Scene> {
+    if path.extension().is_some_and(|e| e == "json") {
+        return Scene::load(path);
+    }
+    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
+    let mut scene = Scene::default();
+    scene.base_dir = absolute
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    scene.volume.path = Some(absolute);
+    scene.camera.eye = [2.2, 1.9, 2.2];
+    scene.background = [0.05, 0.05, 0.08];
+    scene.render.threshold = 0.05;
+    Ok(scene)
+}
+
+fn synthetic_scene(kind: FieldKind) -> Scene {
+    let mut scene = Scene::builtin_default();
+    if let Some(s) = scene.volume.synthetic.as_mut() {
+        s.kind = kind;
+    }
+    scene
+}
+
+impl App {
+    /// Mouse and keyboard events (egui saw them first; `consumed` when it used them).
+    pub fn input_event(
+        &mut self,
+        _event_loop: &ActiveEventLoop,
+        event: WindowEvent,
+        consumed: bool,
+    ) {
+        match event {
+            WindowEvent::MouseInput { state, button, .. } => {
+                let button = match button {
+                    MouseButton::Left => DragButton::Left,
+                    MouseButton::Right => DragButton::Right,
+                    MouseButton::Middle => DragButton::Middle,
+                    _ => return,
+                };
+                match state {
+                    ElementState::Pressed if !consumed => self.begin_drag(button, self.cursor),
+                    ElementState::Released => self.end_drag(),
+                    ElementState::Pressed => {}
+                }
+            }
+            WindowEvent::CursorMoved { position, .. } => self.move_cursor((position.x, position.y)),
+            WindowEvent::MouseWheel { delta, .. } if !consumed => {
+                let steps = match delta {
+                    MouseScrollDelta::LineDelta(_, y) => f64::from(y),
+                    MouseScrollDelta::PixelDelta(p) => p.y * WHEEL_STEPS_PER_PIXEL,
+                };
+                self.wheel(steps);
+            }
+            WindowEvent::KeyboardInput { event, .. }
+                if event.state == ElementState::Pressed && !consumed =>
+            {
+                let wants = self
+                    .running
+                    .as_ref()
+                    .is_some_and(|r| r.ctx.egui_wants_keyboard_input());
+                if let (Key::Character(s), false) = (&event.logical_key, wants)
+                    && let Some(c) = s.chars().next()
+                {
+                    self.key(c.to_ascii_lowercase());
+                }
+            }
+            WindowEvent::DroppedFile(path) => self.open(&path),
+            _ => {}
+        }
+    }
+
+    fn redraw(&self) {
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
+        }
+    }
+
+    fn begin_drag(&mut self, button: DragButton, at: (f64, f64)) {
+        self.cursor = at;
+        self.drag = Some(Drag { button, last: at });
+    }
+
+    fn move_cursor(&mut self, to: (f64, f64)) {
+        self.cursor = to;
+        let Some(drag) = self.drag.as_mut() else {
+            return;
+        };
+        let (dx, dy) = (to.0 - drag.last.0, to.1 - drag.last.1);
+        drag.last = to;
+        let height = f64::from(self.scene.camera.height);
+        match drag.button {
+            DragButton::Left => camera::orbit(&mut self.scene.camera, dx, dy),
+            DragButton::Right | DragButton::Middle => {
+                camera::pan(&mut self.scene.camera, dx, dy, height);
+            }
+        }
+        self.redraw();
+    }
+
+    fn end_drag(&mut self) {
+        if self.drag.take().is_some() {
+            // Refine now that the view is still.
+            self.redraw();
+        }
+    }
+
+    fn wheel(&mut self, steps: f64) {
+        camera::zoom(&mut self.scene.camera, steps);
+        self.last_wheel = Some(Instant::now());
+        self.redraw();
+    }
+
+    /// A key press: `r` reset camera, `i` isosurface on/off, `m` MIP on/off, `h` overlay.
+    pub fn key(&mut self, c: char) {
+        let mode = &mut self.scene.render.mode;
+        match c {
+            'r' => self.scene.camera = self.reset_camera(),
+            'i' => {
+                *mode = if *mode == Mode::Iso {
+                    Mode::Dvr
+                } else {
+                    Mode::Iso
+                }
+            }
+            'm' => {
+                *mode = if *mode == Mode::Mip {
+                    Mode::Dvr
+                } else {
+                    Mode::Mip
+                }
+            }
+            'h' => self.panel.visible = !self.panel.visible,
+            _ => return,
+        }
+        self.redraw();
+    }
+
+    fn reset_camera(&self) -> crate::scene::Camera {
+        let mut c = self.initial.camera.clone();
+        (c.width, c.height) = (self.scene.camera.width, self.scene.camera.height);
+        c
+    }
+
+    /// Opens a scene or volume file (drag and drop, scripts): a new scene, sized to the window.
+    pub fn open(&mut self, path: &Path) {
+        match open_scene(path) {
+            Ok(mut scene) => {
+                (scene.camera.width, scene.camera.height) =
+                    (self.scene.camera.width, self.scene.camera.height);
+                self.initial = scene.clone();
+                self.scene = scene;
+                self.panel.selected = None;
+                self.request_volume();
+            }
+            Err(e) => self.panel.error = Some(e.to_string()),
+        }
+        self.redraw();
+    }
+
+    /// Carries out an overlay action.
+    ///
+    /// # Errors
+    /// Vulkan errors of a screenshot or sample count (file errors are shown, not returned).
+    pub fn act(&mut self, action: Action) -> Result<()> {
+        match action {
+            Action::Select(i) => {
+                let Some(source) = self.panel.sources.get(i).cloned() else {
+                    return Ok(());
+                };
+                let size = (self.scene.camera.width, self.scene.camera.height);
+                match source.kind {
+                    SourceKind::Scene(p) => self.open(&p),
+                    SourceKind::Volume(p) => {
+                        // The settings stay; only the volume changes.
+                        self.scene.volume.synthetic = None;
+                        self.scene.volume.path = Some(p);
+                        self.request_volume();
+                    }
+                    SourceKind::Synthetic(kind) => {
+                        self.scene = synthetic_scene(kind);
+                        self.initial = self.scene.clone();
+                        self.request_volume();
+                    }
+                }
+                (self.scene.camera.width, self.scene.camera.height) = size;
+                self.panel.selected = Some(i);
+            }
+            Action::SaveScene(p) => {
+                if let Err(e) = self.save_scene(&p) {
+                    self.panel.error = Some(e.to_string());
+                }
+            }
+            Action::Screenshot(p) => {
+                if let Err(e) = self.screenshot(&p) {
+                    self.panel.error = Some(e.to_string());
+                }
+            }
+            Action::ResetCamera => self.scene.camera = self.reset_camera(),
+            Action::CountSamples => {
+                if let Some(r) = self.running.as_mut() {
+                    let n = r.gpu.read_samples()?;
+                    let (w, h) = self.panel.figures.render_size;
+                    self.panel.figures.samples = Some((n, w, h));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the current scene as JSON with an absolute volume path, so `vkvol render` of the
+    /// file (from anywhere) gives the image shown.
+    ///
+    /// # Errors
+    /// [`Error::Io`].
+    pub fn save_scene(&self, path: &Path) -> Result<()> {
+        let mut scene = self.scene.clone();
+        if let Some(p) = scene.volume_path() {
+            scene.volume.path = Some(std::path::absolute(&p).map_err(|e| Error::io(&p, e))?);
+        }
+        std::fs::write(path, scene.to_json()).map_err(|e| Error::io(path, e))
+    }
+
+    /// Writes the storage image at full quality (rendering it first if the last image was an
+    /// interactive one): the same pixels `vkvol render` writes for this scene.
+    ///
+    /// # Errors
+    /// Render, readback and file errors.
+    pub fn screenshot(&mut self, path: &Path) -> Result<()> {
+        self.drag = None;
+        self.last_wheel = None;
+        self.render_if_needed()?;
+        if let Some(e) = &self.failed {
+            return Err(Error::Viewer(format!("the scene cannot be rendered: {e}")));
+        }
+        if self.shown.as_ref() != Some(&self.scene) {
+            return Err(Error::Viewer(
+                "no image of the current scene to write (still loading, or a render error)".into(),
+            ));
+        }
+        let r = self
+            .running
+            .as_mut()
+            .ok_or_else(|| Error::Viewer("no window".into()))?;
+        let frame = r.gpu.read_target()?;
+        frame.save_png(path, true)
+    }
+
+    /// Whether the script may go on: the first volume is shown (or failed) and nothing loads.
+    fn ready(&self) -> bool {
+        self.loader.pending.is_none() && (self.shown.is_some() || self.panel.error.is_some())
+    }
+
+    /// Counts a presented frame for the script and for a headless run's end.
+    pub fn presented(&mut self) {
+        if !self.ready() {
+            return;
+        }
+        match &mut self.wait {
+            Wait::Frames(n) => {
+                *n = n.saturating_sub(1);
+                if *n == 0 {
+                    self.wait = Wait::None;
+                }
+                self.redraw();
+            }
+            Wait::None if self.steps.is_empty() => {
+                if let Some(n) = self.frames_left.as_mut() {
+                    *n = n.saturating_sub(1);
+                    self.redraw();
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Runs script steps until one has to wait; ends a headless run when all is done.
+    pub fn step_script(&mut self, event_loop: &ActiveEventLoop) {
+        if self.running.is_none() || !self.ready() || event_loop.exiting() {
+            return;
+        }
+        loop {
+            match self.wait {
+                Wait::Frames(_) => return,
+                Wait::Resize {
+                    width,
+                    height,
+                    deadline,
+                } => {
+                    if self.window_size() == (width, height)
+                        && self.scene.camera.width == width
+                        && self.scene.camera.height == height
+                    {
+                        self.wait = Wait::Frames(1);
+                        self.redraw();
+                        return;
+                    }
+                    if Instant::now() > deadline {
+                        let (w, h) = self.window_size();
+                        let e =
+                            format!("the window did not resize to {width}x{height} (is {w}x{h})");
+                        self.fail(event_loop, Error::Viewer(e));
+                    }
+                    return;
+                }
+                Wait::None => {}
+            }
+            if !self.ready() {
+                return;
+            }
+            let Some(step) = self.steps.pop_front() else {
+                break;
+            };
+            if let Err(e) = self.run_step(step) {
+                self.fail(event_loop, e);
+                return;
+            }
+        }
+        if self.frames_left == Some(0) {
+            self.finish(event_loop);
+        } else if self.frames_left.is_some() {
+            self.redraw();
+        }
+    }
+
+    fn run_step(&mut self, step: Step) -> Result<()> {
+        match step {
+            Step::Release => {
+                self.end_drag();
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Drag { from, to, button }) => {
+                self.begin_drag(button, from);
+                self.move_cursor(to);
+                self.steps.push_front(Step::Release);
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Wheel(n)) => {
+                self.wheel(n);
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Key(c)) => {
+                self.key(c);
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Resize(width, height)) => {
+                if let Some(r) = &self.running {
+                    let _ = r
+                        .window
+                        .request_inner_size(PhysicalSize::new(width, height));
+                }
+                self.wait = Wait::Resize {
+                    width,
+                    height,
+                    deadline: Instant::now() + RESIZE_TIMEOUT,
+                };
+            }
+            Step::Command(Command::Frames(n)) => {
+                self.wait = if n == 0 { Wait::None } else { Wait::Frames(n) };
+                self.redraw();
+            }
+            Step::Command(Command::Screenshot(p)) => self.screenshot(&p)?,
+            Step::Command(Command::Save(p)) => self.save_scene(&p)?,
+            Step::Command(Command::Open(p)) => {
+                self.open(&p);
+                if let Some(e) = self.panel.error.clone() {
+                    return Err(Error::Viewer(e));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Ends a headless run: one last full-quality frame (captured when asked), the
+    /// screenshots, exit.
+    fn finish(&mut self, event_loop: &ActiveEventLoop) {
+        self.drag = None;
+        self.last_wheel = None;
+        let capture = self.options.screenshot_window.is_some();
+        let window_image = self.frame(event_loop, capture);
+        if event_loop.exiting() {
+            return;
+        }
+        let done = (|| -> Result<()> {
+            if let Some(path) = self.options.screenshot_window.clone() {
+                let frame = window_image.ok_or_else(|| {
+                    Error::Viewer("the window image could not be read back".into())
+                })?;
+                frame.save_png(&path, true)?;
+            }
+            if let Some(path) = self.options.screenshot.clone() {
+                self.screenshot(&path)?;
+            }
+            Ok(())
+        })();
+        match done {
+            Ok(()) => event_loop.exit(),
+            Err(e) => self.fail(event_loop, e),
+        }
+    }
+}

@@ -1,0 +1,77 @@
+//! `vkvol view`: the interactive viewer. The only code that touches winit or egui.
+//!
+//! A winit window (X11), a swapchain on it, the headless renderer's image blitted onto each
+//! swapchain image and an egui overlay on top ([`present`]); orbit, pan and zoom ([`camera`]);
+//! the controls ([`ui`], [`tf_editor`]); background volume loading ([`loader`]); scripted input
+//! for tests ([`script`]). The window redraws only when something changed (`ControlFlow::Wait`),
+//! so an idle viewer uses no CPU.
+
+mod app;
+pub mod camera;
+mod input;
+pub mod loader;
+mod overlay;
+pub mod present;
+pub mod script;
+pub mod tf_editor;
+pub mod ui;
+
+use std::path::PathBuf;
+
+use crate::error::{Error, Result};
+
+/// How to run the viewer.
+#[derive(Clone, Debug, Default)]
+pub struct ViewerOptions {
+    /// A scene (`.json`) or volume file to open; `None`: the built-in default scene.
+    pub open: Option<PathBuf>,
+    /// Present this many frames (after the volume is shown and the script is done), then exit.
+    pub frames: Option<u32>,
+    /// On exit, write the storage image (the same pixels `vkvol render` writes) here.
+    pub screenshot: Option<PathBuf>,
+    /// On exit, write the presented window image (with the overlay, if shown) here.
+    pub screenshot_window: Option<PathBuf>,
+    /// Scripted input ([`script`]), one command per line.
+    pub script: String,
+    /// Enable the validation layer and fail if it reports anything.
+    pub validation: bool,
+    /// The device name filter (as `--device`).
+    pub device: Option<String>,
+    /// Hide the overlay (key `h` toggles it).
+    pub hide_overlay: bool,
+    /// The folder the volume selector lists (default: the opened file's folder, else
+    /// `../shared/volumes` beside the repository).
+    pub volumes_dir: Option<PathBuf>,
+}
+
+/// Fails with a clear message when there is no display to open a window on.
+///
+/// # Errors
+/// [`Error::Viewer`] when `DISPLAY` is unset (this build talks X11 only).
+pub fn check_display() -> Result<()> {
+    let set = |name: &str| std::env::var_os(name).is_some_and(|v| !v.is_empty());
+    if set("DISPLAY") {
+        return Ok(());
+    }
+    let hint = if set("WAYLAND_DISPLAY") {
+        "a Wayland session without XWayland: this build of the viewer talks X11 only; \
+         start XWayland or set DISPLAY"
+    } else {
+        "DISPLAY is not set; run it on an X display, or headless as \
+         `xvfb-run -a vkvol view ...`"
+    };
+    Err(Error::Viewer(format!(
+        "no display to open a window on: {hint}"
+    )))
+}
+
+/// Runs the viewer until its window closes (or `frames` were presented).
+///
+/// # Errors
+/// [`Error::Viewer`] without a display or for a bad script; device, file and Vulkan errors;
+/// [`Error::Validation`] when validation was on and reported anything.
+pub fn run(options: ViewerOptions) -> Result<()> {
+    check_display()?;
+    let commands = script::parse(&options.script)?;
+    app::run(options, commands)
+}

@@ -1,0 +1,474 @@
+//! The window's GPU side. A frame: (when the scene changed) a compute render into the
+//! renderer's target, then a blit of the target onto the acquired swapchain image, the overlay
+//! on top, present.
+//!
+//! Lifetimes, in one place:
+//! - Two frames in flight ([`Frames`]); each waits for its own fence before reuse.
+//! - The renderer's target is single-buffered: a new compute render first waits for the frames
+//!   in flight, which blit the old image ([`Gpu::render`]).
+//! - The swapchain is recreated (resize, out of date, suboptimal) after a device wait-idle, so
+//!   the old one and its views drop with nothing in flight. A zero-sized (minimized) window has
+//!   no swapchain and draws nothing.
+//! - egui texture changes wait for the frames in flight first (see [`Overlay`]).
+//! - Field order is drop order, and `Drop` waits for idle before any field goes.
+
+use std::sync::Arc;
+
+use egui::{ClippedPrimitive, TexturesDelta};
+use raw_window_handle::{HasDisplayHandle, HasWindowHandle};
+
+use super::overlay::Overlay;
+use crate::error::{Error, Result};
+use crate::frame::Frame;
+use crate::render::{OutputFormat, Renderer};
+use crate::scene::Scene;
+use crate::vk::{
+    Acquired, Buffer, BufferDesc, Device, DeviceDesc, Frames, MemoryLocation, Presented, Surface,
+    Swapchain, cmd_begin_rendering, cmd_blit_image, cmd_clear_image, cmd_copy_image,
+    cmd_copy_image_to_buffer, cmd_end_rendering, cmd_image_barrier, cmd_memory_barrier, raw as vk,
+};
+use crate::volume::Volume;
+
+/// Frames the CPU may record ahead of the GPU.
+pub const FRAMES_IN_FLIGHT: usize = 2;
+
+/// How the target reaches the swapchain image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TransferPath {
+    /// `vkCmdBlitImage` (scales and converts RGBA to BGRA) with this filter.
+    Blit(vk::Filter),
+    /// `vkCmdCopyImage`: same format, no scaling (the fallback without blit support).
+    Copy,
+}
+
+/// Whether the target can be blitted (or at least copied) onto swapchain images of `dst`.
+///
+/// # Errors
+/// [`Error::MissingFeature`] when neither works.
+pub fn transfer_path(device: &Device, src: vk::Format, dst: vk::Format) -> Result<TransferPath> {
+    let (have_src, have_dst) = (device.format_features(src), device.format_features(dst));
+    if have_src.contains(vk::FormatFeatureFlags::BLIT_SRC)
+        && have_dst.contains(vk::FormatFeatureFlags::BLIT_DST)
+    {
+        let linear = have_src.contains(vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR);
+        Ok(TransferPath::Blit(if linear {
+            vk::Filter::LINEAR
+        } else {
+            vk::Filter::NEAREST
+        }))
+    } else if src == dst {
+        Ok(TransferPath::Copy)
+    } else {
+        Err(Error::MissingFeature {
+            device: device.info.name.clone(),
+            feature: format!("blits from {src:?} to the swapchain's {dst:?}, or equal formats"),
+        })
+    }
+}
+
+/// What a draw call did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Drawn {
+    /// A frame was presented.
+    Presented,
+    /// The window has no area: nothing drawn.
+    Skipped,
+    /// The swapchain went out of date before drawing: draw again (it is recreated then).
+    Retry,
+}
+
+/// What the overlay draws this frame.
+pub struct OverlayFrame<'a> {
+    /// egui's tessellated output.
+    pub primitives: &'a [ClippedPrimitive],
+    /// Physical pixels per egui point.
+    pub pixels_per_point: f32,
+    /// Texture changes, applied (and emptied) before drawing.
+    pub textures: &'a mut TexturesDelta,
+}
+
+/// The device, renderer, swapchain, frames and overlay of one window.
+///
+/// Field order is drop order: the overlay (egui's renderer, which holds a cloned device
+/// handle) first, the surface after its swapchain, the device root last.
+pub struct Gpu {
+    overlay: Overlay,
+    capture: Option<Buffer>,
+    frames: Frames,
+    swapchain: Option<Swapchain>,
+    surface: Surface,
+    renderer: Renderer,
+    device: Arc<Device>,
+    transfer: TransferPath,
+    needs_recreate: bool,
+    requested: (u32, u32),
+    /// The last rendered target image (owned by the renderer) and its size.
+    target: Option<(vk::Image, vk::Extent2D)>,
+    /// GPU ms of the last frame's blit and overlay (from its timestamps).
+    pub frame_ms: Vec<f64>,
+}
+
+impl Gpu {
+    /// Opens a device that can present to `window`, with the renderer, a swapchain of the
+    /// window's size, frames in flight and the overlay renderer.
+    ///
+    /// # Safety
+    /// `window` must outlive the returned `Gpu` (the viewer declares it after the `Gpu`).
+    ///
+    /// # Errors
+    /// [`Error::Viewer`] without window handles; device, renderer and swapchain errors.
+    pub unsafe fn new(
+        window: &(impl HasDisplayHandle + HasWindowHandle),
+        size: (u32, u32),
+        desc: &DeviceDesc,
+    ) -> Result<Gpu> {
+        let handle_error = |e: raw_window_handle::HandleError| {
+            Error::Viewer(format!("the window has no usable handle: {e}"))
+        };
+        let display = window.display_handle().map_err(handle_error)?.as_raw();
+        let window_handle = window.window_handle().map_err(handle_error)?.as_raw();
+        // SAFETY: the caller keeps the window alive longer than the Gpu, which owns the surface.
+        let (device, surface) = unsafe { Surface::open_device(desc, display, window_handle) }?;
+        let renderer = Renderer::new(&device)?;
+        let frames = Frames::new(&device, FRAMES_IN_FLIGHT)?;
+        let swapchain = Swapchain::new(&device, &surface, size, None)?;
+        let format = swapchain
+            .as_ref()
+            .map_or(vk::Format::B8G8R8A8_UNORM, |s| s.format);
+        let transfer = transfer_path(&device, OutputFormat::Rgba8.vk(), format)?;
+        let overlay = Overlay::new(&device, format, FRAMES_IN_FLIGHT)?;
+        Ok(Gpu {
+            overlay,
+            capture: None,
+            frames,
+            swapchain,
+            surface,
+            renderer,
+            device,
+            transfer,
+            needs_recreate: false,
+            requested: size,
+            target: None,
+            frame_ms: Vec::new(),
+        })
+    }
+
+    /// The device root (for its validation log).
+    pub fn device(&self) -> &Arc<Device> {
+        &self.device
+    }
+
+    /// Whether the target can be shown at another size than the window (blit) or must match
+    /// it (copy): reduced-resolution interaction needs the former.
+    pub fn can_scale(&self) -> bool {
+        matches!(self.transfer, TransferPath::Blit(_))
+    }
+
+    /// Uploads a volume (the frames in flight only read the target, never the volume).
+    ///
+    /// # Errors
+    /// As [`Renderer::upload_volume`].
+    pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
+        self.renderer.upload_volume(volume)
+    }
+
+    /// Renders `scene` into the target after the frames in flight (which blit the old image)
+    /// have finished. Returns the pass's GPU milliseconds. On a scene error (a mode without a
+    /// pass, no volume yet) the old image stays.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_to_target`].
+    pub fn render(&mut self, scene: &Scene) -> Result<f64> {
+        self.frames.wait_all()?;
+        match self.renderer.render_to_target(scene) {
+            Ok((image, ms)) => {
+                let e = image.extent();
+                self.target = Some((
+                    image.raw,
+                    vk::Extent2D {
+                        width: e.width,
+                        height: e.height,
+                    },
+                ));
+                Ok(ms)
+            }
+            Err(e @ Error::Scene { .. }) => Err(e),
+            Err(e) => {
+                self.target = None;
+                Err(e)
+            }
+        }
+    }
+
+    /// The target as last rendered, read back (what `vkvol render` writes for the same scene).
+    ///
+    /// # Errors
+    /// As [`Renderer::read_target`].
+    pub fn read_target(&mut self) -> Result<Frame> {
+        self.renderer.read_target()
+    }
+
+    /// Samples the last render took over all pixels (a readback: call rarely).
+    ///
+    /// # Errors
+    /// As [`Renderer::read_samples`].
+    pub fn read_samples(&mut self) -> Result<u64> {
+        self.renderer.read_samples()
+    }
+
+    fn recreate(&mut self, size: (u32, u32)) -> Result<()> {
+        // Wait-idle rather than deferred drops: nothing in flight can use the old swapchain.
+        self.device.wait_idle()?;
+        let old = self.swapchain.take();
+        let new = Swapchain::new(&self.device, &self.surface, size, old.as_ref())?;
+        drop(old);
+        if let Some(sc) = &new {
+            self.overlay.set_format(sc.format)?;
+            self.transfer = transfer_path(&self.device, OutputFormat::Rgba8.vk(), sc.format)?;
+        }
+        self.swapchain = new;
+        self.needs_recreate = false;
+        self.requested = size;
+        Ok(())
+    }
+
+    /// Draws one frame into a window of `size`: the target (or `background` before the first
+    /// image), the overlay, present. With `capture`, also reads the presented image back and
+    /// returns it (waits for the GPU).
+    ///
+    /// # Errors
+    /// Vulkan and overlay errors.
+    pub fn draw(
+        &mut self,
+        size: (u32, u32),
+        background: [f32; 4],
+        overlay: Option<OverlayFrame<'_>>,
+        capture: bool,
+    ) -> Result<(Drawn, Option<Frame>)> {
+        if size.0 == 0 || size.1 == 0 {
+            return Ok((Drawn::Skipped, None));
+        }
+        if self.needs_recreate || self.swapchain.is_none() || self.requested != size {
+            self.recreate(size)?;
+        }
+        let Some(sc) = self.swapchain.as_ref() else {
+            return Ok((Drawn::Skipped, None));
+        };
+        let extent = sc.extent;
+        let capture = capture && sc.can_read_back;
+        let mut overlay = overlay;
+        if let Some(o) = overlay.as_mut()
+            && !o.textures.is_empty()
+        {
+            self.frames.wait_all()?;
+            self.overlay.update_textures(o.textures)?;
+        }
+        if capture {
+            let bytes = 4 * u64::from(extent.width) * u64::from(extent.height);
+            if self.capture.as_ref().is_none_or(|b| b.size != bytes) {
+                self.frames.wait_all()?;
+                self.capture = Some(Buffer::new(
+                    &self.device,
+                    &BufferDesc {
+                        name: "window capture",
+                        size: bytes,
+                        usage: vk::BufferUsageFlags::TRANSFER_DST,
+                        location: MemoryLocation::GpuToCpu,
+                    },
+                )?);
+            }
+        }
+        let mut f = self.frames.begin()?;
+        let index = match sc.acquire(f.image_available)? {
+            Acquired::NeedsRecreate => {
+                drop(f);
+                self.frames.abandon();
+                self.needs_recreate = true;
+                return Ok((Drawn::Retry, None));
+            }
+            Acquired::Image { index, suboptimal } => {
+                self.needs_recreate |= suboptimal;
+                index
+            }
+        };
+        let (dev, cmd) = (&self.device.raw, f.cmd);
+        let (image, view) = (sc.images[index as usize], sc.views[index as usize]);
+        f.cmd_timestamp(dev, vk::PipelineStageFlags::TOP_OF_PIPE, 0);
+        // The acquire semaphore is waited at TRANSFER: the transition (old contents discarded)
+        // and the blit's writes come after the presentation engine has let the image go.
+        cmd_image_barrier(
+            dev,
+            cmd,
+            image,
+            (
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            ),
+            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::empty()),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
+        );
+        match (self.target, self.transfer) {
+            (Some((src, src_extent)), TransferPath::Blit(filter)) => {
+                cmd_blit_image(dev, cmd, (src, src_extent), (image, extent), filter);
+            }
+            (Some((src, src_extent)), TransferPath::Copy) => {
+                if src_extent != extent {
+                    cmd_clear_image(dev, cmd, image, background);
+                    // The clear must finish before the copy overwrites part of it (WAW).
+                    cmd_memory_barrier(
+                        dev,
+                        cmd,
+                        (
+                            vk::PipelineStageFlags::TRANSFER,
+                            vk::AccessFlags::TRANSFER_WRITE,
+                        ),
+                        (
+                            vk::PipelineStageFlags::TRANSFER,
+                            vk::AccessFlags::TRANSFER_WRITE,
+                        ),
+                    );
+                }
+                let common = vk::Extent2D {
+                    width: src_extent.width.min(extent.width),
+                    height: src_extent.height.min(extent.height),
+                };
+                cmd_copy_image(dev, cmd, src, image, common);
+            }
+            (None, _) => cmd_clear_image(dev, cmd, image, background),
+        }
+        f.cmd_timestamp(dev, vk::PipelineStageFlags::TRANSFER, 1);
+        // The blit's writes must land before the overlay blends over them.
+        cmd_image_barrier(
+            dev,
+            cmd,
+            image,
+            (
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+            ),
+            (
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::TRANSFER_WRITE,
+            ),
+            (
+                vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
+                vk::AccessFlags::COLOR_ATTACHMENT_READ | vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
+            ),
+        );
+        if let Some(o) = &overlay {
+            cmd_begin_rendering(&self.device, cmd, view, extent)?;
+            let drawn = self
+                .overlay
+                .cmd_draw(cmd, extent, o.pixels_per_point, o.primitives);
+            cmd_end_rendering(&self.device, cmd)?;
+            drawn?;
+        }
+        f.cmd_timestamp(dev, vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT, 2);
+        let mut present_src = (
+            vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+            vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
+            vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
+        );
+        if let (true, Some(buffer)) = (capture, &self.capture) {
+            // The overlay's writes must finish before the copy reads the image.
+            cmd_image_barrier(
+                dev,
+                cmd,
+                image,
+                (
+                    vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                ),
+                (
+                    vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
+                    vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
+                ),
+                (
+                    vk::PipelineStageFlags::TRANSFER,
+                    vk::AccessFlags::TRANSFER_READ,
+                ),
+            );
+            cmd_copy_image_to_buffer(dev, cmd, image, extent, buffer.raw);
+            // The copy must finish before the host maps and reads the buffer.
+            cmd_memory_barrier(
+                dev,
+                cmd,
+                (
+                    vk::PipelineStageFlags::TRANSFER,
+                    vk::AccessFlags::TRANSFER_WRITE,
+                ),
+                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+            );
+            present_src = (
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                vk::PipelineStageFlags::TRANSFER,
+                vk::AccessFlags::empty(),
+            );
+        }
+        // The last writes (overlay) must be done before the layout change for presentation;
+        // the semaphore signalled after this batch orders the presentation engine's reads.
+        cmd_image_barrier(
+            dev,
+            cmd,
+            image,
+            (present_src.0, vk::ImageLayout::PRESENT_SRC_KHR),
+            (present_src.1, present_src.2),
+            (
+                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                vk::AccessFlags::empty(),
+            ),
+        );
+        let image_available = f.image_available;
+        drop(f);
+        self.frames.submit(
+            Some((image_available, vk::PipelineStageFlags::TRANSFER)),
+            Some(sc.render_finished(index)),
+        )?;
+        if sc.present(index)? == Presented::NeedsRecreate {
+            self.needs_recreate = true;
+        }
+        self.frame_ms = self.frames.last_intervals_ms().to_vec();
+        let captured = match (capture, &self.capture) {
+            (true, Some(buffer)) => {
+                self.frames.wait_all()?;
+                Some(read_capture(buffer, extent, sc.format)?)
+            }
+            _ => None,
+        };
+        Ok((Drawn::Presented, captured))
+    }
+}
+
+/// The captured swapchain image as RGBA (BGRA formats are swizzled).
+fn read_capture(buffer: &Buffer, extent: vk::Extent2D, format: vk::Format) -> Result<Frame> {
+    let bytes = buffer.mapped().ok_or_else(|| Error::Allocation {
+        what: "window capture".into(),
+        reason: "not host visible".into(),
+    })?;
+    let bgra = matches!(
+        format,
+        vk::Format::B8G8R8A8_UNORM | vk::Format::B8G8R8A8_SRGB
+    );
+    let rgba: Vec<u8> = bytes
+        .chunks_exact(4)
+        .flat_map(|p| {
+            if bgra {
+                [p[2], p[1], p[0], p[3]]
+            } else {
+                [p[0], p[1], p[2], p[3]]
+            }
+        })
+        .collect();
+    Ok(Frame::from_rgba8(extent.width, extent.height, &rgba))
+}
+
+impl Drop for Gpu {
+    fn drop(&mut self) {
+        // Nothing may be in flight when the fields (swapchain, overlay buffers) drop; a failed
+        // wait (device lost) is ignored: never panic in Drop.
+        let _ = self.device.wait_idle();
+    }
+}

@@ -1,0 +1,307 @@
+//! Frames in flight: per frame a command pool and buffer, a fence, an "image available"
+//! semaphore, timestamp queries and a deferred-drop list; and dynamic rendering.
+//!
+//! The contract: [`Frames::begin`] waits for the slot's previous submission (its fence), reads
+//! its timestamps, drops the objects deferred to it, and starts recording. An object replaced
+//! while frames are in flight goes to [`Frames::defer`] and drops once the frame that may use it
+//! has finished.
+
+use std::any::Any;
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::{Device, TimestampPool};
+use crate::error::{Error, Result, VkResultExt};
+
+/// Timestamps per frame: frame start, after the blit, after the overlay.
+pub const FRAME_TIMESTAMPS: u32 = 3;
+
+struct Slot {
+    pool: vk::CommandPool,
+    cmd: vk::CommandBuffer,
+    fence: vk::Fence,
+    image_available: vk::Semaphore,
+    timestamps: Option<TimestampPool>,
+    /// Timestamps the last submission wrote (0: none to read).
+    written: u32,
+    /// Last intervals read, milliseconds.
+    intervals_ms: Vec<f64>,
+    deferred: Vec<Box<dyn Any>>,
+}
+
+/// What the recording frame offers its recorder.
+pub struct FrameCmd<'a> {
+    /// The command buffer, recording.
+    pub cmd: vk::CommandBuffer,
+    /// Signalled by the swapchain when the acquired image may be written.
+    pub image_available: vk::Semaphore,
+    timestamps: Option<&'a TimestampPool>,
+    written: &'a mut u32,
+}
+
+impl FrameCmd<'_> {
+    /// Records timestamp `index` (< [`FRAME_TIMESTAMPS`]) once earlier work reached `stage`.
+    pub fn cmd_timestamp(&mut self, dev: &ash::Device, stage: vk::PipelineStageFlags, index: u32) {
+        if let Some(ts) = self.timestamps {
+            if index == 0 {
+                ts.cmd_reset(dev, self.cmd);
+            }
+            ts.cmd_write(dev, self.cmd, stage, index);
+            *self.written = (*self.written).max(index + 1);
+        }
+    }
+}
+
+/// A ring of frames in flight.
+pub struct Frames {
+    slots: Vec<Slot>,
+    current: usize,
+    device: Arc<Device>,
+}
+
+impl Frames {
+    /// `count` frames in flight (2 is the usual).
+    ///
+    /// # Errors
+    /// [`Error::Vulkan`].
+    pub fn new(device: &Arc<Device>, count: usize) -> Result<Frames> {
+        let mut frames = Frames {
+            slots: Vec::new(),
+            current: 0,
+            device: device.clone(),
+        };
+        for i in 0..count.max(1) {
+            let dev = &device.raw;
+            let pool_info = vk::CommandPoolCreateInfo::default()
+                .queue_family_index(device.queue_family)
+                .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+            // SAFETY: valid create info.
+            let pool =
+                unsafe { dev.create_command_pool(&pool_info, None) }.call("vkCreateCommandPool")?;
+            // Wrapped at once: a later failure destroys it through `Frames::drop`.
+            frames.slots.push(Slot {
+                pool,
+                cmd: vk::CommandBuffer::null(),
+                fence: vk::Fence::null(),
+                image_available: vk::Semaphore::null(),
+                timestamps: None,
+                written: 0,
+                intervals_ms: Vec::new(),
+                deferred: Vec::new(),
+            });
+            let slot = &mut frames.slots[i];
+            device.set_name(pool, &format!("frame {i} commands"));
+            let alloc_info = vk::CommandBufferAllocateInfo::default()
+                .command_pool(pool)
+                .level(vk::CommandBufferLevel::PRIMARY)
+                .command_buffer_count(1);
+            // SAFETY: live pool, one buffer.
+            slot.cmd = unsafe { dev.allocate_command_buffers(&alloc_info) }
+                .call("vkAllocateCommandBuffers")?[0];
+            // Created signalled: the first wait on a fresh slot returns at once.
+            let fence_info = vk::FenceCreateInfo::default().flags(vk::FenceCreateFlags::SIGNALED);
+            // SAFETY: plain creation.
+            slot.fence = unsafe { dev.create_fence(&fence_info, None) }.call("vkCreateFence")?;
+            device.set_name(slot.fence, &format!("frame {i} fence"));
+            // SAFETY: plain creation.
+            slot.image_available =
+                unsafe { dev.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) }
+                    .call("vkCreateSemaphore")?;
+            device.set_name(slot.image_available, &format!("frame {i} image available"));
+            // Timestamps are a nicety: a queue without them just shows no frame times.
+            slot.timestamps = TimestampPool::new(device, FRAME_TIMESTAMPS).ok();
+        }
+        Ok(frames)
+    }
+
+    /// Waits for the current slot's previous submission, drops what was deferred to it, reads
+    /// its timestamps and begins recording its command buffer.
+    ///
+    /// # Errors
+    /// [`Error::Vulkan`].
+    pub fn begin(&mut self) -> Result<FrameCmd<'_>> {
+        let dev = &self.device.raw;
+        let slot = &mut self.slots[self.current];
+        // SAFETY: the fence is live; it is signalled by its last submission (or at creation).
+        unsafe { dev.wait_for_fences(&[slot.fence], true, u64::MAX) }.call("vkWaitForFences")?;
+        // SAFETY (for the drops): the frame that could use these has finished.
+        slot.deferred.clear();
+        if let (Some(ts), n) = (&slot.timestamps, slot.written)
+            && n >= 2
+        {
+            slot.intervals_ms = ts.read_intervals_ms(n)?;
+        }
+        slot.written = 0;
+        // SAFETY: the buffer's last submission finished (fence above).
+        unsafe {
+            dev.reset_command_buffer(slot.cmd, vk::CommandBufferResetFlags::empty())
+                .call("vkResetCommandBuffer")?;
+            dev.begin_command_buffer(
+                slot.cmd,
+                &vk::CommandBufferBeginInfo::default()
+                    .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+            .call("vkBeginCommandBuffer")?;
+        }
+        Ok(FrameCmd {
+            cmd: slot.cmd,
+            image_available: slot.image_available,
+            timestamps: slot.timestamps.as_ref(),
+            written: &mut slot.written,
+        })
+    }
+
+    /// Ends recording and submits the current frame: it waits for `wait` (at `wait_stage`),
+    /// signals `signal` and the slot's fence; then the ring advances.
+    ///
+    /// # Errors
+    /// [`Error::Vulkan`].
+    pub fn submit(
+        &mut self,
+        wait: Option<(vk::Semaphore, vk::PipelineStageFlags)>,
+        signal: Option<vk::Semaphore>,
+    ) -> Result<()> {
+        let dev = &self.device.raw;
+        let slot = &mut self.slots[self.current];
+        // SAFETY: recording began in `begin`.
+        unsafe { dev.end_command_buffer(slot.cmd) }.call("vkEndCommandBuffer")?;
+        let (wait_sems, wait_stages): (Vec<_>, Vec<_>) = wait.into_iter().unzip();
+        let signal_sems: Vec<_> = signal.into_iter().collect();
+        let cmds = [slot.cmd];
+        let submit = vk::SubmitInfo::default()
+            .wait_semaphores(&wait_sems)
+            .wait_dst_stage_mask(&wait_stages)
+            .command_buffers(&cmds)
+            .signal_semaphores(&signal_sems);
+        {
+            let _queue = self.device.lock_queue();
+            // SAFETY: the fence's previous submission finished (waited in `begin`), so it may be
+            // reset; the queue lock serializes queue access.
+            unsafe {
+                dev.reset_fences(&[slot.fence]).call("vkResetFences")?;
+                dev.queue_submit(self.device.queue, &[submit], slot.fence)
+                    .call("vkQueueSubmit")?;
+            }
+        }
+        self.current = (self.current + 1) % self.slots.len();
+        Ok(())
+    }
+
+    /// Ends recording of a frame that will not be submitted (the swapchain went out of date);
+    /// the slot stays current and its fence stays signalled.
+    pub fn abandon(&mut self) {
+        let slot = &self.slots[self.current];
+        // SAFETY: recording began in `begin`; the buffer is reset on the next `begin`.
+        let _ = unsafe { self.device.raw.end_command_buffer(slot.cmd) };
+        self.slots[self.current].written = 0;
+    }
+
+    /// Keeps `object` alive until the frame being recorded now has finished on the GPU.
+    pub fn defer(&mut self, object: Box<dyn Any>) {
+        self.slots[self.current].deferred.push(object);
+    }
+
+    /// Waits for every frame in flight (before replacing what they read) and drops everything
+    /// deferred.
+    ///
+    /// # Errors
+    /// [`Error::Vulkan`].
+    pub fn wait_all(&mut self) -> Result<()> {
+        let fences: Vec<_> = self.slots.iter().map(|s| s.fence).collect();
+        // SAFETY: live fences, each signalled by its last submission or at creation.
+        unsafe { self.device.raw.wait_for_fences(&fences, true, u64::MAX) }
+            .call("vkWaitForFences")?;
+        for slot in &mut self.slots {
+            slot.deferred.clear();
+        }
+        Ok(())
+    }
+
+    /// The GPU milliseconds between consecutive timestamps of the most recently finished frame
+    /// (blit, overlay), or empty when the queue has no timestamps.
+    pub fn last_intervals_ms(&self) -> &[f64] {
+        let n = self.slots.len();
+        // The slot before the current one was submitted last; its predecessor finished last.
+        let finished = (self.current + n - 1) % n;
+        if self.slots[finished].intervals_ms.is_empty() {
+            &self.slots[self.current].intervals_ms
+        } else {
+            &self.slots[finished].intervals_ms
+        }
+    }
+}
+
+impl Drop for Frames {
+    fn drop(&mut self) {
+        // Never panic in Drop: a failed wait (device lost) still destroys.
+        let _ = self.wait_all();
+        for slot in &mut self.slots {
+            slot.deferred.clear();
+            slot.timestamps = None;
+            // SAFETY: every submission of this slot finished (waited above); destroying the pool
+            // frees its command buffer.
+            unsafe {
+                let dev = &self.device.raw;
+                if slot.image_available != vk::Semaphore::null() {
+                    dev.destroy_semaphore(slot.image_available, None);
+                }
+                if slot.fence != vk::Fence::null() {
+                    dev.destroy_fence(slot.fence, None);
+                }
+                dev.destroy_command_pool(slot.pool, None);
+            }
+        }
+    }
+}
+
+/// Begins dynamic rendering into `view` (one colour attachment, in COLOR_ATTACHMENT_OPTIMAL),
+/// keeping its contents.
+///
+/// # Errors
+/// [`Error::MissingFeature`] when the device was not opened for a swapchain.
+pub fn cmd_begin_rendering(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    view: vk::ImageView,
+    extent: vk::Extent2D,
+) -> Result<()> {
+    let loader = dynamic_rendering(device)?;
+    let attachments = [vk::RenderingAttachmentInfo::default()
+        .image_view(view)
+        .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+        .load_op(vk::AttachmentLoadOp::LOAD)
+        .store_op(vk::AttachmentStoreOp::STORE)];
+    let rendering_info = vk::RenderingInfo::default()
+        .render_area(vk::Rect2D {
+            offset: vk::Offset2D::default(),
+            extent,
+        })
+        .layer_count(1)
+        .color_attachments(&attachments);
+    // SAFETY: `cmd` is recording outside any rendering; the view is live and in the layout
+    // named above.
+    unsafe { loader.cmd_begin_rendering(cmd, &rendering_info) };
+    Ok(())
+}
+
+/// Ends the dynamic rendering begun by [`cmd_begin_rendering`].
+///
+/// # Errors
+/// [`Error::MissingFeature`] when the device was not opened for a swapchain.
+pub fn cmd_end_rendering(device: &Device, cmd: vk::CommandBuffer) -> Result<()> {
+    let loader = dynamic_rendering(device)?;
+    // SAFETY: `cmd` is recording inside the rendering begun by `cmd_begin_rendering`.
+    unsafe { loader.cmd_end_rendering(cmd) };
+    Ok(())
+}
+
+fn dynamic_rendering(device: &Device) -> Result<&ash::khr::dynamic_rendering::Device> {
+    device
+        .dynamic_rendering
+        .as_ref()
+        .ok_or_else(|| Error::MissingFeature {
+            device: device.info.name.clone(),
+            feature: "VK_KHR_dynamic_rendering (open the device with `swapchain: true`)".into(),
+        })
+}

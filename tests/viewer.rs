@@ -1,0 +1,293 @@
+//! The viewer in a real window (X11; headless under `xvfb-run -a cargo test --test viewer`),
+//! with the validation layer on and required silent (`--validate` fails the run on any
+//! message). Each test drives the `vkvol` binary: `view` with `--frames`, `--script`/`--input`
+//! and screenshots, compared with `vkvol render` of the same scene.
+//!
+//! Without a display the tests fail with a message saying how to run them, unless
+//! `VKVOL_SKIP_VIEWER=1` says to skip them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use vkvol::frame::{Frame, compare};
+
+/// A small scene: the Marschner-Lobb field with a banded transfer function.
+const SCENE: &str = r#"{
+  "volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}},
+  "model": {"rotation_deg": [-90, 0, 0]},
+  "camera": {"eye": [2.2, 1.9, 2.2], "width": 160, "height": 120},
+  "background": [0.05, 0.05, 0.08],
+  "render": {"step": 0.02},
+  "transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.3, "rgba": [0, 0, 0, 0]},
+    {"d": 0.4, "rgba": [0.2, 0.4, 1.0, 0.1]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
+    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.4]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}
+}"#;
+
+const BACKGROUND: [f32; 3] = [0.05, 0.05, 0.08];
+
+/// True when the tests should run; panics with how to run them when there is no display.
+fn have_display() -> bool {
+    if std::env::var("VKVOL_SKIP_VIEWER").is_ok_and(|v| v == "1") {
+        eprintln!("skipping viewer test: VKVOL_SKIP_VIEWER=1");
+        return false;
+    }
+    let display = std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty());
+    assert!(
+        display,
+        "the viewer tests need an X display: run `xvfb-run -a cargo test --test viewer`, \
+         or set VKVOL_SKIP_VIEWER=1 to skip them"
+    );
+    true
+}
+
+/// A fresh folder for one test's files, with the scene written in it.
+fn workdir(name: &str) -> (PathBuf, PathBuf) {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("viewer")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("test folder");
+    let scene = dir.join("scene.json");
+    std::fs::write(&scene, SCENE).expect("scene file");
+    (dir, scene)
+}
+
+fn vkvol(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(args)
+        .output()
+        .expect("run vkvol");
+    eprintln!(
+        "vkvol {}\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn vkvol_ok(args: &[&str]) -> Output {
+    let out = vkvol(args);
+    assert!(
+        out.status.success(),
+        "vkvol {} failed:\n{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 test path")
+}
+
+fn load(p: &Path) -> Frame {
+    Frame::load_png(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Pixels that differ from the background by more than two PNG levels.
+fn object_pixels(f: &Frame) -> usize {
+    f.pixels
+        .iter()
+        .filter(|p| (0..3).any(|c| (p[c] - BACKGROUND[c]).abs() > 2.0 / 255.0))
+        .count()
+}
+
+/// The viewer's screenshot of a scene after `inputs` (scripted commands), at full quality.
+fn view_after(dir: &Path, scene: &Path, name: &str, inputs: &[&str]) -> (Output, PathBuf) {
+    let shot = dir.join(format!("{name}.png"));
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(scene),
+        "--no-overlay",
+        "--frames",
+        "1",
+        "--screenshot",
+        path(&shot),
+    ];
+    for i in inputs {
+        args.extend(["--input", i]);
+    }
+    (vkvol(&args), shot)
+}
+
+#[test]
+fn screenshot_and_window_match_vkvol_render() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("match");
+    let (view, window, rendered) = (
+        dir.join("view.png"),
+        dir.join("window.png"),
+        dir.join("render.png"),
+    );
+    vkvol_ok(&[
+        "--validate",
+        "view",
+        path(&scene),
+        "--no-overlay",
+        "--frames",
+        "3",
+        "--screenshot",
+        path(&view),
+        "--screenshot-window",
+        path(&window),
+    ]);
+    vkvol_ok(&["--validate", "render", path(&scene), "-o", path(&rendered)]);
+    let (v, w, r) = (load(&view), load(&window), load(&rendered));
+    assert_eq!((v.width, v.height), (160, 120));
+    assert_eq!(
+        v, r,
+        "the viewer's storage image differs from `vkvol render`"
+    );
+    // The window shows the same bytes: a 1:1 blit RGBA -> BGRA UNORM, no sRGB step.
+    let d = compare(&w, &r, 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the presented window differs from `vkvol render`: {d}"
+    );
+    assert!(object_pixels(&r) > 500, "the scene shows the volume");
+}
+
+#[test]
+fn resize_then_saved_scene_renders_the_same() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("resize");
+    let saved = dir.join("saved.json");
+    let save = format!("save {}", path(&saved));
+    let (out, shot) = view_after(
+        &dir,
+        &scene,
+        "resized",
+        &["resize 200 150", "frames 2", "drag 80 60 110 70", &save],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = load(&shot);
+    assert_eq!(
+        (v.width, v.height),
+        (200, 150),
+        "the resize reached the image"
+    );
+    let rendered = dir.join("saved-render.png");
+    vkvol_ok(&["--validate", "render", path(&saved), "-o", path(&rendered)]);
+    assert_eq!(
+        v,
+        load(&rendered),
+        "`vkvol render` of the saved scene differs from the viewer's image"
+    );
+}
+
+#[test]
+fn scripted_input_changes_the_image() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("input");
+    let (out, base) = view_after(&dir, &scene, "base", &[]);
+    assert!(out.status.success());
+    let base = load(&base);
+
+    let (out, dragged) = view_after(&dir, &scene, "dragged", &["drag 60 60 100 70"]);
+    assert!(out.status.success());
+    let d = compare(&load(&dragged), &base, 2.0 / 255.0).expect("same size");
+    assert!(d.outliers > 200, "a drag turns the view: {d}");
+
+    let (out, zoomed) = view_after(&dir, &scene, "zoomed", &["wheel 3"]);
+    assert!(out.status.success());
+    let (before, after) = (object_pixels(&base), object_pixels(&load(&zoomed)));
+    assert!(
+        after as f64 > 1.2 * before as f64,
+        "zooming in makes the object bigger: {before} -> {after} pixels"
+    );
+
+    let (out, mip) = view_after(&dir, &scene, "mip", &["key m"]);
+    assert!(out.status.success());
+    let d = compare(&load(&mip), &base, 2.0 / 255.0).expect("same size");
+    assert!(d.outliers > 200, "MIP looks different from DVR: {d}");
+
+    let (out, iso) = view_after(&dir, &scene, "iso", &["key i"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        let d = compare(&load(&iso), &base, 2.0 / 255.0).expect("same size");
+        assert!(
+            d.outliers > 200,
+            "the isosurface looks different from DVR: {d}"
+        );
+    } else {
+        // Until the isosurface pass is merged: a clear error, no crash.
+        assert!(stderr.contains("not supported yet"), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+    // Toggling back shows DVR again.
+    let (out, back) = view_after(&dir, &scene, "iso-off", &["key i", "frames 1", "key i"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(load(&back), base);
+}
+
+#[test]
+fn overlay_is_drawn_over_the_image() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("overlay");
+    let (view, window) = (dir.join("view.png"), dir.join("window.png"));
+    vkvol_ok(&[
+        "--validate",
+        "view",
+        path(&scene),
+        "--frames",
+        "3",
+        "--input",
+        "resize 480 360",
+        "--screenshot",
+        path(&view),
+        "--screenshot-window",
+        path(&window),
+    ]);
+    let (v, w) = (load(&view), load(&window));
+    assert_eq!((w.width, w.height), (480, 360));
+    let d = compare(&w, &v, 8.0 / 255.0).expect("same size");
+    assert!(
+        d.outliers > 5000,
+        "the window shows the overlay over the image: {d}"
+    );
+}
+
+#[test]
+fn without_a_display_the_error_is_clear() {
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(["view", "--frames", "1"])
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run vkvol");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("no display"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn a_bad_script_is_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(["view", "--frames", "1", "--input", "jump 3"])
+        .env("DISPLAY", ":31999")
+        .output()
+        .expect("run vkvol");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("unknown command `jump`"), "{stderr}");
+}
