@@ -71,6 +71,8 @@ pub(super) struct App {
     /// Frames still to present before a headless run ends (once ready and the script is done).
     pub frames_left: Option<u32>,
     pub last_present: Option<Instant>,
+    /// When egui asked to be drawn again.
+    pub egui_repaint_at: Option<Instant>,
     pub result: Result<()>,
 }
 
@@ -130,6 +132,7 @@ impl App {
             textures: egui::TexturesDelta::default(),
             running: None,
             last_present: None,
+            egui_repaint_at: None,
             result: Ok(()),
         };
         app.request_volume();
@@ -252,8 +255,10 @@ impl App {
             self.shown = Some(wanted);
             return Ok(());
         }
+        let started = Instant::now();
         match r.gpu.render(&wanted) {
             Ok(ms) => {
+                self.panel.figures.march_wall_ms = Some(started.elapsed().as_secs_f64() * 1e3);
                 self.panel.error = None;
                 self.failed = None;
                 self.panel.figures.march_ms = Some(ms);
@@ -341,11 +346,10 @@ impl App {
             Drawn::Retry => r.window.request_redraw(),
             Drawn::Skipped => {}
         }
-        if repaint == Some(Duration::ZERO) {
-            if let Some(r) = &self.running {
-                r.window.request_redraw();
-            }
-        }
+        // egui wants another frame (an animation now, a tooltip after a delay).
+        self.egui_repaint_at = repaint
+            .filter(|d| *d < Duration::from_secs(3600))
+            .map(|d| Instant::now() + d);
         Ok(captured)
     }
 
@@ -391,6 +395,14 @@ impl App {
     }
 }
 
+/// `flow`, or waiting until `at` if that comes sooner.
+fn earliest(flow: ControlFlow, at: Instant) -> ControlFlow {
+    match flow {
+        ControlFlow::WaitUntil(t) if t <= at => flow,
+        _ => ControlFlow::WaitUntil(at),
+    }
+}
+
 impl ApplicationHandler<UserEvent> for App {
     fn resumed(&mut self, event_loop: &ActiveEventLoop) {
         if self.running.is_some() {
@@ -417,7 +429,9 @@ impl ApplicationHandler<UserEvent> for App {
             return;
         };
         let response = r.egui.on_window_event(&r.window, &event);
-        if response.repaint {
+        // egui asks for a repaint after every redraw too; its own repaint requests come back
+        // through the frame's repaint delay instead, so an idle window stays idle.
+        if response.repaint && !matches!(event, WindowEvent::RedrawRequested) {
             r.window.request_redraw();
         }
         match event {
@@ -453,8 +467,18 @@ impl ApplicationHandler<UserEvent> for App {
                 flow = ControlFlow::WaitUntil(settle);
             }
         }
+        if let Some(at) = self.egui_repaint_at {
+            if Instant::now() >= at {
+                self.egui_repaint_at = None;
+                if let Some(r) = &self.running {
+                    r.window.request_redraw();
+                }
+            } else {
+                flow = earliest(flow, at);
+            }
+        }
         if let Wait::Resize { deadline, .. } = self.wait {
-            flow = ControlFlow::WaitUntil(deadline.min(Instant::now() + WHEEL_SETTLE));
+            flow = earliest(flow, deadline.min(Instant::now() + WHEEL_SETTLE));
         }
         event_loop.set_control_flow(flow);
     }

@@ -90,8 +90,10 @@ mod tests {
         }
         let offset = DVec3::from(c.eye) - DVec3::from(c.target);
         assert!(offset.angle_between(DVec3::Y) >= MIN_POLAR_RAD * 0.99);
-        let mut scene = crate::scene::Scene::default();
-        scene.camera = c;
+        let mut scene = crate::scene::Scene {
+            camera: c,
+            ..Default::default()
+        };
         scene.volume.synthetic = crate::scene::Scene::builtin_default().volume.synthetic;
         scene.validate().expect("still a valid camera");
     }

@@ -68,10 +68,12 @@ pub fn open_scene(path: &Path) -> Result<Scene> {
         return Scene::load(path);
     }
     let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
-    let mut scene = Scene::default();
-    scene.base_dir = absolute
-        .parent()
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let mut scene = Scene {
+        base_dir: absolute
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+        ..Scene::default()
+    };
     scene.volume.path = Some(absolute);
     scene.camera.eye = [2.2, 1.9, 2.2];
     scene.background = [0.05, 0.05, 0.08];

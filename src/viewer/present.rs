@@ -281,7 +281,6 @@ impl Gpu {
         let mut f = self.frames.begin()?;
         let index = match sc.acquire(f.image_available)? {
             Acquired::NeedsRecreate => {
-                drop(f);
                 self.frames.abandon();
                 self.needs_recreate = true;
                 return Ok((Drawn::Retry, None));
@@ -422,7 +421,6 @@ impl Gpu {
             ),
         );
         let image_available = f.image_available;
-        drop(f);
         self.frames.submit(
             Some((image_available, vk::PipelineStageFlags::TRANSFER)),
             Some(sc.render_finished(index)),

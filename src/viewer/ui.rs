@@ -94,6 +94,8 @@ pub fn list_sources(volumes_dir: &Path, scenes_dir: &Path) -> Vec<Source> {
 pub struct Figures {
     /// GPU ms of the last ray-march pass.
     pub march_ms: Option<f64>,
+    /// Wall-clock ms of the last render, submit to fence (the real cost on a CPU device).
+    pub march_wall_ms: Option<f64>,
     /// GPU ms of the last frame's blit and overlay.
     pub frame_ms: Vec<f64>,
     /// Presented frames per second (smoothed), while frames are being drawn.
@@ -201,9 +203,12 @@ pub fn draw(ctx: &egui::Context, scene: &mut Scene, panel: &mut Panel) -> Vec<Ac
     if !panel.visible {
         return actions;
     }
+    let height = (ctx.content_rect().height() - 24.0).max(120.0);
     egui::Window::new("vkvol")
         .default_pos([8.0, 8.0])
         .default_width(300.0)
+        .default_height(height)
+        .max_height(height)
         .vscroll(true)
         .show(ctx, |ui| {
             figures(ui, panel, &mut actions);
@@ -228,12 +233,17 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
     let f = &panel.figures;
     let ms = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2} ms"));
     ui.label(format!(
-        "ray march {}  blit {}  overlay {}",
+        "GPU: ray march {}  blit {}  overlay {}",
         ms(f.march_ms),
         ms(f.frame_ms.first().copied()),
         ms(f.frame_ms.get(1).copied())
     ))
-    .on_hover_text("GPU time of each pass, from timestamp queries");
+    .on_hover_text(
+        "GPU time of each pass, from timestamp queries (the blit's includes waiting for the \
+         swapchain image)",
+    );
+    ui.label(format!("ray march wall clock {}", ms(f.march_wall_ms)))
+        .on_hover_text("From submission to the fence, as the CPU sees it");
     ui.horizontal(|ui| {
         ui.label(format!(
             "{:.1} fps  image {}x{}",
@@ -434,8 +444,8 @@ fn clip_section(ui: &mut Ui, scene: &mut Scene) {
     });
 }
 
-/// A disc to drag the clip normal on: the point is the normal seen from +z... projected on x-y
-/// (its z sign from the azimuth). Returns whether it moved.
+/// A disc to drag the clip normal on: the dot is the normal's x-y projection, its z keeps its
+/// sign (bright: towards +z). Returns whether it moved.
 fn normal_pad(ui: &mut Ui, azimuth: &mut f64, elevation: &mut f64) -> bool {
     let size = 72.0;
     let (response, painter) =
