@@ -100,15 +100,19 @@ impl App {
             Some(path) => super::input::open_scene(path)?,
             None => Scene::builtin_default(),
         };
+        // The folder of the opened volume (a scene's volume file, or the file itself), else
+        // the shared volumes beside the repository.
         let volumes_dir = options.volumes_dir.clone().unwrap_or_else(|| {
-            match options.open.as_ref().and_then(|p| p.parent()) {
-                Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
+            let opened = options.open.as_ref().and(scene.volume_path());
+            match opened.as_ref().and_then(|p| p.parent()) {
+                Some(dir) if !dir.as_os_str().is_empty() && dir.is_dir() => dir.to_path_buf(),
                 _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/volumes"),
             }
         });
         let scenes_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes");
-        let mut panel = Panel::new(ui::list_sources(&volumes_dir, &scenes_dir));
+        let mut panel = Panel::new(super::sources::list_sources(&volumes_dir, &scenes_dir));
         panel.visible = !options.hide_overlay;
+        panel.selected = super::sources::find(&panel.sources, &scene);
         let loader = Loader::new(move || {
             // A closed event loop cannot be woken: the viewer is exiting anyway.
             let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());

@@ -13,6 +13,7 @@ pub mod loader;
 mod overlay;
 pub mod present;
 pub mod script;
+pub mod sources;
 pub mod tf_editor;
 pub mod ui;
 

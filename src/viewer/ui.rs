@@ -2,13 +2,13 @@
 //! tooltip and a range the scene validation accepts. The panel edits the [`Scene`] in place;
 //! the app sees a change by comparing scenes, and gets the rest as [`Action`]s.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use egui::{Color32, RichText, Slider, Ui};
 
+use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
 use crate::scene::{Classification, GradientFilter, Mode, OpacityCorrection, Scene};
-use crate::volume::synthetic::FieldKind;
 
 /// Something the panel asks the app to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,70 +23,6 @@ pub enum Action {
     ResetCamera,
     /// Count the samples of the current image now.
     CountSamples,
-}
-
-/// Where a volume-selector entry comes from.
-#[derive(Clone, Debug, PartialEq)]
-pub enum SourceKind {
-    /// A scene preset: the whole scene is replaced.
-    Scene(PathBuf),
-    /// A volume file: the current settings stay, the volume changes.
-    Volume(PathBuf),
-    /// An analytic field.
-    Synthetic(FieldKind),
-}
-
-/// One entry of the volume selector.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Source {
-    /// What the selector shows.
-    pub label: String,
-    /// What it loads.
-    pub kind: SourceKind,
-}
-
-/// The selector's entries: `scenes/*.json` presets, the volume files in `volumes_dir` (notes,
-/// scenes and the noise textures left out) and the analytic fields.
-pub fn list_sources(volumes_dir: &Path, scenes_dir: &Path) -> Vec<Source> {
-    let files = |dir: &Path| -> Vec<PathBuf> {
-        let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-            .map(|it| it.filter_map(|e| e.ok().map(|e| e.path())).collect())
-            .unwrap_or_default();
-        v.retain(|p| p.is_file());
-        v.sort();
-        v
-    };
-    let name = |p: &Path| {
-        p.file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
-    };
-    let mut out = Vec::new();
-    for p in files(scenes_dir) {
-        if p.extension().is_some_and(|e| e == "json") {
-            out.push(Source {
-                label: format!("scene: {}", name(&p)),
-                kind: SourceKind::Scene(p),
-            });
-        }
-    }
-    for p in files(volumes_dir) {
-        let lower = name(&p).to_lowercase();
-        let skip = [".md", ".txt", ".json"].iter().any(|e| lower.ends_with(e))
-            || (lower.ends_with(".png") && lower.contains("noise"));
-        if !skip {
-            out.push(Source {
-                label: name(&p),
-                kind: SourceKind::Volume(p),
-            });
-        }
-    }
-    for kind in [FieldKind::MarschnerLobb, FieldKind::Sphere] {
-        out.push(Source {
-            label: format!("synthetic: {}", kind.name()),
-            kind: SourceKind::Synthetic(kind),
-        });
-    }
-    out
 }
 
 /// Figures the overlay shows.

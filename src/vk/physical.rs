@@ -100,13 +100,20 @@ pub(super) fn choose_physical(
     }
     candidates.sort_by_key(|c| c.0);
     let Some((_, pd, family, props)) = candidates.into_iter().next() else {
+        let queue = if surface.is_some() {
+            "a compute and graphics queue that can present to the window"
+        } else if needs.contains(vk::QueueFlags::GRAPHICS) {
+            "a compute and graphics queue"
+        } else {
+            "a compute queue"
+        };
         return Err(Error::NoDevice(match wanted {
             Some(w) => format!(
-                "no Vulkan 1.2 device with a compute queue matches `{w}`; devices: {}",
+                "no Vulkan 1.2 device with {queue} matches `{w}`; devices: {}",
                 names.join(", ")
             ),
             None => format!(
-                "none has Vulkan 1.2 and a compute queue (devices: {})",
+                "none has Vulkan 1.2 and {queue} (devices: {})",
                 if names.is_empty() {
                     "none".into()
                 } else {
