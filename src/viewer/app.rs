@@ -309,7 +309,7 @@ impl App {
         let mut actions = Vec::new();
         let out = r
             .ctx
-            .run_ui(raw_input, |ui| actions = ui::draw(ui.ctx(), scene, panel));
+            .run_ui(raw_input, |root| actions = ui::draw(root, scene, panel));
         r.egui
             .handle_platform_output(&r.window, out.platform_output);
         let primitives = r.ctx.tessellate(out.shapes, out.pixels_per_point);

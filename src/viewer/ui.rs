@@ -133,34 +133,34 @@ fn slider(
         .on_hover_text(tip);
 }
 
-/// Draws the panel over `scene`; returns what the app must do.
-pub fn draw(ctx: &egui::Context, scene: &mut Scene, panel: &mut Panel) -> Vec<Action> {
+/// Draws the panel (a side panel of the frame's root `ui`) over `scene`; returns what the app
+/// must do.
+pub fn draw(root: &mut Ui, scene: &mut Scene, panel: &mut Panel) -> Vec<Action> {
     let mut actions = Vec::new();
     if !panel.visible {
         return actions;
     }
-    let height = (ctx.content_rect().height() - 24.0).max(120.0);
-    egui::Window::new("vkvol")
-        .default_pos([8.0, 8.0])
-        .default_width(300.0)
-        .default_height(height)
-        .max_height(height)
-        .vscroll(true)
-        .show(ctx, |ui| {
-            figures(ui, panel, &mut actions);
-            source_section(ui, scene, panel, &mut actions);
-            render_section(ui, scene, panel);
-            egui::CollapsingHeader::new("Transfer function")
-                .default_open(true)
-                .show(ui, |ui| {
-                    tf_editor::draw(ui, scene, &mut panel.tf, panel.histogram.as_deref());
+    egui::Panel::left("vkvol controls")
+        .resizable(true)
+        .default_size(310.0)
+        .show(root, |ui| {
+            egui::ScrollArea::vertical().show(ui, |ui| {
+                ui.heading("vkvol");
+                figures(ui, panel, &mut actions);
+                source_section(ui, scene, panel, &mut actions);
+                render_section(ui, scene, panel);
+                egui::CollapsingHeader::new("Transfer function")
+                    .default_open(true)
+                    .show(ui, |ui| {
+                        tf_editor::draw(ui, scene, &mut panel.tf, panel.histogram.as_deref());
+                    });
+                clip_section(ui, scene);
+                ui.collapsing("Isosurface, material and light", |ui| {
+                    iso_section(ui, scene, panel)
                 });
-            clip_section(ui, scene);
-            ui.collapsing("Isosurface, material and light", |ui| {
-                iso_section(ui, scene, panel)
+                camera_section(ui, scene, panel, &mut actions);
+                files_section(ui, panel, &mut actions);
             });
-            camera_section(ui, scene, panel, &mut actions);
-            files_section(ui, panel, &mut actions);
         });
     actions
 }
