@@ -176,7 +176,8 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
     ))
     .on_hover_text(
         "GPU time of each pass, from timestamp queries (the blit's includes waiting for the \
-         swapchain image)",
+         swapchain image). On lavapipe the ray march's timestamps read near 0 once the overlay \
+         has drawn (a driver quirk): see the wall clock below",
     );
     ui.label(format!("ray march wall clock {}", ms(f.march_wall_ms)))
         .on_hover_text("From submission to the fence, as the CPU sees it");
