@@ -27,6 +27,9 @@ enum Command {
     Bench(cli::bench::Args),
     /// Convert a volume to NRRD, raw (+ .dat), NIfTI-1 or MetaImage by OUT's extension.
     Convert(cli::convert::Args),
+    /// Open a window on a scene or volume, with controls (needs a display; headless under
+    /// `xvfb-run`).
+    View(cli::view::Args),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
         Command::Info(args) => cli::info::run(&cli.gpu, args),
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
         Command::Convert(args) => cli::convert::run(args),
+        Command::View(args) => cli::view::run(&cli.gpu, args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

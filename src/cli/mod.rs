@@ -4,6 +4,7 @@ pub mod bench;
 pub mod convert;
 pub mod info;
 pub mod render;
+pub mod view;
 
 use std::sync::Arc;
 
@@ -30,6 +31,7 @@ impl GpuArgs {
         Ok(Device::new(&DeviceDesc {
             validation: self.validate,
             name: self.device.clone(),
+            ..Default::default()
         })?)
     }
 }
