@@ -215,18 +215,16 @@ fn scripted_input_changes_the_image() {
     assert!(d.outliers > 200, "MIP looks different from DVR: {d}");
 
     let (out, iso) = view_after(&dir, &scene, "iso", &["key i"]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    if out.status.success() {
-        let d = compare(&load(&iso), &base, 2.0 / 255.0).expect("same size");
-        assert!(
-            d.outliers > 200,
-            "the isosurface looks different from DVR: {d}"
-        );
-    } else {
-        // Until the isosurface pass is merged: a clear error, no crash.
-        assert!(stderr.contains("not supported yet"), "{stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
-    }
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d = compare(&load(&iso), &base, 2.0 / 255.0).expect("same size");
+    assert!(
+        d.outliers > 200,
+        "the isosurface looks different from DVR: {d}"
+    );
     // Toggling back shows DVR again.
     let (out, back) = view_after(&dir, &scene, "iso-off", &["key i", "frames 1", "key i"]);
     assert!(
