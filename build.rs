@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The passes: one compute shader each.
-const PASSES: &[&str] = &["dvr", "mip", "iso", "ceiling"];
+const PASSES: &[&str] = &["dvr", "mip", "iso", "ceiling", "dvr_preint"];
 /// Output storage-image formats each pass is built for.
 const FORMATS: &[&str] = &["rgba8", "rgba32f"];
 

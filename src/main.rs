@@ -25,6 +25,8 @@ enum Command {
     Info(cli::info::Args),
     /// Time the passes: ms per frame, samples per second, the sampling ceiling.
     Bench(cli::bench::Args),
+    /// Step-length study: methods against a ground truth over log-spaced steps.
+    Study(cli::study::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +35,7 @@ fn main() -> ExitCode {
         Command::Render(args) => cli::render::run(&cli.gpu, args),
         Command::Info(args) => cli::info::run(&cli.gpu, args),
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
+        Command::Study(args) => cli::study::run(&cli.gpu, args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -3,7 +3,9 @@
 //! A [`TransferFunction`] is either piecewise linear `points` or the lab's piecewise constant
 //! `intervals`. Both are baked into an N = 256 entry LUT whose entry `i` holds the function at
 //! `(i + 0.5) / N`; [`Lut::sample`] is the linear, clamp-to-edge lookup a 1D texture does. No
-//! Vulkan.
+//! Vulkan. Pre-integration tables, integrals of the LUT over ray segments, are in [`preint`].
+
+pub mod preint;
 
 use serde::{Deserialize, Serialize};
 

@@ -30,7 +30,14 @@ fn each_bad_value_names_its_key() {
             r#""render": {"opacity_correction": {"reference_step": 0}}"#,
             "render.opacity_correction.reference_step",
         ),
-        (r#""render": {"preintegrated": true}"#, "not supported yet"),
+        (
+            r#""render": {"preintegrated": true, "mode": "mip"}"#,
+            "render.preintegrated",
+        ),
+        (
+            r#""render": {"preintegrated": true, "classification": "gray"}"#,
+            "render.preintegrated",
+        ),
         (r#""camera": {"width": 0}"#, "camera.width"),
         (r#""camera": {"height": 100000}"#, "camera.height"),
         (r#""camera": {"fov_y_deg": 180}"#, "camera.fov_y_deg"),

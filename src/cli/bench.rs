@@ -79,7 +79,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         scene.camera.height = args.size;
         let volume = vkvol::load_scene_volume(scene)?;
         renderer.upload_volume(&volume)?;
-        let pass = Pass::for_mode(scene.render.mode)?;
+        let pass = Pass::for_scene(scene)?;
         let main = renderer.time_pass(scene, pass, 3, args.repeats)?;
         let ceiling = renderer.time_pass(scene, Pass::Ceiling, 3, args.repeats)?;
         println!(

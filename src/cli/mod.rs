@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod info;
 pub mod render;
+pub mod study;
 
 use std::sync::Arc;
 

@@ -32,6 +32,10 @@ pub struct Args {
     /// Override `iso.gradient_filter`: the sampler's weights or f32 weights from 8 texels.
     #[arg(long, value_enum, value_name = "FILTER")]
     gradient_filter: Option<FilterArg>,
+    /// Apply a study method (plain, corrected, preintegrated, ...-jitter, iso-r0, iso-r4,
+    /// iso-exact) to the scene at its step.
+    #[arg(long, value_name = "METHOD")]
+    method: Option<String>,
     /// Write the scene actually rendered (after overrides) as JSON.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
@@ -64,6 +68,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             FilterArg::Exact => GradientFilter::Exact,
         };
     }
+    if let Some(name) = &args.method {
+        let method: vkvol::study::method::Method = name.parse()?;
+        scene = method.apply(&scene, scene.render.step)?;
+    }
     scene.validate()?;
     if args.repeat == Some(0) {
         bail!("--repeat must be at least 1");
@@ -94,7 +102,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         rendered.samples
     );
     if let Some(n) = args.repeat {
-        let pass = Pass::for_mode(scene.render.mode)?;
+        let pass = Pass::for_scene(&scene)?;
         let timing = renderer.time_pass(&scene, pass, 3, n)?;
         println!(
             "gpu_ms_median={:.4} samples={}",

@@ -49,7 +49,7 @@ impl Reference<'_> {
                 || self.lut.sample(d)[3] >= s.iso.min_alpha - ALPHA_SLACK)
     }
 
-    fn clipped(&self, u: DVec3) -> bool {
+    pub(super) fn clipped(&self, u: DVec3) -> bool {
         let clip = &self.scene.clip;
         let [a, b, c, dc] = clip.plane;
         clip.enabled && a * u.x + b * u.y + c * u.z + dc > 0.0

@@ -1,9 +1,13 @@
 //! The CPU reference renderer: SPEC §3–6 in f64, one pixel at a time, rows in parallel.
 //!
 //! It is the oracle for every GPU pass and the ground truth for studies, so it favours clarity
-//! over speed: no skipping, no tables, exact trilinear weights. No Vulkan.
+//! over speed: no skipping, exact trilinear weights. Pre-integrated rendering reads the same
+//! [`PreintTable`] the GPU uploads (in f64, with exact bilinear weights): the table is part of
+//! the method under test, the fine-step opacity-corrected reference is the ground truth. No
+//! Vulkan.
 
 mod iso;
+mod preint;
 mod sampling;
 
 pub use iso::Hit;
@@ -16,6 +20,7 @@ use crate::frame::Frame;
 use crate::scene::camera::{View, intersect_unit_box, jitter};
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
+use crate::transfer::preint::PreintTable;
 use crate::volume::Volume;
 
 /// Everything a reference render reads.
@@ -23,6 +28,8 @@ pub struct Reference<'a> {
     scene: &'a Scene,
     field: Field<'a>,
     lut: Lut,
+    /// The segment table, when the scene asks for pre-integration.
+    preint: Option<PreintTable>,
     view: View,
 }
 
@@ -46,10 +53,16 @@ pub struct Ray {
 impl<'a> Reference<'a> {
     /// Prepares a reference render of `scene` over `volume`.
     pub fn new(scene: &'a Scene, volume: &'a Volume) -> Self {
+        let lut = scene.transfer_function.bake();
+        let r = &scene.render;
+        let preint = r
+            .preintegrated
+            .then(|| PreintTable::build(&lut, r.step, r.absorption_reference_step()));
         Reference {
             scene,
             field: Field::new(volume, scene.volume.window),
-            lut: scene.transfer_function.bake(),
+            lut,
+            preint,
             view: View::new(scene, volume.extent()),
         }
     }
@@ -151,6 +164,9 @@ impl<'a> Reference<'a> {
     }
 
     fn dvr(&self, ray: &Ray) -> [f64; 4] {
+        if let Some(table) = &self.preint {
+            return self.dvr_preint(ray, table);
+        }
         let r = &self.scene.render;
         let mut color = [0.0; 3];
         let mut alpha = 0.0;

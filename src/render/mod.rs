@@ -10,10 +10,12 @@
 //! | 3 | output storage image, RGBA8 or RGBA32F |
 //! | 4 | samples taken per pixel (u32 storage buffer) |
 //! | 5 | [`params::Params`] uniform buffer |
+//! | 8 | pre-integration table, 256² x RGBA32F 2D texture ([`preint`]) |
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader.
 
 pub mod params;
+mod preint;
 pub mod shaders;
 mod target;
 
@@ -44,6 +46,8 @@ pub enum Pass {
     Iso,
     /// The sampling ceiling: the DVR rays' samples and nothing else.
     Ceiling,
+    /// Direct volume rendering with pre-integrated classification (SPEC §4).
+    DvrPreint,
 }
 
 impl Pass {
@@ -59,6 +63,18 @@ impl Pass {
         }
     }
 
+    /// The pass for a scene: its mode's, or the pre-integrated DVR pass when
+    /// `render.preintegrated` is on.
+    ///
+    /// # Errors
+    /// As [`Pass::for_mode`].
+    pub fn for_scene(scene: &Scene) -> Result<Pass> {
+        match Pass::for_mode(scene.render.mode)? {
+            Pass::Dvr if scene.render.preintegrated => Ok(Pass::DvrPreint),
+            pass => Ok(pass),
+        }
+    }
+
     /// The shader's file stem.
     pub fn name(self) -> &'static str {
         match self {
@@ -66,10 +82,17 @@ impl Pass {
             Pass::Mip => "mip",
             Pass::Iso => "iso",
             Pass::Ceiling => "ceiling",
+            Pass::DvrPreint => "dvr_preint",
         }
     }
 
-    const ALL: [Pass; 4] = [Pass::Dvr, Pass::Mip, Pass::Iso, Pass::Ceiling];
+    const ALL: [Pass; 5] = [
+        Pass::Dvr,
+        Pass::Mip,
+        Pass::Iso,
+        Pass::Ceiling,
+        Pass::DvrPreint,
+    ];
 }
 
 /// The output image's format.
@@ -132,6 +155,7 @@ pub struct Renderer {
     volume: Option<GpuVolume>,
     lut: Image,
     lut_baked: Option<Lut>,
+    preint: preint::PreintTexture,
     params: Buffer,
     target: Option<Target>,
     /// Owned here; the descriptor set points at it.
@@ -142,13 +166,15 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 6] = [
+const BINDINGS: [(u32, vk::DescriptorType); 7] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
     (3, vk::DescriptorType::STORAGE_IMAGE),
     (4, vk::DescriptorType::STORAGE_BUFFER),
     (5, vk::DescriptorType::UNIFORM_BUFFER),
+    // Bindings 6 and 7 are reserved for empty-space skipping.
+    (8, vk::DescriptorType::SAMPLED_IMAGE),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -216,6 +242,7 @@ impl Renderer {
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
         );
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
+        let preint = preint::PreintTexture::new(device, &set)?;
         Ok(Renderer {
             pipelines,
             set,
@@ -223,6 +250,7 @@ impl Renderer {
             volume: None,
             lut,
             lut_baked: None,
+            preint,
             params,
             target: None,
             _sampler: sampler,
@@ -417,6 +445,16 @@ impl Timing {
         percentile(&self.ms, 0.5)
     }
 
+    /// The 10th percentile of `ms` (the spread's low end).
+    pub fn p10_ms(&self) -> f64 {
+        percentile(&self.ms, 0.1)
+    }
+
+    /// The 90th percentile of `ms` (the spread's high end).
+    pub fn p90_ms(&self) -> f64 {
+        percentile(&self.ms, 0.9)
+    }
+
     /// Samples per second at the median time.
     pub fn samples_per_second(&self) -> f64 {
         self.samples as f64 / (self.median_ms() / 1e3)
@@ -443,7 +481,7 @@ impl Renderer {
     /// [`Error::Scene`] for modes without a GPU pass or without an uploaded volume; Vulkan and
     /// allocation errors.
     pub fn render(&mut self, scene: &Scene, format: OutputFormat) -> Result<Rendered> {
-        let pass = Pass::for_mode(scene.render.mode)?;
+        let pass = Pass::for_scene(scene)?;
         self.render_pass(scene, pass, format)
     }
 
@@ -458,6 +496,9 @@ impl Renderer {
         format: OutputFormat,
     ) -> Result<Rendered> {
         self.prepare(scene, format, 0)?;
+        if pass == Pass::DvrPreint {
+            self.update_preint(scene)?;
+        }
         let gpu_ms = self.run(pass, format, true)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -494,6 +535,9 @@ impl Renderer {
     ) -> Result<Timing> {
         let format = OutputFormat::Rgba8;
         self.prepare(scene, format, 0)?;
+        if pass == Pass::DvrPreint {
+            self.update_preint(scene)?;
+        }
         for _ in 0..warmup {
             self.run(pass, format, false)?;
         }

@@ -18,6 +18,8 @@ pub const ALL: &[(&str, &[u8])] = &[
     ("iso.rgba32f.spv", spv!("iso.rgba32f")),
     ("ceiling.rgba8.spv", spv!("ceiling.rgba8")),
     ("ceiling.rgba32f.spv", spv!("ceiling.rgba32f")),
+    ("dvr_preint.rgba8.spv", spv!("dvr_preint.rgba8")),
+    ("dvr_preint.rgba32f.spv", spv!("dvr_preint.rgba32f")),
 ];
 
 /// The SPIR-V of `pass` writing `format`.

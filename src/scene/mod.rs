@@ -317,6 +317,16 @@ impl Default for RenderSettings {
     }
 }
 
+impl RenderSettings {
+    /// The step the TF's opacity is meant for: `opacity_correction.reference_step`, or the step
+    /// itself without opacity correction (then TF opacity is per sample, as the lab had it).
+    pub fn absorption_reference_step(&self) -> f64 {
+        self.opacity_correction
+            .as_ref()
+            .map_or(self.step, |oc| oc.reference_step)
+    }
+}
+
 impl Default for Clip {
     fn default() -> Self {
         Clip {

@@ -1,6 +1,6 @@
 //! Range checks for every scene value. Each failure names the dotted key and the allowed range.
 
-use super::{MAX_IMAGE_SIDE, MAX_SYNTHETIC_SIDE, Scene};
+use super::{Classification, MAX_IMAGE_SIDE, MAX_SYNTHETIC_SIDE, Mode, Scene};
 use crate::error::{Error, Result};
 
 fn finite(key: &str, v: f64) -> Result<f64> {
@@ -194,10 +194,11 @@ fn render(s: &Scene) -> Result<()> {
             "(0, 10]",
         )?;
     }
-    if r.preintegrated {
+    if r.preintegrated && (r.mode != Mode::Dvr || r.classification != Classification::Tf) {
         return Err(Error::scene(
             "render.preintegrated",
-            "pre-integrated classification is not supported yet",
+            "pre-integration integrates the transfer function: it needs `render.mode` \"dvr\" \
+             and `render.classification` \"tf\"",
         ));
     }
     Ok(())

@@ -1,3 +1,9 @@
-//! Step-length studies: metrics against ground truth (sweeps, CSV and charts follow in issue 5).
+//! Step-length studies: methods as scene settings, the sweep over steps, metrics against a
+//! ground truth, and the report (CSV, charts, summary). Renders through [`crate::render`] and
+//! [`crate::reference`]; touches no Vulkan itself.
 
+pub mod charts;
+pub mod method;
 pub mod metrics;
+pub mod report;
+pub mod sweep;

@@ -1,0 +1,328 @@
+//! The study's charts, drawn with plotters as PNG and SVG.
+//!
+//! Two charts: PSNR against step (log x), with the 40 dB line and each method's failure step
+//! marked; RMSE against GPU time (log-log), one curve per method, the Pareto front dashed.
+//! Text needs a TrueType font, loaded at run time from `VKVOL_FONT` or DejaVu Sans (Debian's
+//! `fonts-dejavu-core`); without one the charts are drawn without any text, and
+//! [`font_status`] says why.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::method::Method;
+use super::report::{STABLE_PSNR, pareto_front, stability};
+use super::sweep::Run;
+use crate::error::{Error, Result};
+
+/// Where the font is looked for when `VKVOL_FONT` is not set.
+pub const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+/// Chart size in pixels (PNG) and user units (SVG).
+const SIZE: (u32, u32) = (900, 600);
+/// Highest PSNR drawn: identical images have infinite PSNR.
+const PSNR_CAP: f64 = 80.0;
+
+static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+
+/// Registers the chart font once; `Err` says why charts will have no text.
+pub fn font_status() -> std::result::Result<(), String> {
+    FONT.get_or_init(|| {
+        let path = std::env::var("VKVOL_FONT").unwrap_or_else(|_| DEFAULT_FONT.to_string());
+        let bytes = std::fs::read(&path).map_err(|e| {
+            format!(
+                "font {path}: {e} (install fonts-dejavu-core or set VKVOL_FONT); charts have no text"
+            )
+        })?;
+        // Registered fonts live for the whole process: plotters asks for 'static bytes.
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+            .map_err(|_| format!("font {path} is not a TrueType font; charts have no text"))
+    })
+    .clone()
+}
+
+/// The colour a method is drawn in (the same in every chart).
+fn color(method: Method) -> RGBColor {
+    const PALETTE: [RGBColor; 9] = [
+        RGBColor(214, 39, 40),
+        RGBColor(31, 119, 180),
+        RGBColor(44, 160, 44),
+        RGBColor(255, 127, 14),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+    ];
+    let i = Method::ALL.iter().position(|m| *m == method).unwrap_or(0);
+    PALETTE[i % PALETTE.len()]
+}
+
+/// Writes `<stem>.png` and `<stem>.svg` of both charts into `dir`: `psnr_vs_step` and
+/// `rmse_vs_time`. Returns the paths written.
+///
+/// # Errors
+/// [`Error::Image`] when drawing or encoding fails, [`Error::Io`] when a file cannot be written.
+pub fn write_all(dir: &Path, runs: &[Run], methods: &[Method], title: &str) -> Result<Vec<String>> {
+    let text = font_status().is_ok();
+    let mut written = Vec::new();
+    for kind in [Kind::PsnrVsStep, Kind::RmseVsTime] {
+        let stem = kind.stem();
+        let svg_path = dir.join(format!("{stem}.svg"));
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+            draw(kind, runs, methods, title, text, &root).map_err(|e| chart_error(&svg_path, e))?;
+            root.present()
+                .map_err(|e| chart_error(&svg_path, e.to_string()))?;
+        }
+        std::fs::write(&svg_path, svg).map_err(|e| Error::io(&svg_path, e))?;
+        let png_path = dir.join(format!("{stem}.png"));
+        let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
+            draw(kind, runs, methods, title, text, &root).map_err(|e| chart_error(&png_path, e))?;
+            root.present()
+                .map_err(|e| chart_error(&png_path, e.to_string()))?;
+        }
+        image::save_buffer(&png_path, &rgb, SIZE.0, SIZE.1, image::ExtendedColorType::Rgb8)
+            .map_err(|e| chart_error(&png_path, e.to_string()))?;
+        written.push(svg_path.display().to_string());
+        written.push(png_path.display().to_string());
+    }
+    Ok(written)
+}
+
+/// The two charts.
+#[derive(Clone, Copy)]
+enum Kind {
+    PsnrVsStep,
+    RmseVsTime,
+}
+
+impl Kind {
+    fn stem(self) -> &'static str {
+        match self {
+            Kind::PsnrVsStep => "psnr_vs_step",
+            Kind::RmseVsTime => "rmse_vs_time",
+        }
+    }
+}
+
+fn draw<DB: DrawingBackend>(
+    kind: Kind,
+    runs: &[Run],
+    methods: &[Method],
+    title: &str,
+    text: bool,
+    root: &DrawingArea<DB, Shift>,
+) -> Chart {
+    match kind {
+        Kind::PsnrVsStep => psnr_vs_step(runs, methods, title, text, root),
+        Kind::RmseVsTime => rmse_vs_time(runs, methods, title, text, root),
+    }
+}
+
+fn chart_error(path: &Path, reason: String) -> Error {
+    Error::Image {
+        path: path.to_path_buf(),
+        reason: format!("chart: {reason}"),
+    }
+}
+
+/// A chart's outcome: plotters' error as text (its type depends on the backend).
+type Chart = std::result::Result<(), String>;
+
+/// `[lo, hi]` widened by a margin factor in log scale; a safe range for empty input.
+fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if !(lo.is_finite() && hi > 0.0) {
+        return 0.001..1.0;
+    }
+    (lo / 1.25)..(hi * 1.25)
+}
+
+fn method_runs(runs: &[Run], method: Method) -> Vec<&Run> {
+    let mut mine: Vec<&Run> = runs.iter().filter(|r| r.method == method).collect();
+    mine.sort_by(|a, b| a.step.total_cmp(&b.step));
+    mine
+}
+
+fn shown_psnr(r: &Run) -> f64 {
+    r.metrics.psnr.min(PSNR_CAP)
+}
+
+fn psnr_vs_step<DB: DrawingBackend>(
+    runs: &[Run],
+    methods: &[Method],
+    title: &str,
+    text: bool,
+    root: &DrawingArea<DB, Shift>,
+) -> Chart {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let x = log_range(runs.iter().map(|r| r.step));
+    let y_hi = runs.iter().map(shown_psnr).fold(STABLE_PSNR + 5.0, f64::max) + 3.0;
+    let y_lo = runs.iter().map(shown_psnr).fold(STABLE_PSNR - 5.0, f64::min) - 3.0;
+    let mut builder = ChartBuilder::on(root);
+    builder.margin(16).x_label_area_size(48).y_label_area_size(64);
+    if text {
+        builder.caption(format!("{title}: PSNR against step"), ("sans-serif", 24));
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x.clone().log_scale(), y_lo..y_hi)
+        .map_err(e)?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc("step (world units, log scale)")
+            .x_labels(12)
+            .x_label_formatter(&|v| format!("{v:.3}"))
+            .y_desc("PSNR against ground truth (dB)")
+            .label_style(("sans-serif", 16));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    // The stability line.
+    let gray = RGBColor(90, 90, 90);
+    let line = chart
+        .draw_series(DashedLineSeries::new(
+            [(x.start, STABLE_PSNR), (x.end, STABLE_PSNR)],
+            8,
+            6,
+            gray.stroke_width(2),
+        ))
+        .map_err(e)?;
+    if text {
+        line.label("PSNR 40 dB").legend(move |(x, y)| {
+            PathElement::new([(x, y), (x + 20, y)], gray.stroke_width(2))
+        });
+        // A legend entry only: the crosses are drawn per method below.
+        chart
+            .draw_series(std::iter::empty::<Cross<(f64, f64), i32>>())
+            .map_err(e)?
+            .label("first failing step")
+            .legend(|(x, y)| Cross::new((x + 10, y), 6, BLACK.stroke_width(2)));
+    }
+    let limits = stability(runs, methods);
+    for &m in methods {
+        let c = color(m);
+        let pts: Vec<(f64, f64)> = method_runs(runs, m)
+            .iter()
+            .map(|r| (r.step, shown_psnr(r)))
+            .collect();
+        let series = chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+            .map_err(e)?;
+        if text {
+            series
+                .label(m.name())
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(e)?;
+        // The failure step: a large cross on the curve.
+        if let Some((step, _)) = limits.iter().find(|s| s.method == m).and_then(|s| s.failure) {
+            if let Some(&(sx, sy)) = pts.iter().find(|p| p.0 == step) {
+                chart
+                    .draw_series([Cross::new((sx, sy), 10, c.stroke_width(3))])
+                    .map_err(e)?;
+            }
+        }
+    }
+    if text {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}
+
+fn rmse_vs_time<DB: DrawingBackend>(
+    runs: &[Run],
+    methods: &[Method],
+    title: &str,
+    text: bool,
+    root: &DrawingArea<DB, Shift>,
+) -> Chart {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let x = log_range(runs.iter().map(|r| r.gpu_ms));
+    let y = log_range(runs.iter().map(|r| r.metrics.rmse));
+    let mut builder = ChartBuilder::on(root);
+    builder.margin(16).x_label_area_size(48).y_label_area_size(72);
+    if text {
+        builder.caption(format!("{title}: error against GPU time"), ("sans-serif", 24));
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x.log_scale(), y.log_scale())
+        .map_err(e)?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc("GPU time per frame, median (ms, log scale)")
+            .x_labels(12)
+            .x_label_formatter(&|v| format!("{v:.1}"))
+            .y_desc("RMSE against ground truth (log scale)")
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .label_style(("sans-serif", 16));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    for &m in methods {
+        let c = color(m);
+        let pts: Vec<(f64, f64)> = method_runs(runs, m)
+            .iter()
+            .filter(|r| r.metrics.rmse.is_finite() && r.metrics.rmse > 0.0)
+            .map(|r| (r.gpu_ms, r.metrics.rmse))
+            .collect();
+        let series = chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+            .map_err(e)?;
+        if text {
+            series
+                .label(m.name())
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(e)?;
+    }
+    let front: Vec<(f64, f64)> = pareto_front(runs)
+        .into_iter()
+        .map(|i| (runs[i].gpu_ms, runs[i].metrics.rmse))
+        .filter(|p| p.1.is_finite() && p.1 > 0.0)
+        .collect();
+    let series = chart
+        .draw_series(DashedLineSeries::new(front.clone(), 10, 6, BLACK.stroke_width(2)))
+        .map_err(e)?;
+    if text {
+        series.label("Pareto front").legend(|(x, y)| {
+            PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2))
+        });
+    }
+    chart
+        .draw_series(front.iter().map(|&p| Circle::new(p, 7, BLACK.stroke_width(2))))
+        .map_err(e)?;
+    if text {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,234 @@
+//! Rendering methods a study compares: named sets of scene settings.
+//!
+//! A method is not new code in the renderer: it is a scene with some settings changed
+//! (opacity correction, pre-integration, jitter; for isosurfaces the refinement and the gradient
+//! filter), so every method can also be written as a scene file.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::error::{Error, Result};
+use crate::scene::{GradientFilter, Mode, OpacityCorrection, Scene};
+
+/// The reference step a method uses when the scene has no opacity correction of its own.
+pub const DEFAULT_REFERENCE_STEP: f64 = 0.01;
+
+/// One method of a study.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// Post-classification, TF opacity per sample (the lab's method).
+    Plain,
+    /// Post-classification with opacity correction.
+    Corrected,
+    /// Pre-integrated classification (opacity meant per reference step).
+    Preintegrated,
+    /// `Plain` with jittered ray starts.
+    PlainJitter,
+    /// `Corrected` with jittered ray starts.
+    CorrectedJitter,
+    /// `Preintegrated` with jittered ray starts.
+    PreintegratedJitter,
+    /// Isosurface, no refinement, the sampler's gradient.
+    IsoR0,
+    /// Isosurface, 4 bisection halvings, the sampler's gradient.
+    IsoR4,
+    /// Isosurface, 4 halvings, the exact (f32-weight) gradient.
+    IsoExact,
+}
+
+impl Method {
+    /// Every method, in chart order.
+    pub const ALL: [Method; 9] = [
+        Method::Plain,
+        Method::Corrected,
+        Method::Preintegrated,
+        Method::PlainJitter,
+        Method::CorrectedJitter,
+        Method::PreintegratedJitter,
+        Method::IsoR0,
+        Method::IsoR4,
+        Method::IsoExact,
+    ];
+
+    /// The method's name on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Plain => "plain",
+            Method::Corrected => "corrected",
+            Method::Preintegrated => "preintegrated",
+            Method::PlainJitter => "plain-jitter",
+            Method::CorrectedJitter => "corrected-jitter",
+            Method::PreintegratedJitter => "preintegrated-jitter",
+            Method::IsoR0 => "iso-r0",
+            Method::IsoR4 => "iso-r4",
+            Method::IsoExact => "iso-exact",
+        }
+    }
+
+    /// The render mode the method belongs to.
+    pub fn mode(self) -> Mode {
+        match self {
+            Method::IsoR0 | Method::IsoR4 | Method::IsoExact => Mode::Iso,
+            _ => Mode::Dvr,
+        }
+    }
+
+    /// Parses a comma-separated list such as `plain,corrected,preintegrated`.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] (key `methods`) for an unknown name or an empty list.
+    pub fn parse_list(text: &str) -> Result<Vec<Method>> {
+        let methods = text
+            .split(',')
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .map(str::parse)
+            .collect::<Result<Vec<Method>>>()?;
+        if methods.is_empty() {
+            return Err(Error::scene("methods", "the list of methods is empty"));
+        }
+        Ok(methods)
+    }
+
+    /// `scene` with this method's settings and `step` applied.
+    ///
+    /// The opacity-corrected and pre-integrated methods keep the scene's reference step, or
+    /// use [`DEFAULT_REFERENCE_STEP`] when it has none.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] when the method's mode is not the scene's (a DVR method on an iso
+    /// scene or the other way round), or when the result fails validation.
+    pub fn apply(self, scene: &Scene, step: f64) -> Result<Scene> {
+        if self.mode() != scene.render.mode {
+            return Err(Error::scene(
+                "render.mode",
+                format!(
+                    "method `{}` is for mode {:?} scenes, this scene is {:?}",
+                    self.name(),
+                    self.mode(),
+                    scene.render.mode
+                ),
+            ));
+        }
+        let mut s = scene.clone();
+        s.render.step = step;
+        let reference_step = scene
+            .render
+            .opacity_correction
+            .as_ref()
+            .map_or(DEFAULT_REFERENCE_STEP, |oc| oc.reference_step);
+        let corrected = Some(OpacityCorrection { reference_step });
+        let (correction, preint, jitter) = match self {
+            Method::Plain => (None, false, false),
+            Method::Corrected => (corrected, false, false),
+            Method::Preintegrated => (corrected, true, false),
+            Method::PlainJitter => (None, false, true),
+            Method::CorrectedJitter => (corrected, false, true),
+            Method::PreintegratedJitter => (corrected, true, true),
+            Method::IsoR0 | Method::IsoR4 | Method::IsoExact => {
+                s.iso.refine_steps = if self == Method::IsoR0 { 0 } else { 4 };
+                s.iso.gradient_filter = if self == Method::IsoExact {
+                    GradientFilter::Exact
+                } else {
+                    GradientFilter::Hardware
+                };
+                s.validate()?;
+                return Ok(s);
+            }
+        };
+        s.render.opacity_correction = correction;
+        s.render.preintegrated = preint;
+        s.render.jitter = jitter;
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Method> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<_> = Method::ALL.iter().map(|m| m.name()).collect();
+                Error::scene(
+                    "methods",
+                    format!("unknown method `{s}`; known: {}", names.join(", ")),
+                )
+            })
+    }
+}
+
+/// The ground-truth scene for a study whose smallest step is `min_step`: the scene at
+/// `min_step / divisor`, no jitter, for DVR opacity-corrected post-classification (the limit
+/// the physically meaningful methods converge to), for isosurfaces 8 halvings.
+///
+/// # Errors
+/// [`Error::Scene`] when the result fails validation.
+pub fn ground_truth_scene(scene: &Scene, min_step: f64, divisor: f64) -> Result<Scene> {
+    let mut s = scene.clone();
+    s.render.step = min_step / divisor;
+    s.render.jitter = false;
+    s.render.preintegrated = false;
+    // The fine step must not run out of samples on the longest ray (a diagonal of the box).
+    s.render.max_steps = s.render.max_steps.max((4.0 / s.render.step).ceil() as u32);
+    match s.render.mode {
+        Mode::Iso => s.iso.refine_steps = 8,
+        _ => {
+            let reference_step = scene
+                .render
+                .opacity_correction
+                .as_ref()
+                .map_or(DEFAULT_REFERENCE_STEP, |oc| oc.reference_step);
+            s.render.opacity_correction = Some(OpacityCorrection { reference_step });
+        }
+    }
+    s.validate()?;
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for m in Method::ALL {
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+        }
+        let list = Method::parse_list("plain, corrected,preintegrated-jitter").unwrap();
+        assert_eq!(
+            list,
+            [
+                Method::Plain,
+                Method::Corrected,
+                Method::PreintegratedJitter
+            ]
+        );
+        let e = Method::parse_list("plain,bogus").unwrap_err().to_string();
+        assert!(e.contains("bogus") && e.contains("corrected"), "{e}");
+        assert!(Method::parse_list(" , ").is_err());
+    }
+
+    #[test]
+    fn methods_set_what_they_say() {
+        let scene = Scene::builtin_default();
+        let s = Method::PreintegratedJitter.apply(&scene, 0.02).unwrap();
+        assert!(s.render.preintegrated && s.render.jitter);
+        assert_eq!(s.render.step, 0.02);
+        assert!(s.render.opacity_correction.is_some());
+        let s = Method::Plain.apply(&scene, 0.02).unwrap();
+        assert!(!s.render.preintegrated && !s.render.jitter);
+        assert!(s.render.opacity_correction.is_none());
+        let e = Method::IsoR4.apply(&scene, 0.02).unwrap_err().to_string();
+        assert!(e.contains("iso-r4"), "{e}");
+    }
+}

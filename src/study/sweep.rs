@@ -1,0 +1,175 @@
+//! The step-length sweep: every method at every step, timed on the GPU and measured against one
+//! ground truth from the CPU reference.
+//!
+//! The ground truth is the f64 reference at `min_step / truth_divisor` (8 at least), without
+//! jitter, opacity-corrected for DVR ([`ground_truth_scene`]). The plain method does not
+//! converge to it: its opacity per unit length grows with the sample count, so as its step
+//! shrinks it converges to a more opaque image. The study shows that as an error that stops
+//! falling. No file output here ([`super::report`] writes the files).
+
+use std::time::Instant;
+
+use super::method::{Method, ground_truth_scene};
+use super::metrics::{Metrics, measure};
+use crate::error::{Error, Result};
+use crate::frame::Frame;
+use crate::reference;
+use crate::render::{OutputFormat, Pass, Renderer};
+use crate::scene::Scene;
+use crate::volume::Volume;
+
+/// What to sweep.
+#[derive(Clone, Debug)]
+pub struct SweepDesc {
+    /// The steps (world units), ascending.
+    pub steps: Vec<f64>,
+    /// The methods.
+    pub methods: Vec<Method>,
+    /// Untimed dispatches before the timed ones.
+    pub warmup: usize,
+    /// Timed dispatches per run (median and spread come from these).
+    pub repeats: usize,
+    /// The ground truth's step is the smallest step divided by this (at least 8).
+    pub truth_divisor: f64,
+}
+
+/// One method at one step.
+#[derive(Clone, Debug)]
+pub struct Run {
+    /// The method.
+    pub method: Method,
+    /// The step (world units).
+    pub step: f64,
+    /// Median GPU milliseconds of one dispatch.
+    pub gpu_ms: f64,
+    /// 10th percentile GPU milliseconds.
+    pub gpu_ms_p10: f64,
+    /// 90th percentile GPU milliseconds.
+    pub gpu_ms_p90: f64,
+    /// Samples taken, over all pixels.
+    pub samples: u64,
+    /// Samples per second at the median time.
+    pub samples_per_s: f64,
+    /// Error figures against the ground truth.
+    pub metrics: Metrics,
+    /// The image (RGBA32F).
+    pub frame: Frame,
+}
+
+/// The ground truth of a study.
+#[derive(Clone, Debug)]
+pub struct GroundTruth {
+    /// The image.
+    pub frame: Frame,
+    /// Its step.
+    pub step: f64,
+    /// Seconds the CPU reference took.
+    pub seconds: f64,
+}
+
+/// `count` steps from `min` to `max`, evenly spaced in log scale (both ends included).
+///
+/// # Errors
+/// [`Error::Scene`] (key `steps`) unless `0 < min <= max` and `count >= 1` (with `min == max`
+/// only for `count == 1`).
+pub fn log_steps(min: f64, max: f64, count: usize) -> Result<Vec<f64>> {
+    let bad = |why: &str| Error::scene("steps", format!("{min}:{max}:{count}: {why}"));
+    if !(min.is_finite() && max.is_finite() && min > 0.0 && max >= min) {
+        return Err(bad("need 0 < MIN <= MAX"));
+    }
+    match count {
+        0 => Err(bad("COUNT must be at least 1")),
+        1 => Ok(vec![min]),
+        _ if min == max => Err(bad("MIN equals MAX: use COUNT 1")),
+        _ => {
+            let (a, b) = (min.ln(), max.ln());
+            Ok((0..count)
+                .map(|i| (a + (b - a) * i as f64 / (count - 1) as f64).exp())
+                .collect())
+        }
+    }
+}
+
+/// Renders the ground truth for `scene` on the CPU reference.
+///
+/// # Errors
+/// [`Error::Scene`] when the fine-step scene fails validation.
+pub fn ground_truth(
+    scene: &Scene,
+    volume: &Volume,
+    min_step: f64,
+    divisor: f64,
+) -> Result<GroundTruth> {
+    let truth_scene = ground_truth_scene(scene, min_step, divisor)?;
+    let start = Instant::now();
+    let frame = reference::render(&truth_scene, volume);
+    Ok(GroundTruth {
+        frame,
+        step: truth_scene.render.step,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Runs every method at every step on the GPU (the volume must already be uploaded) and
+/// measures each image against `truth`. `progress(done, total, what)` is called before each run.
+///
+/// # Errors
+/// [`Error::Scene`] when a method does not fit the scene, Vulkan errors from the renderer.
+pub fn run(
+    renderer: &mut Renderer,
+    scene: &Scene,
+    desc: &SweepDesc,
+    truth: &Frame,
+    progress: &mut dyn FnMut(usize, usize, &str),
+) -> Result<Vec<Run>> {
+    if desc.truth_divisor < 8.0 {
+        return Err(Error::scene(
+            "truth_divisor",
+            format!("{} is below 8", desc.truth_divisor),
+        ));
+    }
+    let total = desc.steps.len() * desc.methods.len();
+    let mut runs = Vec::with_capacity(total);
+    for &step in &desc.steps {
+        for &method in &desc.methods {
+            progress(runs.len(), total, &format!("{method} step {step:.5}"));
+            let s = method.apply(scene, step)?;
+            let pass = Pass::for_scene(&s)?;
+            let rendered = renderer.render_pass(&s, pass, OutputFormat::Rgba32f)?;
+            let timing = renderer.time_pass(&s, pass, desc.warmup, desc.repeats.max(1))?;
+            runs.push(Run {
+                method,
+                step,
+                gpu_ms: timing.median_ms(),
+                gpu_ms_p10: timing.p10_ms(),
+                gpu_ms_p90: timing.p90_ms(),
+                samples: rendered.samples,
+                samples_per_s: timing.samples_per_second(),
+                metrics: measure(&rendered.frame, truth),
+                frame: rendered.frame,
+            });
+        }
+    }
+    progress(total, total, "done");
+    Ok(runs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_steps_are_geometric_with_both_ends() {
+        let s = log_steps(0.002, 0.05, 5).unwrap();
+        assert_eq!(s.len(), 5);
+        assert!((s[0] - 0.002).abs() < 1e-15 && (s[4] - 0.05).abs() < 1e-15);
+        let r = s[1] / s[0];
+        for w in s.windows(2) {
+            assert!((w[1] / w[0] - r).abs() < 1e-12);
+        }
+        assert_eq!(log_steps(0.01, 0.01, 1).unwrap(), vec![0.01]);
+        assert!(log_steps(0.0, 0.1, 3).is_err());
+        assert!(log_steps(0.1, 0.01, 3).is_err());
+        assert!(log_steps(0.01, 0.1, 0).is_err());
+    }
+}
