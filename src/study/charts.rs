@@ -135,15 +135,28 @@ fn chart_error(path: &Path, reason: String) -> Error {
 /// A chart's outcome: plotters' error as text (its type depends on the backend).
 type Chart = std::result::Result<(), String>;
 
-/// `[lo, hi]` widened by a margin factor in log scale; a safe range for empty input.
+// Log axes are drawn as linear axes over log10 of the value, labelled with the value: plotters'
+// own log scale puts its labels at uneven places (crowded at one end, none at the other).
+
+/// `[log10 lo, log10 hi]` of the positive finite values, widened by a margin; a safe range for
+/// empty input.
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite() && *v > 0.0)
         .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if !(lo.is_finite() && hi > 0.0) {
-        return 0.001..1.0;
+        return -3.0..0.0;
     }
-    (lo / 1.25)..(hi * 1.25)
+    let margin = 0.1 * (hi / lo).log10().max(0.5);
+    (lo.log10() - margin)..(hi.log10() + margin)
+}
+
+/// The label of a log axis at `log10 v`: `v` with two significant digits (ticks a fifth of a
+/// decade apart then read as the preferred numbers 1, 1.6, 2.5, 4, 6.3).
+fn log_label(log_v: &f64) -> String {
+    let v = 10f64.powf(*log_v);
+    let digits = (1 - v.log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
 }
 
 fn method_runs(runs: &[Run], method: Method) -> Vec<&Run> {
@@ -174,13 +187,13 @@ fn psnr_vs_step<DB: DrawingBackend>(
         builder.caption(format!("{title}: PSNR against step"), ("sans-serif", 24));
     }
     let mut chart = builder
-        .build_cartesian_2d(x.clone().log_scale(), y_lo..y_hi)
+        .build_cartesian_2d(x.clone(), y_lo..y_hi)
         .map_err(e)?;
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc("step (world units, log scale)")
-            .x_labels(12)
-            .x_label_formatter(&|v| format!("{v:.3}"))
+            .x_labels(10)
+            .x_label_formatter(&log_label)
             .y_desc("PSNR against ground truth (dB)")
             .label_style(("sans-serif", 16));
     } else {
@@ -213,7 +226,7 @@ fn psnr_vs_step<DB: DrawingBackend>(
         let c = color(m);
         let pts: Vec<(f64, f64)> = method_runs(runs, m)
             .iter()
-            .map(|r| (r.step, shown_psnr(r)))
+            .map(|r| (r.step.log10(), shown_psnr(r)))
             .collect();
         let series = chart
             .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
@@ -228,7 +241,7 @@ fn psnr_vs_step<DB: DrawingBackend>(
             .map_err(e)?;
         // The failure step: a large cross on the curve.
         if let Some((step, _)) = limits.iter().find(|s| s.method == m).and_then(|s| s.failure) {
-            if let Some(&(sx, sy)) = pts.iter().find(|p| p.0 == step) {
+            if let Some(&(sx, sy)) = pts.iter().find(|p| p.0 == step.log10()) {
                 chart
                     .draw_series([Cross::new((sx, sy), 10, c.stroke_width(3))])
                     .map_err(e)?;
@@ -265,15 +278,16 @@ fn rmse_vs_time<DB: DrawingBackend>(
         builder.caption(format!("{title}: error against GPU time"), ("sans-serif", 24));
     }
     let mut chart = builder
-        .build_cartesian_2d(x.log_scale(), y.log_scale())
+        .build_cartesian_2d(x, y)
         .map_err(e)?;
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc("GPU time per frame, median (ms, log scale)")
-            .x_labels(12)
-            .x_label_formatter(&|v| format!("{v:.1}"))
+            .x_labels(10)
+            .x_label_formatter(&log_label)
             .y_desc("RMSE against ground truth (log scale)")
-            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .y_labels(10)
+            .y_label_formatter(&log_label)
             .label_style(("sans-serif", 16));
     } else {
         mesh.x_labels(0).y_labels(0);
@@ -283,8 +297,8 @@ fn rmse_vs_time<DB: DrawingBackend>(
         let c = color(m);
         let pts: Vec<(f64, f64)> = method_runs(runs, m)
             .iter()
-            .filter(|r| r.metrics.rmse.is_finite() && r.metrics.rmse > 0.0)
-            .map(|r| (r.gpu_ms, r.metrics.rmse))
+            .filter(|r| r.gpu_ms > 0.0 && r.metrics.rmse.is_finite() && r.metrics.rmse > 0.0)
+            .map(|r| (r.gpu_ms.log10(), r.metrics.rmse.log10()))
             .collect();
         let series = chart
             .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
@@ -301,7 +315,8 @@ fn rmse_vs_time<DB: DrawingBackend>(
     let front: Vec<(f64, f64)> = pareto_front(runs)
         .into_iter()
         .map(|i| (runs[i].gpu_ms, runs[i].metrics.rmse))
-        .filter(|p| p.1.is_finite() && p.1 > 0.0)
+        .filter(|p| p.0 > 0.0 && p.1.is_finite() && p.1 > 0.0)
+        .map(|(t, e)| (t.log10(), e.log10()))
         .collect();
     let series = chart
         .draw_series(DashedLineSeries::new(front.clone(), 10, 6, BLACK.stroke_width(2)))
