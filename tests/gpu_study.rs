@@ -3,7 +3,9 @@
 
 mod common;
 
-use common::{Tolerance, assert_close, assert_validation_silent, gpu_render, renderer, small_scene};
+use common::{
+    Tolerance, assert_close, assert_validation_silent, gpu_render, renderer, small_scene,
+};
 use vkvol::reference;
 use vkvol::render::{Pass, percentile};
 use vkvol::scene::Scene;
@@ -36,7 +38,10 @@ fn preintegrated_gpu_matches_reference() {
             "preint",
             r#""step": 0.02, "preintegrated": true, "opacity_correction": {"reference_step": 0.01}"#,
         ),
-        ("preint_no_correction", r#""step": 0.03, "preintegrated": true"#),
+        (
+            "preint_no_correction",
+            r#""step": 0.03, "preintegrated": true"#,
+        ),
         (
             "preint_jitter",
             r#""step": 0.03, "preintegrated": true, "jitter": true, "threshold": 0.2"#,
@@ -81,7 +86,9 @@ fn preintegration_beats_post_classification_on_a_sharp_peak() {
         rmse(Method::Corrected),
         rmse(Method::Preintegrated),
     );
-    eprintln!("RMSE at step {step}: plain {plain:.4}, corrected {corrected:.4}, preint {preint:.4}");
+    eprintln!(
+        "RMSE at step {step}: plain {plain:.4}, corrected {corrected:.4}, preint {preint:.4}"
+    );
     // The literature's large gain: at least 3x lower error than either point method.
     assert!(
         preint * 3.0 < corrected && preint * 3.0 < plain,

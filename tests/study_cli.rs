@@ -87,17 +87,26 @@ fn study_runs_end_to_end_and_writes_valid_files() {
         assert!(png.width() >= 300 && png.height() >= 200);
         let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
         let head = svg.trim_start();
-        assert!(head.starts_with("<svg") || head.starts_with("<?xml"), "{stem}.svg");
+        assert!(
+            head.starts_with("<svg") || head.starts_with("<?xml"),
+            "{stem}.svg"
+        );
     }
     // The run images and the ground truth.
     let images: Vec<_> = std::fs::read_dir(out.join("images"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert!(images.contains(&"ground_truth.png".to_string()), "{images:?}");
+    assert!(
+        images.contains(&"ground_truth.png".to_string()),
+        "{images:?}"
+    );
     assert_eq!(images.len(), 7, "{images:?}");
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
-    assert!(summary.contains("converges to a different image"), "{summary}");
+    assert!(
+        summary.contains("converges to a different image"),
+        "{summary}"
+    );
     assert!(summary.contains("| preintegrated |"), "{summary}");
 }
 

@@ -47,8 +47,14 @@ fn parse_steps(text: &str) -> Result<Vec<f64>> {
     let [min, max, count] = parts.as_slice() else {
         bail!("--steps {text}: expected MIN:MAX:COUNT, e.g. 0.002:0.05:7");
     };
-    let min: f64 = min.trim().parse().with_context(|| format!("--steps MIN `{min}`"))?;
-    let max: f64 = max.trim().parse().with_context(|| format!("--steps MAX `{max}`"))?;
+    let min: f64 = min
+        .trim()
+        .parse()
+        .with_context(|| format!("--steps MIN `{min}`"))?;
+    let max: f64 = max
+        .trim()
+        .parse()
+        .with_context(|| format!("--steps MAX `{max}`"))?;
     let count: usize = count
         .trim()
         .parse()
@@ -117,7 +123,9 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     );
     let truth = sweep::ground_truth(&scene, &volume, steps[0], args.truth_divisor)?;
     eprintln!("ground truth took {:.1} s", truth.seconds);
-    truth.frame.save_png(&images.join("ground_truth.png"), true)?;
+    truth
+        .frame
+        .save_png(&images.join("ground_truth.png"), true)?;
 
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
@@ -162,7 +170,9 @@ fn write_outputs(
     charts::write_all(out, runs, methods, name)?;
     let device = renderer.device();
     let device_name = format!("{} ({})", device.info.name, device.info.driver);
-    let first = runs.first().map_or((0, 0), |r| (r.frame.width, r.frame.height));
+    let first = runs
+        .first()
+        .map_or((0, 0), |r| (r.frame.width, r.frame.height));
     let summary = report::summary(
         runs,
         &report::SummaryDesc {

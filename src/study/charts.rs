@@ -87,8 +87,14 @@ pub fn write_all(dir: &Path, runs: &[Run], methods: &[Method], title: &str) -> R
             root.present()
                 .map_err(|e| chart_error(&png_path, e.to_string()))?;
         }
-        image::save_buffer(&png_path, &rgb, SIZE.0, SIZE.1, image::ExtendedColorType::Rgb8)
-            .map_err(|e| chart_error(&png_path, e.to_string()))?;
+        image::save_buffer(
+            &png_path,
+            &rgb,
+            SIZE.0,
+            SIZE.1,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| chart_error(&png_path, e.to_string()))?;
         written.push(svg_path.display().to_string());
         written.push(png_path.display().to_string());
     }
@@ -143,7 +149,9 @@ type Chart = std::result::Result<(), String>;
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite() && *v > 0.0)
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if !(lo.is_finite() && hi > 0.0) {
         return -3.0..0.0;
     }
@@ -179,10 +187,21 @@ fn psnr_vs_step<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let x = log_range(runs.iter().map(|r| r.step));
-    let y_hi = runs.iter().map(shown_psnr).fold(STABLE_PSNR + 5.0, f64::max) + 3.0;
-    let y_lo = runs.iter().map(shown_psnr).fold(STABLE_PSNR - 5.0, f64::min) - 3.0;
+    let y_hi = runs
+        .iter()
+        .map(shown_psnr)
+        .fold(STABLE_PSNR + 5.0, f64::max)
+        + 3.0;
+    let y_lo = runs
+        .iter()
+        .map(shown_psnr)
+        .fold(STABLE_PSNR - 5.0, f64::min)
+        - 3.0;
     let mut builder = ChartBuilder::on(root);
-    builder.margin(16).x_label_area_size(48).y_label_area_size(64);
+    builder
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64);
     if text {
         builder.caption(format!("{title}: PSNR against step"), ("sans-serif", 24));
     }
@@ -211,9 +230,8 @@ fn psnr_vs_step<DB: DrawingBackend>(
         ))
         .map_err(e)?;
     if text {
-        line.label("PSNR 40 dB").legend(move |(x, y)| {
-            PathElement::new([(x, y), (x + 20, y)], gray.stroke_width(2))
-        });
+        line.label("PSNR 40 dB")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], gray.stroke_width(2)));
         // A legend entry only: the crosses are drawn per method below.
         chart
             .draw_series(std::iter::empty::<Cross<(f64, f64), i32>>())
@@ -240,12 +258,15 @@ fn psnr_vs_step<DB: DrawingBackend>(
             .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
             .map_err(e)?;
         // The failure step: a large cross on the curve.
-        if let Some((step, _)) = limits.iter().find(|s| s.method == m).and_then(|s| s.failure) {
-            if let Some(&(sx, sy)) = pts.iter().find(|p| p.0 == step.log10()) {
-                chart
-                    .draw_series([Cross::new((sx, sy), 10, c.stroke_width(3))])
-                    .map_err(e)?;
-            }
+        let failed = limits
+            .iter()
+            .find(|s| s.method == m)
+            .and_then(|s| s.failure)
+            .and_then(|(step, _)| pts.iter().find(|p| p.0 == step.log10()));
+        if let Some(&(sx, sy)) = failed {
+            chart
+                .draw_series([Cross::new((sx, sy), 10, c.stroke_width(3))])
+                .map_err(e)?;
         }
     }
     if text {
@@ -273,13 +294,17 @@ fn rmse_vs_time<DB: DrawingBackend>(
     let x = log_range(runs.iter().map(|r| r.gpu_ms));
     let y = log_range(runs.iter().map(|r| r.metrics.rmse));
     let mut builder = ChartBuilder::on(root);
-    builder.margin(16).x_label_area_size(48).y_label_area_size(72);
+    builder
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72);
     if text {
-        builder.caption(format!("{title}: error against GPU time"), ("sans-serif", 24));
+        builder.caption(
+            format!("{title}: error against GPU time"),
+            ("sans-serif", 24),
+        );
     }
-    let mut chart = builder
-        .build_cartesian_2d(x, y)
-        .map_err(e)?;
+    let mut chart = builder.build_cartesian_2d(x, y).map_err(e)?;
     let mut mesh = chart.configure_mesh();
     if text {
         mesh.x_desc("GPU time per frame, median (ms, log scale)")
@@ -319,15 +344,24 @@ fn rmse_vs_time<DB: DrawingBackend>(
         .map(|(t, e)| (t.log10(), e.log10()))
         .collect();
     let series = chart
-        .draw_series(DashedLineSeries::new(front.clone(), 10, 6, BLACK.stroke_width(2)))
+        .draw_series(DashedLineSeries::new(
+            front.clone(),
+            10,
+            6,
+            BLACK.stroke_width(2),
+        ))
         .map_err(e)?;
     if text {
-        series.label("Pareto front").legend(|(x, y)| {
-            PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2))
-        });
+        series
+            .label("Pareto front")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(2)));
     }
     chart
-        .draw_series(front.iter().map(|&p| Circle::new(p, 7, BLACK.stroke_width(2))))
+        .draw_series(
+            front
+                .iter()
+                .map(|&p| Circle::new(p, 7, BLACK.stroke_width(2))),
+        )
         .map_err(e)?;
     if text {
         chart

@@ -180,13 +180,25 @@ pub struct SummaryDesc<'a> {
 pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "# Step-length study: {}\n", d.scene);
+    let iso = d
+        .methods
+        .iter()
+        .all(|m| m.mode() == crate::scene::Mode::Iso);
+    let truth_kind = if iso {
+        "8 bisection halvings and exact f64 gradients"
+    } else {
+        "opacity correction, no jitter"
+    };
     let _ = writeln!(
         t,
-        "{}x{} pixels on {}. Ground truth: the CPU reference (f64) at step {:.6} with opacity \
-         correction, no jitter ({:.1} s). Errors are over RGB of float (RGBA32F) images.\n",
+        "{}x{} pixels on {}. Ground truth: the CPU reference (f64) at step {:.6} with \
+         {truth_kind} ({:.1} s). Errors are over RGB of float (RGBA32F) images.\n",
         d.size.0, d.size.1, d.device, d.truth.step, d.truth.seconds
     );
-    if d.methods.iter().any(|m| matches!(m, Method::Plain | Method::PlainJitter)) {
+    if d.methods
+        .iter()
+        .any(|m| matches!(m, Method::Plain | Method::PlainJitter))
+    {
         t.push_str(
             "The plain method converges to a different image: without opacity correction each \
              sample adds the TF's full opacity, so opacity per unit length grows with the sample \
@@ -210,13 +222,17 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
             .map_or("none (below 40 dB at every step)".to_string(), |v| {
                 format!("{v:.5}")
             });
-        let (at, why) = s.failure.map_or(("-".into(), "keeps 40 dB at every step"), |f| {
-            (format!("{:.5}", f.0), f.1.describe())
-        });
+        let (at, why) = s
+            .failure
+            .map_or(("-".into(), "keeps 40 dB at every step"), |f| {
+                (format!("{:.5}", f.0), f.1.describe())
+            });
         let _ = writeln!(t, "| {} | {ok} | {at} | {why} |", s.method);
     }
     t.push_str("\n## Pareto front (GPU time against RMSE)\n\n");
-    t.push_str("| GPU ms (median) | method | step | RMSE | PSNR dB |\n| --- | --- | --- | --- | --- |\n");
+    t.push_str(
+        "| GPU ms (median) | method | step | RMSE | PSNR dB |\n| --- | --- | --- | --- | --- |\n",
+    );
     for i in pareto_front(runs) {
         let r = &runs[i];
         let _ = writeln!(

@@ -210,7 +210,11 @@ mod tests {
         assert!((whole[3] - alpha).abs() < 1e-4, "{} vs {alpha}", whole[3]);
         for k in 0..3 {
             let c = a[k] + (1.0 - a[3]) * b[k];
-            assert!((whole[k] - c).abs() < 1e-4, "channel {k}: {} vs {c}", whole[k]);
+            assert!(
+                (whole[k] - c).abs() < 1e-4,
+                "channel {k}: {} vs {c}",
+                whole[k]
+            );
         }
     }
 
