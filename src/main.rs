@@ -30,6 +30,8 @@ enum Command {
     /// Open a window on a scene or volume, with controls (needs a display; headless under
     /// `xvfb-run`).
     View(cli::view::Args),
+    /// Step-length study: methods against a ground truth over log-spaced steps.
+    Study(cli::study::Args),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
         Command::Convert(args) => cli::convert::run(args),
         Command::View(args) => cli::view::run(&cli.gpu, args),
+        Command::Study(args) => cli::study::run(&cli.gpu, args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod convert;
 pub mod info;
 pub mod render;
+pub mod study;
 pub mod view;
 
 use std::sync::Arc;

@@ -35,6 +35,10 @@ pub struct Args {
     /// Box-filter the volume by K on each axis (overrides the scene's `volume.load.downsample`).
     #[arg(long, value_name = "K")]
     downsample: Option<u32>,
+    /// Apply a study method (plain, corrected, preintegrated, ...-jitter, iso-r0, iso-r4,
+    /// iso-exact) to the scene at its step.
+    #[arg(long, value_name = "METHOD")]
+    method: Option<String>,
     /// Write the scene actually rendered (after overrides) as JSON.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
@@ -74,6 +78,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .get_or_insert_with(Default::default)
             .downsample = Some(k);
     }
+    if let Some(name) = &args.method {
+        let method: vkvol::study::method::Method = name.parse()?;
+        scene = method.apply(&scene, scene.render.step)?;
+    }
     scene.validate()?;
     if args.repeat == Some(0) {
         bail!("--repeat must be at least 1");
@@ -104,7 +112,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         rendered.samples
     );
     if let Some(n) = args.repeat {
-        let pass = Pass::for_mode(scene.render.mode)?;
+        let pass = Pass::for_scene(&scene)?;
         let timing = renderer.time_pass(&scene, pass, 3, n)?;
         println!(
             "gpu_ms_median={:.4} samples={}",

@@ -10,11 +10,13 @@
 //! | 3 | output storage image, RGBA8 or RGBA32F |
 //! | 4 | samples taken per pixel (u32 storage buffer) |
 //! | 5 | [`params::Params`] uniform buffer |
+//! | 8 | pre-integration table, 256² x RGBA32F 2D texture ([`preint`]) |
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader.
 
 mod interactive;
 pub mod params;
+mod preint;
 pub mod shaders;
 pub mod skipping;
 mod target;
@@ -47,6 +49,8 @@ pub enum Pass {
     Iso,
     /// The sampling ceiling: the DVR rays' samples and nothing else.
     Ceiling,
+    /// Direct volume rendering with pre-integrated classification (SPEC §4).
+    DvrPreint,
 }
 
 impl Pass {
@@ -62,6 +66,18 @@ impl Pass {
         }
     }
 
+    /// The pass for a scene: its mode's, or the pre-integrated DVR pass when
+    /// `render.preintegrated` is on.
+    ///
+    /// # Errors
+    /// As [`Pass::for_mode`].
+    pub fn for_scene(scene: &Scene) -> Result<Pass> {
+        match Pass::for_mode(scene.render.mode)? {
+            Pass::Dvr if scene.render.preintegrated => Ok(Pass::DvrPreint),
+            pass => Ok(pass),
+        }
+    }
+
     /// The shader's file stem.
     pub fn name(self) -> &'static str {
         match self {
@@ -69,15 +85,23 @@ impl Pass {
             Pass::Mip => "mip",
             Pass::Iso => "iso",
             Pass::Ceiling => "ceiling",
+            Pass::DvrPreint => "dvr_preint",
         }
     }
 
-    /// Whether the pass can skip empty bricks (the ceiling, by definition, samples everything).
+    /// Whether the pass can skip empty bricks. The ceiling samples everything by definition;
+    /// pre-integration reads segments that may reach from a visible brick into an empty one.
     pub fn skips(self) -> bool {
         matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
     }
 
-    const ALL: [Pass; 4] = [Pass::Dvr, Pass::Mip, Pass::Iso, Pass::Ceiling];
+    const ALL: [Pass; 5] = [
+        Pass::Dvr,
+        Pass::Mip,
+        Pass::Iso,
+        Pass::Ceiling,
+        Pass::DvrPreint,
+    ];
 }
 
 /// The output image's format.
@@ -153,6 +177,7 @@ pub struct Renderer {
     volume: Option<GpuVolume>,
     lut: Image,
     lut_baked: Option<Lut>,
+    preint: preint::PreintTexture,
     params: Buffer,
     target: Option<Target>,
     /// Owned here; the descriptor set points at it.
@@ -163,7 +188,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 8] = [
+const BINDINGS: [(u32, vk::DescriptorType); 9] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -172,6 +197,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 8] = [
     (5, vk::DescriptorType::UNIFORM_BUFFER),
     (6, vk::DescriptorType::STORAGE_BUFFER),
     (7, vk::DescriptorType::STORAGE_BUFFER),
+    (8, vk::DescriptorType::SAMPLED_IMAGE),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -240,6 +266,7 @@ impl Renderer {
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
         );
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
+        let preint = preint::PreintTexture::new(device, &set)?;
         Ok(Renderer {
             pipelines,
             minmax,
@@ -248,6 +275,7 @@ impl Renderer {
             volume: None,
             lut,
             lut_baked: None,
+            preint,
             params,
             target: None,
             _sampler: sampler,
@@ -551,6 +579,16 @@ impl Timing {
         percentile(&self.ms, 0.5)
     }
 
+    /// The 10th percentile of `ms` (the spread's low end).
+    pub fn p10_ms(&self) -> f64 {
+        percentile(&self.ms, 0.1)
+    }
+
+    /// The 90th percentile of `ms` (the spread's high end).
+    pub fn p90_ms(&self) -> f64 {
+        percentile(&self.ms, 0.9)
+    }
+
     /// Samples per second at the median time.
     pub fn samples_per_second(&self) -> f64 {
         self.samples as f64 / (self.median_ms() / 1e3)
@@ -577,7 +615,7 @@ impl Renderer {
     /// [`Error::Scene`] for modes without a GPU pass or without an uploaded volume; Vulkan and
     /// allocation errors.
     pub fn render(&mut self, scene: &Scene, format: OutputFormat) -> Result<Rendered> {
-        let pass = Pass::for_mode(scene.render.mode)?;
+        let pass = Pass::for_scene(scene)?;
         self.render_pass(scene, pass, format)
     }
 
@@ -666,6 +704,9 @@ impl Renderer {
         self.params.write(bytemuck::bytes_of(&params))?;
         self.update_lut(scene)?;
         self.update_mask(scene, pass)?;
+        if pass == Pass::DvrPreint {
+            self.update_preint(scene)?;
+        }
         let (w, h) = (scene.camera.width, scene.camera.height);
         let fits = self
             .target
