@@ -193,16 +193,28 @@ fn scripted_input_changes_the_image() {
     }
     let (dir, scene) = workdir("input");
     let (out, base) = view_after(&dir, &scene, "base", &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let base = load(&base);
 
     let (out, dragged) = view_after(&dir, &scene, "dragged", &["drag 60 60 100 70"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let d = compare(&load(&dragged), &base, 2.0 / 255.0).expect("same size");
     assert!(d.outliers > 200, "a drag turns the view: {d}");
 
     let (out, zoomed) = view_after(&dir, &scene, "zoomed", &["wheel 3"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (before, after) = (object_pixels(&base), object_pixels(&load(&zoomed)));
     assert!(
         after as f64 > 1.2 * before as f64,
@@ -210,7 +222,11 @@ fn scripted_input_changes_the_image() {
     );
 
     let (out, mip) = view_after(&dir, &scene, "mip", &["key m"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let d = compare(&load(&mip), &base, 2.0 / 255.0).expect("same size");
     assert!(d.outliers > 200, "MIP looks different from DVR: {d}");
 

@@ -6,12 +6,14 @@
 
 use ash::vk;
 
+use super::dispatch::{Finish, no_target};
 use super::target::Target;
-use super::{Finish, OutputFormat, Pass, Renderer, cmd_memory_barrier, no_target};
+use super::{OutputFormat, Pass, Renderer};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
-use crate::vk::{Image, cmd_copy_image_to_buffer, cmd_image_barrier};
+use crate::vk::cmd_memory_barrier;
+use crate::vk::{Image, access, cmd_copy_image_to_buffer, cmd_image_barrier};
 
 impl Renderer {
     /// Renders `scene` with the pass its mode selects into the RGBA8 target and leaves the image
@@ -50,15 +52,7 @@ impl Renderer {
         self.commands.submit_and_wait(|dev, cmd| {
             cmd_copy_image_to_buffer(dev, cmd, image, extent, buffer);
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(
-                dev,
-                cmd,
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_WRITE,
-                ),
-                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-            );
+            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
             Ok(())
         })?;
         target.frame()
@@ -81,15 +75,7 @@ impl Renderer {
             // SAFETY: recording; both buffers are live and `size` bytes long.
             unsafe { dev.cmd_copy_buffer(cmd, counts, readback, &[whole]) };
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(
-                dev,
-                cmd,
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_WRITE,
-                ),
-                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-            );
+            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
             Ok(())
         })?;
         Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
@@ -108,26 +94,9 @@ pub(super) fn cmd_ready_for_transfer(dev: &ash::Device, cmd: vk::CommandBuffer, 
             vk::ImageLayout::GENERAL,
             vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
         ),
-        (
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::SHADER_WRITE,
-        ),
-        (
-            vk::PipelineStageFlags::TRANSFER,
-            vk::AccessFlags::TRANSFER_READ,
-        ),
+        access::COMPUTE_WRITE,
+        access::TRANSFER_READ,
     );
     // The pass's count writes must finish before a later copy reads them.
-    cmd_memory_barrier(
-        dev,
-        cmd,
-        (
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::AccessFlags::SHADER_WRITE,
-        ),
-        (
-            vk::PipelineStageFlags::TRANSFER,
-            vk::AccessFlags::TRANSFER_READ,
-        ),
-    );
+    cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::TRANSFER_READ);
 }

@@ -10,7 +10,8 @@ use std::time::Instant;
 
 use ash::vk;
 
-use super::{LUT_FORMAT, Renderer, upload_image};
+use super::upload::upload_image;
+use super::{LUT_FORMAT, Renderer};
 use crate::error::Result;
 use crate::scene::Scene;
 use crate::transfer::Lut;

@@ -24,7 +24,7 @@ use crate::render::{OutputFormat, Renderer};
 use crate::scene::Scene;
 use crate::vk::{
     Acquired, Buffer, BufferDesc, Device, DeviceDesc, Frames, MemoryLocation, Presented, Surface,
-    Swapchain, cmd_begin_rendering, cmd_blit_image, cmd_clear_image, cmd_copy_image,
+    Swapchain, access, cmd_begin_rendering, cmd_blit_image, cmd_clear_image, cmd_copy_image,
     cmd_copy_image_to_buffer, cmd_end_rendering, cmd_image_barrier, cmd_memory_barrier, raw as vk,
 };
 use crate::volume::Volume;
@@ -303,11 +303,8 @@ impl Gpu {
                 vk::ImageLayout::UNDEFINED,
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
             ),
-            (vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::empty()),
-            (
-                vk::PipelineStageFlags::TRANSFER,
-                vk::AccessFlags::TRANSFER_WRITE,
-            ),
+            access::TRANSFER,
+            access::TRANSFER_WRITE,
         );
         match (self.target, self.transfer) {
             (Some((src, src_extent)), TransferPath::Blit(filter)) => {
@@ -317,18 +314,7 @@ impl Gpu {
                 if src_extent != extent {
                     cmd_clear_image(dev, cmd, image, background);
                     // The clear must finish before the copy overwrites part of it (WAW).
-                    cmd_memory_barrier(
-                        dev,
-                        cmd,
-                        (
-                            vk::PipelineStageFlags::TRANSFER,
-                            vk::AccessFlags::TRANSFER_WRITE,
-                        ),
-                        (
-                            vk::PipelineStageFlags::TRANSFER,
-                            vk::AccessFlags::TRANSFER_WRITE,
-                        ),
-                    );
+                    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::TRANSFER_WRITE);
                 }
                 let common = vk::Extent2D {
                     width: src_extent.width.min(extent.width),
@@ -348,10 +334,7 @@ impl Gpu {
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
             ),
-            (
-                vk::PipelineStageFlags::TRANSFER,
-                vk::AccessFlags::TRANSFER_WRITE,
-            ),
+            access::TRANSFER_WRITE,
             (
                 vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
                 vk::AccessFlags::COLOR_ATTACHMENT_READ | vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
@@ -381,26 +364,12 @@ impl Gpu {
                     vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
                     vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
                 ),
-                (
-                    vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
-                    vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
-                ),
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_READ,
-                ),
+                access::COLOR_WRITE,
+                access::TRANSFER_READ,
             );
             cmd_copy_image_to_buffer(dev, cmd, image, extent, buffer.raw);
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(
-                dev,
-                cmd,
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_WRITE,
-                ),
-                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-            );
+            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
             present_src = (
                 vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
                 vk::PipelineStageFlags::TRANSFER,
@@ -415,10 +384,7 @@ impl Gpu {
             image,
             (present_src.0, vk::ImageLayout::PRESENT_SRC_KHR),
             (present_src.1, present_src.2),
-            (
-                vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                vk::AccessFlags::empty(),
-            ),
+            access::END,
         );
         let image_available = f.image_available;
         self.frames.submit(

@@ -120,6 +120,34 @@ impl Drop for CommandPool {
     }
 }
 
+/// One side of a dependency: a pipeline stage and the memory accesses made there.
+pub type Access = (vk::PipelineStageFlags, vk::AccessFlags);
+
+/// The sides of the dependencies this crate records, by name.
+pub mod access {
+    use super::Access;
+    use ash::vk::{AccessFlags as A, PipelineStageFlags as S};
+
+    /// Nothing before: the start of the queue's work (contents are discarded).
+    pub const NONE: Access = (S::TOP_OF_PIPE, A::empty());
+    /// Nothing after: the end of the queue's work (e.g. before presentation).
+    pub const END: Access = (S::BOTTOM_OF_PIPE, A::empty());
+    /// Transfer commands, ordering only.
+    pub const TRANSFER: Access = (S::TRANSFER, A::empty());
+    /// Copies, blits and clears writing.
+    pub const TRANSFER_WRITE: Access = (S::TRANSFER, A::TRANSFER_WRITE);
+    /// Copies and blits reading.
+    pub const TRANSFER_READ: Access = (S::TRANSFER, A::TRANSFER_READ);
+    /// Compute shaders writing storage images and buffers.
+    pub const COMPUTE_WRITE: Access = (S::COMPUTE_SHADER, A::SHADER_WRITE);
+    /// Compute shaders reading textures and buffers.
+    pub const COMPUTE_READ: Access = (S::COMPUTE_SHADER, A::SHADER_READ);
+    /// The host reading mapped memory after a fence.
+    pub const HOST_READ: Access = (S::HOST, A::HOST_READ);
+    /// Colour attachment writes (the overlay).
+    pub const COLOR_WRITE: Access = (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE);
+}
+
 /// Records a layout transition / memory dependency on the whole colour range of `image`.
 #[allow(clippy::too_many_arguments)]
 pub fn cmd_image_barrier(
@@ -127,8 +155,8 @@ pub fn cmd_image_barrier(
     cmd: vk::CommandBuffer,
     image: vk::Image,
     (old_layout, new_layout): (vk::ImageLayout, vk::ImageLayout),
-    (src_stage, src_access): (vk::PipelineStageFlags, vk::AccessFlags),
-    (dst_stage, dst_access): (vk::PipelineStageFlags, vk::AccessFlags),
+    (src_stage, src_access): Access,
+    (dst_stage, dst_access): Access,
 ) {
     let barrier = vk::ImageMemoryBarrier::default()
         .old_layout(old_layout)
@@ -279,8 +307,8 @@ fn color_layers() -> vk::ImageSubresourceLayers {
 pub fn cmd_memory_barrier(
     dev: &ash::Device,
     cmd: vk::CommandBuffer,
-    (src_stage, src_access): (vk::PipelineStageFlags, vk::AccessFlags),
-    (dst_stage, dst_access): (vk::PipelineStageFlags, vk::AccessFlags),
+    (src_stage, src_access): Access,
+    (dst_stage, dst_access): Access,
 ) {
     let barrier = vk::MemoryBarrier::default()
         .src_access_mask(src_access)

@@ -1,0 +1,292 @@
+//! Uploads: the volume texture and its occupancy grid, the transfer-function LUT, the
+//! empty-brick mask. Every upload submits and waits, so staging buffers drop safely.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::params::Params;
+use super::skipping::{self, BrickGrid, MaskKey};
+use super::{Pass, Renderer};
+use crate::error::{Error, Result};
+use crate::scene::Scene;
+use crate::vk::{
+    Buffer, BufferDesc, CommandPool, Device, Image, ImageDesc, ImageKind, MemoryLocation, access,
+    cmd_image_barrier, cmd_memory_barrier,
+};
+use crate::volume::{Volume, Voxels};
+
+/// The volume texture on the GPU.
+pub(super) struct GpuVolume {
+    /// Owned here; the descriptor set points at its view.
+    _image: Image,
+    pub(super) dims: [u32; 3],
+    pub(super) extent: [f64; 3],
+    bricks: Bricks,
+}
+
+/// The volume's occupancy grid and the current empty-brick mask.
+struct Bricks {
+    grid: BrickGrid,
+    /// Owned here; binding 6, written by `minmax.comp`.
+    _ranges: Buffer,
+    /// Binding 7, written by the host.
+    mask: Buffer,
+    /// What the mask in `mask` was built for.
+    key: Option<MaskKey>,
+}
+
+impl Renderer {
+    /// Uploads `volume` as a 3D texture in its own precision (R8 or R16), replacing any other.
+    ///
+    /// # Errors
+    /// [`Error::MissingFeature`] when a dimension passes `maxImageDimension3D` or the format
+    /// cannot be filtered, [`Error::Allocation`] when it does not fit in memory.
+    pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
+        let info = &self.device.info;
+        let limit = info.max_image_dimension_3d;
+        if volume.dims.iter().any(|&d| d > limit) {
+            return Err(Error::MissingFeature {
+                device: info.name.clone(),
+                feature: format!(
+                    "3D images of {}x{}x{} (maxImageDimension3D is {limit}); downsample on load",
+                    volume.dims[0], volume.dims[1], volume.dims[2]
+                ),
+            });
+        }
+        if volume.gpu_bytes() > info.device_local_bytes {
+            return Err(Error::Allocation {
+                what: format!("volume texture ({} bytes)", volume.gpu_bytes()),
+                reason: format!(
+                    "larger than the device's memory ({} bytes); downsample on load",
+                    info.device_local_bytes
+                ),
+            });
+        }
+        let format = match volume.voxels {
+            Voxels::U8(_) => vk::Format::R8_UNORM,
+            Voxels::U16(_) => vk::Format::R16_UNORM,
+        };
+        self.device.require_format(
+            format,
+            vk::FormatFeatureFlags::SAMPLED_IMAGE
+                | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
+                | vk::FormatFeatureFlags::TRANSFER_DST,
+            "the volume texture with linear filtering",
+        )?;
+        // The old texture goes first so peak GPU memory is one volume.
+        self.volume = None;
+        let [nx, ny, nz] = volume.dims;
+        let image = Image::new(
+            &self.device,
+            &ImageDesc {
+                name: "volume",
+                kind: ImageKind::D3(nx, ny, nz),
+                format,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
+        let bytes: &[u8] = match &volume.voxels {
+            Voxels::U8(v) => v,
+            // Vulkan reads buffer data in host byte order; u16 in memory is what R16 expects.
+            Voxels::U16(v) => bytemuck::cast_slice(v),
+        };
+        upload_image(&self.device, &mut self.commands, &image, bytes)?;
+        self.set.write_image(
+            0,
+            vk::DescriptorType::SAMPLED_IMAGE,
+            image.view,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        );
+        let bricks = self.build_bricks(volume.dims)?;
+        self.volume = Some(GpuVolume {
+            _image: image,
+            dims: volume.dims,
+            extent: volume.extent(),
+            bricks,
+        });
+        Ok(())
+    }
+
+    /// Runs `minmax.comp` over the just-uploaded volume (binding 0) and reads the grid back.
+    fn build_bricks(&mut self, dims: [u32; 3]) -> Result<Bricks> {
+        let grid_dims = skipping::grid_dims(dims);
+        let bricks = grid_dims.iter().map(|&g| u64::from(g)).product::<u64>();
+        let storage = |name: &str, size: u64, location| {
+            Buffer::new(
+                &self.device,
+                &BufferDesc {
+                    name,
+                    size,
+                    usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                    location,
+                },
+            )
+        };
+        let ranges = storage("brick ranges", 8 * bricks, MemoryLocation::GpuToCpu)?;
+        let mut mask = storage("brick mask", 4 * bricks, MemoryLocation::CpuToGpu)?;
+        // Nothing is empty until a scene says what is visible.
+        mask.write(&vec![0u8; 4 * bricks as usize])?;
+        self.set
+            .write_buffer(6, vk::DescriptorType::STORAGE_BUFFER, ranges.raw);
+        self.set
+            .write_buffer(7, vk::DescriptorType::STORAGE_BUFFER, mask.raw);
+        let mut params = <Params as bytemuck::Zeroable>::zeroed();
+        params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
+        params.brick_grid = [
+            grid_dims[0],
+            grid_dims[1],
+            grid_dims[2],
+            skipping::BRICK_SIDE,
+        ];
+        self.params.write(bytemuck::bytes_of(&params))?;
+        let (pipeline, layout, set) = (self.minmax.raw, self.minmax.layout, self.set.raw);
+        self.commands.submit_and_wait(|dev, cmd| {
+            // SAFETY: recording; the pipeline and a set with bindings 0, 5 and 6 are live.
+            unsafe {
+                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+                dev.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    layout,
+                    0,
+                    &[set],
+                    &[],
+                );
+                dev.cmd_dispatch(
+                    cmd,
+                    grid_dims[0].div_ceil(8),
+                    grid_dims[1].div_ceil(8),
+                    grid_dims[2],
+                );
+            }
+            // The shader's writes must be visible to the host's read after the fence.
+            cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::HOST_READ);
+            Ok(())
+        })?;
+        let bytes = ranges.mapped().ok_or_else(|| Error::Allocation {
+            what: "brick ranges".into(),
+            reason: "not host visible".into(),
+        })?;
+        let ranges_host = bytes
+            .chunks_exact(8)
+            .map(|c| {
+                [
+                    f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                    f32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+                ]
+            })
+            .collect();
+        Ok(Bricks {
+            grid: BrickGrid {
+                dims: grid_dims,
+                ranges: ranges_host,
+            },
+            _ranges: ranges,
+            mask,
+            key: None,
+        })
+    }
+
+    /// Rebuilds the empty-brick mask when what decides it changed (TF, window, threshold,
+    /// classification, pass).
+    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<()> {
+        let Some(lut) = self.lut_baked.as_ref() else {
+            return Ok(());
+        };
+        let key = MaskKey::new(scene, pass, lut);
+        let Some(bricks) = self.volume.as_mut().map(|v| &mut v.bricks) else {
+            return Ok(());
+        };
+        if bricks.key.as_ref() == Some(&key) {
+            return Ok(());
+        }
+        let mask = bricks.grid.empty_mask(&key);
+        bricks.mask.write(bytemuck::cast_slice(&mask))?;
+        bricks.key = Some(key);
+        Ok(())
+    }
+
+    /// Uploads the scene's LUT unless the same one is already there.
+    pub(super) fn update_lut(&mut self, scene: &Scene) -> Result<()> {
+        let lut = scene.transfer_function.bake();
+        if self.lut_baked.as_ref() == Some(&lut) {
+            return Ok(());
+        }
+        let texels = lut.to_f32();
+        upload_image(
+            &self.device,
+            &mut self.commands,
+            &self.lut,
+            bytemuck::cast_slice(&texels),
+        )?;
+        self.lut_baked = Some(lut);
+        Ok(())
+    }
+}
+
+/// Copies `bytes` into `image` through a staging buffer and leaves it shader-readable.
+pub(super) fn upload_image(
+    device: &Arc<Device>,
+    commands: &mut CommandPool,
+    image: &Image,
+    bytes: &[u8],
+) -> Result<()> {
+    let mut staging = Buffer::new(
+        device,
+        &BufferDesc {
+            name: "upload staging",
+            size: bytes.len() as u64,
+            usage: vk::BufferUsageFlags::TRANSFER_SRC,
+            location: MemoryLocation::CpuToGpu,
+        },
+    )?;
+    staging.write(bytes)?;
+    let (raw_image, extent, staging_raw) = (image.raw, image.extent(), staging.raw);
+    commands.submit_and_wait(|dev, cmd| {
+        // Nothing before: the whole image is overwritten, its old contents discarded.
+        cmd_image_barrier(
+            dev,
+            cmd,
+            raw_image,
+            (
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            ),
+            access::NONE,
+            access::TRANSFER_WRITE,
+        );
+        let region = vk::BufferImageCopy::default()
+            .image_subresource(vk::ImageSubresourceLayers {
+                aspect_mask: vk::ImageAspectFlags::COLOR,
+                mip_level: 0,
+                base_array_layer: 0,
+                layer_count: 1,
+            })
+            .image_extent(extent);
+        // SAFETY: recording; the buffer holds exactly the image's texels, tightly packed.
+        unsafe {
+            dev.cmd_copy_buffer_to_image(
+                cmd,
+                staging_raw,
+                raw_image,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &[region],
+            )
+        };
+        // The copy must finish before any compute pass samples the image.
+        cmd_image_barrier(
+            dev,
+            cmd,
+            raw_image,
+            (
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            ),
+            access::TRANSFER_WRITE,
+            access::COMPUTE_READ,
+        );
+        Ok(())
+    })
+    // The staging buffer drops here, after the wait.
+}
