@@ -322,9 +322,19 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
             .on_hover_text("The step the transfer function's opacities are meant for");
         }
     });
-    let mut pre = false;
-    ui.add_enabled(false, egui::Checkbox::new(&mut pre, "pre-integration"))
-        .on_disabled_hover_text("Pre-integrated classification: not supported yet");
+    let can_preintegrate = r.mode == Mode::Dvr && r.classification == Classification::Tf;
+    if !can_preintegrate {
+        r.preintegrated = false;
+    }
+    ui.add_enabled(
+        can_preintegrate,
+        egui::Checkbox::new(&mut r.preintegrated, "pre-integration"),
+    )
+    .on_hover_text(
+        "Integrate the transfer function between consecutive samples (a 256x256 table, \
+         rebuilt when the TF or the step changes): far fewer samples for the same accuracy",
+    )
+    .on_disabled_hover_text("Pre-integration needs DVR mode with the transfer function on");
     ui.horizontal(|ui| {
         ui.checkbox(&mut panel.interactive_half_res, "half res while moving")
             .on_hover_text(
