@@ -130,14 +130,13 @@ vec4 output_color(vec3 c, float a) {
     return vec4(clamp(rgb, 0.0, 1.0), a);
 }
 
-// Empty-space skipping. When the lattice sample k at distance t is in an empty brick, returns
-// the index of the first sample past that brick (always > k): every sample in between lies in
-// the same brick, adds nothing, and may be skipped without changing the image. Otherwise
-// returns k and records where the current brick ends, so the next test waits until then.
-uint skip_empty(Ray ray, uint k, float t, inout float brick_end) {
-    if ((p.flags & FLAG_SKIP) == 0u || t < brick_end) {
-        return k;
-    }
+// SPEC 3: the lattice sample k of a ray is at t = t0 + (k + j) step.
+float sample_t(Ray ray, uint k) {
+    return ray.t_enter + (float(k) + ray.jitter) * p.step;
+}
+
+// Whether the brick holding the point at distance t is empty, and where the ray leaves it.
+bool brick_empty_at(Ray ray, float t, out float brick_end) {
     vec3 n = p.volume_size.xyz;
     float side = float(p.brick_grid.w);
     ivec3 last = ivec3(p.brick_grid.xyz) - 1;
@@ -151,13 +150,53 @@ uint skip_empty(Ray ray, uint k, float t, inout float brick_end) {
     // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
     t_face = mix(t_face, vec3(3.0e38), equal(ray.dir_unit, vec3(0.0)));
     brick_end = min(min(t_face.x, t_face.y), t_face.z);
-    if (brick_empty[b.x + p.brick_grid.x * (b.y + p.brick_grid.y * b.z)] == 0u) {
-        return k;
+    return brick_empty[b.x + p.brick_grid.x * (b.y + p.brick_grid.y * b.z)] != 0u;
+}
+
+// Non-empty bricks one run may span: longer runs mean fewer trips between the brick test and
+// the sampling loop (lanes of a wave diverge less), shorter ones less look-ahead wasted on rays
+// that terminate early. Measured in docs/perf.md.
+const uint RUN_BRICKS = 4u;
+
+// Empty-space skipping. Moves k past the empty bricks the ray meets from sample k on and returns
+// the end (exclusive) of the run of samples from the new k that need no test: those up to the
+// next empty brick, looking at most RUN_BRICKS non-empty bricks ahead (every sample, without
+// skipping). The skipped samples lie in empty bricks and would add exactly nothing, so the image
+// does not change. While k < max_steps the result is > k, so a caller's loop always advances;
+// it never exceeds max_steps.
+uint next_run(Ray ray, inout uint k) {
+    if ((p.flags & FLAG_SKIP) == 0u) {
+        return p.max_steps;
     }
-    // The first lattice index at or past the exit, clamped so the float stays in range.
-    float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
-    uint next = uint(clamp(first, 0.0, float(p.max_steps)));
-    return max(next, k + 1u);
+    uint run_end = k;
+    uint run_bricks = 0u;
+    // Bounded: a ray crosses at most the sum of the grid's sides in bricks (+ slack for rays
+    // that graze a face and meet a brick twice through rounding).
+    uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
+    for (uint i = 0u; i < crossings && run_end < p.max_steps; i++) {
+        float t = sample_t(ray, run_end);
+        if (t >= ray.t_exit) {
+            break;  // the caller's run stops at this sample
+        }
+        float brick_end;
+        bool empty = brick_empty_at(ray, t, brick_end);
+        // The first lattice index at or past the exit, clamped so the float stays in range.
+        float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
+        uint past = max(uint(clamp(first, 0.0, float(p.max_steps))), run_end + 1u);
+        if (empty) {
+            if (run_bricks > 0u) {
+                break;  // the run ends where the next empty bricks begin
+            }
+            k = past;  // skip: nothing in this brick can add anything
+        } else {
+            run_bricks++;
+            if (run_bricks >= RUN_BRICKS) {
+                return past;
+            }
+        }
+        run_end = past;
+    }
+    return max(run_end, min(k + 1u, p.max_steps));
 }
 
 bool outside_image(uvec2 pix) {

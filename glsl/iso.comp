@@ -95,39 +95,40 @@ void main() {
     }
     uint samples = 0u;
     bool hit = false;
-    float t_prev = ray.t_enter; // the bracket's lower end: the previous sample, or the entry
     float t_hit = 0.0;
     float d_hit = 0.0;
-    float brick_end = -1.0;
-    for (uint k = 0u; k < p.max_steps; k++) {
-        float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
-        if (t >= ray.t_exit) {
-            break;
-        }
-        uint next = skip_empty(ray, k, t, brick_end);
-        if (next != k) {
-            // The bracket's lower end is the last skipped sample, as without skipping.
-            t_prev = ray.t_enter + (float(next - 1u) + ray.jitter) * p.step;
-            k = next - 1u;
-            continue;
-        }
-        vec3 u = ray.eye_unit + t * ray.dir_unit;
-        if (!clipped(u)) {
-            float d = density(u);
-            samples++;
-            if (accepted_density(d)) {
-                hit = true;
-                t_hit = t;
-                d_hit = d;
+    bool done = false;
+    uint k = 0u;
+    // Bounded: every pass advances k (next_run's contract), and k stops at max_steps.
+    while (!done && k < p.max_steps) {
+        uint run_end = next_run(ray, k);
+        for (; k < run_end; k++) {
+            float t = sample_t(ray, k);
+            if (t >= ray.t_exit) {
+                done = true;
                 break;
             }
+            vec3 u = ray.eye_unit + t * ray.dir_unit;
+            if (!clipped(u)) {
+                float d = density(u);
+                samples++;
+                if (accepted_density(d)) {
+                    hit = true;
+                    t_hit = t;
+                    d_hit = d;
+                    done = true;
+                    break;
+                }
+            }
         }
-        t_prev = t;
     }
     if (!hit) {
         write_pixel(pix, vec4(p.background.rgb, 0.0), samples);
         return;
     }
+    // The bracket's lower end: the previous lattice sample (skipped, clipped or below the
+    // isovalue, never accepted), or the box entry for the first.
+    float t_prev = k == 0u ? ray.t_enter : sample_t(ray, k - 1u);
     // Bisection: accepted(t_hit) holds, accepted(t_prev) does not.
     float t_lo = t_prev;
     for (uint i = 0u; i < min(p.refine_steps, MAX_REFINE); i++) {

@@ -15,25 +15,26 @@ void main() {
     // -1 marks "no visible sample yet": every density is >= 0.
     float max_d = -1.0;
     uint samples = 0u;
-    float brick_end = -1.0;
-    for (uint k = 0u; k < p.max_steps; k++) {
-        float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
-        if (t >= ray.t_exit) {
-            break;
-        }
-        uint next = skip_empty(ray, k, t, brick_end);
-        if (next != k) {
-            k = next - 1u;  // the loop's increment lands on `next`
-            continue;
-        }
-        vec3 u = ray.eye_unit + t * ray.dir_unit;
-        if (clipped(u)) {
-            continue;
-        }
-        float d = density(u);
-        samples++;
-        if (d > p.threshold) {
-            max_d = max(max_d, d);
+    bool done = false;
+    uint k = 0u;
+    // Bounded: every pass advances k (next_run's contract), and k stops at max_steps.
+    while (!done && k < p.max_steps) {
+        uint run_end = next_run(ray, k);
+        for (; k < run_end; k++) {
+            float t = sample_t(ray, k);
+            if (t >= ray.t_exit) {
+                done = true;
+                break;
+            }
+            vec3 u = ray.eye_unit + t * ray.dir_unit;
+            if (clipped(u)) {
+                continue;
+            }
+            float d = density(u);
+            samples++;
+            if (d > p.threshold) {
+                max_d = max(max_d, d);
+            }
         }
     }
     if (max_d < 0.0) {

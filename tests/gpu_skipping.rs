@@ -105,14 +105,16 @@ fn marschner_lobb_with_the_default_scene() {
     same_with_and_without("default_scene", &s, &volume);
 }
 
-/// A volume of zeros with one plane of full voxels at x = 8: the first voxel of the second
-/// brick. Trilinear samples at texel x in (7, 8) lie in the first brick but read voxel 8.
+/// A volume of zeros with one plane of full voxels at x = B (the brick side): the first voxel
+/// of the second brick. Trilinear samples at texel x in (B - 1, B) lie in the first brick but
+/// read voxel B.
 fn plane_at_brick_border() -> Volume {
-    let n = 24u32;
+    let side = vkvol::render::skipping::BRICK_SIDE;
+    let n = 3 * side;
     let mut data = vec![0u8; (n * n * n) as usize];
     for z in 0..n {
         for y in 0..n {
-            data[(8 + n * (y + n * z)) as usize] = 255;
+            data[(side + n * (y + n * z)) as usize] = 255;
         }
     }
     Volume::new(
@@ -132,9 +134,9 @@ fn plane_at_brick_border() -> Volume {
 
 #[test]
 fn a_sample_straddling_a_brick_border_is_kept() {
-    // Looking along z, every ray is at fixed x: the columns whose texel x is in (7, 8) see the
-    // plane only through samples in brick 0, whose own voxels (0..=7) are all zero. Without the
-    // one-voxel apron that brick would be empty and those columns would lose the plane.
+    // Looking along z, every ray is at fixed x: the columns whose texel x is in (B - 1, B) see
+    // the plane only through samples in brick 0, whose own voxels (0..B) are all zero. Without
+    // the one-voxel apron that brick would be empty and those columns would lose the plane.
     let volume = plane_at_brick_border();
     let s = scene(
         r#"{"volume": {"synthetic": {"kind": "sphere", "n": 4}},

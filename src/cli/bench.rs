@@ -30,6 +30,9 @@ pub struct Args {
     /// Timed dispatches per measurement (after 3 warm-up dispatches); the median is reported.
     #[arg(long, default_value_t = 20)]
     repeats: usize,
+    /// Only these scenes of the default set (comma-separated names as printed).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
     /// Also write the table as CSV here.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -126,7 +129,11 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         bail!("--repeats and --sizes need at least one value");
     }
     let scenes = if args.scenes.is_empty() {
-        default_scenes()?
+        let mut all = default_scenes()?;
+        if !args.only.is_empty() {
+            all.retain(|(name, _)| args.only.contains(name));
+        }
+        all
     } else {
         args.scenes
             .iter()

@@ -13,8 +13,8 @@ use crate::transfer::{LUT_SIZE, Lut};
 
 use super::Pass;
 
-/// Voxels per brick side. Measured against 16 in `docs/perf.md`.
-pub const BRICK_SIDE: u32 = 8;
+/// Voxels per brick side (16 beat 8 on 4 of 5 benchmark scenes: `docs/perf.md`).
+pub const BRICK_SIDE: u32 = 16;
 
 /// Bricks per axis for a volume of `dims` voxels.
 pub fn grid_dims(dims: [u32; 3]) -> [u32; 3] {
