@@ -82,6 +82,15 @@ fn write_params_layout(module: &naga::Module, out_dir: &Path) {
     }
     text.push_str("];\n/// Size of the shader's `Params` block in bytes.\n");
     let _ = writeln!(text, "pub const PARAMS_SIZE: u32 = {span};");
+    // The workgroup size `common.glsl` declares for every pass: dispatches divide by it.
+    let size = module
+        .entry_points
+        .first()
+        .map_or([1; 3], |e| e.workgroup_size);
+    text.push_str(
+        "/// `local_size` of the passes (from `common.glsl`), for dispatch group counts.\n",
+    );
+    let _ = writeln!(text, "pub const WORKGROUP_SIZE: [u32; 3] = {size:?};");
     std::fs::write(out_dir.join("params_layout.rs"), text).expect("OUT_DIR is writable");
 }
 

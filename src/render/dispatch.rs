@@ -144,7 +144,8 @@ impl Renderer {
             .ok_or_else(|| Error::scene("render.mode", format!("no pipeline for {pass:?}")))?;
         let (pipeline, layout, set) = (pipeline.raw, pipeline.layout, self.set.raw);
         let timestamps = &self.timestamps;
-        let groups = (target.width.div_ceil(8), target.height.div_ceil(8));
+        let [wx, wy, _] = params::WORKGROUP_SIZE;
+        let groups = (target.width.div_ceil(wx), target.height.div_ceil(wy));
         self.commands.submit_and_wait(|dev, cmd| {
             timestamps.cmd_reset(dev, cmd);
             cmd_poison(dev, cmd, target);

@@ -182,13 +182,19 @@ impl Params {
     }
 }
 
+/// Layout facts naga computed for the shaders (written by `build.rs`).
+pub mod shader_layout {
+    include!(concat!(env!("OUT_DIR"), "/params_layout.rs"));
+}
+
+/// The passes' workgroup size (`local_size` in `glsl/common.glsl`).
+pub const WORKGROUP_SIZE: [u32; 3] = shader_layout::WORKGROUP_SIZE;
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    mod shader {
-        include!(concat!(env!("OUT_DIR"), "/params_layout.rs"));
-    }
+    use super::shader_layout as shader;
 
     #[test]
     fn rust_struct_matches_the_shader_block() {

@@ -141,6 +141,8 @@ impl Renderer {
         ];
         self.params.write(bytemuck::bytes_of(&params))?;
         let (pipeline, layout, set) = (self.minmax.raw, self.minmax.layout, self.set.raw);
+        // One invocation per brick, in groups of the shaders' workgroup size.
+        let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
         self.commands.submit_and_wait(|dev, cmd| {
             // SAFETY: recording; the pipeline and a set with bindings 0, 5 and 6 are live.
             unsafe {
@@ -155,9 +157,9 @@ impl Renderer {
                 );
                 dev.cmd_dispatch(
                     cmd,
-                    grid_dims[0].div_ceil(8),
-                    grid_dims[1].div_ceil(8),
-                    grid_dims[2],
+                    grid_dims[0].div_ceil(wx),
+                    grid_dims[1].div_ceil(wy),
+                    grid_dims[2].div_ceil(wz),
                 );
             }
             // The shader's writes must be visible to the host's read after the fence.
