@@ -68,7 +68,15 @@ fn repeat_prints_the_timing_line() {
     }
     let run = vkvol()
         .args([
-            "render", "--width", "64", "--height", "64", "--repeat", "3", "--out",
+            "--validate",
+            "render",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--repeat",
+            "3",
+            "--out",
         ])
         .arg(tmp("repeat.png"))
         .output()
@@ -100,8 +108,16 @@ fn the_gpu_image_matches_the_reference_image() {
     let (gpu, cpu) = (tmp("gpu.png"), tmp("cpu.png"));
     for (path, extra) in [(&gpu, None), (&cpu, Some("--reference"))] {
         let mut cmd = vkvol();
-        cmd.args(["render", "--width", "96", "--height", "96", "--out"])
-            .arg(path);
+        cmd.args([
+            "--validate",
+            "render",
+            "--width",
+            "96",
+            "--height",
+            "96",
+            "--out",
+        ])
+        .arg(path);
         if let Some(flag) = extra {
             cmd.arg(flag);
         }

@@ -81,12 +81,13 @@ fn default_scenes() -> Result<Vec<(String, Scene)>> {
     for path in presets {
         let scene = Scene::load(&path)?;
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        // The dataset presets, not the isosurface and study scenes made from the same files.
+        let dataset = |n: &str| !n.starts_with("iso_") && !n.starts_with("study_");
         match (scene.volume_path(), name) {
-            // The dataset presets: DVR over a real file that is here.
-            (Some(volume), Some(name)) if volume.exists() && !name.starts_with("iso_") => {
+            (Some(volume), Some(name)) if volume.exists() && dataset(&name) => {
                 out.push((name, scene));
             }
-            (Some(volume), Some(name)) if !name.starts_with("iso_") => {
+            (Some(volume), Some(name)) if dataset(&name) => {
                 eprintln!("note: skipping {name}: {} not here", volume.display());
             }
             _ => {}

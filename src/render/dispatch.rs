@@ -101,12 +101,13 @@ impl Renderer {
             .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
         let mut params = Params::new(scene, volume.dims, volume.extent);
         params.flags |= extra_flags;
-        if scene.render.empty_space_skipping && pass.skips() {
+        self.update_lut(scene)?;
+        let any_empty = self.update_mask(scene, pass)?;
+        // Without an empty brick the brick tests could only cost time (measured on Bucky).
+        if scene.render.empty_space_skipping && pass.skips() && any_empty {
             params.flags |= params::FLAG_SKIP;
         }
         self.params.write(bytemuck::bytes_of(&params))?;
-        self.update_lut(scene)?;
-        self.update_mask(scene, pass)?;
         if pass == Pass::DvrPreint {
             self.update_preint(scene)?;
         }

@@ -107,7 +107,8 @@ mod tests {
 
     #[test]
     fn grid_rounds_up() {
-        assert_eq!(grid_dims([8, 9, 301]), [1, 2, 38]);
+        let b = BRICK_SIDE;
+        assert_eq!(grid_dims([b, b + 1, 18 * b + 13]), [1, 2, 19]);
     }
 
     #[test]

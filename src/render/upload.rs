@@ -34,6 +34,8 @@ struct Bricks {
     mask: Buffer,
     /// What the mask in `mask` was built for.
     key: Option<MaskKey>,
+    /// Whether that mask has any empty brick (without one, skipping could only cost time).
+    any_empty: bool,
 }
 
 impl Renderer {
@@ -187,26 +189,27 @@ impl Renderer {
             _ranges: ranges,
             mask,
             key: None,
+            any_empty: false,
         })
     }
 
     /// Rebuilds the empty-brick mask when what decides it changed (TF, window, threshold,
-    /// classification, pass).
-    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<()> {
+    /// classification, pass). Returns whether any brick is empty.
+    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<bool> {
         let Some(lut) = self.lut_baked.as_ref() else {
-            return Ok(());
+            return Ok(false);
         };
         let key = MaskKey::new(scene, pass, lut);
         let Some(bricks) = self.volume.as_mut().map(|v| &mut v.bricks) else {
-            return Ok(());
+            return Ok(false);
         };
-        if bricks.key.as_ref() == Some(&key) {
-            return Ok(());
+        if bricks.key.as_ref() != Some(&key) {
+            let mask = bricks.grid.empty_mask(&key);
+            bricks.mask.write(bytemuck::cast_slice(&mask))?;
+            bricks.any_empty = mask.contains(&1);
+            bricks.key = Some(key);
         }
-        let mask = bricks.grid.empty_mask(&key);
-        bricks.mask.write(bytemuck::cast_slice(&mask))?;
-        bricks.key = Some(key);
-        Ok(())
+        Ok(bricks.any_empty)
     }
 
     /// Uploads the scene's LUT unless the same one is already there.
