@@ -242,18 +242,7 @@ fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
 /// Copies the output image and counts to their host-visible buffers.
 fn cmd_read_back(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
     // The pass's writes must finish before the copies read them.
-    cmd_image_barrier(
-        dev,
-        cmd,
-        target.image.raw,
-        (
-            vk::ImageLayout::GENERAL,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-        ),
-        access::COMPUTE_WRITE,
-        access::TRANSFER_READ,
-    );
-    cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::TRANSFER_READ);
+    interactive::cmd_ready_for_transfer(dev, cmd, target);
     let region = vk::BufferImageCopy::default()
         .image_subresource(vk::ImageSubresourceLayers {
             aspect_mask: vk::ImageAspectFlags::COLOR,
