@@ -169,7 +169,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     for (name, scene) in &scenes {
         let volume = cache.load_scene(scene)?;
         renderer.upload_volume(&volume)?;
-        let pass = Pass::for_scene(scene)?;
+        let pass = Pass::for_scene(scene);
         for &size in &args.sizes {
             let mut scene = scene.clone();
             scene.camera.width = size;

@@ -112,7 +112,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         rendered.samples
     );
     if let Some(n) = args.repeat {
-        let pass = Pass::for_scene(&scene)?;
+        let pass = Pass::for_scene(&scene);
         let timing = renderer.time_pass(&scene, pass, 3, n)?;
         println!(
             "gpu_ms_median={:.4} samples={}",

@@ -15,10 +15,10 @@ impl Renderer {
     /// Renders `scene` with the pass its mode selects.
     ///
     /// # Errors
-    /// [`Error::Scene`] for modes without a GPU pass or without an uploaded volume; Vulkan and
+    /// [`Error::Scene`] without an uploaded volume; Vulkan and
     /// allocation errors.
     pub fn render(&mut self, scene: &Scene, format: OutputFormat) -> Result<Rendered> {
-        let pass = Pass::for_scene(scene)?;
+        let pass = Pass::for_scene(scene);
         self.render_pass(scene, pass, format)
     }
 

@@ -23,7 +23,7 @@ impl Renderer {
     /// # Errors
     /// As [`Renderer::render`]; the target keeps its last image on a scene error.
     pub fn render_to_target(&mut self, scene: &Scene) -> Result<(&Image, f64)> {
-        let pass = Pass::for_scene(scene)?;
+        let pass = Pass::for_scene(scene);
         let format = OutputFormat::Rgba8;
         self.prepare(scene, pass, format, 0)?;
         let gpu_ms = self.run(pass, format, Finish::ForTransfer)?;

@@ -57,27 +57,14 @@ pub enum Pass {
 }
 
 impl Pass {
-    /// The pass for a scene's mode.
-    ///
-    /// # Errors
-    /// None today: every mode has a pass (the `Result` stays for modes still to come).
-    pub fn for_mode(mode: Mode) -> Result<Pass> {
-        match mode {
-            Mode::Dvr => Ok(Pass::Dvr),
-            Mode::Mip => Ok(Pass::Mip),
-            Mode::Iso => Ok(Pass::Iso),
-        }
-    }
-
     /// The pass for a scene: its mode's, or the pre-integrated DVR pass when
     /// `render.preintegrated` is on.
-    ///
-    /// # Errors
-    /// As [`Pass::for_mode`].
-    pub fn for_scene(scene: &Scene) -> Result<Pass> {
-        match Pass::for_mode(scene.render.mode)? {
-            Pass::Dvr if scene.render.preintegrated => Ok(Pass::DvrPreint),
-            pass => Ok(pass),
+    pub fn for_scene(scene: &Scene) -> Pass {
+        match scene.render.mode {
+            Mode::Dvr if scene.render.preintegrated => Pass::DvrPreint,
+            Mode::Dvr => Pass::Dvr,
+            Mode::Mip => Pass::Mip,
+            Mode::Iso => Pass::Iso,
         }
     }
 

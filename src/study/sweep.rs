@@ -134,7 +134,7 @@ pub fn run(
         for &method in &desc.methods {
             progress(runs.len(), total, &format!("{method} step {step:.5}"));
             let s = method.apply(scene, step)?;
-            let pass = Pass::for_scene(&s)?;
+            let pass = Pass::for_scene(&s);
             let rendered = renderer.render_pass(&s, pass, OutputFormat::Rgba32f)?;
             let timing = renderer.time_pass(&s, pass, desc.warmup, desc.repeats.max(1))?;
             runs.push(Run {
