@@ -101,6 +101,12 @@ mod tests {
     use super::*;
     use crate::transfer::TransferFunction;
 
+    /// Transparent up to d = 0.5, then a ramp to opaque white.
+    fn opaque_above_half() -> TransferFunction {
+        let point = |d, a| crate::transfer::Point { d, rgba: [a; 4] };
+        TransferFunction::Points(vec![point(0.0, 0.0), point(0.5, 0.0), point(1.0, 1.0)])
+    }
+
     fn key(scene: &Scene, pass: Pass) -> MaskKey {
         MaskKey::new(scene, pass, &scene.transfer_function.bake())
     }
@@ -119,20 +125,7 @@ mod tests {
         };
         let mut scene = Scene::builtin_default();
         // Opaque only above 0.5: the first two bricks are empty, the third is not.
-        scene.transfer_function = TransferFunction::Points(vec![
-            crate::transfer::Point {
-                d: 0.0,
-                rgba: [0.0; 4],
-            },
-            crate::transfer::Point {
-                d: 0.5,
-                rgba: [0.0; 4],
-            },
-            crate::transfer::Point {
-                d: 1.0,
-                rgba: [1.0; 4],
-            },
-        ]);
+        scene.transfer_function = opaque_above_half();
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![1, 1, 0]);
         // MIP ignores the TF's alpha: only the threshold counts.
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Mip)), vec![1, 0, 0]);
@@ -154,20 +147,7 @@ mod tests {
             ranges: vec![[0.0, 0.5]],
         };
         let mut scene = Scene::builtin_default();
-        scene.transfer_function = TransferFunction::Points(vec![
-            crate::transfer::Point {
-                d: 0.0,
-                rgba: [0.0; 4],
-            },
-            crate::transfer::Point {
-                d: 0.5,
-                rgba: [0.0; 4],
-            },
-            crate::transfer::Point {
-                d: 1.0,
-                rgba: [1.0; 4],
-            },
-        ]);
+        scene.transfer_function = opaque_above_half();
         assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![0]);
     }
 }

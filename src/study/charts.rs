@@ -10,6 +10,7 @@ use std::path::Path;
 use std::sync::OnceLock;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::method::Method;
@@ -177,6 +178,20 @@ fn shown_psnr(r: &Run) -> f64 {
     r.metrics.psnr.min(PSNR_CAP)
 }
 
+/// The legend box of both charts, upper right (only with text: labels need the font).
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> Chart {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 fn psnr_vs_step<DB: DrawingBackend>(
     runs: &[Run],
     methods: &[Method],
@@ -270,14 +285,7 @@ fn psnr_vs_step<DB: DrawingBackend>(
         }
     }
     if text {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()
-            .map_err(e)?;
+        draw_legend(&mut chart)?;
     }
     Ok(())
 }
@@ -364,14 +372,7 @@ fn rmse_vs_time<DB: DrawingBackend>(
         )
         .map_err(e)?;
     if text {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .draw()
-            .map_err(e)?;
+        draw_legend(&mut chart)?;
     }
     Ok(())
 }
