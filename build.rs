@@ -1,5 +1,10 @@
 //! Compiles `glsl/*.comp` to SPIR-V with naga (glsl-in, validator, spv-out).
 //!
+//! [`PASSES`] is the one list of modules: each pass with the specializations it is built with
+//! (a `#define` per feature, so a scene that does not use a feature does not pay for its code:
+//! on a SIMD CPU driver such as lavapipe both sides of a branch run). `modules.rs` in `OUT_DIR`
+//! embeds every module by name for the crate.
+//!
 //! naga has no `#include`, so `#include "file"` lines are expanded here and every line of the
 //! expanded text remembers its file and line; naga's diagnostics are printed against the right
 //! file. Each pass is built once per output format (`OUT_FORMAT` = `rgba8` or `rgba32f`: a storage
@@ -11,8 +16,39 @@ use std::collections::HashSet;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The passes: one compute shader each.
-const PASSES: &[&str] = &["dvr", "mip", "iso", "ceiling", "dvr_preint"];
+/// The passes, one compute shader each, and their specializations: one module for every
+/// combination of one choice per axis (`""` is the feature left out). A feature `f` defines `F`
+/// in the shader and adds `-f` to the module's name (`dvr-oc-shade.rgba8.spv`).
+const PASSES: &[(&str, &[&[&str]])] = &[
+    (
+        "dvr",
+        &[&["", "oc", "adaptive"], &["", "shade", "shade_exact"]],
+    ),
+    ("mip", &[]),
+    ("iso", &[]),
+    ("ceiling", &[]),
+    ("dvr_preint", &[]),
+];
+
+/// Every combination of one choice per axis of `axes`.
+fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {
+    let mut out = vec![Vec::new()];
+    for axis in axes {
+        out = out
+            .iter()
+            .flat_map(|prefix| {
+                axis.iter().map(move |choice| {
+                    let mut v = prefix.clone();
+                    if !choice.is_empty() {
+                        v.push(*choice);
+                    }
+                    v
+                })
+            })
+            .collect();
+    }
+    out
+}
 /// Output storage-image formats each pass is built for.
 const FORMATS: &[&str] = &["rgba8", "rgba32f"];
 /// Compute shaders that write no image: built once (the shared include still needs a format).
@@ -91,10 +127,23 @@ fn write_params_layout(module: &naga::Module, out_dir: &Path) {
         "/// `local_size` of the passes (from `common.glsl`), for dispatch group counts.\n",
     );
     let _ = writeln!(text, "pub const WORKGROUP_SIZE: [u32; 3] = {size:?};");
+    // The `FLAG_*` constants, in declaration order, with the values the module holds.
+    text.push_str("/// `(name, value)` of every `FLAG_*` constant in `common.glsl`, from naga.\n");
+    text.push_str("pub const FLAGS: &[(&str, u32)] = &[\n");
+    for (_, c) in module.constants.iter() {
+        let Some(name) = c.name.as_deref().filter(|n| n.starts_with("FLAG_")) else {
+            continue;
+        };
+        if let naga::Expression::Literal(naga::Literal::U32(v)) = module.global_expressions[c.init]
+        {
+            let _ = writeln!(text, "    ({name:?}, {v}),");
+        }
+    }
+    text.push_str("];\n");
     std::fs::write(out_dir.join("params_layout.rs"), text).expect("OUT_DIR is writable");
 }
 
-fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> {
+fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga::Module), String> {
     let path = PathBuf::from("glsl").join(format!("{pass}.comp"));
     let mut exp = Expanded {
         text: String::new(),
@@ -106,6 +155,11 @@ fn compile(pass: &str, format: &str) -> Result<(Vec<u8>, naga::Module), String> 
     options
         .defines
         .insert("OUT_FORMAT".to_string(), format.to_string());
+    for feature in features {
+        options
+            .defines
+            .insert(feature.to_uppercase(), "1".to_string());
+    }
     let module = naga::front::glsl::Frontend::default()
         .parse(&options, &exp.text)
         .map_err(|errors| {
@@ -171,28 +225,44 @@ fn main() {
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     let write_committed = std::env::var("VKVOL_WRITE_SPIRV").is_ok_and(|v| v == "1");
     let mut failed = false;
-    let builds = PASSES
-        .iter()
-        .flat_map(|pass| {
-            FORMATS
-                .iter()
-                .map(move |f| (*pass, *f, format!("{pass}.{f}.spv")))
-        })
-        .chain(
-            UTILITIES
-                .iter()
-                .map(|u| (*u, "rgba32f", format!("{u}.spv"))),
+    let mut builds = Vec::new();
+    for (pass, axes) in PASSES {
+        for features in combinations(axes) {
+            let stem: String = std::iter::once(*pass)
+                .chain(features.iter().copied())
+                .collect::<Vec<_>>()
+                .join("-");
+            for format in FORMATS {
+                builds.push((
+                    *pass,
+                    *format,
+                    features.clone(),
+                    format!("{stem}.{format}.spv"),
+                ));
+            }
+        }
+    }
+    for u in UTILITIES {
+        builds.push((*u, "rgba32f", Vec::new(), format!("{u}.spv")));
+    }
+    let mut modules = String::from(
+        "/// Every module `build.rs` produces, by file name (what `spirv/` must hold).\n\
+         pub const ALL: &[(&str, &[u8])] = &[\n",
+    );
+    for (pass, format, features, name) in &builds {
+        let _ = writeln!(
+            modules,
+            "    ({name:?}, include_bytes!(concat!(env!(\"OUT_DIR\"), \"/{name}\"))),"
         );
-    for (pass, format, name) in builds {
-        match compile(pass, format) {
+        match compile(pass, format, features) {
             Ok((bytes, module)) => {
-                if pass == "dvr" {
+                if *pass == "dvr" && features.is_empty() {
                     write_params_layout(&module, &out_dir);
                 }
-                std::fs::write(out_dir.join(&name), &bytes).expect("OUT_DIR is writable");
+                std::fs::write(out_dir.join(name), &bytes).expect("OUT_DIR is writable");
                 if write_committed {
                     std::fs::create_dir_all("spirv").expect("spirv/ can be created");
-                    std::fs::write(Path::new("spirv").join(&name), &bytes)
+                    std::fs::write(Path::new("spirv").join(name), &bytes)
                         .expect("spirv/ is writable");
                 }
             }
@@ -205,6 +275,8 @@ fn main() {
             }
         }
     }
+    modules.push_str("];\n");
+    std::fs::write(out_dir.join("modules.rs"), modules).expect("OUT_DIR is writable");
     if failed {
         panic!("shader compilation failed (see the messages above, with file and line)");
     }

@@ -24,13 +24,21 @@ const uint FLAG_SHOW_NORMALS = 16u;
 const uint FLAG_EXACT_GRADIENT = 32u;
 const uint FLAG_ISO_DEPTH = 64u;
 const uint FLAG_SKIP = 128u;
+const uint FLAG_SHADE = 256u;
+const uint FLAG_HEADLIGHT = 512u;
+const uint FLAG_ADAPTIVE = 1024u;
+const uint FLAG_GRADIENT_OPACITY = 2048u;
 
-// Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron
-// (written by minmax.comp once per volume, read back by the host).
-layout(set = 0, binding = 6, std430) buffer BrickRanges { vec2 brick_range[]; };
-// Binding 7: per brick, 1 where no sample in it can add anything for the current transfer
-// function, threshold and pass (built by the host from binding 6).
-layout(set = 0, binding = 7, std430) readonly buffer BrickMask { uint brick_empty[]; };
+// Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
+// the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
+// volume, read back by the host).
+layout(set = 0, binding = 6, std430) buffer BrickRanges { vec4 brick_range[]; };
+// Binding 7: per brick, x = -1 where no sample in it can add anything for the current transfer
+// function, threshold and pass; else x bounds how much one lattice sample's premultiplied
+// contribution can differ from another's inside the brick, and y how much it can change from
+// one lattice sample to the next: the error bounds of adaptive steps (SPEC 3b). Built by the
+// host from binding 6 (src/render/skipping.rs).
+layout(set = 0, binding = 7, std430) readonly buffer BrickInfo { vec2 brick_info[]; };
 
 // Binding 5: per-frame parameters; field for field the Rust struct `Params`.
 layout(set = 0, binding = 5, std140) uniform Params {
@@ -71,6 +79,12 @@ layout(set = 0, binding = 5, std140) uniform Params {
     uint refine_steps;      // bisection halvings, at most 32 (the scene check)
     // Empty-space skipping.
     uvec4 brick_grid;       // xyz bricks per axis, w voxels per brick side
+    // Shaded DVR (SPEC 4b) and adaptive sampling (SPEC 3b).
+    vec4 shade_coeffs;      // ka, kd, ks, shininess
+    float shade_h;          // central-difference offset in U for shaded DVR
+    float gradient_opacity_lo;
+    float gradient_opacity_scale;  // 1 / (hi - lo)
+    float adaptive_error;   // a ray's error budget: SPEC 3b's E times BUDGET_PER_ERROR (skipping.rs)
 } p;
 
 struct Ray {
@@ -112,10 +126,14 @@ bool clipped(vec3 u) {
     return (p.flags & FLAG_CLIP) != 0u && dot(p.clip_plane.xyz, u) + p.clip_plane.w > 0.0;
 }
 
+// SPEC 2: the window applied to a normalized (interpolated) value v.
+float window(float v) {
+    return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
+}
+
 // SPEC 2: trilinear sample at u in U (uvw = (u + 1) / 2), through the window.
 float density(vec3 u) {
-    float v = textureLod(sampler3D(volume_tex, linear_clamp), u * 0.5 + 0.5, 0.0).r;
-    return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
+    return window(textureLod(sampler3D(volume_tex, linear_clamp), u * 0.5 + 0.5, 0.0).r);
 }
 
 // SPEC 4: (d, d, d, d) or LUT(d), the LUT read at texel coordinate d N - 0.5 by the sampler.
@@ -135,8 +153,70 @@ float sample_t(Ray ray, uint k) {
     return ray.t_enter + (float(k) + ray.jitter) * p.step;
 }
 
-// Whether the brick holding the point at distance t is empty, and where the ray leaves it.
-bool brick_empty_at(Ray ray, float t, out float brick_end) {
+// The visible lattice samples of a ray are the indices [first, end): t_k < t_exit, k < max_steps
+// and, with the clip plane on, not hidden. The plane's half-space meets the ray in one interval,
+// so they are consecutive. Each end is guessed by formula and then moved by the exact per-sample
+// test, so the span is what testing every sample would give; the marching loops then test
+// nothing per sample.
+struct Span {
+    uint first;
+    uint end;
+};
+
+// The lattice index nearest the guess `x`, as a uint in [0, max_steps] (the float stays in range).
+uint lattice_index(float x) {
+    return min(uint(clamp(x, 0.0, 4.0e9)), p.max_steps);
+}
+
+// How far the guesses can be off: a few ulps of t, far under one step. Bounds the fix-up loops.
+const uint SPAN_FIXUPS = 4u;
+
+Span visible_span(Ray ray) {
+    Span s;
+    s.first = 0u;
+    s.end = lattice_index(ceil((ray.t_exit - ray.t_enter) / p.step - ray.jitter));
+    for (uint i = 0u; i < SPAN_FIXUPS && s.end > 0u && sample_t(ray, s.end - 1u) >= ray.t_exit; i++) {
+        s.end--;
+    }
+    for (uint i = 0u; i < SPAN_FIXUPS && s.end < p.max_steps && sample_t(ray, s.end) < ray.t_exit; i++) {
+        s.end++;
+    }
+    if ((p.flags & FLAG_CLIP) == 0u) {
+        return s;
+    }
+    // Along the ray the plane's value is s0 + t s1; it hides where that is > 0.
+    float s0 = dot(p.clip_plane.xyz, ray.eye_unit) + p.clip_plane.w;
+    float s1 = dot(p.clip_plane.xyz, ray.dir_unit);
+    if (s1 == 0.0) {
+        s.end = s0 > 0.0 ? 0u : s.end;
+        return s;
+    }
+    uint k = lattice_index(ceil((-s0 / s1 - ray.t_enter) / p.step - ray.jitter));
+    if (s1 > 0.0) {
+        // Visible up to the plane: the first hidden index ends the span.
+        for (uint i = 0u; i < SPAN_FIXUPS && k > 0u && clipped(ray.eye_unit + sample_t(ray, k - 1u) * ray.dir_unit); i++) {
+            k--;
+        }
+        for (uint i = 0u; i < SPAN_FIXUPS && k < p.max_steps && !clipped(ray.eye_unit + sample_t(ray, k) * ray.dir_unit); i++) {
+            k++;
+        }
+        s.end = min(s.end, k);
+    } else {
+        // Visible from the plane on: the first visible index starts it.
+        for (uint i = 0u; i < SPAN_FIXUPS && k > 0u && !clipped(ray.eye_unit + sample_t(ray, k - 1u) * ray.dir_unit); i++) {
+            k--;
+        }
+        for (uint i = 0u; i < SPAN_FIXUPS && k < p.max_steps && clipped(ray.eye_unit + sample_t(ray, k) * ray.dir_unit); i++) {
+            k++;
+        }
+        s.first = k;
+    }
+    s.end = max(s.end, s.first);
+    return s;
+}
+
+// The brick holding the point at distance t (its index), and where the ray leaves it.
+uint brick_at(Ray ray, float t, out float brick_end) {
     vec3 n = p.volume_size.xyz;
     float side = float(p.brick_grid.w);
     ivec3 last = ivec3(p.brick_grid.xyz) - 1;
@@ -150,39 +230,70 @@ bool brick_empty_at(Ray ray, float t, out float brick_end) {
     // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
     t_face = mix(t_face, vec3(3.0e38), equal(ray.dir_unit, vec3(0.0)));
     brick_end = min(min(t_face.x, t_face.y), t_face.z);
-    return brick_empty[b.x + p.brick_grid.x * (b.y + p.brick_grid.y * b.z)] != 0u;
+    return uint(b.x) + p.brick_grid.x * (uint(b.y) + p.brick_grid.y * uint(b.z));
 }
 
 // Non-empty bricks one run may span: longer runs mean fewer trips between the brick test and
 // the sampling loop (lanes of a wave diverge less), shorter ones less look-ahead wasted on rays
 // that terminate early. Measured in docs/perf.md.
 const uint RUN_BRICKS = 4u;
+// Adaptive steps span at most this many lattice steps: half a 16-voxel brick at one step per
+// voxel, so a step never jumps over a brick's worth of structure.
+const uint MAX_STRIDE = 8u;
+// Trilinear filtering in f32 may land an ulp above the largest of its texels: a brick's maximum
+// is raised by this before it is compared with a ray's running maximum (MIP).
+const float RANGE_SLACK = 1.0 / 1048576.0;
 
-// Empty-space skipping. Moves k past the empty bricks the ray meets from sample k on and returns
-// the end (exclusive) of the run of samples from the new k that need no test: those up to the
-// next empty brick, looking at most RUN_BRICKS non-empty bricks ahead (every sample, without
-// skipping). The skipped samples lie in empty bricks and would add exactly nothing, so the image
-// does not change. While k < max_steps the result is > k, so a caller's loop always advances;
-// it never exceeds max_steps.
-uint next_run(Ray ray, inout uint k) {
-    if ((p.flags & FLAG_SKIP) == 0u) {
-        return p.max_steps;
+// SPEC 3b: the longest stride m (8, 4, 2 or 1 lattice steps) for the n lattice samples of a
+// brick whose info is `info`, within what is left of the ray's error budget E - spent. One
+// sample standing for m lattice samples errs by at most min((m - 1) x, y m (m - 1) / 2) in
+// premultiplied contribution (each of the others differs from it by at most x, and by at most y
+// per step between them); that reaches the pixel through the transmittance on entering the
+// brick (it only falls), for each of the brick's ceil(n / m) samples. The sum over the ray stays
+// within E.
+uint adaptive_stride(vec2 info, uint n, float transmittance, inout float spent) {
+    for (uint m = MAX_STRIDE; m > 1u; m /= 2u) {
+        float fm = float(m);
+        float per_sample = min((fm - 1.0) * info.x, info.y * fm * (fm - 1.0) * 0.5);
+        float cost = per_sample * float((n + m - 1u) / m) * transmittance;
+        if (spent + cost <= p.adaptive_error) {
+            spent += cost;
+            return m;
+        }
     }
+    return 1u;
+}
+
+// Empty-space skipping. Moves k past the bricks the ray meets from sample k on that add
+// nothing, and returns the end (exclusive) of the run of samples from the new k that need no
+// test: those up to the next empty brick, looking at most RUN_BRICKS non-empty bricks ahead (the
+// whole span without skipping). A brick adds nothing when the mask says so, or (MIP) when its
+// maximum density cannot beat `floor_d`, the ray's running maximum (-1 for other passes). With
+// adaptive steps a run is one brick and `stride` its step in lattice steps (else 1), chosen for
+// the ray's transmittance on entering it and its error budget spent so far (`spent`). Skipped samples would add exactly nothing, so the
+// image does not change. While k < span.end the result is > k, so a caller's loop always
+// advances; it never exceeds span.end. A run spans at most `max_bricks` non-empty bricks.
+uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittance,
+              uint max_bricks, inout float spent, out uint stride) {
+    stride = 1u;
+    if ((p.flags & FLAG_SKIP) == 0u) {
+        return span.end;
+    }
+    bool adaptive = (p.flags & FLAG_ADAPTIVE) != 0u;
     uint run_end = k;
     uint run_bricks = 0u;
     // Bounded: a ray crosses at most the sum of the grid's sides in bricks (+ slack for rays
     // that graze a face and meet a brick twice through rounding).
     uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
-    for (uint i = 0u; i < crossings && run_end < p.max_steps; i++) {
-        float t = sample_t(ray, run_end);
-        if (t >= ray.t_exit) {
-            break;  // the caller's run stops at this sample
-        }
+    for (uint i = 0u; i < crossings && run_end < span.end; i++) {
         float brick_end;
-        bool empty = brick_empty_at(ray, t, brick_end);
-        // The first lattice index at or past the exit, clamped so the float stays in range.
+        uint b = brick_at(ray, sample_t(ray, run_end), brick_end);
+        vec2 info = brick_info[b];
+        bool empty = info.x < 0.0
+            || (floor_d >= 0.0 && window(brick_range[b].y + RANGE_SLACK) <= floor_d);
+        // The first lattice index at or past the exit.
         float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
-        uint past = max(uint(clamp(first, 0.0, float(p.max_steps))), run_end + 1u);
+        uint past = min(max(lattice_index(first), run_end + 1u), span.end);
         if (empty) {
             if (run_bricks > 0u) {
                 break;  // the run ends where the next empty bricks begin
@@ -190,13 +301,16 @@ uint next_run(Ray ray, inout uint k) {
             k = past;  // skip: nothing in this brick can add anything
         } else {
             run_bricks++;
-            if (run_bricks >= RUN_BRICKS) {
+            if (adaptive) {
+                stride = adaptive_stride(info, past - run_end, transmittance, spent);
+            }
+            if (run_bricks >= max_bricks) {
                 return past;
             }
         }
         run_end = past;
     }
-    return max(run_end, min(k + 1u, p.max_steps));
+    return max(run_end, min(k + 1u, span.end));
 }
 
 bool outside_image(uvec2 pix) {

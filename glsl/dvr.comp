@@ -1,7 +1,38 @@
 #version 450
 // Direct volume rendering (SPEC 4): post-classified, premultiplied front-to-back compositing
-// with early ray termination.
+// with early ray termination. Specializations (build.rs defines them; each costs only where
+// compiled in): OC corrects opacity for the step, ADAPTIVE takes adaptive steps (SPEC 3b) with
+// opacity corrected for each, SHADE / SHADE_EXACT Phong-light every visible sample (SPEC 4b)
+// with the sampler's or f32 gradient weights.
 #include "common.glsl"
+
+#if defined(SHADE) || defined(SHADE_EXACT)
+#define SHADED 1
+#include "gradient.glsl"
+
+// SPEC 4b: the lit colour of a sample classified `c` at u (distance t), or c.rgb where the
+// gradient vanishes. `grad_len` returns |g| for the gradient-opacity ramp.
+vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, out float grad_len) {
+    // The clip plane does not hide gradient taps: a cut face is lit by the data's own gradient.
+    vec3 g = gradient_unit(u, p.shade_h);
+    grad_len = length(g);
+    if (grad_len < MIN_GRADIENT) {
+        return rgb;
+    }
+    // V = normalize(eye - p) = -ray direction exactly (p lies on the ray).
+    vec3 v = -ray.dir_world;
+    vec3 n = world_normal(g, v);
+    vec3 l = v;
+    if ((p.flags & FLAG_HEADLIGHT) == 0u) {
+        vec3 p_world = p.eye_world.xyz + t * ray.dir_world;
+        l = normalize_or(p.light_position.xyz - p_world, n);
+    }
+    vec3 r = reflect(-l, n);
+    vec4 k = p.shade_coeffs;
+    return rgb * (k.x * p.light_ambient.rgb + k.y * p.light_diffuse.rgb * max(dot(n, l), 0.0))
+        + k.z * p.light_specular.rgb * specular_power(max(dot(r, v), 0.0), k.w);
+}
+#endif
 
 void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
@@ -17,30 +48,48 @@ void main() {
     float alpha = 0.0;
     uint samples = 0u;
     bool done = false;
-    uint k = 0u;
-    // Bounded: every pass advances k (next_run's contract), and k stops at max_steps.
-    while (!done && k < p.max_steps) {
-        uint run_end = next_run(ray, k);
+    Span span = visible_span(ray);
+    // The error budget adaptive steps have spent so far (SPEC 3b).
+    float spent = 0.0;
+    uint k = span.first;
+    // Bounded: every pass advances k (next_run's contract), and k stops at span.end.
+    while (!done && k < span.end) {
+        uint stride;
+        uint run_end = next_run(ray, k, span, -1.0, 1.0 - alpha, (p.flags & FLAG_ADAPTIVE) != 0u ? 1u : RUN_BRICKS, spent, stride);
+#if defined(ADAPTIVE)
+        for (; k < run_end; k += stride) {
+#else
         for (; k < run_end; k++) {
+#endif
             float t = sample_t(ray, k);
-            if (t >= ray.t_exit) {
-                done = true;
-                break;
-            }
             vec3 u = ray.eye_unit + t * ray.dir_unit;
-            if (clipped(u)) {
-                continue;
-            }
             float d = density(u);
             samples++;
             if (d <= p.threshold) {
                 continue;
             }
             vec4 c = classify(d);
-            // Opacity correction (exponent 1 when off): alpha' = 1 - (1 - alpha)^(step / ref).
-            float a = (p.flags & FLAG_OPACITY_CORRECTION) != 0u
-                ? 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent)
+#ifdef SHADED
+            float grad_len;
+            c.rgb = shade(c.rgb, u, t, ray, grad_len);
+            if ((p.flags & FLAG_GRADIENT_OPACITY) != 0u) {
+                c.a *= clamp((grad_len - p.gradient_opacity_lo) * p.gradient_opacity_scale, 0.0,
+                             1.0);
+            }
+#endif
+#if defined(ADAPTIVE)
+            // The sample stands for `len` lattice steps (the last of a run may be shorter than
+            // the stride): alpha' = 1 - (1 - alpha)^(len step / ref); on a lattice step without
+            // correction, alpha itself.
+            uint len = min(stride, run_end - k);
+            float a = (p.flags & FLAG_OPACITY_CORRECTION) != 0u || len > 1u
+                ? 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent * float(len))
                 : c.a;
+#elif defined(OC)
+            float a = 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent);
+#else
+            float a = c.a;
+#endif
             acc += (1.0 - alpha) * c.rgb * a;
             alpha += (1.0 - alpha) * a;
             if (alpha >= p.early_termination) {

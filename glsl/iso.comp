@@ -16,71 +16,17 @@
 // - V = normalize(eye - p) = -ray direction exactly (p lies on the ray), which also covers a
 //   hit at t = 0 (camera inside the volume) without a NaN.
 #include "common.glsl"
+#include "gradient.glsl"
 
 // LUT filtering in f32 may land an ulp under an entry equal to min_alpha (the default 1.0):
 // 2^-16 of slack, far under any TF's meaningful resolution. The reference uses the same.
 const float ALPHA_SLACK = 1.0 / 65536.0;
-// SPEC 6: a gradient shorter than this has no direction; the normal faces the camera.
-const float MIN_GRADIENT = 1e-6;
-// Vectors shorter than this are not normalized (their squares stay normal f32 numbers).
-const float MIN_LENGTH = 1e-12;
 // Validation caps iso.refine_steps at 32; the loop states the bound itself too.
 const uint MAX_REFINE = 32u;
 
 bool accepted_density(float d) {
     return d > p.threshold
         && ((p.flags & FLAG_TF) == 0u || classify(d).a >= p.min_alpha - ALPHA_SLACK);
-}
-
-// SPEC 2's trilinear density at u from the 8 texels with f32 weights, instead of the sampler's
-// fixed-point weights (8 fractional bits on lavapipe's R8 path).
-float density_exact(vec3 u) {
-    vec3 x = (u * 0.5 + 0.5) * p.volume_size.xyz - 0.5;
-    vec3 f = floor(x);
-    vec3 w = x - f;
-    ivec3 hi = ivec3(p.volume_size.xyz) - 1;
-    ivec3 i0 = clamp(ivec3(f), ivec3(0), hi);
-    ivec3 i1 = clamp(ivec3(f) + 1, ivec3(0), hi);
-    float c000 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i0.z), 0).r;
-    float c100 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i0.z), 0).r;
-    float c010 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i0.z), 0).r;
-    float c110 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i0.z), 0).r;
-    float c001 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i1.z), 0).r;
-    float c101 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i1.z), 0).r;
-    float c011 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i1.z), 0).r;
-    float c111 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i1.z), 0).r;
-    float c00 = mix(c000, c100, w.x);
-    float c10 = mix(c010, c110, w.x);
-    float c01 = mix(c001, c101, w.x);
-    float c11 = mix(c011, c111, w.x);
-    float v = mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z);
-    return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
-}
-
-float gradient_sample(vec3 u) {
-    return (p.flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
-}
-
-// SPEC 6: central differences in U with offset h along U's axes.
-vec3 gradient_unit(vec3 u) {
-    float h = p.gradient_h;
-    return vec3(gradient_sample(u + vec3(h, 0.0, 0.0)) - gradient_sample(u - vec3(h, 0.0, 0.0)),
-                gradient_sample(u + vec3(0.0, h, 0.0)) - gradient_sample(u - vec3(0.0, h, 0.0)),
-                gradient_sample(u + vec3(0.0, 0.0, h)) - gradient_sample(u - vec3(0.0, 0.0, h)))
-        / (2.0 * h);
-}
-
-vec3 normalize_or(vec3 v, vec3 fallback) {
-    float len = length(v);
-    return len > MIN_LENGTH ? v / len : fallback;
-}
-
-// max(R.V, 0)^s with 0^0 = 1 (GLSL leaves pow(0, 0) undefined).
-float specular_power(float rv, float s) {
-    if (s == 0.0) {
-        return 1.0;
-    }
-    return rv > 0.0 ? pow(rv, s) : 0.0;
 }
 
 void main() {
@@ -98,27 +44,24 @@ void main() {
     float t_hit = 0.0;
     float d_hit = 0.0;
     bool done = false;
-    uint k = 0u;
-    // Bounded: every pass advances k (next_run's contract), and k stops at max_steps.
-    while (!done && k < p.max_steps) {
-        uint run_end = next_run(ray, k);
+    Span span = visible_span(ray);
+    // Adaptive steps' error budget (SPEC 3b): DVR's; unused here.
+    float spent = 0.0;
+    uint k = span.first;
+    // Bounded: every pass advances k (next_run's contract), and k stops at span.end.
+    while (!done && k < span.end) {
+        uint stride;
+        uint run_end = next_run(ray, k, span, -1.0, 1.0, RUN_BRICKS, spent, stride);
         for (; k < run_end; k++) {
             float t = sample_t(ray, k);
-            if (t >= ray.t_exit) {
+            float d = density(ray.eye_unit + t * ray.dir_unit);
+            samples++;
+            if (accepted_density(d)) {
+                hit = true;
+                t_hit = t;
+                d_hit = d;
                 done = true;
                 break;
-            }
-            vec3 u = ray.eye_unit + t * ray.dir_unit;
-            if (!clipped(u)) {
-                float d = density(u);
-                samples++;
-                if (accepted_density(d)) {
-                    hit = true;
-                    t_hit = t;
-                    d_hit = d;
-                    done = true;
-                    break;
-                }
             }
         }
     }
@@ -154,15 +97,10 @@ void main() {
         return;
     }
     vec3 u_hit = ray.eye_unit + t_hit * ray.dir_unit;
-    vec3 g = gradient_unit(u_hit);
+    vec3 g = gradient_unit(u_hit, p.gradient_h);
     samples += 6u;
     vec3 v = -ray.dir_world;
-    vec3 n = v;
-    if (length(g) >= MIN_GRADIENT) {
-        vec3 m = p.normal_from_unit[0].xyz * -g.x + p.normal_from_unit[1].xyz * -g.y
-            + p.normal_from_unit[2].xyz * -g.z;
-        n = normalize_or(m, v);
-    }
+    vec3 n = length(g) >= MIN_GRADIENT ? world_normal(g, v) : v;
     vec3 rgb;
     if ((p.flags & FLAG_SHOW_NORMALS) != 0u) {
         rgb = n * 0.5 + 0.5;

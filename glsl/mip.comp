@@ -1,6 +1,10 @@
 #version 450
-// Maximum intensity projection (SPEC 5): the largest visible density, classified once.
+// Maximum intensity projection (SPEC 5): the largest visible density, classified once. With
+// skipping, a brick whose maximum cannot beat the ray's running maximum is not sampled.
 #include "common.glsl"
+
+// One brick per run: the running maximum decides again at every brick (measured: docs/perf.md).
+const uint MIP_RUN_BRICKS = 1u;
 
 void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
@@ -15,22 +19,17 @@ void main() {
     // -1 marks "no visible sample yet": every density is >= 0.
     float max_d = -1.0;
     uint samples = 0u;
-    bool done = false;
-    uint k = 0u;
-    // Bounded: every pass advances k (next_run's contract), and k stops at max_steps.
-    while (!done && k < p.max_steps) {
-        uint run_end = next_run(ray, k);
+    Span span = visible_span(ray);
+    // Adaptive steps' error budget (SPEC 3b): DVR's; unused here.
+    float spent = 0.0;
+    uint k = span.first;
+    // Bounded: every pass advances k (next_run's contract), and k stops at span.end; no density
+    // beats 1.
+    while (k < span.end && max_d < 1.0) {
+        uint stride;
+        uint run_end = next_run(ray, k, span, max_d, 1.0, MIP_RUN_BRICKS, spent, stride);
         for (; k < run_end; k++) {
-            float t = sample_t(ray, k);
-            if (t >= ray.t_exit) {
-                done = true;
-                break;
-            }
-            vec3 u = ray.eye_unit + t * ray.dir_unit;
-            if (clipped(u)) {
-                continue;
-            }
-            float d = density(u);
+            float d = density(ray.eye_unit + sample_t(ray, k) * ray.dir_unit);
             samples++;
             if (d > p.threshold) {
                 max_d = max(max_d, d);

@@ -116,6 +116,8 @@ pub struct Diff {
     pub outliers: usize,
     /// Pixels compared.
     pub pixels: usize,
+    /// The 99th percentile of the pixels' largest RGB difference.
+    pub p99: f64,
 }
 
 impl Diff {
@@ -129,9 +131,10 @@ impl std::fmt::Display for Diff {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "max_abs={:.5} rmse={:.6} max_alpha={:.5} outliers={}/{} ({:.3}%)",
+            "max_abs={:.5} rmse={:.6} p99={:.5} max_alpha={:.5} outliers={}/{} ({:.3}%)",
             self.max_abs,
             self.rmse,
+            self.p99,
             self.max_alpha,
             self.outliers,
             self.pixels,
@@ -151,6 +154,7 @@ pub fn compare(a: &Frame, b: &Frame, outlier: f64) -> Option<Diff> {
         ..Diff::default()
     };
     let mut sum_sq = 0.0;
+    let mut worst_per_pixel = Vec::with_capacity(a.pixels.len());
     for (p, q) in a.pixels.iter().zip(&b.pixels) {
         let mut worst: f64 = 0.0;
         for c in 0..3 {
@@ -161,12 +165,19 @@ pub fn compare(a: &Frame, b: &Frame, outlier: f64) -> Option<Diff> {
             sum_sq += e * e;
         }
         d.max_abs = d.max_abs.max(worst);
+        worst_per_pixel.push(worst);
         d.max_alpha = d.max_alpha.max((f64::from(p[3]) - f64::from(q[3])).abs());
         if worst > outlier {
             d.outliers += 1;
         }
     }
     d.rmse = (sum_sq / (3 * d.pixels.max(1)) as f64).sqrt();
+    worst_per_pixel.sort_by(f64::total_cmp);
+    let rank = (0.99 * worst_per_pixel.len() as f64).ceil() as usize;
+    d.p99 = worst_per_pixel
+        .get(rank.saturating_sub(1))
+        .copied()
+        .unwrap_or(0.0);
     Some(d)
 }
 

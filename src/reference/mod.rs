@@ -6,9 +6,11 @@
 //! the method under test, the fine-step opacity-corrected reference is the ground truth. No
 //! Vulkan.
 
+mod adaptive;
 mod iso;
 mod preint;
 mod sampling;
+mod shade;
 
 pub use iso::Hit;
 pub use sampling::Field;
@@ -17,6 +19,8 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
+use crate::render::Pass;
+use crate::render::skipping::{BrickGrid, MaskKey};
 use crate::scene::camera::{View, intersect_unit_box, jitter};
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
@@ -30,6 +34,9 @@ pub struct Reference<'a> {
     lut: Lut,
     /// The segment table, when the scene asks for pre-integration.
     preint: Option<PreintTable>,
+    /// The occupancy grid and brick info, when the scene asks for adaptive steps.
+    bricks: Option<adaptive::Bricks>,
+    dims: [u32; 3],
     view: View,
 }
 
@@ -58,11 +65,19 @@ impl<'a> Reference<'a> {
         let preint = r
             .preintegrated
             .then(|| PreintTable::build(&lut, r.step, r.absorption_reference_step()));
+        let bricks = (r.adaptive_error > 0.0 && r.mode == Mode::Dvr).then(|| {
+            let grid = BrickGrid::from_volume(volume);
+            let key = MaskKey::new(scene, Pass::Dvr, &lut, volume.dims, volume.extent());
+            let info = grid.brick_info(&key);
+            adaptive::Bricks { grid, info }
+        });
         Reference {
             scene,
             field: Field::new(volume, scene.volume.window),
             lut,
             preint,
+            bricks,
+            dims: volume.dims,
             view: View::new(scene, volume.extent()),
         }
     }
@@ -120,22 +135,46 @@ impl<'a> Reference<'a> {
         }
     }
 
+    /// The volume's voxel counts.
+    fn field_dims(&self) -> [u32; 3] {
+        self.dims
+    }
+
+    /// SPEC §3: lattice sample `k` of `ray` is at `t0 + (k + j) step`.
+    pub(super) fn lattice_t(&self, ray: &Ray, k: u64) -> f64 {
+        ray.t_enter + (k as f64 + ray.jitter) * self.scene.render.step
+    }
+
+    /// The lattice indices `[first, end)` of the ray's visible samples: `t_k < t_exit`,
+    /// `k < max_steps`, not clipped (the clip plane's half-space keeps them consecutive).
+    pub(super) fn visible_span(&self, ray: &Ray) -> (u64, u64) {
+        let max = u64::from(self.scene.render.max_steps);
+        let (mut first, mut end) = (None, 0);
+        for k in 0..max {
+            let t = self.lattice_t(ray, k);
+            if t >= ray.t_exit {
+                break;
+            }
+            if !self.clipped(ray.eye_unit + t * ray.dir_unit) {
+                first.get_or_insert(k);
+                end = k + 1;
+            }
+        }
+        (first.unwrap_or(0), end)
+    }
+
     /// Calls `visit(t, u, d)` for each visible sample (in range, not clipped, `d > threshold`)
     /// in order, until it returns `false`.
     fn march(&self, ray: &Ray, mut visit: impl FnMut(f64, DVec3, f64) -> bool) {
         let r = &self.scene.render;
-        let clip = &self.scene.clip;
-        for k in 0..r.max_steps {
-            let t = ray.t_enter + (f64::from(k) + ray.jitter) * r.step;
+        for k in 0..u64::from(r.max_steps) {
+            let t = self.lattice_t(ray, k);
             if t >= ray.t_exit {
                 break;
             }
             let u = ray.eye_unit + t * ray.dir_unit;
-            if clip.enabled {
-                let [a, b, c, dc] = clip.plane;
-                if a * u.x + b * u.y + c * u.z + dc > 0.0 {
-                    continue;
-                }
+            if self.clipped(u) {
+                continue;
             }
             let d = self.field.density(u);
             if d <= r.threshold {
@@ -167,11 +206,14 @@ impl<'a> Reference<'a> {
         if let Some(table) = &self.preint {
             return self.dvr_preint(ray, table);
         }
+        if let Some(bricks) = &self.bricks {
+            return self.dvr_adaptive(ray, bricks);
+        }
         let r = &self.scene.render;
         let mut color = [0.0; 3];
         let mut alpha = 0.0;
-        self.march(ray, |_, _, d| {
-            let c = self.classify(d);
+        self.march(ray, |t, u, d| {
+            let c = self.lit(self.classify(d), u, t, ray);
             let a = match &r.opacity_correction {
                 Some(oc) => 1.0 - (1.0 - c[3]).powf(r.step / oc.reference_step),
                 None => c[3],

@@ -5,11 +5,14 @@ use ash::vk;
 
 use super::params::{self, Params};
 use super::target::Target;
-use super::{OutputFormat, Pass, Rendered, Renderer, Timing, interactive};
+use super::{OutputFormat, Pass, Rendered, Renderer, Timing, Variant, interactive};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
 use crate::vk::{access, cmd_image_barrier, cmd_memory_barrier};
+
+/// Skipping starts to pay once more than this fraction of the bricks is empty (measured: docs/perf.md).
+const MIN_EMPTY: f64 = 0.0;
 
 impl Renderer {
     /// Renders `scene` with the pass its mode selects.
@@ -32,8 +35,8 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
     ) -> Result<Rendered> {
-        self.prepare(scene, pass, format, 0)?;
-        let gpu_ms = self.run(pass, format, Finish::ReadBack)?;
+        let variant = self.prepare(scene, pass, format, 0)?;
+        let gpu_ms = self.run(pass, variant, format, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
         Ok(Rendered {
@@ -51,8 +54,8 @@ impl Renderer {
     /// As [`Renderer::render`].
     pub fn render_iso_hits(&mut self, scene: &Scene) -> Result<Frame> {
         let format = OutputFormat::Rgba32f;
-        self.prepare(scene, Pass::Iso, format, params::FLAG_ISO_DEPTH)?;
-        self.run(Pass::Iso, format, Finish::ReadBack)?;
+        let variant = self.prepare(scene, Pass::Iso, format, params::FLAG_ISO_DEPTH)?;
+        self.run(Pass::Iso, variant, format, Finish::ReadBack)?;
         self.target.as_ref().ok_or_else(no_target)?.frame()
     }
 
@@ -68,9 +71,9 @@ impl Renderer {
         repeats: usize,
     ) -> Result<Timing> {
         let format = OutputFormat::Rgba8;
-        self.prepare(scene, pass, format, 0)?;
+        let variant = self.prepare(scene, pass, format, 0)?;
         for _ in 0..warmup {
-            self.run(pass, format, Finish::Nothing)?;
+            self.run(pass, variant, format, Finish::Nothing)?;
         }
         let mut ms = Vec::with_capacity(repeats);
         for i in 0..repeats {
@@ -79,7 +82,7 @@ impl Renderer {
             } else {
                 Finish::Nothing
             };
-            ms.push(self.run(pass, format, finish)?);
+            ms.push(self.run(pass, variant, format, finish)?);
         }
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -94,7 +97,7 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
         extra_flags: u32,
-    ) -> Result<()> {
+    ) -> Result<Variant> {
         let volume = self
             .volume
             .as_ref()
@@ -102,10 +105,16 @@ impl Renderer {
         let mut params = Params::new(scene, volume.dims, volume.extent);
         params.flags |= extra_flags;
         self.update_lut(scene)?;
-        let any_empty = self.update_mask(scene, pass)?;
-        // Without an empty brick the brick tests could only cost time (measured on Bucky).
-        if scene.render.empty_space_skipping && pass.skips() && any_empty {
+        let empty_fraction = self.update_mask(scene, pass)?;
+        // With few empty bricks the brick tests cost more than they save (docs/perf.md).
+        // MIP also skips bricks that cannot beat a ray's running maximum, empty or not.
+        let worth = empty_fraction > MIN_EMPTY || pass == Pass::Mip;
+        if scene.render.empty_space_skipping && pass.skips() && worth {
             params.flags |= params::FLAG_SKIP;
+        }
+        // Adaptive steps walk the bricks too: the walk is what reads their variation.
+        if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
+            params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
         }
         self.params.write(bytemuck::bytes_of(&params))?;
         if pass == Pass::DvrPreint {
@@ -130,20 +139,22 @@ impl Renderer {
                 .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
             self.target = Some(target);
         }
-        Ok(())
+        Ok(Variant::for_scene(scene, pass))
     }
 
     /// Records and runs one frame of `pass`: poison the output, dispatch between two
     /// timestamps, then what `finish` asks. Returns the GPU milliseconds.
-    pub(super) fn run(&mut self, pass: Pass, format: OutputFormat, finish: Finish) -> Result<f64> {
+    pub(super) fn run(
+        &mut self,
+        pass: Pass,
+        variant: Variant,
+        format: OutputFormat,
+        finish: Finish,
+    ) -> Result<f64> {
+        let pipeline = self.pipeline(pass, variant, format)?;
+        let (pipeline, layout) = (pipeline.raw, pipeline.layout);
         let target = self.target.as_ref().ok_or_else(no_target)?;
-        let pipeline = self
-            .pipelines
-            .iter()
-            .find(|(key, _)| *key == (pass, format))
-            .map(|(_, p)| p)
-            .ok_or_else(|| Error::scene("render.mode", format!("no pipeline for {pass:?}")))?;
-        let (pipeline, layout, set) = (pipeline.raw, pipeline.layout, self.set.raw);
+        let set = self.set.raw;
         let timestamps = &self.timestamps;
         let [wx, wy, _] = params::WORKGROUP_SIZE;
         let groups = (target.width.div_ceil(wx), target.height.div_ceil(wy));

@@ -25,8 +25,8 @@ impl Renderer {
     pub fn render_to_target(&mut self, scene: &Scene) -> Result<(&Image, f64)> {
         let pass = Pass::for_scene(scene);
         let format = OutputFormat::Rgba8;
-        self.prepare(scene, pass, format, 0)?;
-        let gpu_ms = self.run(pass, format, Finish::ForTransfer)?;
+        let variant = self.prepare(scene, pass, format, 0)?;
+        let gpu_ms = self.run(pass, variant, format, Finish::ForTransfer)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         Ok((&target.image, gpu_ms))
     }

@@ -84,14 +84,70 @@ impl Pass {
     pub fn skips(self) -> bool {
         matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
     }
+}
 
-    const ALL: [Pass; 5] = [
-        Pass::Dvr,
-        Pass::Mip,
-        Pass::Iso,
-        Pass::Ceiling,
-        Pass::DvrPreint,
-    ];
+/// How a pass's opacity is taken per sample: the specializations of the DVR loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Opacity {
+    /// The TF's alpha as is (no correction, or a correction exponent of exactly 1).
+    Lattice,
+    /// `1 - (1 - alpha)^(step / reference_step)` (SPEC §4).
+    Corrected,
+    /// Corrected for each sample's own step length (SPEC §3b).
+    Adaptive,
+}
+
+/// A pass's compile-time specialization: the features a scene uses, each compiled in only
+/// when used (`build.rs` builds every combination for DVR; the other passes have one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Variant {
+    /// DVR: how opacity is taken.
+    pub opacity: Opacity,
+    /// DVR: shading on (SPEC §4b), with this gradient filter.
+    pub shade: Option<crate::scene::GradientFilter>,
+}
+
+impl Variant {
+    /// The one specialization of passes other than DVR.
+    pub const BASE: Variant = Variant {
+        opacity: Opacity::Lattice,
+        shade: None,
+    };
+
+    /// The specialization `pass` needs for `scene`.
+    pub fn for_scene(scene: &Scene, pass: Pass) -> Variant {
+        if pass != Pass::Dvr {
+            return Variant::BASE;
+        }
+        let r = &scene.render;
+        let opacity = if r.adaptive_error > 0.0 {
+            Opacity::Adaptive
+        } else if r.step / r.absorption_reference_step() != 1.0 {
+            Opacity::Corrected
+        } else {
+            // No correction, or step == reference_step: alpha' = alpha exactly.
+            Opacity::Lattice
+        };
+        Variant {
+            opacity,
+            shade: r.shading.as_ref().map(|_| scene.iso.gradient_filter),
+        }
+    }
+
+    /// The module-name suffix `build.rs` gives this specialization.
+    pub fn suffix(self) -> String {
+        let opacity = match self.opacity {
+            Opacity::Lattice => "",
+            Opacity::Corrected => "-oc",
+            Opacity::Adaptive => "-adaptive",
+        };
+        let shade = match self.shade {
+            None => "",
+            Some(crate::scene::GradientFilter::Hardware) => "-shade",
+            Some(crate::scene::GradientFilter::Exact) => "-shade_exact",
+        };
+        format!("{opacity}{shade}")
+    }
 }
 
 /// The output image's format.
@@ -139,7 +195,8 @@ pub struct Rendered {
 /// Field order is drop order: resources first, the command pool after them, the device root
 /// last (each wrapper also holds an `Arc` to it).
 pub struct Renderer {
-    pipelines: Vec<((Pass, OutputFormat), ComputePipeline)>,
+    /// Built on first use, by module name (lavapipe compiles each in tens of milliseconds).
+    pipelines: Vec<(String, ComputePipeline)>,
     minmax: ComputePipeline,
     set: DescriptorSet,
     /// Owned here; the set and the pipelines were made from it.
@@ -196,17 +253,7 @@ impl Renderer {
             )?;
         }
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
-        let mut pipelines = Vec::new();
-        for pass in Pass::ALL {
-            for format in OutputFormat::ALL {
-                let name = format!("{} ({})", pass.name(), format.name());
-                let spirv = shaders::spirv(pass, format);
-                pipelines.push((
-                    (pass, format),
-                    ComputePipeline::new(device, &name, spirv, &set_layout)?,
-                ));
-            }
-        }
+        let pipelines = Vec::new();
         let minmax = ComputePipeline::new(device, "minmax", shaders::MINMAX, &set_layout)?;
         let set = DescriptorSet::new(device, &set_layout)?;
         let sampler = Sampler::linear_clamp(device)?;
@@ -258,5 +305,28 @@ impl Renderer {
     /// The device this renderer runs on.
     pub fn device(&self) -> &Arc<Device> {
         &self.device
+    }
+
+    /// The pipeline of `pass` specialized as `variant` writing `format`, built on first use.
+    ///
+    /// # Errors
+    /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
+    fn pipeline(
+        &mut self,
+        pass: Pass,
+        variant: Variant,
+        format: OutputFormat,
+    ) -> Result<&ComputePipeline> {
+        let name = shaders::module_name(pass, variant, format);
+        let index = match self.pipelines.iter().position(|(n, _)| *n == name) {
+            Some(i) => i,
+            None => {
+                let spirv = shaders::spirv(pass, variant, format)?;
+                let pipeline = ComputePipeline::new(&self.device, &name, spirv, &self._set_layout)?;
+                self.pipelines.push((name, pipeline));
+                self.pipelines.len() - 1
+            }
+        };
+        Ok(&self.pipelines[index].1)
     }
 }

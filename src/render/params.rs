@@ -24,6 +24,30 @@ pub const FLAG_EXACT_GRADIENT: u32 = 32;
 pub const FLAG_ISO_DEPTH: u32 = 64;
 /// Skip empty bricks (set by the renderer when the scene asks and the pass supports it).
 pub const FLAG_SKIP: u32 = 128;
+/// Shaded DVR (SPEC §4b).
+pub const FLAG_SHADE: u32 = 256;
+/// Shaded DVR: the light at the eye.
+pub const FLAG_HEADLIGHT: u32 = 512;
+/// Adaptive steps (SPEC §3b; set by the renderer for DVR with `adaptive_error > 0`).
+pub const FLAG_ADAPTIVE: u32 = 1024;
+/// Shaded DVR: opacity scaled by the gradient-magnitude ramp.
+pub const FLAG_GRADIENT_OPACITY: u32 = 2048;
+
+/// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
+pub const FLAGS: [(&str, u32); 12] = [
+    ("FLAG_CLIP", FLAG_CLIP),
+    ("FLAG_JITTER", FLAG_JITTER),
+    ("FLAG_TF", FLAG_TF),
+    ("FLAG_OPACITY_CORRECTION", FLAG_OPACITY_CORRECTION),
+    ("FLAG_SHOW_NORMALS", FLAG_SHOW_NORMALS),
+    ("FLAG_EXACT_GRADIENT", FLAG_EXACT_GRADIENT),
+    ("FLAG_ISO_DEPTH", FLAG_ISO_DEPTH),
+    ("FLAG_SKIP", FLAG_SKIP),
+    ("FLAG_SHADE", FLAG_SHADE),
+    ("FLAG_HEADLIGHT", FLAG_HEADLIGHT),
+    ("FLAG_ADAPTIVE", FLAG_ADAPTIVE),
+    ("FLAG_GRADIENT_OPACITY", FLAG_GRADIENT_OPACITY),
+];
 
 /// The shader's `Params` block.
 #[repr(C)]
@@ -99,6 +123,17 @@ pub struct Params {
     pub refine_steps: u32,
     /// Bricks per axis (xyz) and voxels per brick side (w).
     pub brick_grid: [u32; 4],
+    /// Shaded DVR: ka, kd, ks, shininess.
+    pub shade_coeffs: [f32; 4],
+    /// Shaded DVR: central-difference offset in U.
+    pub shade_h: f32,
+    /// Gradient-opacity ramp start `lo`.
+    pub gradient_opacity_lo: f32,
+    /// Gradient-opacity ramp `1 / (hi - lo)`.
+    pub gradient_opacity_scale: f32,
+    /// A ray's error budget for adaptive steps: SPEC §3b's `E` times
+    /// [`BUDGET_PER_ERROR`](super::skipping::BUDGET_PER_ERROR).
+    pub adaptive_error: f32,
 }
 
 fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
@@ -134,6 +169,17 @@ impl Params {
         if iso.gradient_filter == GradientFilter::Exact {
             flags |= FLAG_EXACT_GRADIENT;
         }
+        let shading = r.shading.clone().unwrap_or_default();
+        if r.shading.is_some() {
+            flags |= FLAG_SHADE;
+            if scene.light.headlight {
+                flags |= FLAG_HEADLIGHT;
+            }
+            if shading.gradient_opacity.is_some() {
+                flags |= FLAG_GRADIENT_OPACITY;
+            }
+        }
+        let [g_lo, g_hi] = shading.gradient_opacity.unwrap_or([0.0, 1.0]);
         let normal_from_unit = glam::DMat4::from_mat3(view.normal_from_unit());
         let (light, mat) = (&scene.light, &iso.material);
         let rgb = |c: [f64; 3]| v4(glam::DVec3::from(c), 0.0);
@@ -178,6 +224,16 @@ impl Params {
                 let [gx, gy, gz] = super::skipping::grid_dims(dims);
                 [gx, gy, gz, super::skipping::BRICK_SIDE]
             },
+            shade_coeffs: [
+                shading.ambient as f32,
+                shading.diffuse as f32,
+                shading.specular as f32,
+                shading.shininess as f32,
+            ],
+            shade_h: shading.gradient_h.unwrap_or(iso.gradient_h) as f32,
+            gradient_opacity_lo: g_lo as f32,
+            gradient_opacity_scale: (1.0 / (g_hi - g_lo)) as f32,
+            adaptive_error: (r.adaptive_error * super::skipping::BUDGET_PER_ERROR) as f32,
         }
     }
 }
@@ -238,9 +294,20 @@ mod tests {
             gradient_h,
             min_alpha,
             refine_steps,
-            brick_grid
+            brick_grid,
+            shade_coeffs,
+            shade_h,
+            gradient_opacity_lo,
+            gradient_opacity_scale,
+            adaptive_error
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);
+    }
+
+    #[test]
+    fn rust_flags_match_the_shader_constants() {
+        let rust: Vec<(&str, u32)> = FLAGS.to_vec();
+        assert_eq!(rust, shader::FLAGS.to_vec());
     }
 }

@@ -1,36 +1,31 @@
-//! The embedded SPIR-V modules, one per pass and output format (built by `build.rs`).
+//! The embedded SPIR-V modules, one per pass, specialization and output format (built by
+//! `build.rs`, whose pass table is the one list of them).
 
-use super::{OutputFormat, Pass};
+use super::{OutputFormat, Pass, Variant};
+use crate::error::{Error, Result};
 
-macro_rules! spv {
-    ($name:literal) => {
-        include_bytes!(concat!(env!("OUT_DIR"), "/", $name, ".spv"))
-    };
-}
-
-/// Every module `build.rs` produces, by file name (what `spirv/` must hold).
-pub const ALL: &[(&str, &[u8])] = &[
-    ("minmax.spv", spv!("minmax")),
-    ("dvr.rgba8.spv", spv!("dvr.rgba8")),
-    ("dvr.rgba32f.spv", spv!("dvr.rgba32f")),
-    ("mip.rgba8.spv", spv!("mip.rgba8")),
-    ("mip.rgba32f.spv", spv!("mip.rgba32f")),
-    ("iso.rgba8.spv", spv!("iso.rgba8")),
-    ("iso.rgba32f.spv", spv!("iso.rgba32f")),
-    ("ceiling.rgba8.spv", spv!("ceiling.rgba8")),
-    ("ceiling.rgba32f.spv", spv!("ceiling.rgba32f")),
-    ("dvr_preint.rgba8.spv", spv!("dvr_preint.rgba8")),
-    ("dvr_preint.rgba32f.spv", spv!("dvr_preint.rgba32f")),
-];
+include!(concat!(env!("OUT_DIR"), "/modules.rs"));
 
 /// The occupancy-grid builder (one format: it writes no image).
-pub const MINMAX: &[u8] = spv!("minmax");
+pub const MINMAX: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/minmax.spv"));
 
-/// The SPIR-V of `pass` writing `format`.
-pub fn spirv(pass: Pass, format: OutputFormat) -> &'static [u8] {
-    let name = format!("{}.{}.spv", pass.name(), format.name());
+/// The module name of `pass` specialized as `variant`, writing `format`.
+pub fn module_name(pass: Pass, variant: Variant, format: OutputFormat) -> String {
+    format!("{}{}.{}.spv", pass.name(), variant.suffix(), format.name())
+}
+
+/// The SPIR-V of `pass` specialized as `variant`, writing `format`.
+///
+/// # Errors
+/// [`Error::MissingFeature`] when `build.rs` built no such module (a pass asked for a
+/// specialization its table does not list).
+pub fn spirv(pass: Pass, variant: Variant, format: OutputFormat) -> Result<&'static [u8]> {
+    let name = module_name(pass, variant, format);
     ALL.iter()
         .find(|(n, _)| *n == name)
         .map(|(_, bytes)| *bytes)
-        .unwrap_or(&[])
+        .ok_or_else(|| Error::MissingFeature {
+            device: "vkvol".into(),
+            feature: format!("the shader module {name} (not in build.rs's pass table)"),
+        })
 }

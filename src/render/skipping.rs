@@ -1,20 +1,40 @@
-//! Empty-space skipping: the occupancy grid and the empty-brick mask.
+//! Empty-space skipping and adaptive steps: the occupancy grid and the per-brick info.
 //!
 //! `minmax.comp` computes, once per uploaded volume, each brick's (min, max) normalized value
-//! including a one-voxel apron. The host keeps that small grid and derives the mask from it
-//! whenever the transfer function, window, threshold or pass changes: a brick is empty when no
-//! sample whose position lies in it can add anything. With a prefix sum of the LUT's alpha, the
-//! test is O(1) per brick. The passes then jump over empty bricks, staying on the sample lattice
-//! `t0 + (k + j) step`, so the image is the same as without skipping (the tests hold it to
-//! exactly the same).
+//! including a one-voxel apron ([`BrickGrid::from_volume`] is the same on the CPU, for the
+//! reference renderer). The host keeps that small grid and derives the brick info from it
+//! whenever the transfer function, window, threshold, shading or pass changes:
+//!
+//! - a brick is **empty** (`-1`) when no sample whose position lies in it can add anything. With
+//!   a prefix sum of the LUT's alpha, the test is O(1) per brick. The passes jump over empty
+//!   bricks, staying on the sample lattice `t0 + (k + j) step`, so the image is the same as
+//!   without skipping (the tests hold it to exactly the same);
+//! - any other brick holds two error bounds for adaptive sampling (SPEC §3b): its **variation**,
+//!   how much one lattice sample's premultiplied contribution (each output channel, and alpha)
+//!   can differ from another's inside it, and its **slope**, how much it can change from one
+//!   lattice sample to the next (the TF's steepest rise over the brick's range times the field's
+//!   largest neighbour difference times the texels one step crosses). `adaptive_stride` in
+//!   `glsl/common.glsl` turns them into how many lattice steps one sample may stand for.
 
 use crate::scene::{Classification, Scene};
 use crate::transfer::{LUT_SIZE, Lut};
+use crate::volume::{Volume, Voxels};
 
 use super::Pass;
 
 /// Voxels per brick side (16 beat 8 on 4 of 5 benchmark scenes: `docs/perf.md`).
 pub const BRICK_SIDE: u32 = 16;
+
+/// The error budget of a ray per unit of `render.adaptive_error`: 1, so the bound is a proof
+/// (the sum of the per-sample worst cases stays within `E`). Larger budgets were measured
+/// (`docs/perf.md`): at 64 `E` the shared Engine preset already breaks SPEC §3b's RMSE bound
+/// while saving 7% of the samples, so the worst cases are not loose enough to trade.
+pub const BUDGET_PER_ERROR: f64 = 1.0;
+
+/// The brick info value of an empty brick.
+pub const EMPTY: [f32; 2] = [-1.0, 0.0];
+/// A slope bound that allows nothing (a step across the threshold, or lighting).
+const UNBOUNDED: f64 = f32::MAX as f64;
 
 /// Bricks per axis for a volume of `dims` voxels.
 pub fn grid_dims(dims: [u32; 3]) -> [u32; 3] {
@@ -28,39 +48,204 @@ pub struct BrickGrid {
     pub dims: [u32; 3],
     /// Per brick (min, max), in [0, 1].
     pub ranges: Vec<[f32; 2]>,
+    /// Per brick, the largest difference between neighbouring voxels (normalized units).
+    pub slopes: Vec<f32>,
 }
 
-/// What decides the mask; a new mask is built only when this changes.
+/// The Phong terms that bound a lit sample's colour (SPEC §4b), per channel:
+/// `lit = c (ka La + kd Ld cos) + ks Ls spec` lies in `[c lo, c hi + add]`.
+#[derive(Clone, Debug, PartialEq)]
+struct LitBounds {
+    lo: [f64; 3],
+    hi: [f64; 3],
+    add: [f64; 3],
+}
+
+fn unlit_bounds() -> LitBounds {
+    LitBounds {
+        lo: [1.0; 3],
+        hi: [1.0; 3],
+        add: [0.0; 3],
+    }
+}
+
+/// What decides the brick info; new info is built only when this changes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MaskKey {
     pass: Pass,
     classification: Classification,
     threshold: f64,
     window: [f64; 2],
-    alpha: Vec<f64>,
+    rgba: Vec<[f64; 4]>,
+    /// `step / reference_step` (1 without opacity correction).
+    opacity_exponent: f64,
+    /// Output scale per channel: `intensity * color`.
+    out_scale: [f64; 3],
+    lit: LitBounds,
+    /// Gradient opacity can scale any sample's alpha down to 0.
+    alpha_to_zero: bool,
+    /// Lighting makes a sample's colour depend on its normal, which the grid does not bound.
+    lit_by_normals: bool,
+    /// Texels one lattice step crosses at most (L1 over the axes).
+    texels_per_step: f64,
 }
 
 impl MaskKey {
-    /// The key of `scene` rendered with `pass`.
-    pub fn new(scene: &Scene, pass: Pass, lut: &Lut) -> MaskKey {
+    /// The key of `scene` rendered with `pass` over a volume of `dims` voxels and box
+    /// half-extent `extent`.
+    pub fn new(scene: &Scene, pass: Pass, lut: &Lut, dims: [u32; 3], extent: [f64; 3]) -> MaskKey {
+        let r = &scene.render;
+        let unlit = unlit_bounds();
+        let (lit, alpha_to_zero) = match (&r.shading, pass) {
+            (Some(sh), Pass::Dvr) => {
+                let l = &scene.light;
+                (
+                    LitBounds {
+                        lo: [0, 1, 2].map(|i| sh.ambient * l.ambient[i]),
+                        hi: [0, 1, 2]
+                            .map(|i| sh.ambient * l.ambient[i] + sh.diffuse * l.diffuse[i]),
+                        add: [0, 1, 2].map(|i| sh.specular * l.specular[i]),
+                    },
+                    sh.gradient_opacity.is_some(),
+                )
+            }
+            _ => (unlit, false),
+        };
         MaskKey {
             pass,
-            classification: scene.render.classification,
-            threshold: scene.render.threshold,
+            classification: r.classification,
+            threshold: r.threshold,
             window: scene.volume.window,
-            alpha: lut.entries.iter().map(|e| e[3]).collect(),
+            rgba: lut.entries.clone(),
+            opacity_exponent: r.step / r.absorption_reference_step(),
+            out_scale: [0, 1, 2].map(|i| r.intensity * r.color[i]),
+            lit_by_normals: lit != unlit_bounds(),
+            lit,
+            alpha_to_zero,
+            // A world step of length s moves s / (scale e_a) in U along axis a at most, and
+            // n_a / 2 texels per unit of U; the L1 length is at most the Euclidean norm of
+            // the per-axis rates times s (Cauchy-Schwarz).
+            texels_per_step: r.step
+                * (0..3)
+                    .map(|a| {
+                        let rate = f64::from(dims[a]) / (2.0 * scene.model.scale * extent[a]);
+                        rate * rate
+                    })
+                    .sum::<f64>()
+                    .sqrt(),
         }
+    }
+
+    /// Opacity corrected for one lattice step.
+    fn corrected(&self, a: f64) -> f64 {
+        1.0 - (1.0 - a.clamp(0.0, 1.0)).powf(self.opacity_exponent)
+    }
+
+    /// The variation (see the module doc) of samples whose colour channels lie in
+    /// `[c_min, c_max]` and opacity in `[a_min, a_max]` (before correction), or that may be at
+    /// or below the threshold (`may_vanish`: then they add nothing, a contribution of 0).
+    fn variation(&self, c_min: [f64; 3], c_max: [f64; 3], a: [f64; 2], may_vanish: bool) -> f32 {
+        let a_lo = if may_vanish || self.alpha_to_zero {
+            0.0
+        } else {
+            self.corrected(a[0])
+        };
+        let a_hi = self.corrected(a[1]);
+        let mut v = a_hi - a_lo;
+        for i in 0..3 {
+            // Premultiplied: the product of the colour and opacity bounds bounds their product.
+            let q_hi = (c_max[i] * self.lit.hi[i] + self.lit.add[i]) * a_hi;
+            let q_lo = c_min[i] * self.lit.lo[i] * a_lo;
+            v = v.max((q_hi - q_lo) * self.out_scale[i]);
+        }
+        v as f32
+    }
+}
+
+impl MaskKey {
+    /// The steepest rise of a contribution per unit of density between the LUT entries
+    /// `entries` (consecutive, `1 / N` apart): between two entries colour and opacity are both
+    /// linear, so their product rises by at most `|dc| a_max + c_max |da|` per entry.
+    fn lut_slope(&self, entries: &[[f64; 4]]) -> f64 {
+        let n = LUT_SIZE as f64;
+        let mut worst: f64 = 0.0;
+        for pair in entries.windows(2) {
+            let [e0, e1] = [pair[0], pair[1]];
+            let (a0, a1) = (self.corrected(e0[3]), self.corrected(e1[3]));
+            let (a_max, da) = (a0.max(a1), (a1 - a0).abs());
+            worst = worst.max(da);
+            for (i, (c0, c1)) in e0.iter().zip(&e1).take(3).enumerate() {
+                let c_max = c0.max(*c1) * self.lit.hi[i] + self.lit.add[i];
+                let dc = (c1 - c0).abs() * self.lit.hi[i];
+                worst = worst.max((dc * a_max + c_max * da) * self.out_scale[i]);
+            }
+        }
+        worst * n
     }
 }
 
 impl BrickGrid {
-    /// The mask for `key`: 1 for a brick where no sample can add anything, else 0.
-    pub fn empty_mask(&self, key: &MaskKey) -> Vec<u32> {
+    /// The occupancy grid of `volume` computed on the CPU, value for value what `minmax.comp`
+    /// writes (normalized values in f32, one-voxel apron).
+    pub fn from_volume(volume: &Volume) -> BrickGrid {
+        let dims = grid_dims(volume.dims);
+        let [nx, ny, nz] = volume.dims.map(|n| n as usize);
+        let value = |i: usize| -> f32 {
+            match &volume.voxels {
+                Voxels::U8(v) => f32::from(v[i]) / 255.0,
+                Voxels::U16(v) => f32::from(v[i]) / 65535.0,
+            }
+        };
+        let side = BRICK_SIDE as usize;
+        let span =
+            |b: usize, n: usize| (b * side).saturating_sub(1)..=((b + 1) * side + 1).min(n - 1);
+        let bricks: usize = dims.iter().map(|&d| d as usize).product();
+        let mut ranges = Vec::with_capacity(bricks);
+        let mut slopes = Vec::with_capacity(bricks);
+        for bz in 0..dims[2] as usize {
+            for by in 0..dims[1] as usize {
+                for bx in 0..dims[0] as usize {
+                    let (mut lo, mut hi, mut slope) = (1.0f32, 0.0f32, 0.0f32);
+                    let (sx, sy, sz) = (span(bx, nx), span(by, ny), span(bz, nz));
+                    for z in sz.clone() {
+                        for y in sy.clone() {
+                            for x in sx.clone() {
+                                let at =
+                                    |x: usize, y: usize, z: usize| value((z * ny + y) * nx + x);
+                                let v = at(x, y, z);
+                                lo = lo.min(v);
+                                hi = hi.max(v);
+                                // Neighbours inside the region (clamped: a zero difference).
+                                let vx = at((x + 1).min(*sx.end()), y, z);
+                                let vy = at(x, (y + 1).min(*sy.end()), z);
+                                let vz = at(x, y, (z + 1).min(*sz.end()));
+                                slope = slope
+                                    .max((vx - v).abs())
+                                    .max((vy - v).abs())
+                                    .max((vz - v).abs());
+                            }
+                        }
+                    }
+                    ranges.push([lo, hi]);
+                    slopes.push(slope);
+                }
+            }
+        }
+        BrickGrid {
+            dims,
+            ranges,
+            slopes,
+        }
+    }
+
+    /// The brick info for `key`: [`EMPTY`] for a brick where no sample can add anything, else
+    /// the brick's variation and slope (both >= 0; see the module doc).
+    pub fn brick_info(&self, key: &MaskKey) -> Vec<[f32; 2]> {
         // prefix[i] = sum of alpha over entries 0..i.
         let mut prefix = Vec::with_capacity(LUT_SIZE + 1);
         prefix.push(0.0);
-        for a in &key.alpha {
-            prefix.push(prefix[prefix.len() - 1] + a.max(0.0));
+        for e in &key.rgba {
+            prefix.push(prefix[prefix.len() - 1] + e[3].max(0.0));
         }
         // The window exactly as the shaders apply it, in f32: `clamp((v - lo) * scale, 0, 1)`.
         // Every sample interpolates voxels of its brick, so its density lies in the range of
@@ -68,21 +253,44 @@ impl BrickGrid {
         let [lo, hi] = key.window;
         let (lo32, scale32) = (lo as f32, (1.0 / (hi - lo)) as f32);
         let density = |v: f32| f64::from(((v - lo32) * scale32).clamp(0.0, 1.0));
+        // A density step of the field per texel of travel, in density units.
+        let density_per_value = f64::from(scale32);
         self.ranges
             .iter()
-            .map(|&[v_min, v_max]| {
+            .zip(&self.slopes)
+            .map(|(&[v_min, v_max], &slope)| {
                 let d_max = density(v_max);
                 // Samples at or below the threshold add nothing, in every pass.
                 if d_max <= key.threshold {
-                    return 1;
+                    return EMPTY;
                 }
-                let only_threshold = matches!(key.pass, Pass::Mip | Pass::Iso | Pass::Ceiling)
-                    || key.classification == Classification::Gray;
-                if only_threshold {
+                let d_low = density(v_min);
+                let may_vanish = d_low <= key.threshold;
+                let d_min = d_low.max(key.threshold);
+                // Crossing the threshold is a jump, and lighting follows the normals: then only
+                // the variation bounds a step.
+                let per_step = |lut_slope: f64| -> f32 {
+                    if may_vanish || key.lit_by_normals || key.alpha_to_zero {
+                        return UNBOUNDED as f32;
+                    }
+                    let s = lut_slope * f64::from(slope) * density_per_value * key.texels_per_step;
+                    s.min(UNBOUNDED) as f32
+                };
+                let only_threshold = matches!(key.pass, Pass::Mip | Pass::Iso | Pass::Ceiling);
+                if only_threshold || key.classification == Classification::Gray {
                     // MIP and isosurfaces look at d alone; gray opacity is d, > 0 above it.
-                    return 0;
+                    // Gray is the LUT of (d, d, d, d) sampled finely over the range.
+                    let gray: Vec<[f64; 4]> = (0..=64)
+                        .map(|i| [d_min + (d_max - d_min) * f64::from(i) / 64.0; 4])
+                        .collect();
+                    let rise = key.lut_slope(&gray) * 64.0
+                        / (LUT_SIZE as f64 * (d_max - d_min)).max(1e-12);
+                    let rise = if d_max > d_min { rise } else { 0.0 };
+                    return [
+                        key.variation([d_min; 3], [d_max; 3], [d_min, d_max], may_vanish),
+                        per_step(rise),
+                    ];
                 }
-                let d_min = density(v_min).max(key.threshold);
                 // LUT(d) interpolates entries floor(x) and floor(x) + 1 at x = d N - 0.5; one
                 // more entry below covers a sampler that rounds x down by a sub-texel step.
                 let n = LUT_SIZE as f64;
@@ -90,7 +298,26 @@ impl BrickGrid {
                     ((d_min * n - 0.5).clamp(0.0, n - 1.0).floor() as usize).saturating_sub(1);
                 let last =
                     ((d_max * n - 0.5).clamp(0.0, n - 1.0).floor() as usize + 1).min(LUT_SIZE - 1);
-                u32::from(prefix[last + 1] - prefix[first] == 0.0)
+                if prefix[last + 1] - prefix[first] == 0.0 {
+                    return EMPTY;
+                }
+                // Interpolated entries lie between the touched entries' extremes.
+                let entries = &key.rgba[first..=last];
+                let fold = |f: fn(f64, f64) -> f64, init: f64, i: usize| {
+                    entries.iter().map(|e| e[i]).fold(init, f)
+                };
+                [
+                    key.variation(
+                        [0, 1, 2].map(|i| fold(f64::min, f64::INFINITY, i)),
+                        [0, 1, 2].map(|i| fold(f64::max, f64::NEG_INFINITY, i)),
+                        [
+                            fold(f64::min, f64::INFINITY, 3),
+                            fold(f64::max, f64::NEG_INFINITY, 3),
+                        ],
+                        may_vanish,
+                    ),
+                    per_step(key.lut_slope(entries)),
+                ]
             })
             .collect()
     }
@@ -108,7 +335,21 @@ mod tests {
     }
 
     fn key(scene: &Scene, pass: Pass) -> MaskKey {
-        MaskKey::new(scene, pass, &scene.transfer_function.bake())
+        MaskKey::new(
+            scene,
+            pass,
+            &scene.transfer_function.bake(),
+            [64; 3],
+            [1.0; 3],
+        )
+    }
+
+    /// 1 for an empty brick, else 0.
+    fn empties(grid: &BrickGrid, key: &MaskKey) -> Vec<u32> {
+        grid.brick_info(key)
+            .iter()
+            .map(|&v| u32::from(v == EMPTY))
+            .collect()
     }
 
     #[test]
@@ -122,20 +363,21 @@ mod tests {
         let grid = BrickGrid {
             dims: [3, 1, 1],
             ranges: vec![[0.0, 0.0], [0.1, 0.3], [0.6, 0.9]],
+            slopes: vec![0.0; 3],
         };
         let mut scene = Scene::builtin_default();
         // Opaque only above 0.5: the first two bricks are empty, the third is not.
         scene.transfer_function = opaque_above_half();
-        assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![1, 1, 0]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 1, 0]);
         // MIP ignores the TF's alpha: only the threshold counts.
-        assert_eq!(grid.empty_mask(&key(&scene, Pass::Mip)), vec![1, 0, 0]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Mip)), vec![1, 0, 0]);
         scene.render.threshold = 0.95;
-        assert_eq!(grid.empty_mask(&key(&scene, Pass::Mip)), vec![1, 1, 1]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Mip)), vec![1, 1, 1]);
         // The identity ramp's LUT is opaque even at 0 (entry 0 holds d = 0.5 / 256), but
         // d = 0 is at the threshold 0 and adds nothing: only the all-zero brick is empty.
         scene.render.threshold = 0.0;
         scene.transfer_function = TransferFunction::default();
-        assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![1, 0, 0]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 0, 0]);
     }
 
     #[test]
@@ -145,9 +387,10 @@ mod tests {
         let grid = BrickGrid {
             dims: [1, 1, 1],
             ranges: vec![[0.0, 0.5]],
+            slopes: vec![0.0],
         };
         let mut scene = Scene::builtin_default();
         scene.transfer_function = opaque_above_half();
-        assert_eq!(grid.empty_mask(&key(&scene, Pass::Dvr)), vec![0]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![0]);
     }
 }

@@ -34,8 +34,8 @@ struct Bricks {
     mask: Buffer,
     /// What the mask in `mask` was built for.
     key: Option<MaskKey>,
-    /// Whether that mask has any empty brick (without one, skipping could only cost time).
-    any_empty: bool,
+    /// The fraction of bricks that info marks empty (with few, skipping could only cost time).
+    empty_fraction: f64,
 }
 
 impl Renderer {
@@ -125,10 +125,12 @@ impl Renderer {
                 },
             )
         };
-        let ranges = storage("brick ranges", 8 * bricks, MemoryLocation::GpuToCpu)?;
-        let mut mask = storage("brick mask", 4 * bricks, MemoryLocation::CpuToGpu)?;
-        // Nothing is empty until a scene says what is visible.
-        mask.write(&vec![0u8; 4 * bricks as usize])?;
+        // Per brick (min, max, slope, unused) in f32.
+        let ranges = storage("brick ranges", 16 * bricks, MemoryLocation::GpuToCpu)?;
+        // Per brick (variation, slope) in f32.
+        let mut mask = storage("brick info", 8 * bricks, MemoryLocation::CpuToGpu)?;
+        // Nothing is empty until a scene says what is visible (zeros: no variation).
+        mask.write(&vec![0u8; 8 * bricks as usize])?;
         self.set
             .write_buffer(6, vk::DescriptorType::STORAGE_BUFFER, ranges.raw);
         self.set
@@ -172,44 +174,44 @@ impl Renderer {
             what: "brick ranges".into(),
             reason: "not host visible".into(),
         })?;
-        let ranges_host = bytes
-            .chunks_exact(8)
-            .map(|c| {
-                [
-                    f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
-                    f32::from_le_bytes([c[4], c[5], c[6], c[7]]),
-                ]
-            })
+        let floats: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
+        let ranges_host = floats.chunks_exact(4).map(|c| [c[0], c[1]]).collect();
+        let slopes = floats.chunks_exact(4).map(|c| c[2]).collect();
         Ok(Bricks {
             grid: BrickGrid {
                 dims: grid_dims,
                 ranges: ranges_host,
+                slopes,
             },
             _ranges: ranges,
             mask,
             key: None,
-            any_empty: false,
+            empty_fraction: 0.0,
         })
     }
 
-    /// Rebuilds the empty-brick mask when what decides it changed (TF, window, threshold,
-    /// classification, pass). Returns whether any brick is empty.
-    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<bool> {
+    /// Rebuilds the brick info when what decides it changed (TF, window, threshold,
+    /// classification, shading, pass). Returns the fraction of empty bricks.
+    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<f64> {
         let Some(lut) = self.lut_baked.as_ref() else {
-            return Ok(false);
+            return Ok(0.0);
         };
-        let key = MaskKey::new(scene, pass, lut);
-        let Some(bricks) = self.volume.as_mut().map(|v| &mut v.bricks) else {
-            return Ok(false);
+        let Some(volume) = self.volume.as_mut() else {
+            return Ok(0.0);
         };
+        let key = MaskKey::new(scene, pass, lut, volume.dims, volume.extent);
+        let bricks = &mut volume.bricks;
         if bricks.key.as_ref() != Some(&key) {
-            let mask = bricks.grid.empty_mask(&key);
-            bricks.mask.write(bytemuck::cast_slice(&mask))?;
-            bricks.any_empty = mask.contains(&1);
+            let info = bricks.grid.brick_info(&key);
+            bricks.mask.write(bytemuck::cast_slice(&info))?;
+            let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
+            bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
             bricks.key = Some(key);
         }
-        Ok(bricks.any_empty)
+        Ok(bricks.empty_fraction)
     }
 
     /// Uploads the scene's LUT unless the same one is already there.

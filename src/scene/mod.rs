@@ -282,6 +282,44 @@ pub struct RenderSettings {
     pub preintegrated: bool,
     /// Skip empty bricks (an optimization: the image does not change).
     pub empty_space_skipping: bool,
+    /// SPEC §3b: the bound `E` (output units) on the change adaptive sampling may make to a
+    /// pixel against the lattice image; `0` is the lattice of SPEC §3 exactly.
+    pub adaptive_error: f64,
+    /// SPEC §4b: Phong lighting of every visible DVR sample; `null` leaves samples unlit.
+    pub shading: Option<Shading>,
+}
+
+/// `render.shading` (SPEC §4b): the Phong coefficients for shaded DVR.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Shading {
+    /// ka: scales the light's ambient colour.
+    pub ambient: f64,
+    /// kd: scales the light's diffuse colour.
+    pub diffuse: f64,
+    /// ks: scales the light's specular colour.
+    pub specular: f64,
+    /// The specular exponent n.
+    pub shininess: f64,
+    /// Central-difference offset in U; `null` takes `iso.gradient_h`.
+    pub gradient_h: Option<f64>,
+    /// `[lo, hi]`: opacity scaled by `clamp((|g| - lo) / (hi - lo), 0, 1)` (boundary emphasis,
+    /// `|g|` in density per unit of U); `null` leaves opacity alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gradient_opacity: Option<[f64; 2]>,
+}
+
+impl Default for Shading {
+    fn default() -> Self {
+        Shading {
+            ambient: 0.2,
+            diffuse: 0.7,
+            specular: 0.2,
+            shininess: 10.0,
+            gradient_h: None,
+            gradient_opacity: None,
+        }
+    }
 }
 
 /// Render mode.
@@ -343,7 +381,7 @@ pub struct Iso {
 }
 
 /// Which trilinear filter the gradient uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GradientFilter {
     /// The texture unit's fixed-point weights.
@@ -378,6 +416,8 @@ pub struct Light {
     pub diffuse: [f64; 3],
     /// Ls.
     pub specular: [f64; 3],
+    /// Shaded DVR: the light sits at the eye (`L = V`), ignoring `position`.
+    pub headlight: bool,
 }
 
 impl Default for Scene {
@@ -446,6 +486,8 @@ impl Default for RenderSettings {
             opacity_correction: None,
             preintegrated: false,
             empty_space_skipping: true,
+            adaptive_error: 0.0,
+            shading: None,
         }
     }
 }
@@ -500,6 +542,7 @@ impl Default for Light {
             ambient: [0.1; 3],
             diffuse: [1.0; 3],
             specular: [1.0; 3],
+            headlight: false,
         }
     }
 }

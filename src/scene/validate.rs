@@ -203,6 +203,74 @@ fn render(s: &Scene) -> Result<()> {
             "(0, 10]",
         )?;
     }
+    in_range(
+        "render.adaptive_error",
+        r.adaptive_error,
+        0.0,
+        1.0,
+        "[0, 1] (output units: 1/255 is one PNG level)",
+    )?;
+    if let Some(sh) = &r.shading {
+        for (key, v) in [
+            ("render.shading.ambient", sh.ambient),
+            ("render.shading.diffuse", sh.diffuse),
+            ("render.shading.specular", sh.specular),
+        ] {
+            in_range(key, v, 0.0, 1e3, "[0, 1000]")?;
+        }
+        in_range(
+            "render.shading.shininess",
+            sh.shininess,
+            0.0,
+            1e4,
+            "[0, 10000]",
+        )?;
+        if let Some(h) = sh.gradient_h {
+            in_range(
+                "render.shading.gradient_h",
+                h,
+                f64::MIN_POSITIVE,
+                1.0,
+                "(0, 1]",
+            )?;
+        }
+        if let Some([lo, hi]) = sh.gradient_opacity {
+            in_range(
+                "render.shading.gradient_opacity[0]",
+                lo,
+                0.0,
+                1e6,
+                "[0, 1e6]",
+            )?;
+            in_range(
+                "render.shading.gradient_opacity[1]",
+                hi,
+                0.0,
+                1e6,
+                "[0, 1e6]",
+            )?;
+            if lo >= hi {
+                return Err(Error::scene(
+                    "render.shading.gradient_opacity",
+                    format!("lo {lo} must be below hi {hi}"),
+                ));
+            }
+        }
+        if r.preintegrated {
+            return Err(Error::scene(
+                "render.shading",
+                "lighting cannot be pre-integrated (it depends on each sample's normal): turn \
+                 off `render.preintegrated` or `render.shading`",
+            ));
+        }
+    }
+    if r.adaptive_error > 0.0 && r.preintegrated {
+        return Err(Error::scene(
+            "render.adaptive_error",
+            "adaptive steps need per-step tables that pre-integration does not build: set it \
+             to 0 or turn off `render.preintegrated`",
+        ));
+    }
     if r.preintegrated && (r.mode != Mode::Dvr || r.classification != Classification::Tf) {
         return Err(Error::scene(
             "render.preintegrated",

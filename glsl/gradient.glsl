@@ -1,0 +1,71 @@
+// Gradients and Phong terms shared by the isosurface pass (SPEC 6) and shaded DVR (SPEC 4b).
+// Included after common.glsl.
+
+// SPEC 6: a gradient shorter than this has no direction.
+const float MIN_GRADIENT = 1e-6;
+// Vectors shorter than this are not normalized (their squares stay normal f32 numbers).
+const float MIN_LENGTH = 1e-12;
+
+// SPEC 2's trilinear density at u from the 8 texels with f32 weights, instead of the sampler's
+// fixed-point weights (8 fractional bits on lavapipe's R8 path).
+float density_exact(vec3 u) {
+    vec3 x = (u * 0.5 + 0.5) * p.volume_size.xyz - 0.5;
+    vec3 f = floor(x);
+    vec3 w = x - f;
+    ivec3 hi = ivec3(p.volume_size.xyz) - 1;
+    ivec3 i0 = clamp(ivec3(f), ivec3(0), hi);
+    ivec3 i1 = clamp(ivec3(f) + 1, ivec3(0), hi);
+    float c000 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i0.z), 0).r;
+    float c100 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i0.z), 0).r;
+    float c010 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i0.z), 0).r;
+    float c110 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i0.z), 0).r;
+    float c001 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i0.y, i1.z), 0).r;
+    float c101 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i0.y, i1.z), 0).r;
+    float c011 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i0.x, i1.y, i1.z), 0).r;
+    float c111 = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(i1.x, i1.y, i1.z), 0).r;
+    float c00 = mix(c000, c100, w.x);
+    float c10 = mix(c010, c110, w.x);
+    float c01 = mix(c001, c101, w.x);
+    float c11 = mix(c011, c111, w.x);
+    return window(mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z));
+}
+
+// The gradient's density reads: the filter path fixed at compile time where a pass samples
+// gradients in its inner loop (shaded DVR), chosen per ray from the flags elsewhere.
+float gradient_sample(vec3 u) {
+#if defined(SHADE_EXACT)
+    return density_exact(u);
+#elif defined(SHADE)
+    return density(u);
+#else
+    return (p.flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
+#endif
+}
+
+// SPEC 6: central differences in U with offset h along U's axes.
+vec3 gradient_unit(vec3 u, float h) {
+    return vec3(gradient_sample(u + vec3(h, 0.0, 0.0)) - gradient_sample(u - vec3(h, 0.0, 0.0)),
+                gradient_sample(u + vec3(0.0, h, 0.0)) - gradient_sample(u - vec3(0.0, h, 0.0)),
+                gradient_sample(u + vec3(0.0, 0.0, h)) - gradient_sample(u - vec3(0.0, 0.0, h)))
+        / (2.0 * h);
+}
+
+vec3 normalize_or(vec3 v, vec3 fallback) {
+    float len = length(v);
+    return len > MIN_LENGTH ? v / len : fallback;
+}
+
+// SPEC 6: the world normal N = normalize(M^-T (-g)) of a gradient g in U.
+vec3 world_normal(vec3 g, vec3 fallback) {
+    vec3 m = p.normal_from_unit[0].xyz * -g.x + p.normal_from_unit[1].xyz * -g.y
+        + p.normal_from_unit[2].xyz * -g.z;
+    return normalize_or(m, fallback);
+}
+
+// max(R.V, 0)^s with 0^0 = 1 (GLSL leaves pow(0, 0) undefined).
+float specular_power(float rv, float s) {
+    if (s == 0.0) {
+        return 1.0;
+    }
+    return rv > 0.0 ? pow(rv, s) : 0.0;
+}

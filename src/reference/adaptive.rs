@@ -1,0 +1,125 @@
+//! Adaptive DVR in f64 (SPEC §3b), the scheme `glsl/dvr.comp` runs with `ADAPTIVE`: the ray
+//! walks the bricks of the occupancy grid; an empty brick is skipped; in any other the samples
+//! stay on the lattice but only every m-th is taken, m = 8, 4, 2 or 1 the longest stride whose
+//! error bound fits in what is left of the ray's budget `E` (`adaptive_stride` in
+//! `glsl/common.glsl` has the bound; `render::skipping` builds the bricks' variation and slope);
+//! each sample's opacity is corrected for the lattice steps it stands for (the last of a brick
+//! may stand for fewer than m). Lattice indices are assigned to bricks by the sample's position,
+//! as the shader does in f32.
+
+use glam::DVec3;
+
+use super::{Ray, Reference};
+use crate::render::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY};
+
+/// The longest stride an adaptive sample may take, in lattice steps (as the shader).
+const MAX_STRIDE: u64 = 8;
+
+/// The grid and the per-brick info an adaptive render walks.
+pub(super) struct Bricks {
+    pub(super) grid: BrickGrid,
+    pub(super) info: Vec<[f32; 2]>,
+}
+
+impl Reference<'_> {
+    /// The brick holding `u` and the distance at which the ray leaves it.
+    fn brick_at(&self, bricks: &Bricks, ray: &Ray, t: f64) -> (usize, f64) {
+        let n = self.field_dims().map(f64::from);
+        let side = f64::from(BRICK_SIDE);
+        let g = bricks.grid.dims;
+        let u = ray.eye_unit + t * ray.dir_unit;
+        let mut index = [0usize; 3];
+        let mut t_out = f64::INFINITY;
+        for a in 0..3 {
+            let x = ((u[a] + 1.0) * 0.5) * n[a] - 0.5;
+            let last = i64::from(g[a]) - 1;
+            let b = ((x / side).floor() as i64).clamp(0, last);
+            index[a] = b as usize;
+            let lo = if b == 0 {
+                -1.0
+            } else {
+                2.0 * (b as f64 * side + 0.5) / n[a] - 1.0
+            };
+            let hi = if b == last {
+                1.0
+            } else {
+                2.0 * ((b + 1) as f64 * side + 0.5) / n[a] - 1.0
+            };
+            let d = ray.dir_unit[a];
+            if d != 0.0 {
+                let face = if d > 0.0 { hi } else { lo };
+                t_out = t_out.min((face - ray.eye_unit[a]) / d);
+            }
+        }
+        let (gx, gy) = (g[0] as usize, g[1] as usize);
+        (index[0] + gx * (index[1] + gy * index[2]), t_out)
+    }
+
+    /// SPEC §3b's stride for the `n` lattice samples of a brick with `info`, at transmittance
+    /// `transmittance`, within the budget left (`spent` grows by what the stride costs).
+    fn stride(&self, info: [f32; 2], n: u64, transmittance: f64, spent: &mut f64) -> u64 {
+        let e = self.scene.render.adaptive_error * BUDGET_PER_ERROR;
+        let (variation, slope) = (f64::from(info[0]), f64::from(info[1]));
+        let mut m = MAX_STRIDE;
+        while m > 1 {
+            let fm = m as f64;
+            let per_sample = ((fm - 1.0) * variation).min(slope * fm * (fm - 1.0) * 0.5);
+            let cost = per_sample * n.div_ceil(m) as f64 * transmittance;
+            if *spent + cost <= e {
+                *spent += cost;
+                return m;
+            }
+            m /= 2;
+        }
+        1
+    }
+
+    /// One adaptive DVR pixel.
+    pub(super) fn dvr_adaptive(&self, ray: &Ray, bricks: &Bricks) -> [f64; 4] {
+        let r = &self.scene.render;
+        let (first, end) = self.visible_span(ray);
+        let exponent = r.step / r.absorption_reference_step();
+        let mut color = [0.0; 3];
+        let mut alpha = 0.0;
+        let mut spent = 0.0;
+        let mut k = first;
+        while k < end {
+            let (b, brick_end) = self.brick_at(bricks, ray, self.lattice_t(ray, k));
+            let past = ((brick_end - ray.t_enter) / r.step - ray.jitter)
+                .ceil()
+                .clamp(0.0, end as f64) as u64;
+            let past = past.max(k + 1).min(end);
+            let info = bricks.info[b];
+            if info == EMPTY {
+                k = past;
+                continue;
+            }
+            let m = self.stride(info, past - k, 1.0 - alpha, &mut spent);
+            while k < past {
+                let t = self.lattice_t(ray, k);
+                let u: DVec3 = ray.eye_unit + t * ray.dir_unit;
+                let d = self.field.density(u);
+                let len = m.min(past - k);
+                k += m;
+                if d <= r.threshold {
+                    continue;
+                }
+                let c = self.lit(self.classify(d), u, t, ray);
+                let a = if r.opacity_correction.is_some() || len > 1 {
+                    1.0 - (1.0 - c[3]).max(0.0).powf(exponent * len as f64)
+                } else {
+                    c[3]
+                };
+                for i in 0..3 {
+                    color[i] += (1.0 - alpha) * c[i] * a;
+                }
+                alpha += (1.0 - alpha) * a;
+                if alpha >= r.early_termination {
+                    return self.output(color, alpha);
+                }
+            }
+            k = past;
+        }
+        self.output(color, alpha)
+    }
+}

@@ -1,0 +1,162 @@
+//! Adaptive sampling (SPEC §3b): the GPU against the f64 reference of the same scheme, and the
+//! bound it promises: against the lattice image (`adaptive_error = 0`), RMSE <= 1/255 and the
+//! 99th percentile <= 3/255 at `adaptive_error = 1/255`, on every test scene, never with more
+//! samples; a larger bound takes fewer.
+
+mod common;
+
+use std::path::Path;
+
+use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
+use vkvol::frame::compare;
+use vkvol::reference;
+use vkvol::scene::Scene;
+
+/// SPEC §3b's unit: one PNG level.
+const LEVEL: f64 = 1.0 / 255.0;
+
+const BANDED_TF: &str = r#", "transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.35, "rgba": [0, 0, 0, 0]},
+    {"d": 0.45, "rgba": [0.2, 0.4, 1.0, 0.08]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
+    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.3]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}"#;
+
+/// A smooth, mostly faint TF over the sphere field: where adaptive steps have room.
+const FAINT_TF: &str = r#", "transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.2, "rgba": [0.2, 0.3, 0.6, 0.01]},
+    {"d": 0.7, "rgba": [0.9, 0.6, 0.3, 0.05]}, {"d": 1.0, "rgba": [1, 1, 1, 0.8]}]}"#;
+
+fn scenes() -> Vec<(&'static str, Scene)> {
+    let sphere = |extra: &str| {
+        let text = format!(
+            r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 48}}}},
+                "camera": {{"eye": [1.4, 1.1, 2.9], "width": 72, "height": 72}},
+                "render": {{"step": 0.01, "opacity_correction": {{"reference_step": 0.01}} {extra}}}
+                {FAINT_TF}}}"#
+        );
+        Scene::from_json(&text, ".".into()).unwrap()
+    };
+    vec![
+        ("ml_banded", small_scene(BANDED_TF, 72, 72)),
+        (
+            "ml_banded_oc",
+            small_scene(
+                &format!(
+                    r#"{BANDED_TF}, "render": {{"step": 0.005, "opacity_correction": {{"reference_step": 0.01}}}}"#
+                ),
+                72,
+                72,
+            ),
+        ),
+        ("sphere_faint", sphere("")),
+        ("sphere_faint_jitter", sphere(r#", "jitter": true"#)),
+        (
+            "sphere_faint_clip",
+            sphere(r#"}, "clip": {"enabled": true, "plane": [0.2, 0.1, 1.0, -0.2]"#),
+        ),
+        (
+            "sphere_faint_shaded",
+            sphere(
+                r#", "shading": {"ambient": 0.3, "diffuse": 0.7, "specular": 0.2, "shininess": 10, "gradient_h": 0.03}"#,
+            ),
+        ),
+    ]
+}
+
+fn with_error(scene: &Scene, e: f64) -> Scene {
+    let mut s = scene.clone();
+    s.render.adaptive_error = e;
+    s
+}
+
+#[test]
+fn adaptive_gpu_matches_its_reference() {
+    for (name, scene) in scenes() {
+        let adaptive = with_error(&scene, LEVEL);
+        let volume = vkvol::load_scene_volume(&adaptive).unwrap();
+        let cpu = reference::render(&adaptive, &volume);
+        let Some(mut r) = renderer() else { return };
+        let gpu = gpu_render(&mut r, &adaptive, &volume);
+        assert_close(
+            &format!("adaptive_{name}"),
+            &gpu.frame,
+            &cpu,
+            TEXTURE_FILTER,
+        );
+    }
+}
+
+#[test]
+fn adaptive_holds_the_bound_and_never_takes_more_samples() {
+    for (name, scene) in scenes() {
+        let adaptive = with_error(&scene, LEVEL);
+        let volume = vkvol::load_scene_volume(&scene).unwrap();
+        // The f64 reference: the scheme's own error, without texture filtering in it.
+        let d = compare(
+            &reference::render(&adaptive, &volume),
+            &reference::render(&scene, &volume),
+            3.0 * LEVEL,
+        )
+        .unwrap();
+        eprintln!("{name} (reference, adaptive vs lattice): {d}");
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        let Some(mut r) = renderer() else { continue };
+        let lattice = gpu_render(&mut r, &scene, &volume);
+        let fast = gpu_render(&mut r, &adaptive, &volume);
+        let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+        eprintln!(
+            "{name} (GPU, adaptive vs lattice): {d}; samples {} vs {}",
+            fast.samples, lattice.samples
+        );
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        assert!(fast.samples <= lattice.samples, "{name}: more samples");
+    }
+}
+
+#[test]
+fn adaptive_zero_is_the_lattice_and_a_larger_bound_saves_more() {
+    let (_, scene) = scenes().remove(2);
+    let volume = vkvol::load_scene_volume(&scene).unwrap();
+    let Some(mut r) = renderer() else { return };
+    let lattice = gpu_render(&mut r, &scene, &volume);
+    let zero = gpu_render(&mut r, &with_error(&scene, 0.0), &volume);
+    assert_eq!(lattice.frame.pixels, zero.frame.pixels);
+    let small = gpu_render(&mut r, &with_error(&scene, LEVEL), &volume);
+    let large = gpu_render(&mut r, &with_error(&scene, 8.0 * LEVEL), &volume);
+    assert!(
+        large.samples < small.samples && small.samples < lattice.samples,
+        "samples: lattice {}, E = 1/255 {}, E = 8/255 {}",
+        lattice.samples,
+        small.samples,
+        large.samples
+    );
+}
+
+/// The shared datasets' presets, when the files are here: the bound on real data.
+#[test]
+fn adaptive_holds_the_bound_on_real_presets() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut ran = 0;
+    for preset in ["engine", "vismale", "aneurism", "daisy"] {
+        let mut scene = Scene::load(&dir.join(format!("{preset}.json"))).unwrap();
+        let Some(path) = scene.volume_path().filter(|p| p.exists()) else {
+            eprintln!("skipping {preset}: its volume file is not here");
+            continue;
+        };
+        let _ = path;
+        scene.camera.width = 96;
+        scene.camera.height = 96;
+        scene.render.adaptive_error = 0.0;
+        let volume = vkvol::load_scene_volume(&scene).unwrap();
+        let Some(mut r) = renderer() else { return };
+        let lattice = gpu_render(&mut r, &scene, &volume);
+        let fast = gpu_render(&mut r, &with_error(&scene, LEVEL), &volume);
+        let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+        eprintln!(
+            "{preset}: {d}; samples {} vs {}",
+            fast.samples, lattice.samples
+        );
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{preset}: {d}");
+        ran += 1;
+    }
+    eprintln!("real presets checked: {ran}");
+}
