@@ -8,7 +8,7 @@ use egui::{Color32, RichText, Slider, Ui};
 
 use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
-use crate::scene::{Classification, GradientFilter, Mode, OpacityCorrection, Scene};
+use crate::scene::{Classification, GradientFilter, Mode, OpacityCorrection, Scene, Shading};
 
 /// Something the panel asks the app to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -155,6 +155,7 @@ pub fn draw(root: &mut Ui, scene: &mut Scene, panel: &mut Panel) -> Vec<Action> 
                         tf_editor::draw(ui, scene, &mut panel.tf, panel.histogram.as_deref());
                     });
                 clip_section(ui, scene);
+                ui.collapsing("Shading (DVR)", |ui| shade_section(ui, scene));
                 ui.collapsing("Isosurface, material and light", |ui| {
                     iso_section(ui, scene, panel)
                 });
@@ -335,6 +336,35 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
          rebuilt when the TF or the step changes): far fewer samples for the same accuracy",
     )
     .on_disabled_hover_text("Pre-integration needs DVR mode with the transfer function on");
+    if r.preintegrated {
+        // Lighting and adaptive steps cannot be pre-integrated (SPEC 4b, 3b; the scene check).
+        r.shading = None;
+        r.adaptive_error = 0.0;
+    }
+    let mut adaptive = r.adaptive_error > 0.0;
+    if ui
+        .add_enabled(
+            r.mode == Mode::Dvr && !r.preintegrated,
+            egui::Checkbox::new(&mut adaptive, "adaptive steps"),
+        )
+        .on_hover_text(
+            "Longer steps where the classified signal provably cannot move a pixel by more than \
+             the bound (SPEC 3b), 1/255 by default",
+        )
+        .changed()
+    {
+        r.adaptive_error = if adaptive { 1.0 / 255.0 } else { 0.0 };
+    }
+    if r.adaptive_error > 0.0 {
+        slider(
+            ui,
+            &mut r.adaptive_error,
+            0.0005..=0.05,
+            "adaptive bound",
+            "The largest change adaptive steps may make to a pixel (1/255 = one PNG level)",
+            true,
+        );
+    }
     ui.horizontal(|ui| {
         ui.checkbox(&mut panel.interactive_half_res, "half res while moving")
             .on_hover_text(
@@ -436,6 +466,92 @@ fn normal_pad(ui: &mut Ui, azimuth: &mut f64, elevation: &mut f64) -> bool {
         return true;
     }
     false
+}
+
+fn shade_section(ui: &mut Ui, scene: &mut Scene) {
+    let r = &mut scene.render;
+    let mut on = r.shading.is_some();
+    let can_shade = r.mode == Mode::Dvr && !r.preintegrated;
+    if ui
+        .add_enabled(can_shade, egui::Checkbox::new(&mut on, "shade"))
+        .on_hover_text(
+            "Phong-light every visible sample with its gradient normal (SPEC 4b); the gradient \
+             h and filter are the isosurface section's unless set here",
+        )
+        .on_disabled_hover_text("Shading needs DVR mode without pre-integration")
+        .changed()
+    {
+        r.shading = on.then(Shading::default);
+    }
+    let Some(sh) = r.shading.as_mut() else {
+        return;
+    };
+    slider(
+        ui,
+        &mut sh.ambient,
+        0.0..=1.0,
+        "ka",
+        "Ambient coefficient",
+        false,
+    );
+    slider(
+        ui,
+        &mut sh.diffuse,
+        0.0..=1.0,
+        "kd",
+        "Diffuse coefficient",
+        false,
+    );
+    slider(
+        ui,
+        &mut sh.specular,
+        0.0..=1.0,
+        "ks",
+        "Specular coefficient",
+        false,
+    );
+    slider(
+        ui,
+        &mut sh.shininess,
+        1.0..=256.0,
+        "shininess",
+        "Specular exponent",
+        true,
+    );
+    ui.checkbox(&mut scene.light.headlight, "headlight")
+        .on_hover_text("The light at the eye (L = V), as VTK's default light");
+    let mut ramp = sh.gradient_opacity.is_some();
+    if ui
+        .checkbox(&mut ramp, "gradient opacity")
+        .on_hover_text(
+            "Scale opacity by a ramp on the gradient magnitude |g| (density per unit of the \
+             volume's frame): boundaries stand out of homogeneous tissue",
+        )
+        .changed()
+    {
+        sh.gradient_opacity = ramp.then_some([0.5, 4.0]);
+    }
+    if let Some([lo, hi]) = sh.gradient_opacity.as_mut() {
+        slider(
+            ui,
+            lo,
+            0.0..=50.0,
+            "|g| from",
+            "Opacity 0 at and below this",
+            true,
+        );
+        slider(
+            ui,
+            hi,
+            0.01..=100.0,
+            "|g| to",
+            "Full opacity from this on",
+            true,
+        );
+        if *hi <= *lo {
+            *hi = *lo * 1.5 + 0.01;
+        }
+    }
 }
 
 fn iso_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
