@@ -82,6 +82,9 @@ pub struct LoadArgs {
     /// Box-filter the volume by K on each axis.
     #[arg(long, value_name = "K")]
     pub downsample: Option<u32>,
+    /// DICOM folders with several series: which one (SeriesInstanceUID or 1-based number).
+    #[arg(long, value_name = "UID|N")]
+    pub series: Option<String>,
 }
 
 impl LoadArgs {
@@ -97,6 +100,7 @@ impl LoadArgs {
             atlas_slices: self.atlas_slices,
             atlas_channel: self.atlas_channel,
             downsample: self.downsample,
+            series: self.series.clone(),
         }
     }
 

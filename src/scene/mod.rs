@@ -64,7 +64,7 @@ pub struct VolumeDesc {
 /// ```json
 /// "load": { "dims": [256, 256, 256], "type": "uint16", "endian": "big", "header_skip": 0,
 ///           "spacing": [1, 1, 2], "atlas_grid": [16, 16], "atlas_slices": 178,
-///           "atlas_channel": 3, "downsample": 2 }
+///           "atlas_channel": 3, "downsample": 2, "series": "2" }
 /// ```
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -96,6 +96,9 @@ pub struct LoadDesc {
     /// Box-filter factor per axis (1: none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub downsample: Option<u32>,
+    /// DICOM folders with several series: the SeriesInstanceUID or its 1-based number.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub series: Option<String>,
 }
 
 /// The largest `volume.load.downsample` factor.
@@ -183,6 +186,7 @@ impl LoadDesc {
             atlas_slices: self.atlas_slices,
             atlas_channel: self.atlas_channel,
             downsample,
+            series: self.series.clone(),
         })
     }
 }

@@ -124,6 +124,80 @@ pub struct Volume {
     pub voxels: Voxels,
     /// Where the voxels came from.
     pub info: SourceInfo,
+    /// Where the voxels sit in the patient and what their values mean; `None` for formats that
+    /// do not say (everything but DICOM today).
+    pub patient: Option<PatientFrame>,
+}
+
+/// A volume's place in the patient's LPS frame (DICOM: x to the patient's left, y to the
+/// posterior, z to the head, in mm) and the meaning of its stored values.
+///
+/// The scene's world is `(L, S, A)`: world x is the patient's left, world y their head and world
+/// z their front, so the default camera (on +z, up +y) looks at the face of a patient standing
+/// upright, with their left on the image's right, as when facing them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PatientFrame {
+    /// Unit LPS directions of one step along the voxel index axes x, y, z (a right-handed set).
+    pub axes_lps: [[f64; 3]; 3],
+    /// LPS position (mm) of the centre of voxel (0, 0, 0).
+    pub origin_lps: [f64; 3],
+    /// `(a, b)`: a stored voxel `s` (the 8/16-bit value the texture holds) means `a s + b` in
+    /// file units (Hounsfield units for CT).
+    pub value_from_stored: (f64, f64),
+    /// The file units' name (`HU` for CT, else empty).
+    pub unit: String,
+    /// The file's default window `(center, width)`, in file units.
+    pub window: Option<(f64, f64)>,
+}
+
+/// World axes in LPS: world x = L, world y = S, world z = A = -P (a proper rotation).
+const WORLD_FROM_LPS: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]];
+
+impl PatientFrame {
+    /// The rotation taking the unit cube's axes to the scene's world: column `i` is the world
+    /// direction of voxel axis `i` (`WORLD_FROM_LPS * axes_lps`).
+    pub fn world_from_unit_rotation(&self) -> [[f64; 3]; 3] {
+        let mut r = [[0.0; 3]; 3];
+        for (row, w) in r.iter_mut().zip(WORLD_FROM_LPS) {
+            for (col, axis) in row.iter_mut().zip(self.axes_lps) {
+                *col = (0..3).map(|k| w[k] * axis[k]).sum();
+            }
+        }
+        r
+    }
+
+    /// The scene's `model.rotation_deg` (about X, then Y, then Z) that stands the volume in the
+    /// world as [`PatientFrame`] describes.
+    pub fn rotation_deg(&self) -> [f64; 3] {
+        let r = self.world_from_unit_rotation();
+        // R = Rz(c) Ry(b) Rx(a): r[2][0] = -sin b; at |sin b| = 1 only a + c or a - c is fixed.
+        let sb = (-r[2][0]).clamp(-1.0, 1.0);
+        let (a, b, c) = if sb.abs() > 1.0 - 1e-12 {
+            (0.0, sb.asin(), (-r[0][1]).atan2(r[1][1]))
+        } else {
+            (r[2][1].atan2(r[2][2]), sb.asin(), r[1][0].atan2(r[0][0]))
+        };
+        [a, b, c].map(|v| {
+            let d = v.to_degrees();
+            // Keep printed angles free of -0 and 1e-15 noise.
+            let d = (d * 1e9).round() / 1e9;
+            if d == 0.0 { 0.0 } else { d }
+        })
+    }
+
+    /// The file's window `[center - width / 2, center + width / 2]` as the scene's
+    /// `volume.window` (stored values over `max_stored`), if the file has one.
+    pub fn density_window(&self, max_stored: f64) -> Option<[f64; 2]> {
+        let (center, width) = self.window?;
+        let (a, b) = self.value_from_stored;
+        if a == 0.0 || width <= 0.0 {
+            return None;
+        }
+        let (lo, hi) = (center - width / 2.0, center + width / 2.0);
+        let to_density = |v: f64| (v - b) / a / max_stored;
+        let (d0, d1) = (to_density(lo), to_density(hi));
+        Some([d0.min(d1), d0.max(d1)])
+    }
 }
 
 /// Facts about a volume's origin, for `vkvol info` and for mapping values back to file units.
@@ -177,6 +251,7 @@ impl Volume {
             spacing,
             voxels,
             info,
+            patient: None,
         })
     }
 

@@ -1,9 +1,10 @@
 //! Volume file formats: readers for PVM (plain and DDS), PNG slice atlases, raw (with scivis
-//! names, QVis `.dat` headers, gzip), NRRD, NIfTI-1 and MetaImage; writers for NRRD, raw,
-//! NIfTI-1 and MetaImage. One file per format; this one dispatches.
+//! names, QVis `.dat` headers, gzip), NRRD, NIfTI-1, MetaImage and DICOM series; writers for
+//! NRRD, raw, NIfTI-1 and MetaImage. One file per format; this one dispatches.
 //!
 //! [`load`] picks the format by magic bytes first (`DDS v3d`, `PVM`, `NRRD`, PNG, the NIfTI
-//! header size) and by extension second; unknown files are read as raw. Every reader checks
+//! header size, DICOM's `DICM`; a folder is a DICOM series) and by extension second; unknown
+//! files are read as raw. Every reader checks
 //! header dimensions with [`crate::volume::checked_voxel_count`] and against the bytes actually
 //! present before it allocates, and answers malformed input with [`Error::Volume`] naming the
 //! file and the problem. Loading holds at most the file bytes, the decoded voxels and one
@@ -12,6 +13,7 @@
 mod atlas;
 mod convert;
 pub mod dds;
+pub mod dicom;
 mod metaimage;
 mod nifti;
 mod nrrd;
@@ -21,7 +23,7 @@ mod raw;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::volume::{SourceType, Volume};
+use crate::volume::{PatientFrame, SourceType, Volume};
 
 /// Byte order of multi-byte samples.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -56,6 +58,9 @@ pub struct LoadOptions {
     pub atlas_channel: Option<u8>,
     /// Box-filter factor on each axis; 0 and 1 both mean none (see [`downsample`]).
     pub downsample: u32,
+    /// DICOM folders with several series: the SeriesInstanceUID or the 1-based number in
+    /// [`dicom::list_series`]'s order.
+    pub series: Option<String>,
 }
 
 /// Loads the volume at `path`, choosing the format by its content and name.
@@ -72,7 +77,9 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         Format::MetaImage => metaimage::load(path)?,
         Format::QvisDat => raw::load_dat(path, options)?,
         Format::Raw => raw::load(path, options)?,
+        Format::Dicom => dicom::load(path, options)?,
     };
+    let mut patient = volume.patient.take();
     if let Some(spacing) = options.spacing {
         volume = Volume::new(
             &path.display().to_string(),
@@ -83,7 +90,24 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         )
         .map_err(|e| convert::rename(e, path))?;
     }
-    downsample(volume, options.downsample).map_err(|e| convert::rename(e, path))
+    let k = options.downsample;
+    if let Some(p) = patient.as_mut().filter(|_| k > 1) {
+        moved_by_downsample(p, volume.dims, volume.spacing, k);
+    }
+    let mut volume = downsample(volume, k).map_err(|e| convert::rename(e, path))?;
+    volume.patient = patient;
+    Ok(volume)
+}
+
+/// Voxel (0, 0, 0) after a box filter by `k` is the centre of the first block: half a block
+/// minus half a voxel along each axis (as far as the axis reaches).
+fn moved_by_downsample(p: &mut PatientFrame, dims: [u32; 3], spacing: [f64; 3], k: u32) {
+    for i in 0..3 {
+        let span = f64::from(k.min(dims[i]).saturating_sub(1)) / 2.0 * spacing[i];
+        for (o, a) in p.origin_lps.iter_mut().zip(p.axes_lps[i]) {
+            *o += span * a;
+        }
+    }
 }
 
 /// Box-filters `volume` by `k` on each axis (`k <= 1` returns it unchanged). The new size is
@@ -148,6 +172,8 @@ pub enum Format {
     QvisDat,
     /// Headerless raw voxels, optionally gzipped.
     Raw,
+    /// A DICOM series: a folder, or one file of it.
+    Dicom,
 }
 
 impl Format {
@@ -161,6 +187,7 @@ impl Format {
             Format::MetaImage => "MetaImage",
             Format::QvisDat => "QVis .dat + raw",
             Format::Raw => "raw",
+            Format::Dicom => "DICOM series",
         }
     }
 }
@@ -168,6 +195,9 @@ impl Format {
 /// Which reader [`load`] will use for `path`: magic bytes first, then the extension, raw when
 /// nothing matches (also when the file cannot be read: [`load`] then reports the I/O error).
 pub fn sniff_format(path: &Path) -> Format {
+    if path.is_dir() {
+        return Format::Dicom;
+    }
     let mut head = [0u8; 348];
     let n = std::fs::File::open(path)
         .and_then(|mut f| read_up_to(&mut f, &mut head))
@@ -180,6 +210,8 @@ pub fn sniff_format(path: &Path) -> Format {
         Format::Nrrd
     } else if head.starts_with(b"\x89PNG") {
         Format::Atlas
+    } else if dicom::looks_like(head) || name.ends_with(".dcm") {
+        Format::Dicom
     } else if nifti::looks_like(head) || name.ends_with(".nii") || name.ends_with(".nii.gz") {
         Format::Nifti
     } else if name.ends_with(".nhdr") || name.ends_with(".nrrd") {
