@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use vkvol::vk::raw::Format;
 use vkvol::volume::formats::{self, LoadOptions};
 use vkvol::volume::stats::{self, Histogram};
-use vkvol::volume::{Volume, Voxels};
+use vkvol::volume::{PatientFrame, Volume, Voxels};
 
 use super::{GpuArgs, LoadArgs, check_validation};
 
@@ -69,6 +69,13 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
     let file_bytes = std::fs::metadata(path)
         .with_context(|| format!("reading {}", path.display()))?
         .len();
+    let dicom = formats::sniff_format(path) == formats::Format::Dicom;
+    if dicom {
+        let series = formats::dicom::list_series(path)?;
+        for (i, s) in series.iter().enumerate() {
+            println!("series:    {}: {s}", i + 1);
+        }
+    }
     let volume = formats::load(path, options)?;
     let [nx, ny, nz] = volume.dims;
     let [sx, sy, sz] = volume.spacing;
@@ -78,7 +85,11 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
         Voxels::U16(_) => "16-bit (R16_UNORM)",
     };
     let (lo, hi) = volume.info.value_range;
-    println!("file:      {} ({file_bytes} bytes)", path.display());
+    if path.is_dir() {
+        println!("file:      {} (folder)", path.display());
+    } else {
+        println!("file:      {} ({file_bytes} bytes)", path.display());
+    }
     println!("format:    {}", volume.info.format);
     println!("dims:      {nx}x{ny}x{nz} ({} voxels)", volume.voxels.len());
     println!("spacing:   {sx} {sy} {sz}");
@@ -103,6 +114,9 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
             print_histogram(&Histogram::new(&volume.voxels, BINS, dlo, dhi));
         }
     }
+    if let Some(p) = &volume.patient {
+        print_patient(p, max);
+    }
     if volume.info.credits.is_empty() {
         println!("credits:   (none in the file)");
     }
@@ -112,6 +126,41 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
     println!("sha256:    {}", stats::hex(&stats::sha256(&volume.voxels)));
     gpu_fit(gpu, &volume, no_gpu);
     Ok(())
+}
+
+/// Orientation, value mapping and window of a volume placed in the patient (DICOM).
+fn print_patient(p: &PatientFrame, max: f64) {
+    let unit = if p.unit.is_empty() {
+        "file units"
+    } else {
+        &p.unit
+    };
+    let v = |a: [f64; 3]| format!("({:.4}, {:.4}, {:.4})", a[0], a[1], a[2]);
+    println!("orientation: {}", formats::dicom::describe(&p.axes_lps));
+    println!(
+        "axes:      x {} y {} z {} (LPS unit vectors), voxel (0,0,0) at {} mm LPS",
+        v(p.axes_lps[0]),
+        v(p.axes_lps[1]),
+        v(p.axes_lps[2]),
+        v(p.origin_lps)
+    );
+    let [rx, ry, rz] = p.rotation_deg();
+    println!(
+        "world:     LPS to the scene's world is x = L, y = S, z = A (head up, facing the \
+         default camera): \"model\": {{\"rotation_deg\": [{rx}, {ry}, {rz}]}}"
+    );
+    let (a, b) = p.value_from_stored;
+    let sign = if b < 0.0 { '-' } else { '+' };
+    println!(
+        "mapping:   {unit} = {a} * stored {sign} {} (stored: the texture's integer value)",
+        b.abs()
+    );
+    match (p.window, p.density_window(max)) {
+        (Some((c, w)), Some([lo, hi])) => println!(
+            "window:    center {c} width {w} {unit} from the file: \"window\": [{lo:.6}, {hi:.6}]"
+        ),
+        _ => println!("window:    (none in the file)"),
+    }
 }
 
 fn print_histogram(h: &Histogram) {

@@ -36,9 +36,7 @@ pub use file::looks_like;
 pub use geometry::describe;
 
 use crate::error::{Error, Result};
-use crate::volume::{
-    PatientFrame, SourceInfo, SourceType, Volume, Voxels, checked_voxel_count,
-};
+use crate::volume::{PatientFrame, SourceInfo, SourceType, Volume, Voxels, checked_voxel_count};
 
 use super::LoadOptions;
 use file::FileHeader;
@@ -76,10 +74,14 @@ impl std::fmt::Display for SeriesSummary {
         }
         write!(
             f,
-            " ({} {}, {} files, {}x{})",
-            if self.modality.is_empty() { "?" } else { &self.modality },
-            if self.files == 1 { "file" } else { "image" },
+            " ({}, {} {}, {}x{})",
+            if self.modality.is_empty() {
+                "?"
+            } else {
+                &self.modality
+            },
             self.files,
+            if self.files == 1 { "file" } else { "files" },
             self.size.0,
             self.size.1
         )
@@ -285,47 +287,52 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         (_, true) => SourceType::I32,
     };
     let one_rescale = rescale.iter().all(|r| *r == rescale[0]);
-    let (voxels, value_range, value_from_stored) = if one_rescale
-        && !first.signed
-        && allocated <= 16
-    {
-        let (slope, intercept) = rescale[0];
-        let (lo, hi) = stored
-            .iter()
-            .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
-        let (a, b) = (
-            f64::from(lo) * slope + intercept,
-            f64::from(hi) * slope + intercept,
-        );
-        let voxels = if allocated == 8 {
-            Voxels::U8(stored.iter().map(|&v| v as u8).collect())
+    let (voxels, value_range, value_from_stored) =
+        if one_rescale && !first.signed && allocated <= 16 {
+            let (slope, intercept) = rescale[0];
+            let (lo, hi) = stored
+                .iter()
+                .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+            let (a, b) = (
+                f64::from(lo) * slope + intercept,
+                f64::from(hi) * slope + intercept,
+            );
+            let voxels = if allocated == 8 {
+                Voxels::U8(stored.iter().map(|&v| v as u8).collect())
+            } else {
+                Voxels::U16(stored.iter().map(|&v| v as u16).collect())
+            };
+            (voxels, (a.min(b), a.max(b)), (slope, intercept))
         } else {
-            Voxels::U16(stored.iter().map(|&v| v as u16).collect())
+            let value =
+                |i: usize| f64::from(stored[i]) * rescale[i / plane].0 + rescale[i / plane].1;
+            let (lo, hi) = (0..count).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+                let v = value(i);
+                (lo.min(v), hi.max(v))
+            });
+            let span = hi - lo;
+            let data: Vec<u16> = (0..count)
+                .map(|i| {
+                    if span > 0.0 {
+                        (65535.0 * (value(i) - lo) / span)
+                            .round()
+                            .clamp(0.0, 65535.0) as u16
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            (Voxels::U16(data), (lo, hi), (span / 65535.0, lo))
         };
-        (voxels, (a.min(b), a.max(b)), (slope, intercept))
-    } else {
-        let value = |i: usize| f64::from(stored[i]) * rescale[i / plane].0 + rescale[i / plane].1;
-        let (lo, hi) = (0..count).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
-            let v = value(i);
-            (lo.min(v), hi.max(v))
-        });
-        let span = hi - lo;
-        let data: Vec<u16> = (0..count)
-            .map(|i| {
-                if span > 0.0 {
-                    (65535.0 * (value(i) - lo) / span).round().clamp(0.0, 65535.0) as u16
-                } else {
-                    0
-                }
-            })
-            .collect();
-        (Voxels::U16(data), (lo, hi), (span / 65535.0, lo))
-    };
     drop(stored);
 
     let mut format = format!(
         "DICOM series ({}, {}, {} {}",
-        if summary.modality.is_empty() { "?" } else { &summary.modality },
+        if summary.modality.is_empty() {
+            "?"
+        } else {
+            &summary.modality
+        },
         first.transfer_syntax.1,
         files.len(),
         if files.len() == 1 { "file" } else { "files" }
@@ -352,11 +359,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         ));
     }
     if scan.series.len() > 1 {
-        format.push_str(&format!(
-            ", series {} of {}",
-            chosen + 1,
-            scan.series.len()
-        ));
+        format.push_str(&format!(", series {} of {}", chosen + 1, scan.series.len()));
     }
     format.push(')');
     let unit = if !first.rescale_type.is_empty() {

@@ -7,7 +7,10 @@
 //! `vox_offset`, `scl_slope`/`scl_inter` (slope 0 means none; the value range and the float
 //! mapping are in scaled units), and the magic `n+1`. Header pairs (`ni1`, `.hdr` + `.img`) are
 //! not supported. The writer emits `vox_offset` 352, no extensions, the stored 8/16-bit type,
-//! pixdim as f32 (so spacing round-trips exactly only when it is an f32 value).
+//! pixdim as f32 (so spacing round-trips exactly only when it is an f32 value); a volume with a
+//! patient frame (DICOM) also gets `qform` and `sform` (code 1, scanner anatomical) in NIfTI's
+//! RAS+ millimetres (LPS with x and y negated), and its value mapping as `scl_slope` and
+//! `scl_inter`.
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -231,6 +234,48 @@ pub fn load(path: &Path) -> Result<Volume> {
     .map_err(|e| rename(e, path))
 }
 
+/// The quaternion (b, c, d) with a >= 0 of the rotation whose columns are `axes` (NIfTI-1's
+/// qform; the standard conversion, branching on the largest diagonal term for precision).
+fn quaternion_bcd(axes: &[[f64; 3]; 3]) -> [f64; 3] {
+    let m = |r: usize, c: usize| axes[c][r];
+    let trace = m(0, 0) + m(1, 1) + m(2, 2);
+    let (a, b, c, d) = if trace > 0.0 {
+        let s = (trace + 1.0).sqrt() * 2.0;
+        (
+            s / 4.0,
+            (m(2, 1) - m(1, 2)) / s,
+            (m(0, 2) - m(2, 0)) / s,
+            (m(1, 0) - m(0, 1)) / s,
+        )
+    } else if m(0, 0) > m(1, 1) && m(0, 0) > m(2, 2) {
+        let s = (1.0 + m(0, 0) - m(1, 1) - m(2, 2)).sqrt() * 2.0;
+        (
+            (m(2, 1) - m(1, 2)) / s,
+            s / 4.0,
+            (m(0, 1) + m(1, 0)) / s,
+            (m(0, 2) + m(2, 0)) / s,
+        )
+    } else if m(1, 1) > m(2, 2) {
+        let s = (1.0 + m(1, 1) - m(0, 0) - m(2, 2)).sqrt() * 2.0;
+        (
+            (m(0, 2) - m(2, 0)) / s,
+            (m(0, 1) + m(1, 0)) / s,
+            s / 4.0,
+            (m(1, 2) + m(2, 1)) / s,
+        )
+    } else {
+        let s = (1.0 + m(2, 2) - m(0, 0) - m(1, 1)).sqrt() * 2.0;
+        (
+            (m(1, 0) - m(0, 1)) / s,
+            (m(0, 2) + m(2, 0)) / s,
+            (m(1, 2) + m(2, 1)) / s,
+            s / 4.0,
+        )
+    };
+    let sign = if a < 0.0 { -1.0 } else { 1.0 };
+    [b * sign, c * sign, d * sign]
+}
+
 /// Writes `volume` as `.nii` (or gzipped when the name ends `.gz`) in `endian` order.
 ///
 /// # Errors
@@ -281,6 +326,33 @@ pub fn save(volume: &Volume, path: &Path, endian: Endian) -> Result<()> {
     }
     put(&mut h, 108, &f32b(WRITE_OFFSET as f32));
     put(&mut h, 112, &f32b(1.0));
+    if let Some(p) = &volume.patient {
+        let (slope, inter) = p.value_from_stored;
+        if slope != 0.0 {
+            put(&mut h, 112, &f32b(slope as f32));
+            put(&mut h, 116, &f32b(inter as f32));
+        }
+        // RAS = diag(-1, -1, 1) LPS; a rotation stays a rotation (determinant +1, qfac 1).
+        let ras = |v: [f64; 3]| [-v[0], -v[1], v[2]];
+        let axes = p.axes_lps.map(ras);
+        let origin = ras(p.origin_lps);
+        put(&mut h, 252, &i16b(1));
+        put(&mut h, 254, &i16b(1));
+        let [b, c, d] = quaternion_bcd(&axes);
+        for (i, v) in [b, c, d, origin[0], origin[1], origin[2]]
+            .into_iter()
+            .enumerate()
+        {
+            put(&mut h, 256 + 4 * i, &f32b(v as f32));
+        }
+        for (row, at) in [280, 296, 312].into_iter().enumerate() {
+            for col in 0..3 {
+                let v = axes[col][row] * volume.spacing[col];
+                put(&mut h, at + 4 * col, &f32b(v as f32));
+            }
+            put(&mut h, at + 12, &f32b(origin[row] as f32));
+        }
+    }
     h[123] = 2; // xyzt_units: millimetres
     put(&mut h, 148, b"written by vkvol");
     put(&mut h, 344, b"n+1\0");

@@ -247,7 +247,11 @@ fn numbers(obj: &InMemDicomObject, tag: Tag) -> Option<Vec<f64>> {
 }
 
 /// Exactly `N` numbers of `tag`; an error when present with another count.
-fn fixed<const N: usize>(path: &Path, obj: &InMemDicomObject, tag: Tag) -> Result<Option<[f64; N]>> {
+fn fixed<const N: usize>(
+    path: &Path,
+    obj: &InMemDicomObject,
+    tag: Tag,
+) -> Result<Option<[f64; N]>> {
     match numbers(obj, tag) {
         None => Ok(None),
         Some(v) => v.try_into().map(Some).map_err(|v: Vec<f64>| {
@@ -392,7 +396,12 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
         }
     }
     let window = {
-        let voi = grouped(top, per_frame.first().copied(), shared, tags::FRAME_VOILUT_SEQUENCE);
+        let voi = grouped(
+            top,
+            per_frame.first().copied(),
+            shared,
+            tags::FRAME_VOILUT_SEQUENCE,
+        );
         match (
             numbers(voi(tags::WINDOW_CENTER), tags::WINDOW_CENTER),
             numbers(voi(tags::WINDOW_WIDTH), tags::WINDOW_WIDTH),
@@ -405,8 +414,8 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
     };
     let bits_stored =
         unsigned(path, top, tags::BITS_STORED, "BitsStored")?.unwrap_or(bits_allocated);
-    let high_bit = unsigned(path, top, tags::HIGH_BIT, "HighBit")?
-        .unwrap_or(bits_stored.saturating_sub(1));
+    let high_bit =
+        unsigned(path, top, tags::HIGH_BIT, "HighBit")?.unwrap_or(bits_stored.saturating_sub(1));
     if ![8, 16, 32].contains(&bits_allocated)
         || !(1..=bits_allocated).contains(&bits_stored)
         || high_bit >= bits_allocated
@@ -430,10 +439,15 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
         transfer_syntax: (ts_uid, ts_name),
         rows,
         cols,
-        bits: (narrow(bits_allocated), narrow(bits_stored), narrow(high_bit)),
-        signed: unsigned(path, top, tags::PIXEL_REPRESENTATION, "PixelRepresentation")?
-            == Some(1),
-        samples: narrow(unsigned(path, top, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1)),
+        bits: (
+            narrow(bits_allocated),
+            narrow(bits_stored),
+            narrow(high_bit),
+        ),
+        signed: unsigned(path, top, tags::PIXEL_REPRESENTATION, "PixelRepresentation")? == Some(1),
+        samples: narrow(
+            unsigned(path, top, tags::SAMPLES_PER_PIXEL, "SamplesPerPixel")?.unwrap_or(1),
+        ),
         photometric: text(top, tags::PHOTOMETRIC_INTERPRETATION),
         frames,
         window,
@@ -475,9 +489,12 @@ pub(super) fn read_stored(header: &FileHeader) -> Result<Vec<i64>> {
             header.cols, header.rows
         )));
     }
-    let decoded = obj
-        .decode_pixel_data()
-        .map_err(|e| bad(format!("cannot decode the pixel data ({}): {e}", header.transfer_syntax.1)))?;
+    let decoded = obj.decode_pixel_data().map_err(|e| {
+        bad(format!(
+            "cannot decode the pixel data ({}): {e}",
+            header.transfer_syntax.1
+        ))
+    })?;
     let data = decoded.data();
     if (data.len() as u64) < needed {
         return Err(bad(format!(
@@ -486,7 +503,11 @@ pub(super) fn read_stored(header: &FileHeader) -> Result<Vec<i64>> {
         )));
     }
     let shift = u32::from(high + 1).saturating_sub(u32::from(stored));
-    let mask: u32 = if stored >= 32 { u32::MAX } else { (1u32 << stored) - 1 };
+    let mask: u32 = if stored >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << stored) - 1
+    };
     let sign_bit = 1u32 << (stored.clamp(1, 32) - 1);
     let value = |raw: u32| -> i64 {
         let v = (raw >> shift) & mask;

@@ -154,7 +154,10 @@ pub(super) fn stack(files: &[FileHeader]) -> Result<Stack> {
             ));
         }
         let same_spacing = match (f.pixel_spacing, spacing_2d) {
-            (Some(a), Some(b)) => a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs()),
+            (Some(a), Some(b)) => a
+                .iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-6 * y.abs()),
             (a, b) => a == b,
         };
         if !same_spacing {
