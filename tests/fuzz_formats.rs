@@ -2,6 +2,8 @@
 //! flips, byte sets, truncations, insertions and duplicated runs from a fixed-seed xorshift
 //! generator, and every case must load or fail with an error: never panic.
 
+mod dicom_gen;
+
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
 
@@ -96,6 +98,32 @@ fn seeds(dir: &std::path::Path, parser: &str) -> Vec<Vec<u8>> {
             }
             out.push(b"PVM2\n2 2 1\n1 1 1\n1\nabcd".to_vec());
         }
+        "dicom" => {
+            // A slice file in three transfer syntaxes, signed with a rescale, and a multi-frame
+            // file: small, so mutations reach the header and the functional groups.
+            let mut s = dicom_gen::Series::axial("1.2.826.0.1.3680043.9.7.200");
+            s.dims = [4, 3, 2];
+            for (i, ts) in [
+                dicom_gen::EXPLICIT_LE,
+                dicom_gen::IMPLICIT_LE,
+                dicom_gen::DEFLATED,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                s.transfer_syntax = ts;
+                s.signed = i == 1;
+                s.rescale = if i == 1 { (2.0, -1024.0) } else { (1.0, 0.0) };
+                s.dims[2] = 1;
+                let files = dicom_gen::write_series(&dir.join(format!("dicom-seed-{i}")), &s);
+                out.push(std::fs::read(&files[0]).unwrap());
+            }
+            s.transfer_syntax = dicom_gen::EXPLICIT_LE;
+            s.dims[2] = 3;
+            s.multi_frame = true;
+            let files = dicom_gen::write_series(&dir.join("dicom-seed-mf"), &s);
+            out.push(std::fs::read(&files[0]).unwrap());
+        }
         "atlas" => {
             let img = image::GrayAlphaImage::from_fn(16, 16, |x, y| {
                 image::LumaA([if x > 4 { 255 } else { 0 }, ((x * 7 + y * 3) % 200) as u8])
@@ -139,12 +167,16 @@ fn mutated_inputs_never_panic() {
         ("nii.gz", "fuzz.nii.gz"),
         ("mha", "fuzz.mha"),
         ("raw", "fuzz_6x5x4_uint8.raw"),
+        ("dicom", "dicom/fuzz.dcm"),
     ];
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let mut failures = Vec::new();
     for (parser, file) in parsers {
         let seeds = seeds(&dir, parser);
         let path: PathBuf = dir.join(file);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).unwrap();
+        }
         let (mut ok, mut err) = (0, 0);
         for case in 0..CASES {
             let input = mutate(&mut rng, &seeds[case % seeds.len()]);

@@ -322,9 +322,14 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
             .filter(|&n| n > 0)
             .ok_or_else(|| bad(format!("NumberOfFrames `{t}` is not a positive integer")))?,
     };
-    if u64::from(rows) * u64::from(cols) * u64::from(frame_count) > MAX_VOXELS {
+    let voxels = u64::from(rows) * u64::from(cols) * u64::from(frame_count);
+    // Bound the frame list and the decode by what the file can hold (module docs).
+    let held = bytes.len() as u64 * MAX_EXPANSION;
+    if voxels > MAX_VOXELS || u64::from(frame_count) > bytes.len() as u64 || voxels > held {
         return Err(bad(format!(
-            "{cols}x{rows} pixels times {frame_count} frames is more than {MAX_VOXELS} voxels"
+            "{cols}x{rows} pixels times {frame_count} frames is more than a {}-byte file can \
+             hold (or than {MAX_VOXELS} voxels)",
+            bytes.len()
         )));
     }
     let shared = first_item(top, tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE);
