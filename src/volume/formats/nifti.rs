@@ -346,9 +346,8 @@ pub fn save(volume: &Volume, path: &Path, endian: Endian) -> Result<()> {
             put(&mut h, 256 + 4 * i, &f32b(v as f32));
         }
         for (row, at) in [280, 296, 312].into_iter().enumerate() {
-            for col in 0..3 {
-                let v = axes[col][row] * volume.spacing[col];
-                put(&mut h, at + 4 * col, &f32b(v as f32));
+            for (col, (axis, s)) in axes.iter().zip(volume.spacing).enumerate() {
+                put(&mut h, at + 4 * col, &f32b((axis[row] * s) as f32));
             }
             put(&mut h, at + 12, &f32b(origin[row] as f32));
         }

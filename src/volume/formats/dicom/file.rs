@@ -386,18 +386,16 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
     // A legacy multi-frame file (one position for all frames): lay the frames out along the
     // normal by SpacingBetweenSlices, the only spacing such a file states.
     let legacy_frames = frame_count > 1 && per_frame.is_empty();
-    if legacy_frames {
-        if let (Some(p), Some(o)) = (frames[0].position, frames[0].orientation) {
-            let step = spacing_between.ok_or_else(|| {
-                bad(format!(
-                    "{frame_count} frames share one ImagePositionPatient and there is no \
-                     SpacingBetweenSlices to place them"
-                ))
-            })?;
-            let n = super::geometry::normal(&o);
-            for (k, frame) in frames.iter_mut().enumerate() {
-                frame.position = Some([0, 1, 2].map(|i| p[i] + k as f64 * step * n[i]));
-            }
+    if legacy_frames && let (Some(p), Some(o)) = (frames[0].position, frames[0].orientation) {
+        let step = spacing_between.ok_or_else(|| {
+            bad(format!(
+                "{frame_count} frames share one ImagePositionPatient and there is no \
+                 SpacingBetweenSlices to place them"
+            ))
+        })?;
+        let n = super::geometry::normal(&o);
+        for (k, frame) in frames.iter_mut().enumerate() {
+            frame.position = Some([0, 1, 2].map(|i| p[i] + k as f64 * step * n[i]));
         }
     }
     let window = {
