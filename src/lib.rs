@@ -37,3 +37,21 @@ pub fn load_scene_volume(scene: &scene::Scene) -> Result<volume::Volume> {
         None => Err(Error::scene("volume", "no volume given")),
     }
 }
+
+/// Takes a volume's own defaults into `scene`: a volume placed in the patient (DICOM) stands as
+/// the patient in the world (`model.rotation_deg`, see [`volume::PatientFrame`]) and opens in
+/// the file's WindowCenter/WindowWidth (`volume.window`). Other volumes leave the scene as it
+/// is. For scenes built around a bare volume file (the viewer); a scene file states its own.
+pub fn apply_volume_defaults(scene: &mut scene::Scene, volume: &volume::Volume) {
+    let Some(p) = &volume.patient else {
+        return;
+    };
+    scene.model.rotation_deg = p.rotation_deg();
+    let max = match volume.voxels {
+        volume::Voxels::U8(_) => 255.0,
+        volume::Voxels::U16(_) => 65535.0,
+    };
+    if let Some(window) = p.density_window(max).filter(|[lo, hi]| hi > lo) {
+        scene.volume.window = window;
+    }
+}

@@ -12,12 +12,29 @@ use dicom_gen::{DEFLATED, EXPLICIT_BE, IMPLICIT_LE, Series, write_series};
 use vkvol::volume::formats::{self, LoadOptions, dicom};
 use vkvol::volume::{SourceType, Volume, Voxels, stats};
 
-/// A fresh folder for one test.
-fn folder(name: &str) -> PathBuf {
+/// A fresh folder for one test, removed when the test passes (kept for a look when it fails).
+struct Folder(PathBuf);
+
+impl std::ops::Deref for Folder {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Folder {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn folder(name: &str) -> Folder {
     let dir = std::env::temp_dir().join(format!("vkvol-dicom-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Folder(dir)
 }
 
 /// What the loader must produce for `s`: stored values as they are (unsigned, one rescale), or
@@ -112,7 +129,7 @@ fn shuffled_names_and_non_square_pixels_load_exactly() {
         "{words}"
     );
     // One file of the series names the series.
-    let one = std::fs::read_dir(&dir)
+    let one = std::fs::read_dir(&*dir)
         .unwrap()
         .map(|e| e.unwrap().path())
         .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("IM"))
@@ -171,7 +188,7 @@ fn signed_ct_with_an_intercept_reads_in_hounsfield_units() {
     assert_eq!(v.info.source_type, SourceType::I16);
     let (lo, hi) = v.info.value_range;
     assert!(lo >= -2048.0 - 1024.0 && hi <= 2047.0 - 1024.0 && hi - lo > 3000.0);
-    let p = v.patient.unwrap();
+    let p = v.patient.clone().unwrap();
     assert_eq!(p.unit, "HU");
     let (a, b) = p.value_from_stored;
     assert_eq!(b, lo);
@@ -180,6 +197,12 @@ fn signed_ct_with_an_intercept_reads_in_hounsfield_units() {
     let [w0, w1] = p.density_window(65535.0).unwrap();
     assert!((w0 * 65535.0 * a + b + 160.0).abs() < 1e-6, "{w0}");
     assert!((w1 * 65535.0 * a + b - 240.0).abs() < 1e-6, "{w1}");
+
+    // A scene built around the series opens in the file's window, the patient upright.
+    let mut scene = vkvol::scene::Scene::default();
+    vkvol::apply_volume_defaults(&mut scene, &v);
+    assert_eq!(scene.volume.window, [w0, w1]);
+    assert_eq!(scene.model.rotation_deg, [-90.0, 0.0, 0.0]);
 
     // Unsigned CT with the usual -1024 intercept keeps its stored values.
     let dir = folder("ct-unsigned");
@@ -366,7 +389,7 @@ fn info_prints_orientation_range_and_mapping() {
     write_series(&dir, &s);
     let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
         .args(["info", "--no-gpu"])
-        .arg(&dir)
+        .arg(&*dir)
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -420,6 +443,23 @@ fn dcmtk_rle_and_jpeg_lossless_copies_decode_to_the_same_voxels() {
     s.modality = "CT";
     s.rescale = (1.0, -1024.0);
     let files = write_series(&src, &s);
+    // dcmtk's own reader agrees on what we wrote.
+    let dump = Command::new("dcmdump").arg(&files[0]).output();
+    match dump {
+        Err(_) => {
+            println!("skipped: dcmtk is not installed (apt-get install dcmtk)");
+            return;
+        }
+        Ok(out) => {
+            let text = String::from_utf8_lossy(&out.stdout);
+            let p = s.position(0);
+            let want = format!("{}\\{}\\{}", p[0], p[1], p[2]);
+            assert!(
+                text.contains(&want),
+                "dcmdump: no position {want} in\n{text}"
+            );
+        }
+    }
     for (tool, name, label) in [
         ("dcmcrle", "rle", "RLE Lossless"),
         ("dcmcjpeg", "jpeg", "JPEG Lossless"),
@@ -434,12 +474,45 @@ fn dcmtk_rle_and_jpeg_lossless_copies_decode_to_the_same_voxels() {
         let v = load(&dir).unwrap_or_else(|e| panic!("{tool}: {e}"));
         assert!(v.info.format.contains(label), "{}", v.info.format);
         check(&v, &s);
-        // dcmtk's own reader agrees on what we wrote: position of the first file.
-        let dump = Command::new("dcmdump")
-            .arg(&files[0])
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
-            .unwrap_or_default();
-        assert!(dump.contains("ImagePositionPatient"), "{dump}");
     }
+    // JPEG-LS has no pure-Rust codec here: a clear error naming it.
+    let dir = folder("dcmtk-jpls");
+    for f in &files {
+        let out = dir.join(f.file_name().unwrap());
+        if dcmtk("dcmcjpls", &[f.as_path(), out.as_path()]).is_none() {
+            return;
+        }
+    }
+    let msg = load(&dir).unwrap_err().to_string();
+    assert!(
+        msg.contains("JPEG-LS") && msg.contains("cannot be decoded"),
+        "{msg}"
+    );
+    // JPEG baseline (lossy, 8 bits): the same volume, close to the source.
+    let src8 = folder("dcmtk-src8");
+    let mut s8 = Series::axial("1.2.826.0.1.3680043.9.7.111");
+    s8.bits_allocated = 8;
+    s8.bits_stored = 8;
+    let files8 = write_series(&src8, &s8);
+    let dir = folder("dcmtk-baseline");
+    for f in &files8 {
+        let out = dir.join(f.file_name().unwrap());
+        let q = Path::new("+eb");
+        if dcmtk("dcmcjpeg", &[q, f.as_path(), out.as_path()]).is_none() {
+            return;
+        }
+    }
+    let v = load(&dir).unwrap();
+    assert!(v.info.format.contains("JPEG Baseline"), "{}", v.info.format);
+    assert_eq!((v.dims, v.spacing), (s8.dims, [0.4, 0.7, 2.5]));
+    // dcmtk rescales each lossy slice into 8 bits with its own RescaleIntercept: the loader
+    // maps those slices by their range into 16 bits, and value_from_stored undoes that.
+    let (a, b) = v.patient.as_ref().unwrap().value_from_stored;
+    let want = s8.expected_stored();
+    let mean = (0..want.len())
+        .map(|i| (a * v.voxels.normalized(i) * 65535.0 + b - want[i] as f64).abs())
+        .sum::<f64>()
+        / want.len() as f64;
+    println!("JPEG baseline: mean absolute error {mean:.2} of 255");
+    assert!(mean < 8.0, "mean absolute error {mean}");
 }

@@ -17,6 +17,7 @@ use super::sources::SourceKind;
 use super::ui::Action;
 use crate::error::{Error, Result};
 use crate::scene::{Mode, Scene};
+use crate::volume::formats;
 use crate::volume::synthetic::FieldKind;
 
 /// How long a scripted resize may take before the script fails.
@@ -60,10 +61,12 @@ pub enum Wait {
     },
 }
 
-/// Reads a scene file, or builds the default scene around a volume file.
+/// Reads a scene file, or builds the default scene around a volume file (a DICOM series also
+/// gets its orientation and window, see [`crate::apply_volume_defaults`]).
 ///
 /// # Errors
-/// [`Error::Io`] or [`Error::Scene`] for a bad scene file.
+/// [`Error::Io`] or [`Error::Scene`] for a bad scene file; [`Error::Volume`] for a DICOM
+/// series that does not load.
 pub fn open_scene(path: &Path) -> Result<Scene> {
     if path.extension().is_some_and(|e| e == "json") {
         return Scene::load(path);
@@ -75,10 +78,16 @@ pub fn open_scene(path: &Path) -> Result<Scene> {
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
         ..Scene::default()
     };
-    scene.volume.path = Some(absolute);
     scene.camera.eye = [2.2, 1.9, 2.2];
     scene.background = [0.05, 0.05, 0.08];
     scene.render.threshold = 0.05;
+    if formats::sniff_format(&absolute) == formats::Format::Dicom {
+        // The series' orientation and window need its headers and value range: one extra
+        // load, here, before the loader thread reads it again.
+        let volume = formats::load(&absolute, &formats::LoadOptions::default())?;
+        crate::apply_volume_defaults(&mut scene, &volume);
+    }
+    scene.volume.path = Some(absolute);
     Ok(scene)
 }
 
