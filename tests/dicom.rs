@@ -516,3 +516,27 @@ fn dcmtk_rle_and_jpeg_lossless_copies_decode_to_the_same_voxels() {
     println!("JPEG baseline: mean absolute error {mean:.2} of 255");
     assert!(mean < 8.0, "mean absolute error {mean}");
 }
+
+/// Writes the head phantom series to `$VKVOL_PHANTOM_DIR` for a look (`cargo test --release
+/// --test dicom head_phantom -- --ignored`, then `vkvol info` / `vkvol view` the folder).
+#[test]
+#[ignore = "writes a phantom series for a look; set VKVOL_PHANTOM_DIR"]
+fn head_phantom() {
+    let Some(dir) = std::env::var_os("VKVOL_PHANTOM_DIR") else {
+        println!("skipped: set VKVOL_PHANTOM_DIR to the folder to write");
+        return;
+    };
+    let mut s = Series::axial("1.2.826.0.1.3680043.9.7.120");
+    s.head = true;
+    s.modality = "CT";
+    s.signed = true;
+    s.bits_stored = 16;
+    s.rescale = (1.0, -1024.0);
+    s.window = Some((400.0, 1800.0));
+    s.dims = [96, 112, 80];
+    s.pixel_spacing = [2.0, 1.8];
+    s.slice_spacing = 3.0;
+    write_series(Path::new(&dir), &s);
+    let v = load(Path::new(&dir)).unwrap();
+    assert_eq!(v.dims, s.dims);
+}

@@ -61,6 +61,8 @@ pub struct Series {
     pub tilt_per_slice: f64,
     /// Seed of the file-name shuffle.
     pub seed: u64,
+    /// A head-like phantom instead of the test pattern (stored values for HU = stored - 1024).
+    pub head: bool,
 }
 
 impl Series {
@@ -86,6 +88,7 @@ impl Series {
             nudge: None,
             tilt_per_slice: 0.0,
             seed: 1,
+            head: false,
         }
     }
 
@@ -102,6 +105,9 @@ impl Series {
 
     /// The stored value at (x, y, z): a fixed pattern filling much of the stored range.
     pub fn stored(&self, x: u32, y: u32, z: u32) -> i64 {
+        if self.head {
+            return head_hu(self, x, y, z) + 1024;
+        }
         let span = 1i64 << self.bits_stored;
         let v = (i64::from(x) * 37 + i64::from(y) * 91 + i64::from(z) * 211 + i64::from(x * y) * 3)
             * 17
@@ -436,4 +442,33 @@ pub fn write_encapsulated(path: &Path, s: &Series, ts: &str) {
         Value::PixelSequence(fragments),
     ));
     write(obj, ts, path);
+}
+
+/// A head-like phantom in HU at voxel (x, y, z) of an axial series (x to the patient's left,
+/// y to the back, z to the head): an ellipsoidal skull around brain, a nose in front, a bright
+/// marker ball by the left ear, on a neck; air elsewhere. Left, front and up tell apart.
+fn head_hu(s: &Series, x: u32, y: u32, z: u32) -> i64 {
+    let [nx, ny, nz] = s.dims.map(f64::from);
+    // Millimetres from the centre of the head (which sits in the upper part of the stack).
+    let [sy, sx] = s.pixel_spacing;
+    let px = (f64::from(x) + 0.5 - nx / 2.0) * sx;
+    let py = (f64::from(y) + 0.5 - ny / 2.0) * sy;
+    let pz = (f64::from(z) + 0.5 - nz * 0.6) * s.slice_spacing;
+    let (a, b, c) = (70.0, 85.0, 90.0);
+    let r = ((px / a).powi(2) + (py / b).powi(2) + (pz / c).powi(2)).sqrt();
+    let ear = ((px - 72.0).powi(2) + py.powi(2) + (pz + 5.0).powi(2)).sqrt();
+    let nose = ((px / 12.0).powi(2) + ((py + 88.0) / 14.0).powi(2) + ((pz + 15.0) / 25.0).powi(2))
+        .sqrt();
+    let neck = (px / 40.0).powi(2) + (py / 45.0).powi(2) < 1.0 && pz < -60.0;
+    if ear < 9.0 {
+        1500
+    } else if r < 0.88 {
+        35
+    } else if r < 0.97 {
+        1200
+    } else if r < 1.0 || nose < 1.0 || neck {
+        40
+    } else {
+        -1000
+    }
 }
