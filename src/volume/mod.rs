@@ -312,3 +312,54 @@ pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
     };
     Ok(count)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(x: [f64; 3], y: [f64; 3]) -> PatientFrame {
+        let z = [
+            x[1] * y[2] - x[2] * y[1],
+            x[2] * y[0] - x[0] * y[2],
+            x[0] * y[1] - x[1] * y[0],
+        ];
+        PatientFrame {
+            axes_lps: [x, y, z],
+            origin_lps: [0.0; 3],
+            value_from_stored: (1.0, 0.0),
+            unit: String::new(),
+            window: None,
+        }
+    }
+
+    /// The angles give back the rotation through the scene's own model math (Rz Ry Rx), also
+    /// where Y turns by 90 degrees (sagittal rows along A-P).
+    #[test]
+    fn rotation_deg_rebuilds_the_patient_rotation() {
+        let (c, s) = (0.6, 0.8);
+        let cases = [
+            frame([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]),   // axial
+            frame([1.0, 0.0, 0.0], [0.0, 0.0, -1.0]),  // coronal
+            frame([0.0, 1.0, 0.0], [0.0, 0.0, -1.0]),  // sagittal
+            frame([0.0, -1.0, 0.0], [0.0, 0.0, -1.0]), // sagittal, rows to anterior
+            frame([c, s, 0.0], [-s, c, 0.0]),          // axial, turned
+            frame([c, 0.0, s], [0.0, 1.0, 0.0]),       // oblique
+        ];
+        for p in cases {
+            let [a, b, g] = p.rotation_deg().map(f64::to_radians);
+            let m = glam::DMat3::from_rotation_z(g)
+                * glam::DMat3::from_rotation_y(b)
+                * glam::DMat3::from_rotation_x(a);
+            let r = p.world_from_unit_rotation();
+            for (i, row) in r.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    assert!(
+                        (m.col(j)[i] - v).abs() < 1e-9,
+                        "{:?}: {m:?} vs {r:?}",
+                        p.axes_lps
+                    );
+                }
+            }
+        }
+    }
+}

@@ -457,8 +457,8 @@ fn head_hu(s: &Series, x: u32, y: u32, z: u32) -> i64 {
     let (a, b, c) = (70.0, 85.0, 90.0);
     let r = ((px / a).powi(2) + (py / b).powi(2) + (pz / c).powi(2)).sqrt();
     let ear = ((px - 72.0).powi(2) + py.powi(2) + (pz + 5.0).powi(2)).sqrt();
-    let nose = ((px / 12.0).powi(2) + ((py + 88.0) / 14.0).powi(2) + ((pz + 15.0) / 25.0).powi(2))
-        .sqrt();
+    let nose =
+        ((px / 12.0).powi(2) + ((py + 88.0) / 14.0).powi(2) + ((pz + 15.0) / 25.0).powi(2)).sqrt();
     let neck = (px / 40.0).powi(2) + (py / 45.0).powi(2) < 1.0 && pz < -60.0;
     if ear < 9.0 {
         1500

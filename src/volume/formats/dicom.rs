@@ -271,9 +271,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         let values = file::read_stored(&files[f])?;
         for &(k, z) in frames {
             let src = &values[k * plane..(k + 1) * plane];
-            for (d, &s) in stored[z * plane..(z + 1) * plane].iter_mut().zip(src) {
-                *d = s as f32;
-            }
+            stored[z * plane..(z + 1) * plane].copy_from_slice(src);
             rescale[z] = files[f].frames[k].rescale;
         }
     }

@@ -462,12 +462,13 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
 }
 
 /// The stored pixel values of every frame of `header.path` (frames in file order, x fastest),
-/// sign-extended from BitsStored, before any rescale.
+/// sign-extended from BitsStored, before any rescale; as f32, exact up to 24 bits (32-bit data
+/// keeps its 24 leading bits).
 ///
 /// # Errors
 /// [`Error::Volume`] naming the file when it changed since its header was read, when the pixel
 /// data is shorter than Rows x Columns x frames, or when the codec fails.
-pub(super) fn read_stored(header: &FileHeader) -> Result<Vec<i64>> {
+pub(super) fn read_stored(header: &FileHeader) -> Result<Vec<f32>> {
     let path = header.path.as_path();
     let bad = |reason: String| Error::volume(path, reason);
     let (bytes, _) = read_checked(path)?;
@@ -512,13 +513,13 @@ pub(super) fn read_stored(header: &FileHeader) -> Result<Vec<i64>> {
         (1u32 << stored) - 1
     };
     let sign_bit = 1u32 << (stored.clamp(1, 32) - 1);
-    let value = |raw: u32| -> i64 {
+    let value = |raw: u32| -> f32 {
         let v = (raw >> shift) & mask;
         if header.signed && v & sign_bit != 0 {
             // Two's complement in `stored` bits: the value minus 2^stored.
-            i64::from(v) - (1i64 << stored.min(32))
+            (i64::from(v) - (1i64 << stored.min(32))) as f32
         } else {
-            i64::from(v)
+            v as f32
         }
     };
     let count = count as usize;
