@@ -5,9 +5,23 @@
 //!
 //! Without a display the tests fail with a message saying how to run them, unless
 //! `VKVOL_SKIP_VIEWER=1` says to skip them.
+//!
+//! # One X connection held for the whole run
+//!
+//! An X server started without `-noreset` (Xvfb as `xvfb-run` starts it, and most display
+//! servers' defaults) *resets* when its last client disconnects, and a client whose connection
+//! arrives while the reset is under way is dropped: `XOpenDisplay` fails and winit reports
+//! "Failed to open connection to X server". The tests run in parallel threads, each spawning
+//! short-lived `vkvol view` processes, so "the last client just left" and "another one is
+//! connecting" overlap now and then (2 failures in 19 runs before this fix; a shell loop of
+//! three parallel `xdpyinfo` clients against a plain Xvfb loses 5-9 of 180 connections, none
+//! with `-noreset` or with one long-lived client). [`have_display`] therefore opens one
+//! connection before the first test starts a viewer and keeps it until the test process exits:
+//! the server always has a client, so it never resets under the tests.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 
 use vkvol::frame::{Frame, compare};
 
@@ -38,7 +52,24 @@ fn have_display() -> bool {
         "the viewer tests need an X display: run `xvfb-run -a cargo test --test viewer`, \
          or set VKVOL_SKIP_VIEWER=1 to skip them"
     );
+    hold_the_display();
     true
+}
+
+/// Opens the connection that keeps the X server from resetting (module docs) on the first call;
+/// later calls wait for that one. It lives in a static, so it closes when the process exits.
+fn hold_the_display() {
+    static KEEPER: OnceLock<x11rb::rust_connection::RustConnection> = OnceLock::new();
+    KEEPER.get_or_init(|| {
+        let (conn, _screen) = x11rb::rust_connection::RustConnection::connect(None)
+            .unwrap_or_else(|e| {
+                panic!(
+                    "cannot connect to the X display {:?} ({e}); the viewer tests need one",
+                    std::env::var("DISPLAY").unwrap_or_default()
+                )
+            });
+        conn
+    });
 }
 
 /// A fresh folder for one test's files, with the scene written in it.
