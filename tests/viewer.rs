@@ -61,8 +61,8 @@ fn have_display() -> bool {
 fn hold_the_display() {
     static KEEPER: OnceLock<x11rb::rust_connection::RustConnection> = OnceLock::new();
     KEEPER.get_or_init(|| {
-        let (conn, _screen) = x11rb::rust_connection::RustConnection::connect(None)
-            .unwrap_or_else(|e| {
+        let (conn, _screen) =
+            x11rb::rust_connection::RustConnection::connect(None).unwrap_or_else(|e| {
                 panic!(
                     "cannot connect to the X display {:?} ({e}); the viewer tests need one",
                     std::env::var("DISPLAY").unwrap_or_default()

@@ -9,7 +9,7 @@ use vkvol::frame::{Diff, Frame, compare, difference_image};
 use vkvol::render::{OutputFormat, Renderer};
 use vkvol::scene::Scene;
 use vkvol::vk::{Device, DeviceDesc};
-use vkvol::volume::Volume;
+use vkvol::volume::{Volume, Voxels};
 
 static RENDERER: OnceLock<Option<Mutex<Renderer>>> = OnceLock::new();
 
@@ -144,4 +144,23 @@ pub fn small_scene(json_extra: &str, width: u32, height: u32) -> Scene {
             {json_extra}}}"#
     );
     Scene::from_json(&text, PathBuf::from(".")).expect("test scene parses")
+}
+
+/// A `n`³ volume whose every voxel holds the 16-bit value `q`: trilinear filtering of it gives
+/// `q / 65535` everywhere, so a ray's samples all see one density (the closed-form cases).
+pub fn constant_volume(n: u32, q: u16) -> Volume {
+    use vkvol::volume::{SourceInfo, SourceType};
+    Volume::new(
+        "constant",
+        [n; 3],
+        [1.0; 3],
+        Voxels::U16(vec![q; (n * n * n) as usize]),
+        SourceInfo {
+            format: "constant (test)".into(),
+            source_type: SourceType::U16,
+            value_range: (f64::from(q), f64::from(q)),
+            credits: Vec::new(),
+        },
+    )
+    .expect("constant volume")
 }
