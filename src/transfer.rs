@@ -10,6 +10,7 @@ pub mod preint;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::scene::readable;
 
 /// LUT entries (SPEC §4).
 pub const LUT_SIZE: usize = 256;
@@ -92,7 +93,7 @@ impl TransferFunction {
                 if !(v.is_finite() && (0.0..=1.0).contains(v)) {
                     return Err(Error::scene(
                         format!("{key}.rgba[{c}]"),
-                        format!("{v} is outside [0, 1]"),
+                        format!("{} is outside [0, 1]", readable(*v)),
                     ));
                 }
             }
@@ -111,7 +112,7 @@ impl TransferFunction {
                     if !(p.d.is_finite() && (0.0..=1.0).contains(&p.d)) {
                         return Err(Error::scene(
                             format!("{key}.d"),
-                            format!("{} is outside [0, 1]", p.d),
+                            format!("{} is outside [0, 1]", readable(p.d)),
                         ));
                     }
                     if i > 0 && p.d < points[i - 1].d {
@@ -119,8 +120,8 @@ impl TransferFunction {
                             format!("{key}.d"),
                             format!(
                                 "{} is below the previous point's {}: points must be sorted by d",
-                                p.d,
-                                points[i - 1].d
+                                readable(p.d),
+                                readable(points[i - 1].d)
                             ),
                         ));
                     }
@@ -129,14 +130,20 @@ impl TransferFunction {
                 if points[0].d != 0.0 {
                     return Err(Error::scene(
                         "transfer_function.points[0].d",
-                        format!("{} must be 0: the first point is at d = 0", points[0].d),
+                        format!(
+                            "{} must be 0: the first point is at d = 0",
+                            readable(points[0].d)
+                        ),
                     ));
                 }
                 let last = points.len() - 1;
                 if points[last].d != 1.0 {
                     return Err(Error::scene(
                         format!("transfer_function.points[{last}].d"),
-                        format!("{} must be 1: the last point is at d = 1", points[last].d),
+                        format!(
+                            "{} must be 1: the last point is at d = 1",
+                            readable(points[last].d)
+                        ),
                     ));
                 }
             }
@@ -154,8 +161,9 @@ impl TransferFunction {
                         return Err(Error::scene(
                             format!("{key}.upto"),
                             format!(
-                                "{} is outside ({previous}, 1]: `upto` must increase",
-                                iv.upto
+                                "{} is outside ({}, 1]: `upto` must increase",
+                                readable(iv.upto),
+                                readable(previous)
                             ),
                         ));
                     }
@@ -168,7 +176,7 @@ impl TransferFunction {
                         format!("transfer_function.intervals[{last}].upto"),
                         format!(
                             "{} must be 1: the last interval ends at 1",
-                            intervals[last].upto
+                            readable(intervals[last].upto)
                         ),
                     ));
                 }

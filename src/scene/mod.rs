@@ -140,10 +140,15 @@ impl LoadDesc {
         };
         if let Some(spacing) = self.spacing {
             for (i, s) in spacing.iter().enumerate() {
-                if !(s.is_finite() && *s > 0.0) {
+                // From the smallest normal number, as every other "> 0" in the scene check.
+                if !(s.is_finite() && *s >= f64::MIN_POSITIVE) {
                     return Err(Error::scene(
                         format!("volume.load.spacing[{i}]"),
-                        format!("{s} must be finite and > 0"),
+                        format!(
+                            "{} must be finite and > 0 (at least {})",
+                            validate::readable(*s),
+                            validate::readable(f64::MIN_POSITIVE)
+                        ),
                     ));
                 }
             }
@@ -594,3 +599,4 @@ impl Scene {
 }
 
 mod validate;
+pub(crate) use validate::readable;

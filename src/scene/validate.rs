@@ -1,7 +1,24 @@
-//! Range checks for every scene value. Each failure names the dotted key and the allowed range.
+//! Range checks for every scene value. Each failure names the dotted key and the allowed range,
+//! and prints the offending number at a readable precision ([`readable`]).
 
 use super::{Classification, MAX_IMAGE_SIDE, MAX_SYNTHETIC_SIDE, Mode, Scene};
 use crate::error::{Error, Result};
+
+/// The lower bound of the ranges written `(0, x]` and of "must be > 0": the smallest positive
+/// normal f64. A subnormal "positive" value (`1e-320`) is no step, scale or spacing anyone
+/// means, and its reciprocal overflows to infinity.
+const SMALLEST: f64 = f64::MIN_POSITIVE;
+
+/// `v` as a message shows it: the shortest decimal that reads back as `v`, in exponent form
+/// outside [1e-4, 1e15) so that `1e-320` does not print as 330 digits.
+pub(crate) fn readable(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
 
 fn finite(key: &str, v: f64) -> Result<f64> {
     if v.is_finite() {
@@ -11,10 +28,19 @@ fn finite(key: &str, v: f64) -> Result<f64> {
     }
 }
 
+/// `v` in `[lo, hi]`; `what` is the range as the message shows it.
 fn in_range(key: &str, v: f64, lo: f64, hi: f64, what: &str) -> Result<()> {
     finite(key, v)?;
     if v < lo || v > hi {
-        return Err(Error::scene(key, format!("{v} is outside {what}")));
+        let why = if lo == SMALLEST && v > 0.0 && v < lo {
+            format!(": below {}, the smallest normal number", readable(SMALLEST))
+        } else {
+            String::new()
+        };
+        return Err(Error::scene(
+            key,
+            format!("{} is outside {what}{why}", readable(v)),
+        ));
     }
     Ok(())
 }
@@ -22,7 +48,17 @@ fn in_range(key: &str, v: f64, lo: f64, hi: f64, what: &str) -> Result<()> {
 fn positive(key: &str, v: f64) -> Result<()> {
     finite(key, v)?;
     if v <= 0.0 {
-        return Err(Error::scene(key, format!("{v} must be > 0")));
+        return Err(Error::scene(key, format!("{} must be > 0", readable(v))));
+    }
+    if v < SMALLEST {
+        return Err(Error::scene(
+            key,
+            format!(
+                "{} must be > 0 and at least {}, the smallest normal number",
+                readable(v),
+                readable(SMALLEST)
+            ),
+        ));
     }
     Ok(())
 }
@@ -119,7 +155,11 @@ fn volume(s: &Scene) -> Result<()> {
     if v.window[0] >= v.window[1] {
         return Err(Error::scene(
             "volume.window",
-            format!("lo {} must be below hi {}", v.window[0], v.window[1]),
+            format!(
+                "lo {} must be below hi {}",
+                readable(v.window[0]),
+                readable(v.window[1])
+            ),
         ));
     }
     Ok(())
@@ -149,7 +189,7 @@ fn camera(s: &Scene) -> Result<()> {
     if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) {
         return Err(Error::scene(
             "camera.fov_y_deg",
-            format!("{} is outside (0, 180)", c.fov_y_deg),
+            format!("{} is outside (0, 180)", readable(c.fov_y_deg)),
         ));
     }
     for (key, v) in [("camera.width", c.width), ("camera.height", c.height)] {
@@ -165,13 +205,7 @@ fn camera(s: &Scene) -> Result<()> {
 
 fn render(s: &Scene) -> Result<()> {
     let r = &s.render;
-    in_range("render.step", r.step, f64::MIN_POSITIVE, 10.0, "(0, 10]")?;
-    if r.step <= 0.0 {
-        return Err(Error::scene(
-            "render.step",
-            format!("{} must be > 0", r.step),
-        ));
-    }
+    in_range("render.step", r.step, SMALLEST, 10.0, "(0, 10]")?;
     if r.max_steps == 0 {
         return Err(Error::scene(
             "render.max_steps",
@@ -181,7 +215,7 @@ fn render(s: &Scene) -> Result<()> {
     in_range(
         "render.early_termination",
         r.early_termination,
-        f64::MIN_POSITIVE,
+        SMALLEST,
         1.0,
         "(0, 1]",
     )?;
@@ -198,7 +232,7 @@ fn render(s: &Scene) -> Result<()> {
         in_range(
             "render.opacity_correction.reference_step",
             oc.reference_step,
-            f64::MIN_POSITIVE,
+            SMALLEST,
             10.0,
             "(0, 10]",
         )?;
@@ -215,13 +249,7 @@ fn render(s: &Scene) -> Result<()> {
 
 fn iso(s: &Scene) -> Result<()> {
     let i = &s.iso;
-    in_range(
-        "iso.gradient_h",
-        i.gradient_h,
-        f64::MIN_POSITIVE,
-        1.0,
-        "(0, 1]",
-    )?;
+    in_range("iso.gradient_h", i.gradient_h, SMALLEST, 1.0, "(0, 1]")?;
     if i.refine_steps > 32 {
         return Err(Error::scene(
             "iso.refine_steps",
