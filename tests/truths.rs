@@ -10,6 +10,7 @@
 //! | `constant_density_*` | TF interpolation, LUT lookup, correction, compositing, output | LUT read at `d * 0.98`; entries baked at `i / N` |
 //! | `a_lut_texel_centre_reads_its_own_entry` | entry `i` holds the TF at `(i + 0.5) / N` | entries baked at `i / N` (reads 0 instead of the peak) |
 //! | `an_alpha_step_at_d_puts_the_iso_hit_at_radius_one_minus_d` | iso hit depth on the analytic sphere | both |
+//! | `early_termination_*` | "stop once A >= early_termination" at equality | a strict `>` |
 //! | `preintegration_of_*` | the table against the closed-form integral | both |
 
 mod common;
@@ -88,7 +89,8 @@ const Q_04: u16 = 26214;
 
 /// The scene of the constant cases: the eye on +z, a 9x9 image whose centre pixel (4, 4) looks
 /// straight down -z through the cube, entering U at t = 2.5 and leaving at t = 4.5; the output
-/// rule with a non-trivial intensity, colour and background. The `volume` key only satisfies
+/// rule with a non-trivial intensity, colour and background, early termination at its default
+/// 0.99 (above every case's opacity but one's). The `volume` key only satisfies
 /// the scene format: the tests upload their own constant volume.
 fn constant_scene(tf: &Tf, window: [f64; 2], render: &str) -> Scene {
     let text = format!(
@@ -96,7 +98,7 @@ fn constant_scene(tf: &Tf, window: [f64; 2], render: &str) -> Scene {
             "camera": {{"eye": [0, 0, 3.5], "target": [0, 0, 0], "up": [0, 1, 0],
                         "fov_y_deg": 45, "width": 9, "height": 9}},
             "background": [0.1, 0.2, 0.3],
-            "render": {{"step": 0.11, "early_termination": 1.0, "intensity": 1.5,
+            "render": {{"step": 0.11, "intensity": 1.5,
                         "color": [0.8, 1.0, 0.6, 1.0] {render}}},
             "transfer_function": {}}}"#,
         tf.json()
@@ -192,6 +194,17 @@ fn constant_density_preintegrated() {
         r#", "preintegrated": true, "opacity_correction": {"reference_step": 0.2}"#,
     );
     check_constant("pre-integrated", &scene, Q_04, want);
+}
+
+#[test]
+fn early_termination_stops_when_opacity_reaches_it_exactly() {
+    // Alpha 0.5 everywhere: A goes 0.5, 0.75, 0.875, ... exactly in f32 and f64. With
+    // early_termination = 0.75, SPEC 4's "stop once A >= early_termination" composites two
+    // samples; a strict comparison would composite a third.
+    const HALF: Tf = Tf(&[(0.0, [0.6, 0.4, 0.2, 0.5]), (1.0, [0.6, 0.4, 0.2, 0.5])]);
+    let want = closed_form([0.6, 0.4, 0.2], 0.5, 1.0, 2);
+    let scene = constant_scene(&HALF, [0.0, 1.0], r#", "early_termination": 0.75"#);
+    check_constant("early termination", &scene, Q_04, want);
 }
 
 #[test]
