@@ -10,6 +10,7 @@
 //! | `constant_density_*` | TF interpolation, LUT lookup, correction, compositing, output | LUT read at `d * 0.98`; entries baked at `i / N` |
 //! | `a_lut_texel_centre_reads_its_own_entry` | entry `i` holds the TF at `(i + 0.5) / N` | entries baked at `i / N` (reads 0 instead of the peak) |
 //! | `an_alpha_step_at_d_puts_the_iso_hit_at_radius_one_minus_d` | iso hit depth on the analytic sphere | both |
+//! | `samples_land_on_*` | the sample lattice and the jitter offset of SPEC 3 | a changed noise constant |
 //! | `early_termination_*` | "stop once A >= early_termination" at equality | a strict `>` |
 //! | `preintegration_of_*` | the table against the closed-form integral | both |
 
@@ -205,6 +206,75 @@ fn early_termination_stops_when_opacity_reaches_it_exactly() {
     let want = closed_form([0.6, 0.4, 0.2], 0.5, 1.0, 2);
     let scene = constant_scene(&HALF, [0.0, 1.0], r#", "early_termination": 0.75"#);
     check_constant("early termination", &scene, Q_04, want);
+}
+
+/// A volume whose voxel `(x, y, z)` holds `round(65535 (z + 0.5) / n)`: density rises along z.
+fn z_ramp(n: u32) -> (vkvol::volume::Volume, Vec<u16>) {
+    use vkvol::volume::{SourceInfo, SourceType, Volume, Voxels};
+    let column: Vec<u16> = (0..n)
+        .map(|z| (65535.0 * (f64::from(z) + 0.5) / f64::from(n)).round() as u16)
+        .collect();
+    let data = (0..n * n * n)
+        .map(|i| column[(i / (n * n)) as usize])
+        .collect();
+    let info = SourceInfo {
+        format: "z ramp (test)".into(),
+        source_type: SourceType::U16,
+        value_range: (f64::from(column[0]), f64::from(column[n as usize - 1])),
+        credits: Vec::new(),
+    };
+    let volume = Volume::new("z ramp", [n; 3], [1.0; 3], Voxels::U16(data), info).expect("ramp");
+    (volume, column)
+}
+
+#[test]
+fn samples_land_on_spec_3s_lattice_with_and_without_jitter() {
+    // The centre ray runs down the z axis of a z ramp, so every sample's density says where it
+    // is: t_k = t0 + (k + j) step with SPEC 3's interleaved gradient noise j at (4, 4). The
+    // density is SPEC 2's rule along z (texel x = (z + 1) / 2 n - 0.5, clamped to the edge
+    // texels, linear between the stored values), the TF one linear piece (so LUT = TF), and
+    // the pixel is composited here sample by sample.
+    const LINE: Tf = Tf(&[(0.0, [0.2, 0.9, 0.5, 0.02]), (1.0, [0.9, 0.1, 0.3, 0.12])]);
+    let n = 64u32;
+    let (volume, column) = z_ramp(n);
+    let density = |z: f64| {
+        let x = ((z + 1.0) / 2.0 * f64::from(n) - 0.5).clamp(0.0, f64::from(n - 1));
+        let i = (x.floor() as usize).min(n as usize - 2);
+        let w = x - i as f64;
+        (f64::from(column[i]) + w * (f64::from(column[i + 1]) - f64::from(column[i]))) / 65535.0
+    };
+    let fract = |v: f64| v - v.floor();
+    let (px, py) = CENTRE;
+    let ign = fract(52.9829189 * fract(0.06711056 * f64::from(px) + 0.00583715 * f64::from(py)));
+    for (jitter, j) in [(false, 0.0), (true, ign)] {
+        let (mut rgb, mut a) = ([0.0; 3], 0.0);
+        let mut k = 0;
+        loop {
+            let t = 2.5 + (f64::from(k) + j) * STEP;
+            if t >= 4.5 {
+                break;
+            }
+            assert!(4.5 - t > 1e-3, "a sample within 1e-3 of the exit");
+            let c = LINE.eval(density(3.5 - t));
+            for i in 0..3 {
+                rgb[i] += (1.0 - a) * c[i] * c[3];
+            }
+            a += (1.0 - a) * c[3];
+            k += 1;
+        }
+        let (intensity, color, background) = (1.5, [0.8, 1.0, 0.6], [0.1, 0.2, 0.3]);
+        let ch =
+            |i: usize| (rgb[i] * intensity * color[i] + (1.0 - a) * background[i]).clamp(0.0, 1.0);
+        let want = [ch(0), ch(1), ch(2), a];
+        let scene = constant_scene(&LINE, [0.0, 1.0], &format!(r#", "jitter": {jitter}"#));
+        let name = format!("z ramp, jitter {j:.4}");
+        let cpu = Reference::new(&scene, &volume).pixel(px, py);
+        assert_pixel(&name, "CPU reference", cpu, want, CPU_TOL);
+        if let Some(mut r) = renderer() {
+            let gpu = gpu_render(&mut r, &scene, &volume).frame.at(px, py);
+            assert_pixel(&name, "GPU", gpu.map(f64::from), want, GPU_TOL);
+        }
+    }
 }
 
 #[test]
