@@ -26,8 +26,10 @@ export CARGO_PROFILE_RELEASE_INCREMENTAL=true
 mkdir -p "$work"
 rm -rf "$tree"
 mkdir -p "$tree"
+# -m: the copies get the current time, newer than anything in the target folder, so the
+# baseline rebuilds vkvol from them whatever an earlier run left there.
 (cd "$repo" && git ls-files -z --cached --others --exclude-standard |
-  tar --null --ignore-failed-read -T - -cf -) | tar -C "$tree" -xf -
+  tar --null --ignore-failed-read -T - -cf -) | tar -C "$tree" -xmf -
 if [ ! -d "$CARGO_TARGET_DIR" ] && [ -d "$repo/target" ]; then
   cp -a "$repo/target" "$CARGO_TARGET_DIR"
 fi
@@ -122,7 +124,12 @@ for name in $names; do
       status="caught"
     fi
   fi
-  for file in "${patched[@]}"; do mv "$file.orig" "$file"; done
+  # Restored with a fresh time stamp: cargo decides freshness by mtime, and the original's
+  # older stamp would let the next build keep this mutant's objects.
+  for file in "${patched[@]}"; do
+    mv "$file.orig" "$file"
+    touch "$file"
+  done
   echo "   $status $failing"
   table="$table
 | \`$name\` | $what | $tests | $status | $failing |"
