@@ -13,9 +13,9 @@
 //! arrives while the reset is under way is dropped: `XOpenDisplay` fails and winit reports
 //! "Failed to open connection to X server". The tests run in parallel threads, each spawning
 //! short-lived `vkvol view` processes, so "the last client just left" and "another one is
-//! connecting" overlap now and then (2 failures in 19 runs before this fix; a shell loop of
-//! three parallel `xdpyinfo` clients against a plain Xvfb loses 5-9 of 180 connections, none
-//! with `-noreset` or with one long-lived client). [`have_display`] therefore opens one
+//! connecting" overlap now and then (6 failed runs in 30 before this fix, 0 in 30 after; a
+//! shell loop of three parallel `xdpyinfo` clients against a plain Xvfb loses 5-9 of 180
+//! connections, none with `-noreset` or with one long-lived client; see docs/testing.md). [`have_display`] therefore opens one
 //! connection before the first test starts a viewer and keeps it until the test process exits:
 //! the server always has a client, so it never resets under the tests.
 
