@@ -59,13 +59,26 @@ pub enum Error {
         /// What is wrong and what is allowed.
         reason: String,
     },
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    /// A file could not be read or written. The OS error is part of the message, not a
+    /// `source`: printed with its chain (`{:#}`) it would appear twice.
+    #[error("{}: {}", .path.display(), io_reason(.error))]
     Io {
         /// The file.
         path: PathBuf,
         /// The operating system's error.
-        source: std::io::Error,
+        error: std::io::Error,
+    },
+    /// A scene file is not valid JSON or does not fit the scene format, at a place in the file.
+    #[error("{}:{line}:{column}: {reason}", .path.display())]
+    SceneFile {
+        /// The file (`(file)` when the text came from elsewhere).
+        path: PathBuf,
+        /// Line, from 1.
+        line: usize,
+        /// Column, from 1.
+        column: usize,
+        /// What is wrong, without the position.
+        reason: String,
     },
     /// An image could not be encoded or decoded.
     #[error("image {path}: {reason}")]
@@ -102,11 +115,20 @@ impl Error {
     }
 
     /// Builds an [`Error::Io`] for `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         Error::Io {
             path: path.into(),
-            source,
+            error,
         }
+    }
+}
+
+/// The OS error in words, without the `(os error N)` code: "No such file or directory".
+pub fn io_reason(error: &std::io::Error) -> String {
+    let text = error.to_string();
+    match text.rfind(" (os error ") {
+        Some(i) if text.ends_with(')') => text[..i].to_string(),
+        _ => text,
     }
 }
 

@@ -11,6 +11,8 @@
 
 pub mod error;
 pub mod frame;
+pub mod open;
+pub mod output;
 pub mod reference;
 pub mod render;
 pub mod scene;
@@ -26,14 +28,18 @@ pub use error::{Error, Result};
 /// To share loads between scenes, use [`volume::cache::Cache::load_scene`] instead.
 ///
 /// # Errors
-/// [`Error::Volume`] when the file cannot be read or is malformed, [`Error::Scene`] for bad
-/// load options.
+/// [`Error::Volume`] when the file cannot be read or is malformed (or is a plain PNG image, not
+/// an atlas), [`Error::Scene`] for bad load options.
 pub fn load_scene_volume(scene: &scene::Scene) -> Result<volume::Volume> {
     if let Some(syn) = &scene.volume.synthetic {
         return volume::synthetic::generate(syn.kind, syn.n.get(), syn.spacing.get());
     }
     match scene.volume_path() {
-        Some(path) => volume::formats::load(&path, &scene.load_options()?),
+        Some(path) => {
+            let volume = volume::formats::load(&path, &scene.load_options()?)?;
+            open::check_not_plain_image(&volume, &path)?;
+            Ok(volume)
+        }
         None => Err(Error::scene("volume", "no volume given")),
     }
 }

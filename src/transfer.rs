@@ -5,7 +5,9 @@
 //! `(i + 0.5) / N`; [`Lut::sample`] is the linear, clamp-to-edge lookup a 1D texture does. No
 //! Vulkan. Pre-integration tables, integrals of the LUT over ray segments, are in [`preint`].
 
+pub mod auto;
 pub mod preint;
+pub mod presets;
 
 use serde::{Deserialize, Serialize};
 
@@ -35,13 +37,41 @@ pub struct Interval {
 }
 
 /// Density to RGBA.
+///
+/// A scene may also name a preset, `{"preset": "ct-bone"}` (see [`presets`]); it is expanded
+/// on reading, so a saved scene holds the preset's points.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
+#[serde(
+    rename_all = "snake_case",
+    deny_unknown_fields,
+    try_from = "TransferFunctionFile"
+)]
 pub enum TransferFunction {
     /// Piecewise linear between sorted points; the first at d = 0, the last at d = 1.
     Points(Vec<Point>),
     /// Piecewise constant; `upto` increasing, the last 1.
     Intervals(Vec<Interval>),
+}
+
+/// What a scene file may hold under `transfer_function`: the two forms or a preset's name.
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum TransferFunctionFile {
+    Points(Vec<Point>),
+    Intervals(Vec<Interval>),
+    Preset(String),
+}
+
+impl TryFrom<TransferFunctionFile> for TransferFunction {
+    type Error = String;
+
+    fn try_from(file: TransferFunctionFile) -> std::result::Result<Self, String> {
+        match file {
+            TransferFunctionFile::Points(p) => Ok(TransferFunction::Points(p)),
+            TransferFunctionFile::Intervals(i) => Ok(TransferFunction::Intervals(i)),
+            TransferFunctionFile::Preset(name) => presets::lookup(&name),
+        }
+    }
 }
 
 impl Default for TransferFunction {

@@ -249,31 +249,24 @@ fn real_raw_and_atlas_files_load() {
     assert_eq!(cubed.voxels, a.voxels);
 
     // SOURCES.md: tiles 0-177 hold the 178 slices, but slices 176 and 177 are blank, so the
-    // trailing-zero rule finds 176; the slice count option restores the full 178.
-    let teapot = formats::load(&dir.join("teapot_16_16.png"), &none).unwrap();
-    let t = e(
-        "teapot_16_16.png",
-        [256, 256, 176],
-        [1.0; 3],
-        U8,
-        teapot.info.value_range,
-        None,
-    );
-    check(&teapot, &t);
-    let slices = LoadOptions {
-        atlas_slices: Some(178),
-        ..LoadOptions::default()
-    };
-    let full = formats::load(&dir.join("teapot_16_16.png"), &slices).unwrap();
+    // trailing-zero rule alone would find 176; the table of known atlases (by SHA-256) gives
+    // the published 178, and the slice count option still wins.
+    let full = formats::load(&dir.join("teapot_16_16.png"), &none).unwrap();
     let t = e(
         "teapot_16_16.png",
         [256, 256, 178],
         [1.0; 3],
         U8,
-        teapot.info.value_range,
+        full.info.value_range,
         None,
     );
     check(&full, &t);
+    let slices = LoadOptions {
+        atlas_slices: Some(176),
+        ..LoadOptions::default()
+    };
+    let cut = formats::load(&dir.join("teapot_16_16.png"), &slices).unwrap();
+    assert_eq!(cut.dims, [256, 256, 176]);
     let plane = 256 * 256;
     assert!((175 * plane..176 * plane).any(|i| full.voxels.normalized(i) > 0.0));
     assert!((176 * plane..178 * plane).all(|i| full.voxels.normalized(i) == 0.0));

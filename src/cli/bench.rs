@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 
 use vkvol::render::{Pass, Renderer, Timing, percentile};
-use vkvol::scene::{OneOrThree, Scene, SyntheticDesc};
+use vkvol::scene::{MAX_IMAGE_SIDE, OneOrThree, Scene, SyntheticDesc};
 use vkvol::transfer::{Point, TransferFunction};
 use vkvol::volume::cache::Cache;
 use vkvol::volume::synthetic::FieldKind;
 
-use super::{GpuArgs, check_validation};
+use super::{GpuArgs, check_validation, load_scene};
 
 /// Host memory the bench keeps for volumes shared between its runs.
 const BENCH_CACHE_BYTES: u64 = 2 << 30;
@@ -126,19 +126,52 @@ impl Row {
 
 /// Runs `vkvol bench`.
 pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
-    if args.repeats < 1 || args.sizes.is_empty() {
-        bail!("--repeats and --sizes need at least one value");
+    if args.repeats < 1 {
+        bail!("--repeats: must be at least 1");
+    }
+    if args.sizes.is_empty() {
+        bail!("--sizes: give at least one image side, e.g. --sizes 512,1024");
+    }
+    if let Some(&bad) = args
+        .sizes
+        .iter()
+        .find(|&&s| !(1..=MAX_IMAGE_SIDE).contains(&s))
+    {
+        bail!("--sizes: {bad} is outside [1, {MAX_IMAGE_SIDE}] pixels");
+    }
+    if let Some(path) = &args.csv {
+        vkvol::output::check_writable(path)?;
     }
     let scenes = if args.scenes.is_empty() {
         let mut all = default_scenes()?;
         if !args.only.is_empty() {
+            let unknown: Vec<&String> = args
+                .only
+                .iter()
+                .filter(|n| !all.iter().any(|(name, _)| name == *n))
+                .collect();
+            if !unknown.is_empty() {
+                let known: Vec<&str> = all.iter().map(|(n, _)| n.as_str()).collect();
+                bail!(
+                    "--only: no scene named {} in the default set: {}",
+                    unknown
+                        .iter()
+                        .map(|n| format!("`{n}`"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    known.join(", ")
+                );
+            }
             all.retain(|(name, _)| args.only.contains(name));
         }
         all
     } else {
+        if !args.only.is_empty() {
+            bail!("--only picks from the default set: not with scene files");
+        }
         args.scenes
             .iter()
-            .map(|p| Ok((p.display().to_string(), Scene::load(p)?)))
+            .map(|p| Ok((p.display().to_string(), load_scene(p)?)))
             .collect::<Result<Vec<_>>>()?
     };
     let cache = Cache::new(BENCH_CACHE_BYTES);
@@ -192,7 +225,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         }
     }
     if let Some(path) = &args.csv {
-        std::fs::write(path, csv(&rows)).with_context(|| format!("writing {}", path.display()))?;
+        vkvol::output::write_atomically(path, csv(&rows).as_bytes())?;
         println!("wrote {}", path.display());
     }
     check_validation(&device)

@@ -2,12 +2,12 @@
 //! and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
 //! OUT's extension.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 
 use vkvol::volume::formats::{self, Endian};
-use vkvol::volume::{Voxels, stats};
+use vkvol::volume::{Volume, Voxels, stats};
 
 use super::LoadArgs;
 
@@ -24,19 +24,41 @@ pub struct Args {
     /// Write 16-bit voxels big-endian (default little-endian).
     #[arg(long)]
     big_endian: bool,
+    /// Overwrite OUT (and its companion file) when they exist.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Runs `vkvol convert`.
 pub fn run(args: Args) -> Result<()> {
     let options = args.load.to_options()?;
+    if !args.input.exists() {
+        bail!("{}: no such file", args.input.display());
+    }
+    // Before the (possibly long) load: a known format, a folder that takes files, and no
+    // file overwritten unasked (a `.raw` target can be another volume's data file).
+    check_format(&args.output)?;
+    vkvol::output::check_writable(&args.output)?;
+    let targets = written_files(&args.output);
+    let existing: Vec<String> = targets
+        .iter()
+        .filter(|p| p.exists())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !existing.is_empty() && !args.force {
+        bail!(
+            "{} already exist{}: pass --force to overwrite",
+            existing.join(" and "),
+            if existing.len() == 1 { "s" } else { "" }
+        );
+    }
     let volume = formats::load(&args.input, &options)?;
     let endian = if args.big_endian {
         Endian::Big
     } else {
         Endian::Little
     };
-    formats::save_with(&volume, &args.output, endian)
-        .with_context(|| format!("writing {}", args.output.display()))?;
+    save_atomically(&volume, &args.output, endian, &targets)?;
     let [nx, ny, nz] = volume.dims;
     let bits = match volume.voxels {
         Voxels::U8(_) => 8,
@@ -63,6 +85,51 @@ pub fn run(args: Args) -> Result<()> {
         stats::hex(&stats::sha256(&volume.voxels))
     );
     Ok(())
+}
+
+/// Fails unless `out`'s extension is one [`formats::save_with`] writes.
+fn check_format(out: &Path) -> Result<()> {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let known = [".nrrd", ".nhdr", ".raw", ".nii", ".nii.gz", ".mha", ".mhd"];
+    if !known.iter().any(|e| name.ends_with(e)) {
+        bail!(
+            "{}: unknown output format: use .nrrd, .nhdr, .raw, .nii, .nii.gz, .mha or .mhd",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Writes the volume into a temporary folder beside `out` (with the same file names, so a
+/// header names its data file correctly), then renames every file into place: a failed
+/// write leaves nothing behind.
+fn save_atomically(volume: &Volume, out: &Path, endian: Endian, targets: &[PathBuf]) -> Result<()> {
+    let dir = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let tmp = dir.join(format!(".vkvol-convert-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let result = (|| -> Result<()> {
+        let name = out.file_name().context("OUT has no file name")?;
+        formats::save_with(volume, &tmp.join(name), endian)?;
+        for target in targets {
+            let Some(file) = target.file_name() else {
+                continue;
+            };
+            let written = tmp.join(file);
+            if written.exists() {
+                std::fs::rename(&written, target)
+                    .with_context(|| format!("writing {}", target.display()))?;
+            }
+        }
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&tmp);
+    result
 }
 
 /// The files a save to `out` produces: `out` and, for the split formats, its companion.

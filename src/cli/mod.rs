@@ -1,5 +1,6 @@
 //! Subcommands of the `vkvol` binary. `anyhow` lives here and in `main.rs` only.
 
+pub mod animate;
 pub mod bench;
 pub mod convert;
 pub mod info;
@@ -7,11 +8,15 @@ pub mod render;
 pub mod study;
 pub mod view;
 
+use std::io::{IsTerminal, Write as _};
+use std::path::Path;
 use std::sync::Arc;
+use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, anyhow, bail};
 
-use vkvol::scene::LoadDesc;
+use vkvol::Error;
+use vkvol::scene::{LoadDesc, Scene};
 use vkvol::vk::{Device, DeviceDesc};
 use vkvol::volume::formats::LoadOptions;
 
@@ -100,11 +105,69 @@ impl LoadArgs {
         }
     }
 
-    /// The loader options, checked.
+    /// The loader options, checked; errors name the flag (`--dims`), not the scene key.
     pub fn to_options(&self) -> Result<LoadOptions> {
-        self.to_desc()
-            .to_options()
-            .context("bad load option (volume.load.<key> is --<key> here)")
+        self.to_desc().to_options().map_err(|e| match e {
+            Error::Scene { key, reason } => {
+                let name = key.trim_start_matches("volume.load.");
+                let name = name.split('[').next().unwrap_or(name);
+                let flag = match name {
+                    "type" => "--type".to_string(),
+                    other => format!("--{}", other.replace('_', "-")),
+                };
+                anyhow!("{flag}: {reason}")
+            }
+            other => other.into(),
+        })
+    }
+}
+
+/// A library error about a command-line value, named by its flag: the library says
+/// "scene key `methods`", the user typed `--method`.
+pub fn flag_error(flag: &str, e: Error) -> anyhow::Error {
+    match e {
+        Error::Scene { reason, .. } => anyhow!("{flag}: {reason}"),
+        other => other.into(),
+    }
+}
+
+/// Reads a scene file; value errors name the file once (JSON errors already do, as
+/// `file:line:column`).
+pub fn load_scene(path: &Path) -> Result<Scene> {
+    if !path.exists() {
+        bail!("{}: no such file", path.display());
+    }
+    Scene::load(path).map_err(|e| match e {
+        e @ Error::Scene { .. } => anyhow!("{}: {e}", path.display()),
+        other => other.into(),
+    })
+}
+
+/// Prints a one-line warning.
+pub fn warn(message: &str) {
+    eprintln!("vkvol: warning: {message}");
+}
+
+/// A one-line progress bar on stderr (a line per update when stderr is not a terminal).
+pub fn progress(started: Instant) -> impl FnMut(usize, usize, &str) {
+    let tty = std::io::stderr().is_terminal();
+    move |done, total, what| {
+        const WIDTH: usize = 30;
+        let filled = WIDTH * done / total.max(1);
+        let bar = format!("{}{}", "#".repeat(filled), "-".repeat(WIDTH - filled));
+        let line = format!(
+            "[{bar}] {done}/{total} {:>6.1}s {what}",
+            started.elapsed().as_secs_f64()
+        );
+        let mut err = std::io::stderr();
+        if tty {
+            let _ = write!(err, "\r{line:<90}");
+            if done == total {
+                let _ = writeln!(err);
+            }
+        } else {
+            let _ = writeln!(err, "{line}");
+        }
     }
 }
 

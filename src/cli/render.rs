@@ -1,20 +1,28 @@
-//! `vkvol render`: one scene to one PNG, on the GPU or the CPU reference, optionally timed.
+//! `vkvol render`: one scene (or a volume file) to one image, on the GPU or the CPU reference,
+//! optionally timed; with `--turntable N` or `--sweep-clip N` an animation ([`super::animate`]).
+//!
+//! Everything the user gave is checked before any GPU work: the scene, the flags (errors name
+//! the flag), the output's folder and format.
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, anyhow, bail};
 
+use vkvol::output::{self, ColorSpace, OutputDesc};
 use vkvol::render::{OutputFormat, Pass, Renderer};
-use vkvol::scene::{GradientFilter, Scene};
+use vkvol::scene::{GradientFilter, Mode, Scene, camera};
+use vkvol::transfer::presets;
 
-use super::{GpuArgs, check_validation};
+use super::animate::{self, Animation};
+use super::{GpuArgs, check_validation, flag_error, load_scene, warn};
 
 /// Arguments of `vkvol render`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Scene file (JSON, see SPEC.md). Without one, the built-in default scene.
+    /// Scene file (JSON, see SPEC.md) or a volume file (its preset, else a transfer function
+    /// from its histogram). Without one, the built-in default scene.
     scene: Option<PathBuf>,
-    /// Output PNG.
+    /// Output image: `.png`, `.exr` (float); animations `.gif` or a pattern `frames/%03d.png`.
     #[arg(long, short, default_value = "out.png")]
     out: PathBuf,
     /// Render on the CPU reference renderer (f64) instead of the GPU.
@@ -29,7 +37,27 @@ pub struct Args {
     /// Override the image height.
     #[arg(long)]
     height: Option<u32>,
-    /// Override `iso.gradient_filter`: the sampler's weights or f32 weights from 8 texels.
+    /// Override the image size, `WxH` (e.g. `800x600`).
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    size: Option<[u32; 2]>,
+    /// Orbit the scene's camera around its target by DEG about the up axis (positive: the
+    /// camera moves to its right).
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    azimuth: Option<f64>,
+    /// Raise the scene's camera by DEG towards the up axis (negative: lower it).
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    elevation: Option<f64>,
+    /// Move the camera towards its target: the distance is divided by F (2 = twice as close).
+    #[arg(long, value_name = "F")]
+    zoom: Option<f64>,
+    /// Replace the transfer function by a named preset (see --list-tf).
+    #[arg(long, value_name = "NAME")]
+    tf: Option<String>,
+    /// List the transfer-function presets and exit.
+    #[arg(long)]
+    list_tf: bool,
+    /// Override `iso.gradient_filter` (isosurface scenes): the sampler's weights or f32
+    /// weights from 8 texels.
     #[arg(long, value_enum, value_name = "FILTER")]
     gradient_filter: Option<FilterArg>,
     /// Box-filter the volume by K on each axis (overrides the scene's `volume.load.downsample`).
@@ -39,9 +67,31 @@ pub struct Args {
     /// iso-exact) to the scene at its step.
     #[arg(long, value_name = "METHOD")]
     method: Option<String>,
-    /// Write the scene actually rendered (after overrides) as JSON.
+    /// Write the scene actually rendered (after overrides) as JSON; its volume path resolves
+    /// from the saved file's folder.
     #[arg(long, value_name = "FILE")]
     save_scene: Option<PathBuf>,
+    /// Render N views around the target (one GPU upload): `--out spin.gif` or
+    /// `--out frames/%03d.png`.
+    #[arg(long, value_name = "N")]
+    turntable: Option<usize>,
+    /// Render N frames with the clip plane swept through the volume (the scene's plane
+    /// normal, or +z when clipping is off).
+    #[arg(long, value_name = "N")]
+    sweep_clip: Option<usize>,
+    /// Animation frame time in milliseconds (GIF).
+    #[arg(long, value_name = "MS", default_value_t = 80)]
+    frame_ms: u32,
+    /// PNG bits per channel: 8 or 16.
+    #[arg(long, value_name = "BITS", default_value_t = 8)]
+    bits: u8,
+    /// Alpha from the accumulated opacity instead of compositing over the background.
+    #[arg(long)]
+    transparent: bool,
+    /// What the PNG declares: `srgb` (an sRGB chunk: shown as the viewer shows it) or
+    /// `linear` (gAMA 1.0).
+    #[arg(long, value_enum, default_value = "srgb")]
+    color_space: ColorArg,
 }
 
 /// `--gradient-filter` values.
@@ -53,19 +103,109 @@ enum FilterArg {
     Exact,
 }
 
-/// Runs `vkvol render`.
-pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
-    let mut scene = match &args.scene {
-        Some(path) => Scene::load(path)?,
-        None => Scene::builtin_default(),
+/// `--color-space` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum ColorArg {
+    /// An sRGB chunk.
+    Srgb,
+    /// gAMA 1.0.
+    Linear,
+}
+
+/// Parses `WxH`.
+fn parse_size(text: &str) -> Result<[u32; 2], String> {
+    let (w, h) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{text}` is not WxH, e.g. 800x600"))?;
+    let n = |s: &str| {
+        s.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{s}` in `{text}` is not a whole number"))
     };
+    Ok([n(w)?, n(h)?])
+}
+
+/// Samples per ray above which a render says it is starting (it may take a while).
+const SLOW_SAMPLES_PER_RAY: f64 = 2000.0;
+
+/// Prints the presets.
+fn list_presets() {
+    for p in presets::all() {
+        println!("{:<16} {}", p.name, p.description);
+    }
+}
+
+/// The scene the arguments ask for, before the overrides, and the volume if it was loaded.
+fn open_input(args: &Args) -> Result<(Scene, Option<vkvol::volume::Volume>)> {
+    let Some(path) = &args.scene else {
+        return Ok((Scene::builtin_default(), None));
+    };
+    if !path.exists() {
+        bail!("{}: no such file", path.display());
+    }
+    if vkvol::open::is_scene_file(path) {
+        return Ok((load_scene(path)?, None));
+    }
+    let opened = vkvol::open::scene_for_volume(path, None, &vkvol::open::scenes_dir())?;
+    println!("{}: {}", path.display(), opened.how);
+    Ok((opened.scene, opened.volume))
+}
+
+/// The camera flags: orbit about the target, then zoom.
+fn apply_camera(scene: &mut Scene, args: &Args) -> Result<()> {
+    if let Some(z) = args.zoom
+        && !(z.is_finite() && z > 0.0)
+    {
+        bail!("--zoom: {z} must be a number above 0");
+    }
+    for (flag, v) in [("--azimuth", args.azimuth), ("--elevation", args.elevation)] {
+        if let Some(v) = v
+            && !v.is_finite()
+        {
+            bail!("{flag}: {v} is not a number of degrees");
+        }
+    }
+    camera::orbit(
+        &mut scene.camera,
+        args.azimuth.unwrap_or(0.0),
+        args.elevation.unwrap_or(0.0),
+        args.zoom.unwrap_or(1.0),
+    )
+    .map_err(|reason| anyhow!("--elevation: {reason}"))
+}
+
+/// Applies every override flag, then validates; errors name the flag.
+fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
+    let size_flag = if args.size.is_some() {
+        "--size"
+    } else {
+        "--width/--height"
+    };
+    if let Some([w, h]) = args.size {
+        scene.camera.width = w;
+        scene.camera.height = h;
+    }
     if let Some(w) = args.width {
         scene.camera.width = w;
     }
     if let Some(h) = args.height {
         scene.camera.height = h;
     }
+    if args.size.is_some() || args.width.is_some() || args.height.is_some() {
+        scene.validate().map_err(|e| flag_error(size_flag, e))?;
+    }
+    apply_camera(scene, args)?;
+    if let Some(name) = &args.tf {
+        scene.transfer_function = presets::lookup(name).map_err(|e| anyhow!("--tf: {e}"))?;
+    }
     if let Some(filter) = args.gradient_filter {
+        if scene.render.mode != Mode::Iso {
+            warn(&format!(
+                "--gradient-filter changes isosurface scenes only (render.mode `iso`); this scene \
+                 is `{}`: ignored",
+                scene.render.mode.name()
+            ));
+        }
         scene.iso.gradient_filter = match filter {
             FilterArg::Hardware => GradientFilter::Hardware,
             FilterArg::Exact => GradientFilter::Exact,
@@ -77,31 +217,110 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .load
             .get_or_insert_with(Default::default)
             .downsample = Some(k);
+        scene.validate().map_err(|e| flag_error("--downsample", e))?;
+        scene
+            .load_options()
+            .map_err(|e| flag_error("--downsample", e))?;
     }
     if let Some(name) = &args.method {
-        let method: vkvol::study::method::Method = name.parse()?;
-        scene = method.apply(&scene, scene.render.step)?;
+        let method: vkvol::study::method::Method =
+            name.parse().map_err(|e| flag_error("--method", e))?;
+        *scene = method
+            .apply(scene, scene.render.step)
+            .map_err(|e| flag_error("--method", e))?;
+    }
+    if args.transparent {
+        // Colour is then C alone (premultiplied); the output divides by A where needed.
+        scene.background = [0.0; 3];
     }
     scene.validate()?;
+    Ok(())
+}
+
+/// Checks the output flags before any work; the animation asked for, if any.
+fn check_outputs(args: &Args) -> Result<Option<Animation>> {
     if args.repeat == Some(0) {
-        bail!("--repeat must be at least 1");
+        bail!("--repeat: must be at least 1");
+    }
+    if args.bits != 8 && args.bits != 16 {
+        bail!("--bits: {} is not 8 or 16", args.bits);
+    }
+    let animation = match (args.turntable, args.sweep_clip) {
+        (Some(_), Some(_)) => bail!("--turntable and --sweep-clip: choose one"),
+        (Some(n), None) => Some(Animation::Turntable(n)),
+        (None, Some(n)) => Some(Animation::SweepClip(n)),
+        (None, None) => None,
+    };
+    if let Some(a) = animation {
+        if a.frames() < 1 || a.frames() > animate::MAX_FRAMES {
+            bail!(
+                "{}: {} frames is outside [1, {}]",
+                a.flag(),
+                a.frames(),
+                animate::MAX_FRAMES
+            );
+        }
+        if args.repeat.is_some() {
+            bail!("--repeat times one image: not with {}", a.flag());
+        }
+        animate::check_out(&args.out, a)?;
+    } else {
+        output::check_output(&args.out, false)?;
+    }
+    let kind = output::image_kind(&output::frame_path(&args.out, 0).unwrap_or(args.out.clone()))?;
+    if args.bits == 16 && kind != output::ImageKind::Png {
+        bail!("--bits 16: only PNG has 16-bit output (EXR is always 32-bit float)");
     }
     if let Some(path) = &args.save_scene {
-        std::fs::write(path, scene.to_json())
-            .with_context(|| format!("writing {}", path.display()))?;
+        output::check_writable(path)?;
     }
-    let volume = vkvol::load_scene_volume(&scene)?;
+    Ok(animation)
+}
+
+/// Runs `vkvol render`.
+pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
+    if args.list_tf {
+        list_presets();
+        return Ok(());
+    }
+    let animation = check_outputs(&args)?;
+    let (mut scene, loaded) = open_input(&args)?;
+    apply_overrides(&mut scene, &args)?;
+    let desc = OutputDesc {
+        bits16: args.bits == 16,
+        transparent: args.transparent,
+        color_space: match args.color_space {
+            ColorArg::Srgb => ColorSpace::Srgb,
+            ColorArg::Linear => ColorSpace::Linear,
+        },
+    };
+    if let Some(path) = &args.save_scene {
+        scene.save(path)?;
+    }
+    let volume = match loaded {
+        Some(v) if args.downsample.is_none() => v,
+        _ => vkvol::load_scene_volume(&scene)?,
+    };
+    announce_slow(&scene, volume.extent());
+    if let Some(a) = animation {
+        return animate::run(gpu, &scene, &volume, a, &args.out, &desc, args.frame_ms, args.reference);
+    }
     if args.reference {
         let frame = vkvol::reference::render(&scene, &volume);
-        frame.save_png(&args.out, true)?;
+        output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
         return Ok(());
     }
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
     renderer.upload_volume(&volume)?;
-    let rendered = renderer.render(&scene, OutputFormat::Rgba8)?;
-    rendered.frame.save_png(&args.out, true)?;
+    let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {
+        OutputFormat::Rgba32f
+    } else {
+        OutputFormat::Rgba8
+    };
+    let rendered = renderer.render(&scene, format)?;
+    output::save_frame(&rendered.frame, &args.out, &desc)?;
     println!(
         "wrote {} ({}x{}, {:.3} ms on {}, {} samples)",
         args.out.display(),
@@ -121,4 +340,17 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         );
     }
     check_validation(&device)
+}
+
+/// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has
+/// no progress to show, but the user should know it is working.
+fn announce_slow(scene: &Scene, extent: [f64; 3]) {
+    let diagonal = 2.0 * scene.model.scale * extent.iter().map(|e| e * e).sum::<f64>().sqrt();
+    let per_ray = (diagonal / scene.render.step).min(f64::from(scene.render.max_steps));
+    if per_ray > SLOW_SAMPLES_PER_RAY {
+        eprintln!(
+            "rendering {}x{} at step {} (up to {:.0} samples per ray)...",
+            scene.camera.width, scene.camera.height, scene.render.step, per_ray
+        );
+    }
 }

@@ -1,19 +1,17 @@
 //! `vkvol study`: a step-length sweep of one scene over several methods, with CSV, charts,
 //! images and a summary written to a folder.
 
-use std::io::{IsTerminal, Write as _};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
 use vkvol::render::Renderer;
-use vkvol::scene::Scene;
 use vkvol::study::method::Method;
 use vkvol::study::sweep::{self, SweepDesc};
 use vkvol::study::{charts, report};
 
-use super::{GpuArgs, check_validation};
+use super::{GpuArgs, check_validation, flag_error, load_scene, progress};
 
 /// Arguments of `vkvol study`.
 #[derive(clap::Args, Debug)]
@@ -59,30 +57,7 @@ fn parse_steps(text: &str) -> Result<Vec<f64>> {
         .trim()
         .parse()
         .with_context(|| format!("--steps COUNT `{count}`"))?;
-    Ok(sweep::log_steps(min, max, count)?)
-}
-
-/// A one-line progress bar on stderr (a line per update when stderr is not a terminal).
-fn progress(started: Instant) -> impl FnMut(usize, usize, &str) {
-    let tty = std::io::stderr().is_terminal();
-    move |done, total, what| {
-        const WIDTH: usize = 30;
-        let filled = WIDTH * done / total.max(1);
-        let bar = format!("{}{}", "#".repeat(filled), "-".repeat(WIDTH - filled));
-        let line = format!(
-            "[{bar}] {done}/{total} {:>6.1}s {what}",
-            started.elapsed().as_secs_f64()
-        );
-        let mut err = std::io::stderr();
-        if tty {
-            let _ = write!(err, "\r{line:<90}");
-            if done == total {
-                let _ = writeln!(err);
-            }
-        } else {
-            let _ = writeln!(err, "{line}");
-        }
-    }
+    sweep::log_steps(min, max, count).map_err(|e| flag_error("--steps", e))
 }
 
 /// The file name of a run's image.
@@ -92,17 +67,22 @@ fn image_name(method: Method, step: f64) -> String {
 
 /// Runs `vkvol study`.
 pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
-    let mut scene = Scene::load(&args.scene)?;
+    let mut scene = load_scene(&args.scene)?;
     if let Some(n) = args.size {
         scene.camera.width = n;
         scene.camera.height = n;
-        scene.validate()?;
+        scene.validate().map_err(|e| flag_error("--size", e))?;
     }
     let steps = parse_steps(&args.steps)?;
-    let methods = Method::parse_list(&args.methods)?;
+    let methods = Method::parse_list(&args.methods).map_err(|e| flag_error("--methods", e))?;
     for m in &methods {
         // Fails early, with the method's name, when a method does not fit the scene.
-        m.apply(&scene, steps[0])?;
+        m.apply(&scene, steps[0]).map_err(|e| match e {
+            vkvol::Error::Scene { ref key, .. } if key == "render.mode" => {
+                flag_error("--methods", e)
+            }
+            other => other.into(),
+        })?;
     }
     if args.truth_divisor < 8.0 {
         bail!("--truth-divisor {} is below 8", args.truth_divisor);

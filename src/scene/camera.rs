@@ -5,7 +5,7 @@
 
 use glam::{DMat3, DMat4, DVec3};
 
-use super::Scene;
+use super::{Camera, Scene};
 
 /// Everything a ray needs, derived once per frame from a scene and the volume's extent.
 #[derive(Clone, Debug)]
@@ -122,9 +122,65 @@ pub fn jitter(px: u32, py: u32) -> f64 {
     fract(52.982_918_9 * fract(0.067_110_56 * f64::from(px) + 0.005_837_15 * f64::from(py)))
 }
 
+/// The smallest angle between the view direction and the up axis an orbit may reach.
+const MIN_POLAR_DEG: f64 = 0.5;
+
+/// Moves the eye around the target: `azimuth_deg` about the up axis (positive: the camera
+/// moves to its right), then `elevation_deg` towards the up axis, then the distance divided by
+/// `zoom`. Target, up and field of view are kept.
+///
+/// # Errors
+/// A message when the eye would end up on the up axis (the view direction and `up` parallel),
+/// or the camera already looks along it.
+pub fn orbit(
+    camera: &mut Camera,
+    azimuth_deg: f64,
+    elevation_deg: f64,
+    zoom: f64,
+) -> Result<(), String> {
+    let target = DVec3::from(camera.target);
+    let up = DVec3::from(camera.up).normalize();
+    let offset = DVec3::from(camera.eye) - target;
+    let turned = glam::DQuat::from_axis_angle(up, azimuth_deg.to_radians()) * offset;
+    let axis = turned.cross(up);
+    if axis.length() < 1e-12 {
+        return Err("the camera looks along its up axis: no direction to orbit".into());
+    }
+    let raised = glam::DQuat::from_axis_angle(axis.normalize(), elevation_deg.to_radians()) * turned;
+    let polar = raised.angle_between(up).to_degrees();
+    let before = offset.angle_between(up).to_degrees();
+    if !(MIN_POLAR_DEG..=180.0 - MIN_POLAR_DEG).contains(&polar)
+        || (elevation_deg.abs() >= 180.0)
+        || (elevation_deg > 0.0 && elevation_deg > before - MIN_POLAR_DEG)
+        || (elevation_deg < 0.0 && -elevation_deg > 180.0 - before - MIN_POLAR_DEG)
+    {
+        return Err(format!(
+            "{elevation_deg} degrees would put the camera on its up axis: this camera's \
+             elevation can change by {:.1} to {:.1}",
+            -(180.0 - before - MIN_POLAR_DEG),
+            before - MIN_POLAR_DEG
+        ));
+    }
+    camera.eye = (target + raised / zoom).to_array();
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn orbit_turns_raises_and_zooms_around_the_target() {
+        let mut camera = Camera::default();
+        orbit(&mut camera, 90.0, 0.0, 1.0).unwrap();
+        assert!((DVec3::from(camera.eye) - DVec3::new(3.5, 0.0, 0.0)).length() < 1e-9);
+        orbit(&mut camera, 0.0, 30.0, 2.0).unwrap();
+        let eye = DVec3::from(camera.eye);
+        assert!((eye.length() - 1.75).abs() < 1e-9);
+        assert!((eye.y - 1.75 * 0.5).abs() < 1e-9, "{eye}");
+        assert!(orbit(&mut camera, 0.0, 60.0, 1.0).is_err());
+        assert!(orbit(&mut camera, 0.0, -100.0, 1.0).is_ok());
+    }
 
     #[test]
     fn centre_ray_looks_at_target() {

@@ -296,6 +296,17 @@ pub enum Mode {
     Iso,
 }
 
+impl Mode {
+    /// The name the scene file uses (`dvr`, `mip`, `iso`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Dvr => "dvr",
+            Mode::Mip => "mip",
+            Mode::Iso => "iso",
+        }
+    }
+}
+
 /// How a density becomes a colour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -504,6 +515,54 @@ impl Default for Light {
     }
 }
 
+/// A serde_json error as [`Error::SceneFile`]: the position once, as `file:line:column`.
+fn json_error(name: &Path, e: &serde_json::Error) -> Error {
+    let text = e.to_string();
+    let suffix = format!(" at line {} column {}", e.line(), e.column());
+    let reason = text.strip_suffix(&suffix).unwrap_or(&text).to_string();
+    Error::SceneFile {
+        path: name.to_path_buf(),
+        line: e.line(),
+        column: e.column(),
+        reason,
+    }
+}
+
+/// `path` made absolute, with `.` and `..` removed lexically.
+fn absolute_clean(path: &Path) -> Result<PathBuf> {
+    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
+    let mut out = PathBuf::new();
+    for part in absolute.components() {
+        match part {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    Ok(out)
+}
+
+/// `path` relative to the folder `dir` (both absolute and clean); `None` when they share no
+/// root (another drive).
+fn relative_to(path: &Path, dir: &Path) -> Option<PathBuf> {
+    let a: Vec<_> = path.components().collect();
+    let b: Vec<_> = dir.components().collect();
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    if common == 0 {
+        return None;
+    }
+    let mut out = PathBuf::new();
+    for _ in common..b.len() {
+        out.push("..");
+    }
+    for part in &a[common..] {
+        out.push(part);
+    }
+    Some(out)
+}
+
 /// The largest image side we accept (a 16k image is already 1 GiB in RGBA32F).
 pub const MAX_IMAGE_SIDE: u32 = 16384;
 /// The largest synthetic volume side.
@@ -515,25 +574,58 @@ impl Scene {
     /// # Errors
     /// [`Error::Io`] when the file cannot be read, [`Error::Scene`] for bad JSON or values.
     pub fn load(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::InvalidData {
+                Error::io(
+                    path,
+                    std::io::Error::other("not a text file, so not a scene file (JSON)"),
+                )
+            } else {
+                Error::io(path, e)
+            }
+        })?;
         let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        Scene::from_json(&text, base_dir)
+        Scene::parse(&text, base_dir, path)
     }
 
-    /// Parses and validates scene JSON; relative paths resolve against `base_dir`.
+    /// Parses and validates scene JSON; relative paths resolve against `base_dir`. JSON errors
+    /// name the file as `(file)`; [`Scene::load`] names the real one.
     ///
     /// # Errors
-    /// [`Error::Scene`] for bad JSON, unknown keys or bad values.
+    /// [`Error::SceneFile`] for bad JSON or unknown keys, [`Error::Scene`] for bad values.
     pub fn from_json(text: &str, base_dir: PathBuf) -> Result<Scene> {
-        let mut scene: Scene = serde_json::from_str(text).map_err(|e| {
-            Error::scene(
-                "(file)",
-                format!("{e} (line {}, column {})", e.line(), e.column()),
-            )
-        })?;
+        Scene::parse(text, base_dir, Path::new("(file)"))
+    }
+
+    fn parse(text: &str, base_dir: PathBuf, name: &Path) -> Result<Scene> {
+        let mut scene: Scene = serde_json::from_str(text).map_err(|e| json_error(name, &e))?;
         scene.base_dir = base_dir;
         scene.validate()?;
         Ok(scene)
+    }
+
+    /// Writes the scene as JSON to `path` with its volume path rewritten to resolve from
+    /// `path`'s folder (relative when both share a root, else absolute). Written to a temporary
+    /// name beside `path` and renamed, so a failure leaves no partial file.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when the folder does not exist or the file cannot be written.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        crate::output::write_atomically(path, self.json_for(path)?.as_bytes())
+    }
+
+    /// The JSON [`Scene::save`] writes to `path`.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when a path cannot be made absolute.
+    pub fn json_for(&self, path: &Path) -> Result<String> {
+        let mut scene = self.clone();
+        if let Some(volume) = self.volume_path() {
+            let volume = absolute_clean(&volume)?;
+            let dir = absolute_clean(path.parent().unwrap_or(Path::new(".")))?;
+            scene.volume.path = Some(relative_to(&volume, &dir).unwrap_or(volume));
+        }
+        Ok(scene.to_json())
     }
 
     /// The scene as pretty JSON (what `Scene::from_json` reads back to the same scene).

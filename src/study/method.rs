@@ -103,10 +103,10 @@ impl Method {
             return Err(Error::scene(
                 "render.mode",
                 format!(
-                    "method `{}` is for mode {:?} scenes, this scene is {:?}",
+                    "method `{}` is for `{}` scenes, this scene is `{}`",
                     self.name(),
-                    self.mode(),
-                    scene.render.mode
+                    self.mode().name(),
+                    scene.render.mode.name()
                 ),
             ));
         }

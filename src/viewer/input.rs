@@ -2,7 +2,7 @@
 //! script's progress, the overlay's actions, opening and saving files, and the end of a
 //! headless run.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use winit::dpi::PhysicalSize;
@@ -60,26 +60,20 @@ pub enum Wait {
     },
 }
 
-/// Reads a scene file, or builds the default scene around a volume file.
+/// Reads a scene file, or builds the scene for a volume file: its preset from `scenes/` when
+/// one is known, else a transfer function from its histogram ([`crate::open`]); says which on
+/// stderr.
 ///
 /// # Errors
-/// [`Error::Io`] or [`Error::Scene`] for a bad scene file.
+/// [`Error::Io`], [`Error::SceneFile`] or [`Error::Scene`] for a bad scene file,
+/// [`Error::Volume`] for a volume file that does not load.
 pub fn open_scene(path: &Path) -> Result<Scene> {
-    if path.extension().is_some_and(|e| e == "json") {
+    if crate::open::is_scene_file(path) {
         return Scene::load(path);
     }
-    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
-    let mut scene = Scene {
-        base_dir: absolute
-            .parent()
-            .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
-        ..Scene::default()
-    };
-    scene.volume.path = Some(absolute);
-    scene.camera.eye = [2.2, 1.9, 2.2];
-    scene.background = [0.05, 0.05, 0.08];
-    scene.render.threshold = 0.05;
-    Ok(scene)
+    let opened = crate::open::scene_for_volume(path, None, &crate::open::scenes_dir())?;
+    eprintln!("vkvol view: {}: {}", path.display(), opened.how);
+    Ok(opened.scene)
 }
 
 fn synthetic_scene(kind: FieldKind) -> Scene {

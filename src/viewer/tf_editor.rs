@@ -20,50 +20,12 @@ fn point(d: f64, rgba: [f64; 4]) -> Point {
     Point { d, rgba }
 }
 
-/// Named presets.
+/// Named presets: the transfer-function data file's ([`crate::transfer::presets`]).
 pub fn presets() -> Vec<(&'static str, TransferFunction)> {
-    vec![
-        ("ramp", TransferFunction::default()),
-        ("banded", TransferFunction::default_banded()),
-        (
-            "skin and bone",
-            TransferFunction::Points(vec![
-                point(0.0, [0.0; 4]),
-                point(0.2, [0.0; 4]),
-                point(0.3, [0.9, 0.6, 0.45, 0.05]),
-                point(0.45, [0.8, 0.3, 0.25, 0.02]),
-                point(0.6, [0.95, 0.9, 0.8, 0.6]),
-                point(1.0, [1.0, 1.0, 1.0, 0.9]),
-            ]),
-        ),
-        (
-            "single band",
-            TransferFunction::Points(vec![
-                point(0.0, [0.0; 4]),
-                point(0.45, [0.0; 4]),
-                point(0.5, [0.7, 0.6, 1.0, 0.8]),
-                point(0.55, [0.0; 4]),
-                point(1.0, [0.0; 4]),
-            ]),
-        ),
-        (
-            "intervals (lab)",
-            TransferFunction::Intervals(vec![
-                Interval {
-                    upto: 0.25,
-                    rgba: [0.0; 4],
-                },
-                Interval {
-                    upto: 0.5,
-                    rgba: [0.2, 0.7, 0.2, 0.05],
-                },
-                Interval {
-                    upto: 1.0,
-                    rgba: [0.9, 0.5, 0.2, 0.5],
-                },
-            ]),
-        ),
-    ]
+    crate::transfer::presets::all()
+        .iter()
+        .map(|p| (p.name.as_str(), p.tf.clone()))
+        .collect()
 }
 
 fn to_color(rgba: [f64; 4], alpha: bool) -> Color32 {
@@ -78,7 +40,7 @@ fn to_color(rgba: [f64; 4], alpha: bool) -> Color32 {
 /// Draws the editor for the scene's transfer function over `histogram`.
 pub fn draw(ui: &mut Ui, scene: &mut Scene, state: &mut TfEditor, histogram: Option<&[u32]>) {
     let tf = &mut scene.transfer_function;
-    ui.horizontal(|ui| {
+    ui.horizontal_wrapped(|ui| {
         ui.label("presets:")
             .on_hover_text("Replace the transfer function");
         for (name, preset) in presets() {

@@ -1,17 +1,26 @@
 //! PNG slice atlases: a volume's z-slices laid out as a grid of tiles in one image, as the lab
 //! framework and WebGL ray casters store them (`teapot_16_16.png`, `brain_16_16.png`).
 //!
-//! - Grid: `C` columns by `R` rows from the name suffix `_C_R` or `_CxR`
-//!   (`teapot_16_16.png`), else [`LoadOptions::atlas_grid`]; a PNG with neither is one slice.
-//!   The image size must be a multiple of the grid.
+//! - Grid: `C` columns by `R` rows from [`LoadOptions::atlas_grid`], else the name suffix
+//!   `_C_R`, `_CxR`, `_C_R_N` or `_CxR_N` (`teapot_16_16.png`, `teapot_16_16_178.png`). A PNG
+//!   with neither is a plain 2D image: it loads as one slice, its format says
+//!   [`PLAIN_PNG`], and rendering it as a volume is refused (`crate::open`). The image size
+//!   must be a multiple of the grid.
 //! - Slice `z` is the tile in column `z mod C`, row `z div C`, counted from the top-left.
 //! - Orientation: **no flip**. Image row `r` of a tile is `y = r`, column `c` is `x = c`, so the
 //!   voxels are in exactly the order of the raw file the atlas was cut from (row-major, the first
 //!   image row first), and the top of a tile is `y = 0`. A viewer that shows `+y` up therefore
 //!   shows the tile upside down, as the lab's and WebGL's texture lookups do (they also treat
 //!   the first image row as `t = 0`).
-//! - Slices: trailing all-zero tiles are dropped (leading ones are kept: they are part of the
-//!   volume), unless [`LoadOptions::atlas_slices`] says how many.
+//! - Slices, the first rule that applies:
+//!   1. [`LoadOptions::atlas_slices`] (`--atlas-slices`, `volume.load.atlas_slices`);
+//!   2. `N` from a `_C_R_N` name suffix;
+//!   3. the table of known atlases, [`KNOWN_ATLASES`], by the SHA-256 of the file: the
+//!      teapot atlas holds the published 256x256x178 volume, whose last two slices are empty
+//!      but part of the data (the aspect ratio depends on them);
+//!   4. otherwise trailing all-zero tiles are dropped (leading ones are kept: they are part of
+//!      the volume). An atlas cannot say whether trailing empty tiles are data or padding, so
+//!      an atlas with empty last slices needs rule 1, 2 or 3.
 //! - Channel: [`LoadOptions::atlas_channel`], else the alpha channel when the colour or gray
 //!   channels are only a binary mask (`brain_16_16.png`), else the channel with the most
 //!   distinct values (the first on a tie: R for `R = G = B = A`).
@@ -29,6 +38,27 @@ use crate::volume::{SourceInfo, SourceType, Volume, Voxels, checked_voxel_count}
 use super::LoadOptions;
 use super::convert::rename;
 
+/// The start of [`crate::volume::SourceInfo::format`] for a PNG with no atlas grid.
+pub const PLAIN_PNG: &str = "PNG image";
+
+/// Atlases whose slice count the tiles alone do not tell: (SHA-256 of the file, slices, what).
+pub const KNOWN_ATLASES: &[(&str, u32, &str)] = &[(
+    "88633e6538e6134c043cb9309a53f35edf42eeba6f84da6e091a8ac3d5982054",
+    178,
+    "teapot_16_16.png (ACG lab, lebarba/WebGLVolumeRendering): the Boston Teapot, 256x256x178",
+)];
+
+/// The slice count [`KNOWN_ATLASES`] gives for these file bytes.
+fn known_slices(file: &[u8]) -> Option<u32> {
+    use sha2::{Digest, Sha256};
+    let digest = Sha256::digest(file);
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    KNOWN_ATLASES
+        .iter()
+        .find(|(sha, _, _)| *sha == hex)
+        .map(|&(_, n, _)| n)
+}
+
 /// Loads a PNG slice atlas.
 ///
 /// # Errors
@@ -39,10 +69,15 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
     let png_error = |e: image::ImageError| Error::volume(path, format!("bad PNG: {e}"));
     let decoder = PngDecoder::new(Cursor::new(&file[..])).map_err(png_error)?;
     let (width, height) = decoder.dimensions();
-    let [cols, rows] = options
-        .atlas_grid
-        .or_else(|| grid_from_name(path))
-        .unwrap_or([1, 1]);
+    let named = name_suffix(path);
+    let grid = options.atlas_grid.or(named.map(|(g, _)| g));
+    let [cols, rows] = grid.unwrap_or([1, 1]);
+    // Known atlases are recognized by content; only hashed when no other rule gives the count.
+    let known = if options.atlas_slices.is_none() && named.and_then(|(_, n)| n).is_none() {
+        known_slices(&file)
+    } else {
+        None
+    };
     if cols == 0 || rows == 0 || width % cols != 0 || height % rows != 0 {
         return Err(Error::volume(
             path,
@@ -92,7 +127,7 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         tile_w: tile_w as usize,
         tile_h: tile_h as usize,
     };
-    let slices = match options.atlas_slices {
+    let slices = match options.atlas_slices.or(named.and_then(|(_, n)| n)).or(known) {
         Some(n) if n >= 1 && u64::from(n) <= tiles => n,
         Some(n) => {
             return Err(Error::volume(
@@ -126,8 +161,16 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         _ => &["red", "green", "blue", "alpha"],
     };
     let channel_name = names.get(channel).copied().unwrap_or("?");
+    let format = if grid.is_some() {
+        format!("PNG atlas {cols}x{rows} ({channel_name} channel)")
+    } else {
+        format!(
+            "{PLAIN_PNG}, not a slice atlas: no _C_R grid in the name ({channel_name} channel, \
+             read as one slice)"
+        )
+    };
     let info = SourceInfo {
-        format: format!("PNG atlas {cols}x{rows} ({channel_name} channel)"),
+        format,
         source_type,
         value_range,
         credits: Vec::new(),
@@ -137,15 +180,29 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
 }
 
 /// The grid from a `_C_R` or `_CxR` name suffix.
+#[cfg(test)]
 fn grid_from_name(path: &Path) -> Option<[u32; 2]> {
+    name_suffix(path).map(|(g, _)| g)
+}
+
+/// The grid and slice count from a `_C_R`, `_CxR`, `_C_R_N` or `_CxR_N` name suffix.
+fn name_suffix(path: &Path) -> Option<([u32; 2], Option<u32>)> {
     let stem = path.file_stem()?.to_string_lossy().to_string();
-    let parse = |a: &str, b: &str| Some([a.parse().ok()?, b.parse().ok()?]);
-    let (rest, last) = stem.rsplit_once('_')?;
-    if let Some((c, r)) = last.split_once('x') {
-        return parse(c, r);
+    let parts: Vec<&str> = stem.split('_').skip(1).collect();
+    let num = |s: &str| s.parse::<u32>().ok();
+    let cxr = |s: &str| {
+        let (c, r) = s.split_once('x')?;
+        Some([num(c)?, num(r)?])
+    };
+    match parts.as_slice() {
+        [.., c, r, n] if num(c).is_some() && num(r).is_some() && num(n).is_some() => {
+            Some(([num(c)?, num(r)?], num(n)))
+        }
+        [.., g, n] if cxr(g).is_some() && num(n).is_some() => Some((cxr(g)?, num(n))),
+        [.., c, r] if num(c).is_some() && num(r).is_some() => Some(([num(c)?, num(r)?], None)),
+        [.., g] => cxr(g).map(|g| (g, None)),
+        [] => None,
     }
-    let (_, cols) = rest.rsplit_once('_')?;
-    parse(cols, last)
 }
 
 /// Interleaved PNG samples.
@@ -255,6 +312,15 @@ mod tests {
         );
         assert_eq!(grid_from_name(Path::new("a/b_8x4.png")), Some([8, 4]));
         assert_eq!(grid_from_name(Path::new("blueNoise.png")), None);
+        assert_eq!(
+            name_suffix(Path::new("teapot_16_16_178.png")),
+            Some(([16, 16], Some(178)))
+        );
+        assert_eq!(
+            name_suffix(Path::new("t_16x16_178.png")),
+            Some(([16, 16], Some(178)))
+        );
+        assert_eq!(name_suffix(Path::new("render.png")), None);
     }
 
     #[test]

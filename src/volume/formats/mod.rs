@@ -18,6 +18,8 @@ mod nrrd;
 mod pvm;
 mod raw;
 
+pub use atlas::{KNOWN_ATLASES, PLAIN_PNG};
+
 use std::path::Path;
 
 use crate::error::{Error, Result};

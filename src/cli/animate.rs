@@ -1,0 +1,156 @@
+//! `vkvol render --turntable N` and `--sweep-clip N`: N frames of one scene with one volume
+//! upload, a progress bar, and either one GIF or a numbered file per frame
+//! (`frames/%03d.png`).
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+
+use vkvol::frame::Frame;
+use vkvol::output::{self, ImageKind, OutputDesc};
+use vkvol::render::{OutputFormat, Renderer};
+use vkvol::scene::{Scene, camera};
+use vkvol::volume::Volume;
+
+use super::{GpuArgs, check_validation, progress};
+
+/// The most frames one animation may have.
+pub const MAX_FRAMES: usize = 3600;
+
+/// Which animation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Animation {
+    /// N views at equal steps around the target, about the camera's up axis.
+    Turntable(usize),
+    /// N positions of the clip plane, from nothing hidden to almost everything hidden.
+    SweepClip(usize),
+}
+
+impl Animation {
+    /// The frame count.
+    pub fn frames(self) -> usize {
+        match self {
+            Animation::Turntable(n) | Animation::SweepClip(n) => n,
+        }
+    }
+
+    /// The flag that asked for it.
+    pub fn flag(self) -> &'static str {
+        match self {
+            Animation::Turntable(_) => "--turntable",
+            Animation::SweepClip(_) => "--sweep-clip",
+        }
+    }
+
+    /// The scene of frame `i`.
+    pub fn scene(self, scene: &Scene, i: usize) -> Scene {
+        let mut s = scene.clone();
+        match self {
+            Animation::Turntable(n) => {
+                // Cannot fail: a pure azimuth turn keeps the elevation, which the scene's
+                // validation already keeps off the up axis.
+                let _ = camera::orbit(&mut s.camera, 360.0 * i as f64 / n as f64, 0.0, 1.0);
+            }
+            Animation::SweepClip(n) => {
+                let [a, b, c, _] = if scene.clip.enabled {
+                    scene.clip.plane
+                } else {
+                    [0.0, 0.0, 1.0, 0.0]
+                };
+                // a x + b y + c z over the unit cube spans [-reach, reach]: from d = -reach
+                // nothing is hidden, towards d = +reach everything is.
+                let reach = a.abs() + b.abs() + c.abs();
+                let d = -reach + 2.0 * reach * i as f64 / n as f64;
+                s.clip.enabled = true;
+                s.clip.plane = [a, b, c, d];
+            }
+        }
+        s
+    }
+}
+
+/// Checks an animation's `--out`: a `.gif`, or a `%d` pattern of `.png` / `.exr` files whose
+/// folder exists.
+///
+/// # Errors
+/// A message naming `--out` and the forms it takes.
+pub fn check_out(out: &Path, animation: Animation) -> Result<()> {
+    let first = output::frame_path(out, 0);
+    let kind = output::image_kind(first.as_deref().unwrap_or(out))?;
+    match (kind, &first) {
+        (ImageKind::Gif, None) => {}
+        (ImageKind::Png | ImageKind::Exr, Some(_)) => {}
+        (ImageKind::Gif, Some(_)) => bail!("--out: a GIF is one file: drop the %d pattern"),
+        _ => bail!(
+            "--out {}: {} writes an animation: use a .gif (spin.gif) or a numbered pattern \
+             (frames/%03d.png)",
+            out.display(),
+            animation.flag()
+        ),
+    }
+    output::check_writable(first.as_deref().unwrap_or(out))?;
+    Ok(())
+}
+
+/// Renders and writes the animation.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    gpu: &GpuArgs,
+    scene: &Scene,
+    volume: &Volume,
+    animation: Animation,
+    out: &Path,
+    desc: &OutputDesc,
+    frame_ms: u32,
+    reference: bool,
+) -> Result<()> {
+    let n = animation.frames();
+    let gif = output::frame_path(out, 0).is_none();
+    let mut gpu_state = if reference {
+        None
+    } else {
+        let device = gpu.open()?;
+        let mut renderer = Renderer::new(&device)?;
+        // The one upload: every frame reuses the volume on the GPU.
+        renderer.upload_volume(volume)?;
+        Some((device, renderer))
+    };
+    let format = if desc.bits16 || output::image_kind(out).ok() == Some(ImageKind::Exr) {
+        OutputFormat::Rgba32f
+    } else {
+        OutputFormat::Rgba8
+    };
+    let started = Instant::now();
+    let mut bar = progress(started);
+    let mut frames: Vec<Frame> = Vec::new();
+    for i in 0..n {
+        bar(i, n, animation.flag());
+        let s = animation.scene(scene, i);
+        let frame = match &mut gpu_state {
+            Some((_, renderer)) => renderer.render(&s, format)?.frame,
+            None => vkvol::reference::render(&s, volume),
+        };
+        if gif {
+            frames.push(frame);
+        } else if let Some(path) = output::frame_path(out, i) {
+            output::save_frame(&frame, &path, desc)?;
+        }
+    }
+    bar(n, n, animation.flag());
+    if gif {
+        output::save_gif(&frames, out, frame_ms, desc.transparent)?;
+    }
+    println!(
+        "wrote {} ({n} frames, {}x{}, {:.1} s{})",
+        out.display(),
+        scene.camera.width,
+        scene.camera.height,
+        started.elapsed().as_secs_f64(),
+        if reference { ", CPU reference" } else { "" }
+    );
+    match &gpu_state {
+        Some((device, _)) => check_validation(device),
+        None => Ok(()),
+    }
+}
