@@ -104,8 +104,8 @@ pub fn check_not_plain_image(volume: &Volume, path: &Path) -> Result<()> {
         return Err(Error::volume(
             path,
             "is a plain 2D PNG image, not a slice atlas: an atlas's name ends in _C_R \
-             (tile columns and rows, e.g. teapot_16_16.png), or pass --atlas-grid C,R \
-             (volume.load.atlas_grid)",
+             (tile columns and rows, e.g. teapot_16_16.png), or a scene gives \
+             volume.load.atlas_grid",
         ));
     }
     Ok(())

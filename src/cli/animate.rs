@@ -141,9 +141,12 @@ pub fn run(
     if gif {
         output::save_gif(&frames, out, frame_ms, desc.transparent)?;
     }
+    let written = match (output::frame_path(out, 0), output::frame_path(out, n - 1)) {
+        (Some(a), Some(b)) => format!("{} .. {}", a.display(), b.display()),
+        _ => out.display().to_string(),
+    };
     println!(
-        "wrote {} ({n} frames, {}x{}, {:.1} s{})",
-        out.display(),
+        "wrote {written} ({n} frames, {}x{}, {:.1} s{})",
         scene.camera.width,
         scene.camera.height,
         started.elapsed().as_secs_f64(),

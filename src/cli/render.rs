@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     elevation: Option<f64>,
     /// Move the camera towards its target: the distance is divided by F (2 = twice as close).
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
     zoom: Option<f64>,
     /// Replace the transfer function by a named preset (see --list-tf).
     #[arg(long, value_name = "NAME")]
@@ -176,10 +176,10 @@ fn apply_camera(scene: &mut Scene, args: &Args) -> Result<()> {
 
 /// Applies every override flag, then validates; errors name the flag.
 fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
-    let size_flag = if args.size.is_some() {
-        "--size"
-    } else {
-        "--width/--height"
+    let size_flag = |key: &str| match (args.size.is_some(), key) {
+        (true, _) => "--size",
+        (false, "camera.height") => "--height",
+        _ => "--width",
     };
     if let Some([w, h]) = args.size {
         scene.camera.width = w;
@@ -192,7 +192,13 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
         scene.camera.height = h;
     }
     if args.size.is_some() || args.width.is_some() || args.height.is_some() {
-        scene.validate().map_err(|e| flag_error(size_flag, e))?;
+        scene.validate().map_err(|e| match e {
+            vkvol::Error::Scene { ref key, .. } if key.starts_with("camera.") => {
+                let flag = size_flag(key);
+                flag_error(flag, e)
+            }
+            other => other.into(),
+        })?;
     }
     apply_camera(scene, args)?;
     if let Some(name) = &args.tf {

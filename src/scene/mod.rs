@@ -544,13 +544,14 @@ fn absolute_clean(path: &Path) -> Result<PathBuf> {
     Ok(out)
 }
 
-/// `path` relative to the folder `dir` (both absolute and clean); `None` when they share no
-/// root (another drive).
+/// `path` relative to the folder `dir` (both absolute and clean); `None` when they share
+/// nothing below the root (another drive, or only `/`).
 fn relative_to(path: &Path, dir: &Path) -> Option<PathBuf> {
     let a: Vec<_> = path.components().collect();
     let b: Vec<_> = dir.components().collect();
     let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
-    if common == 0 {
+    // Sharing only the root (`/`): an absolute path says more than `../../..`.
+    if common <= 1 {
         return None;
     }
     let mut out = PathBuf::new();
@@ -605,7 +606,7 @@ impl Scene {
     }
 
     /// Writes the scene as JSON to `path` with its volume path rewritten to resolve from
-    /// `path`'s folder (relative when both share a root, else absolute). Written to a temporary
+    /// `path`'s folder (relative when both share a folder below the root, else absolute). Written to a temporary
     /// name beside `path` and renamed, so a failure leaves no partial file.
     ///
     /// # Errors
