@@ -84,11 +84,7 @@ pub fn find_preset(volume: &Path, scenes_dir: &Path) -> Option<(PathBuf, Scene)>
         v.file_name()
             .is_some_and(|n| n.to_string_lossy().to_lowercase() == name)
     });
-    let loose = || {
-        scenes
-            .iter()
-            .position(|(_, _, v)| stem(v) == stem(volume))
-    };
+    let loose = || scenes.iter().position(|(_, _, v)| stem(v) == stem(volume));
     let i = exact.or_else(loose)?;
     let (p, s, _) = scenes.into_iter().nth(i)?;
     Some((p, s))
@@ -100,7 +96,11 @@ pub fn find_preset(volume: &Path, scenes_dir: &Path) -> Option<(PathBuf, Scene)>
 /// # Errors
 /// [`Error::Volume`] saying how to mark a real atlas.
 pub fn check_not_plain_image(volume: &Volume, path: &Path) -> Result<()> {
-    if volume.info.format.starts_with(crate::volume::formats::PLAIN_PNG) {
+    if volume
+        .info
+        .format
+        .starts_with(crate::volume::formats::PLAIN_PNG)
+    {
         return Err(Error::volume(
             path,
             "is a plain 2D PNG image, not a slice atlas: an atlas's name ends in _C_R \

@@ -216,7 +216,8 @@ fn save_png(frame: &Frame, path: &Path, desc: &OutputDesc) -> Result<()> {
             .collect()
     };
     write_with(path, |file| {
-        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), frame.width, frame.height);
+        let mut encoder =
+            png::Encoder::new(std::io::BufWriter::new(file), frame.width, frame.height);
         encoder.set_color(png::ColorType::Rgba);
         encoder.set_depth(if desc.bits16 {
             png::BitDepth::Sixteen
@@ -236,12 +237,13 @@ fn save_png(frame: &Frame, path: &Path, desc: &OutputDesc) -> Result<()> {
 fn save_exr(frame: &Frame, path: &Path, transparent: bool) -> Result<()> {
     let pixels = pixels_for(frame, transparent, false);
     let data: Vec<f32> = pixels.into_iter().flatten().collect();
-    let image = image::Rgba32FImage::from_raw(frame.width, frame.height, data).ok_or_else(|| {
-        Error::Image {
-            path: path.to_path_buf(),
-            reason: "frame size does not match its pixels".into(),
-        }
-    })?;
+    let image =
+        image::Rgba32FImage::from_raw(frame.width, frame.height, data).ok_or_else(|| {
+            Error::Image {
+                path: path.to_path_buf(),
+                reason: "frame size does not match its pixels".into(),
+            }
+        })?;
     write_with(path, |file| {
         image::DynamicImage::ImageRgba32F(image)
             .write_to(file, image::ImageFormat::OpenExr)

@@ -223,7 +223,9 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
             .load
             .get_or_insert_with(Default::default)
             .downsample = Some(k);
-        scene.validate().map_err(|e| flag_error("--downsample", e))?;
+        scene
+            .validate()
+            .map_err(|e| flag_error("--downsample", e))?;
         scene
             .load_options()
             .map_err(|e| flag_error("--downsample", e))?;
@@ -309,7 +311,16 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     };
     announce_slow(&scene, volume.extent());
     if let Some(a) = animation {
-        return animate::run(gpu, &scene, &volume, a, &args.out, &desc, args.frame_ms, args.reference);
+        return animate::run(
+            gpu,
+            &scene,
+            &volume,
+            a,
+            &args.out,
+            &desc,
+            args.frame_ms,
+            args.reference,
+        );
     }
     if args.reference {
         let frame = vkvol::reference::render(&scene, &volume);

@@ -146,7 +146,8 @@ pub fn orbit(
     if axis.length() < 1e-12 {
         return Err("the camera looks along its up axis: no direction to orbit".into());
     }
-    let raised = glam::DQuat::from_axis_angle(axis.normalize(), elevation_deg.to_radians()) * turned;
+    let raised =
+        glam::DQuat::from_axis_angle(axis.normalize(), elevation_deg.to_radians()) * turned;
     let polar = raised.angle_between(up).to_degrees();
     let before = offset.angle_between(up).to_degrees();
     if !(MIN_POLAR_DEG..=180.0 - MIN_POLAR_DEG).contains(&polar)

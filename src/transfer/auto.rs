@@ -61,8 +61,9 @@ pub fn from_voxels(voxels: &Voxels) -> AutoTf {
         Voxels::U8(_) => 255.0,
         Voxels::U16(_) => 65535.0,
     };
-    let (vmin, vmax) = stats::stored_range(voxels)
-        .map_or((0.0, 1.0), |(a, b)| (f64::from(a) / full, f64::from(b) / full));
+    let (vmin, vmax) = stats::stored_range(voxels).map_or((0.0, 1.0), |(a, b)| {
+        (f64::from(a) / full, f64::from(b) / full)
+    });
     if vmax <= vmin {
         // A constant volume: any window shows it; keep the identity.
         return AutoTf {

@@ -92,9 +92,12 @@ pub fn names() -> String {
 /// # Errors
 /// A one-line message when no preset has that name.
 pub fn lookup(name: &str) -> Result<TransferFunction, String> {
-    find(name)
-        .map(|p| p.tf.clone())
-        .ok_or_else(|| format!("no transfer-function preset `{name}`: use one of {}", names()))
+    find(name).map(|p| p.tf.clone()).ok_or_else(|| {
+        format!(
+            "no transfer-function preset `{name}`: use one of {}",
+            names()
+        )
+    })
 }
 
 #[cfg(test)]

@@ -127,7 +127,11 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         tile_w: tile_w as usize,
         tile_h: tile_h as usize,
     };
-    let slices = match options.atlas_slices.or(named.and_then(|(_, n)| n)).or(known) {
+    let slices = match options
+        .atlas_slices
+        .or(named.and_then(|(_, n)| n))
+        .or(known)
+    {
         Some(n) if n >= 1 && u64::from(n) <= tiles => n,
         Some(n) => {
             return Err(Error::volume(
