@@ -73,6 +73,8 @@ pub(super) struct App {
     pub last_present: Option<Instant>,
     /// When egui asked to be drawn again.
     pub egui_repaint_at: Option<Instant>,
+    /// Pixels of the window the docked panel takes on the left (0 when it floats or is hidden).
+    pub dock_left: u32,
     pub result: Result<()>,
 }
 
@@ -137,6 +139,7 @@ impl App {
             running: None,
             last_present: None,
             egui_repaint_at: None,
+            dock_left: 0,
             result: Ok(()),
         };
         app.request_volume();
@@ -181,6 +184,31 @@ impl App {
                 let s = r.window.inner_size();
                 (s.width, s.height)
             })
+    }
+
+    /// The render area's size in pixels: the window right of the docked panel.
+    pub fn render_area(&self) -> (u32, u32) {
+        let (w, h) = self.window_size();
+        (w.saturating_sub(self.dock_left).max(1), h.max(1))
+    }
+
+    /// The layout rule: the panel docks on the left (the render area is the window right of
+    /// it, and the camera's image size, so its aspect, follows the area) when that leaves the
+    /// render area at least half the window; in a narrower window it floats over the render,
+    /// and H hides it. Sizes are physical pixels: the panel's points times egui's scale.
+    fn update_layout(&mut self, pixels_per_point: f32) {
+        let (w, _) = self.window_size();
+        let panel = (self.panel.width_points * pixels_per_point).ceil().max(0.0) as u32;
+        self.dock_left = if panel > 0 && w.saturating_sub(panel) >= w / 2 {
+            panel
+        } else {
+            0
+        };
+        let (aw, ah) = self.render_area();
+        if (self.scene.camera.width, self.scene.camera.height) != (aw, ah) {
+            self.scene.camera.width = aw;
+            self.scene.camera.height = ah;
+        }
     }
 
     /// Dragging, or zooming within the last [`WHEEL_SETTLE`].
@@ -321,8 +349,10 @@ impl App {
         for action in actions {
             self.act(action)?;
         }
+        self.update_layout(out.pixels_per_point);
         self.render_if_needed()?;
         let size = self.window_size();
+        let left = self.dock_left;
         let bg = self.scene.background;
         let background = [bg[0] as f32, bg[1] as f32, bg[2] as f32, 1.0];
         let visible = self.panel.visible;
@@ -334,7 +364,7 @@ impl App {
             pixels_per_point: out.pixels_per_point,
             textures: &mut self.textures,
         });
-        let (drawn, captured) = r.gpu.draw(size, background, overlay, capture)?;
+        let (drawn, captured) = r.gpu.draw(size, left, background, overlay, capture)?;
         self.panel.figures.frame_ms = r.gpu.frame_ms.clone();
         match drawn {
             Drawn::Presented => {
@@ -358,10 +388,16 @@ impl App {
     }
 
     fn create_window(&mut self, event_loop: &ActiveEventLoop) -> Result<()> {
+        // Room for the docked panel beside the scene's image, so the render keeps its size.
+        let panel = if self.panel.visible {
+            ui::PANEL_POINTS.ceil() as u32
+        } else {
+            0
+        };
         let attributes = Window::default_attributes()
             .with_title("vkvol")
             .with_inner_size(PhysicalSize::new(
-                self.scene.camera.width,
+                self.scene.camera.width + panel,
                 self.scene.camera.height,
             ));
         let window = event_loop
@@ -385,10 +421,18 @@ impl App {
             None,
             None,
         );
+        let scale = window.scale_factor();
+        if panel > 0 && scale != 1.0 {
+            // HiDPI: the panel is PANEL_POINTS points of `scale` pixels each.
+            let wanted =
+                self.scene.camera.width + (f64::from(ui::PANEL_POINTS) * scale).ceil() as u32;
+            let _ = window.request_inner_size(PhysicalSize::new(wanted, size.height));
+        }
         if size.width > 0 && size.height > 0 {
-            self.scene.camera.width = size.width;
+            self.scene.camera.width = size.width.saturating_sub(panel).max(1);
             self.scene.camera.height = size.height;
         }
+        self.dock_left = panel;
         self.running = Some(Running {
             gpu,
             egui,
@@ -445,7 +489,8 @@ impl ApplicationHandler<UserEvent> for App {
             }
             WindowEvent::Resized(size) => {
                 if size.width > 0 && size.height > 0 {
-                    self.scene.camera.width = size.width;
+                    // The next frame's layout may undock the panel; until then keep its room.
+                    self.scene.camera.width = size.width.saturating_sub(self.dock_left).max(1);
                     self.scene.camera.height = size.height;
                 }
                 if let Some(r) = &self.running {

@@ -350,8 +350,7 @@ impl App {
                     deadline,
                 } => {
                     if self.window_size() == (width, height)
-                        && self.scene.camera.width == width
-                        && self.scene.camera.height == height
+                        && (self.scene.camera.width, self.scene.camera.height) == self.render_area()
                     {
                         self.wait = Wait::Frames(1);
                         self.redraw();

@@ -233,7 +233,8 @@ impl Gpu {
     }
 
     /// Draws one frame into a window of `size`: the target (or `background` before the first
-    /// image), the overlay, present. With `capture`, also reads the presented image back and
+    /// image) in the render area right of `left` pixels (the docked panel), the overlay,
+    /// present. With `capture`, also reads the presented image back and
     /// returns it (waits for the GPU).
     ///
     /// # Errors
@@ -241,6 +242,7 @@ impl Gpu {
     pub fn draw(
         &mut self,
         size: (u32, u32),
+        left: u32,
         background: [f32; 4],
         overlay: Option<OverlayFrame<'_>>,
         capture: bool,
@@ -306,21 +308,38 @@ impl Gpu {
             access::TRANSFER,
             access::TRANSFER_WRITE,
         );
+        // The render area: the window right of the docked panel (all of it when the panel
+        // floats or is hidden).
+        let left = left.min(extent.width.saturating_sub(1));
+        let origin = vk::Offset2D {
+            x: left as i32,
+            y: 0,
+        };
+        let area = vk::Extent2D {
+            width: extent.width - left,
+            height: extent.height,
+        };
         match (self.target, self.transfer) {
             (Some((src, src_extent)), TransferPath::Blit(filter)) => {
-                cmd_blit_image(dev, cmd, (src, src_extent), (image, extent), filter);
+                if left > 0 {
+                    // Under the docked panel: the background (the panel's frame is opaque).
+                    cmd_clear_image(dev, cmd, image, background);
+                    // The clear must finish before the blit overwrites part of it (WAW).
+                    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::TRANSFER_WRITE);
+                }
+                cmd_blit_image(dev, cmd, (src, src_extent), (image, origin, extent), filter);
             }
             (Some((src, src_extent)), TransferPath::Copy) => {
-                if src_extent != extent {
+                if src_extent != area || left > 0 {
                     cmd_clear_image(dev, cmd, image, background);
                     // The clear must finish before the copy overwrites part of it (WAW).
                     cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::TRANSFER_WRITE);
                 }
                 let common = vk::Extent2D {
-                    width: src_extent.width.min(extent.width),
-                    height: src_extent.height.min(extent.height),
+                    width: src_extent.width.min(area.width),
+                    height: src_extent.height.min(area.height),
                 };
-                cmd_copy_image(dev, cmd, src, image, common);
+                cmd_copy_image(dev, cmd, src, (image, origin), common);
             }
             (None, _) => cmd_clear_image(dev, cmd, image, background),
         }

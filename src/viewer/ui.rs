@@ -70,7 +70,13 @@ pub struct Panel {
     pub tf: TfEditor,
     /// Histogram of the loaded volume's normalized values.
     pub histogram: Option<Vec<u32>>,
+    /// The panel's width in points as last drawn (0 when hidden): the render area is the window
+    /// minus this when the panel docks ([`crate::viewer`]'s layout rule).
+    pub width_points: f32,
 }
+
+/// The panel's width in points when it first opens.
+pub const PANEL_POINTS: f32 = 360.0;
 
 impl Panel {
     /// A panel over `sources`.
@@ -89,6 +95,7 @@ impl Panel {
             screenshot_path: "vkvol-view.png".into(),
             tf: TfEditor::default(),
             histogram: None,
+            width_points: 0.0,
         }
     }
 }
@@ -138,11 +145,12 @@ fn slider(
 pub fn draw(root: &mut Ui, scene: &mut Scene, panel: &mut Panel) -> Vec<Action> {
     let mut actions = Vec::new();
     if !panel.visible {
+        panel.width_points = 0.0;
         return actions;
     }
-    egui::Panel::left("vkvol controls")
+    let shown = egui::Panel::left("vkvol controls")
         .resizable(true)
-        .default_size(310.0)
+        .default_size(PANEL_POINTS)
         .show(root, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
                 ui.heading("vkvol");
@@ -162,6 +170,7 @@ pub fn draw(root: &mut Ui, scene: &mut Scene, panel: &mut Panel) -> Vec<Action> 
                 files_section(ui, panel, &mut actions);
             });
         });
+    panel.width_points = shown.response.rect.right().max(0.0);
     actions
 }
 

@@ -181,13 +181,14 @@ pub fn cmd_image_barrier(
     };
 }
 
-/// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the whole of `dst` (in
-/// TRANSFER_DST_OPTIMAL), scaling with `filter` and converting formats (e.g. RGBA to BGRA).
+/// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the rectangle of `dst`
+/// (in TRANSFER_DST_OPTIMAL) from `dst_offset` to its `dst_extent` corner, scaling with
+/// `filter` and converting formats (e.g. RGBA to BGRA).
 pub fn cmd_blit_image(
     dev: &ash::Device,
     cmd: vk::CommandBuffer,
     (src, src_extent): (vk::Image, vk::Extent2D),
-    (dst, dst_extent): (vk::Image, vk::Extent2D),
+    (dst, dst_offset, dst_extent): (vk::Image, vk::Offset2D, vk::Extent2D),
     filter: vk::Filter,
 ) {
     let corner = |e: vk::Extent2D| vk::Offset3D {
@@ -195,11 +196,16 @@ pub fn cmd_blit_image(
         y: e.height as i32,
         z: 1,
     };
+    let origin = vk::Offset3D {
+        x: dst_offset.x,
+        y: dst_offset.y,
+        z: 0,
+    };
     let region = vk::ImageBlit::default()
         .src_subresource(color_layers())
         .src_offsets([vk::Offset3D::default(), corner(src_extent)])
         .dst_subresource(color_layers())
-        .dst_offsets([vk::Offset3D::default(), corner(dst_extent)]);
+        .dst_offsets([origin, corner(dst_extent)]);
     // SAFETY: `cmd` is recording; both images are live, in the layouts named above, and the
     // regions lie inside them.
     unsafe {
@@ -216,24 +222,30 @@ pub fn cmd_blit_image(
 }
 
 /// Records a copy of the top-left `extent` of `src` (TRANSFER_SRC_OPTIMAL) to `dst`
-/// (TRANSFER_DST_OPTIMAL): the fallback when blits are not supported and the formats match.
+/// (TRANSFER_DST_OPTIMAL) at `dst_offset`: the fallback when blits are not supported and the
+/// formats match.
 pub fn cmd_copy_image(
     dev: &ash::Device,
     cmd: vk::CommandBuffer,
     src: vk::Image,
-    dst: vk::Image,
+    (dst, dst_offset): (vk::Image, vk::Offset2D),
     extent: vk::Extent2D,
 ) {
     let region = vk::ImageCopy::default()
         .src_subresource(color_layers())
         .dst_subresource(color_layers())
+        .dst_offset(vk::Offset3D {
+            x: dst_offset.x,
+            y: dst_offset.y,
+            z: 0,
+        })
         .extent(vk::Extent3D {
             width: extent.width,
             height: extent.height,
             depth: 1,
         });
     // SAFETY: `cmd` is recording; both images are live, in the layouts named above, of the same
-    // format, and at least `extent` large.
+    // format, `src` at least `extent` large and `dst` at least `dst_offset + extent`.
     unsafe {
         dev.cmd_copy_image(
             cmd,
