@@ -203,6 +203,12 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
     apply_camera(scene, args)?;
     if let Some(name) = &args.tf {
         scene.transfer_function = presets::lookup(name).map_err(|e| anyhow!("--tf: {e}"))?;
+        if scene.render.classification == vkvol::scene::Classification::Gray {
+            warn(
+                "--tf: this scene's render.classification is `gray`, which does not use the \
+                 transfer function",
+            );
+        }
     }
     if let Some(filter) = args.gradient_filter {
         if scene.render.mode != Mode::Iso {
