@@ -5,6 +5,7 @@
 //! failure. The camera and model math lives in [`camera`]. No Vulkan, no file formats.
 
 pub mod camera;
+mod file;
 
 use std::path::{Path, PathBuf};
 
@@ -515,55 +516,6 @@ impl Default for Light {
     }
 }
 
-/// A serde_json error as [`Error::SceneFile`]: the position once, as `file:line:column`.
-fn json_error(name: &Path, e: &serde_json::Error) -> Error {
-    let text = e.to_string();
-    let suffix = format!(" at line {} column {}", e.line(), e.column());
-    let reason = text.strip_suffix(&suffix).unwrap_or(&text).to_string();
-    Error::SceneFile {
-        path: name.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        reason,
-    }
-}
-
-/// `path` made absolute, with `.` and `..` removed lexically.
-fn absolute_clean(path: &Path) -> Result<PathBuf> {
-    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
-    let mut out = PathBuf::new();
-    for part in absolute.components() {
-        match part {
-            std::path::Component::CurDir => {}
-            std::path::Component::ParentDir => {
-                out.pop();
-            }
-            other => out.push(other),
-        }
-    }
-    Ok(out)
-}
-
-/// `path` relative to the folder `dir` (both absolute and clean); `None` when they share
-/// nothing below the root (another drive, or only `/`).
-fn relative_to(path: &Path, dir: &Path) -> Option<PathBuf> {
-    let a: Vec<_> = path.components().collect();
-    let b: Vec<_> = dir.components().collect();
-    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
-    // Sharing only the root (`/`): an absolute path says more than `../../..`.
-    if common <= 1 {
-        return None;
-    }
-    let mut out = PathBuf::new();
-    for _ in common..b.len() {
-        out.push("..");
-    }
-    for part in &a[common..] {
-        out.push(part);
-    }
-    Some(out)
-}
-
 /// The largest image side we accept (a 16k image is already 1 GiB in RGBA32F).
 pub const MAX_IMAGE_SIDE: u32 = 16384;
 /// The largest synthetic volume side.
@@ -599,7 +551,8 @@ impl Scene {
     }
 
     fn parse(text: &str, base_dir: PathBuf, name: &Path) -> Result<Scene> {
-        let mut scene: Scene = serde_json::from_str(text).map_err(|e| json_error(name, &e))?;
+        let mut scene: Scene =
+            serde_json::from_str(text).map_err(|e| file::json_error(name, text, &e))?;
         scene.base_dir = base_dir;
         scene.validate()?;
         Ok(scene)
@@ -622,9 +575,9 @@ impl Scene {
     pub fn json_for(&self, path: &Path) -> Result<String> {
         let mut scene = self.clone();
         if let Some(volume) = self.volume_path() {
-            let volume = absolute_clean(&volume)?;
-            let dir = absolute_clean(path.parent().unwrap_or(Path::new(".")))?;
-            scene.volume.path = Some(relative_to(&volume, &dir).unwrap_or(volume));
+            let volume = file::absolute_clean(&volume)?;
+            let dir = file::absolute_clean(path.parent().unwrap_or(Path::new(".")))?;
+            scene.volume.path = Some(file::relative_to(&volume, &dir).unwrap_or(volume));
         }
         Ok(scene.to_json())
     }
