@@ -170,7 +170,10 @@ fn json_errors_name_the_file_and_position_once() {
     std::fs::write(&scene, "{\n  \"render\": { \"stepp\": 0.01 }\n}\n").unwrap();
     let err = fails(vkvol().args(["render", "--reference"]).arg(&scene));
     assert!(err.contains("typo.json:2:"), "{err}");
-    assert!(err.contains("`render.stepp`: unknown field `stepp`"), "{err}");
+    assert!(
+        err.contains("`render.stepp`: unknown field `stepp`"),
+        "{err}"
+    );
     assert!(!err.contains("line") && !err.contains("(file)"), "{err}");
     // A bad value names the file and the key.
     let scene = small_scene(&d, "step.json", r#""render": {"step": 0}"#);
