@@ -3,7 +3,34 @@
 
 use std::path::{Path, PathBuf};
 
+use super::Scene;
 use crate::error::{Error, Result};
+
+impl Scene {
+    /// Writes the scene as JSON to `path` with its volume path rewritten to resolve from
+    /// `path`'s folder (relative when both share a folder below the root, else absolute). Written to a temporary
+    /// name beside `path` and renamed, so a failure leaves no partial file.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when the folder does not exist or the file cannot be written.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        crate::output::write_atomically(path, self.json_for(path)?.as_bytes())
+    }
+
+    /// The JSON [`Scene::save`] writes to `path`.
+    ///
+    /// # Errors
+    /// [`Error::Io`] when a path cannot be made absolute.
+    pub fn json_for(&self, path: &Path) -> Result<String> {
+        let mut scene = self.clone();
+        if let Some(volume) = self.volume_path() {
+            let volume = absolute_clean(&volume)?;
+            let dir = absolute_clean(path.parent().unwrap_or(Path::new(".")))?;
+            scene.volume.path = Some(relative_to(&volume, &dir).unwrap_or(volume));
+        }
+        Ok(scene.to_json())
+    }
+}
 
 /// A serde_json error as [`Error::SceneFile`]: the position once, as `file:line:column`.
 pub(super) fn json_error(name: &Path, text: &str, e: &serde_json::Error) -> Error {
