@@ -95,6 +95,12 @@ pub fn check_writable(path: &Path) -> Result<()> {
         }
         Ok(_) => {}
     }
+    if path.is_dir() {
+        return Err(Error::io(
+            path,
+            std::io::Error::other("is a folder, not a file to write"),
+        ));
+    }
     let probe = temp_name(path);
     std::fs::File::create(&probe).map_err(|e| Error::io(&dir, e))?;
     let _ = std::fs::remove_file(&probe);
