@@ -65,9 +65,13 @@ pub fn image_kind(path: &Path) -> Result<ImageKind> {
         "gif" => Ok(ImageKind::Gif),
         _ => Err(Error::Image {
             path: path.to_path_buf(),
-            reason: format!(
-                "unknown image format `.{ext}`: use .png, .exr (float) or .gif (animations)"
-            ),
+            reason: if ext.is_empty() {
+                "has no extension: use .png, .exr (float) or .gif (animations)".into()
+            } else {
+                format!(
+                    "unknown image format `.{ext}`: use .png, .exr (float) or .gif (animations)"
+                )
+            },
         }),
     }
 }

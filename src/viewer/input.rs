@@ -270,17 +270,14 @@ impl App {
         Ok(())
     }
 
-    /// Writes the current scene as JSON with an absolute volume path, so `vkvol render` of the
-    /// file (from anywhere) gives the image shown.
+    /// Writes the current scene as JSON ([`Scene::save`]: the volume path resolves from the
+    /// saved file's folder, the write is atomic), so `vkvol render` of the file gives the image
+    /// shown.
     ///
     /// # Errors
     /// [`Error::Io`].
     pub fn save_scene(&self, path: &Path) -> Result<()> {
-        let mut scene = self.scene.clone();
-        if let Some(p) = scene.volume_path() {
-            scene.volume.path = Some(std::path::absolute(&p).map_err(|e| Error::io(&p, e))?);
-        }
-        std::fs::write(path, scene.to_json()).map_err(|e| Error::io(path, e))
+        self.scene.save(path)
     }
 
     /// Writes the storage image at full quality (rendering it first if the last image was an
