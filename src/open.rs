@@ -156,13 +156,25 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
     let chosen = auto::from_voxels(&volume.voxels);
     scene.volume.window = chosen.window;
     scene.transfer_function = chosen.tf.clone();
+    let mut how = format!(
+        "no preset for this file; transfer function from its histogram: {}",
+        chosen.describe()
+    );
+    if volume.patient.is_some() {
+        // A DICOM series: upright in the world, and its own WindowCenter/Width when it has one.
+        let before = scene.volume.window;
+        crate::apply_volume_defaults(&mut scene, &volume);
+        if scene.volume.window != before {
+            how = format!(
+                "no preset for this file; the series' window {:.4}..{:.4} and a ramp over it",
+                scene.volume.window[0], scene.volume.window[1]
+            );
+        }
+    }
     scene.validate()?;
     Ok(Opened {
         scene,
-        how: format!(
-            "no preset for this file; transfer function from its histogram: {}",
-            chosen.describe()
-        ),
+        how,
         volume: Some(volume),
     })
 }

@@ -56,8 +56,8 @@ pub struct Args {
     /// List the transfer-function presets and exit.
     #[arg(long)]
     list_tf: bool,
-    /// Override `iso.gradient_filter` (isosurface scenes): the sampler's weights or f32
-    /// weights from 8 texels.
+    /// Override `iso.gradient_filter` (isosurfaces and shaded DVR): the sampler's weights or
+    /// f32 weights from 8 texels.
     #[arg(long, value_enum, value_name = "FILTER")]
     gradient_filter: Option<FilterArg>,
     /// Box-filter the volume by K on each axis (overrides the scene's `volume.load.downsample`).
@@ -211,10 +211,12 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
         }
     }
     if let Some(filter) = args.gradient_filter {
-        if scene.render.mode != Mode::Iso {
+        let uses_gradients = scene.render.mode == Mode::Iso
+            || (scene.render.mode == Mode::Dvr && scene.render.shading.is_some());
+        if !uses_gradients {
             warn(&format!(
-                "--gradient-filter changes isosurface scenes only (render.mode `iso`); this scene \
-                 is `{}`: ignored",
+                "--gradient-filter changes isosurfaces and shaded DVR only (render.mode `iso`, \
+                 or render.shading set); this scene is `{}` without shading: ignored",
                 scene.render.mode.name()
             ));
         }

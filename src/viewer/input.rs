@@ -61,8 +61,9 @@ pub enum Wait {
 }
 
 /// Reads a scene file, or builds the scene for a volume file: its preset from `scenes/` when
-/// one is known, else a transfer function from its histogram ([`crate::open`]); says which on
-/// stderr.
+/// one is known, else a transfer function from its histogram (a DICOM series also gets its
+/// orientation and window, see [`crate::apply_volume_defaults`]); says which on stderr
+/// ([`crate::open`]).
 ///
 /// # Errors
 /// [`Error::Io`], [`Error::SceneFile`] or [`Error::Scene`] for a bad scene file,
