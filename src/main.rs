@@ -35,6 +35,13 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `vkvol info X | head` closes our stdout early: end quietly, as other command-line tools
+    // do, instead of panicking in `println!` on the broken pipe.
+    // SAFETY: called first in main, before any thread exists; SIG_DFL is a valid handler.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => cli::render::run(&cli.gpu, args),

@@ -165,8 +165,17 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         _ => &["red", "green", "blue", "alpha"],
     };
     let channel_name = names.get(channel).copied().unwrap_or("?");
+    let slices_from = if options.atlas_slices.is_some() {
+        "as the load options say"
+    } else if named.and_then(|(_, n)| n).is_some() {
+        "from the name"
+    } else if known.is_some() {
+        "from the table of known atlases"
+    } else {
+        "up to the last non-empty tile"
+    };
     let format = if grid.is_some() {
-        format!("PNG atlas {cols}x{rows} ({channel_name} channel)")
+        format!("PNG atlas {cols}x{rows} ({channel_name} channel, {slices} slices {slices_from})")
     } else {
         format!(
             "{PLAIN_PNG}, not a slice atlas: no _C_R grid in the name ({channel_name} channel, \
