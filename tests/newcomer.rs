@@ -597,3 +597,85 @@ fn gpu_render_of_a_volume_and_a_turntable_with_one_upload() {
     );
     assert!(out.contains("wrote"), "{out}");
 }
+
+/// True when an X display is there (the viewer needs one); holds a connection to it for the
+/// rest of the run, so the server does not reset between viewer processes.
+fn display() -> bool {
+    if !std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty())
+        || std::env::var("VKVOL_SKIP_VIEWER").is_ok_and(|v| v == "1")
+    {
+        eprintln!("skipping viewer newcomer test: no DISPLAY (run under xvfb-run -a)");
+        return false;
+    }
+    static HOLD: std::sync::OnceLock<Option<x11rb::rust_connection::RustConnection>> =
+        std::sync::OnceLock::new();
+    HOLD.get_or_init(|| {
+        x11rb::rust_connection::RustConnection::connect(None)
+            .ok()
+            .map(|c| c.0)
+    })
+    .is_some()
+}
+
+#[test]
+fn the_viewer_docks_its_panel_beside_the_render() {
+    if gpu_skipped() || !display() {
+        return;
+    }
+    let d = dir("viewer");
+    let scene = small_scene(&d, "v.json", "");
+    std::fs::write(
+        &scene,
+        r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 24}},
+            "camera": {"width": 160, "height": 120}}"#,
+    )
+    .unwrap();
+    let view = |name: &str, inputs: &[&str]| {
+        let (shot, window) = (
+            d.join(format!("{name}.png")),
+            d.join(format!("{name}-w.png")),
+        );
+        let mut cmd = vkvol();
+        cmd.arg("view").arg(&scene).args(["--frames", "2"]);
+        for i in inputs {
+            cmd.args(["--input", i]);
+        }
+        succeeds(
+            cmd.arg("--screenshot")
+                .arg(&shot)
+                .arg("--screenshot-window")
+                .arg(&window),
+        );
+        (
+            vkvol::frame::Frame::load_png(&shot).unwrap(),
+            vkvol::frame::Frame::load_png(&window).unwrap(),
+        )
+    };
+    // The window opens with room for the panel: the render keeps the scene's size.
+    let (shot, window) = view("open", &[]);
+    assert_eq!((shot.width, shot.height), (160, 120));
+    let panel = window.width - 160;
+    assert!(
+        panel > 100 && window.height == 120,
+        "{}x{}",
+        window.width,
+        window.height
+    );
+    // The render area is the window right of the panel, shown 1:1.
+    for y in [10, 60, 110] {
+        for x in [5, 80, 150] {
+            let (a, b) = (shot.at(x, y), window.at(panel + x, y));
+            assert!(
+                (0..3).all(|c| (a[c] - b[c]).abs() <= 1.0 / 255.0 + 1e-6),
+                "pixel {x},{y}: {a:?} vs {b:?}"
+            );
+        }
+    }
+    // A wide window: the camera's size (so its aspect) follows the area beside the panel.
+    let (shot, window) = view("wide", &["resize 1000 560"]);
+    assert_eq!((window.width, window.height), (1000, 560));
+    assert_eq!((shot.width, shot.height), (1000 - panel, 560));
+    // Hidden panel: the render takes the whole window.
+    let (shot, _) = view("hidden", &["resize 1000 560", "key h"]);
+    assert_eq!((shot.width, shot.height), (1000, 560));
+}

@@ -194,12 +194,13 @@ impl App {
 
     /// The layout rule: the panel docks on the left (the render area is the window right of
     /// it, and the camera's image size, so its aspect, follows the area) when that leaves the
-    /// render area at least half the window; in a narrower window it floats over the render,
-    /// and H hides it. Sizes are physical pixels: the panel's points times egui's scale.
+    /// render area at least [`ui::MIN_AREA_POINTS`] wide; in a narrower window it floats over
+    /// the render, and H hides it. Sizes are physical pixels: points times egui's scale.
     fn update_layout(&mut self, pixels_per_point: f32) {
         let (w, _) = self.window_size();
         let panel = (self.panel.width_points * pixels_per_point).ceil().max(0.0) as u32;
-        self.dock_left = if panel > 0 && w.saturating_sub(panel) >= w / 2 {
+        let min_area = (ui::MIN_AREA_POINTS * pixels_per_point).ceil() as u32;
+        self.dock_left = if panel > 0 && w.saturating_sub(panel) >= min_area {
             panel
         } else {
             0

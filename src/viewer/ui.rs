@@ -78,6 +78,9 @@ pub struct Panel {
 /// The panel's width in points when it first opens.
 pub const PANEL_POINTS: f32 = 360.0;
 
+/// The narrowest render area (points) the panel docks beside; in a narrower window it floats.
+pub const MIN_AREA_POINTS: f32 = 160.0;
+
 impl Panel {
     /// A panel over `sources`.
     pub fn new(sources: Vec<Source>) -> Panel {
