@@ -601,7 +601,7 @@ fn gpu_render_of_a_volume_and_a_turntable_with_one_upload() {
 /// True when an X display is there (the viewer needs one); holds a connection to it for the
 /// rest of the run, so the server does not reset between viewer processes.
 fn display() -> bool {
-    if !std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty())
+    if std::env::var_os("DISPLAY").is_none_or(|d| d.is_empty())
         || std::env::var("VKVOL_SKIP_VIEWER").is_ok_and(|v| v == "1")
     {
         eprintln!("skipping viewer newcomer test: no DISPLAY (run under xvfb-run -a)");
