@@ -5,6 +5,7 @@
 //! failure. The camera and model math lives in [`camera`]. No Vulkan, no file formats.
 
 pub mod camera;
+mod file;
 
 use std::path::{Path, PathBuf};
 
@@ -343,6 +344,17 @@ pub enum Mode {
     Iso,
 }
 
+impl Mode {
+    /// The name the scene file uses (`dvr`, `mip`, `iso`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Dvr => "dvr",
+            Mode::Mip => "mip",
+            Mode::Iso => "iso",
+        }
+    }
+}
+
 /// How a density becomes a colour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -567,22 +579,32 @@ impl Scene {
     /// # Errors
     /// [`Error::Io`] when the file cannot be read, [`Error::Scene`] for bad JSON or values.
     pub fn load(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::InvalidData {
+                Error::io(
+                    path,
+                    std::io::Error::other("not a text file, so not a scene file (JSON)"),
+                )
+            } else {
+                Error::io(path, e)
+            }
+        })?;
         let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        Scene::from_json(&text, base_dir)
+        Scene::parse(&text, base_dir, path)
     }
 
-    /// Parses and validates scene JSON; relative paths resolve against `base_dir`.
+    /// Parses and validates scene JSON; relative paths resolve against `base_dir`. JSON errors
+    /// name the file as `(file)`; [`Scene::load`] names the real one.
     ///
     /// # Errors
-    /// [`Error::Scene`] for bad JSON, unknown keys or bad values.
+    /// [`Error::SceneFile`] for bad JSON or unknown keys, [`Error::Scene`] for bad values.
     pub fn from_json(text: &str, base_dir: PathBuf) -> Result<Scene> {
-        let mut scene: Scene = serde_json::from_str(text).map_err(|e| {
-            Error::scene(
-                "(file)",
-                format!("{e} (line {}, column {})", e.line(), e.column()),
-            )
-        })?;
+        Scene::parse(text, base_dir, Path::new("(file)"))
+    }
+
+    fn parse(text: &str, base_dir: PathBuf, name: &Path) -> Result<Scene> {
+        let mut scene: Scene =
+            serde_json::from_str(text).map_err(|e| file::json_error(name, text, &e))?;
         scene.base_dir = base_dir;
         scene.validate()?;
         Ok(scene)

@@ -2,7 +2,7 @@
 //! script's progress, the overlay's actions, opening and saving files, and the end of a
 //! headless run.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use winit::dpi::PhysicalSize;
@@ -17,7 +17,6 @@ use super::sources::SourceKind;
 use super::ui::Action;
 use crate::error::{Error, Result};
 use crate::scene::{Mode, Scene};
-use crate::volume::formats;
 use crate::volume::synthetic::FieldKind;
 
 /// How long a scripted resize may take before the script fails.
@@ -61,34 +60,21 @@ pub enum Wait {
     },
 }
 
-/// Reads a scene file, or builds the default scene around a volume file (a DICOM series also
-/// gets its orientation and window, see [`crate::apply_volume_defaults`]).
+/// Reads a scene file, or builds the scene for a volume file: its preset from `scenes/` when
+/// one is known, else a transfer function from its histogram (a DICOM series also gets its
+/// orientation and window, see [`crate::apply_volume_defaults`]); says which on stderr
+/// ([`crate::open`]).
 ///
 /// # Errors
-/// [`Error::Io`] or [`Error::Scene`] for a bad scene file; [`Error::Volume`] for a DICOM
-/// series that does not load.
+/// [`Error::Io`], [`Error::SceneFile`] or [`Error::Scene`] for a bad scene file,
+/// [`Error::Volume`] for a volume file that does not load.
 pub fn open_scene(path: &Path) -> Result<Scene> {
-    if path.extension().is_some_and(|e| e == "json") {
+    if crate::open::is_scene_file(path) {
         return Scene::load(path);
     }
-    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
-    let mut scene = Scene {
-        base_dir: absolute
-            .parent()
-            .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
-        ..Scene::default()
-    };
-    scene.camera.eye = [2.2, 1.9, 2.2];
-    scene.background = [0.05, 0.05, 0.08];
-    scene.render.threshold = 0.05;
-    if formats::sniff_format(&absolute) == formats::Format::Dicom {
-        // The series' orientation and window need its headers and value range: one extra
-        // load, here, before the loader thread reads it again.
-        let volume = formats::load(&absolute, &formats::LoadOptions::default())?;
-        crate::apply_volume_defaults(&mut scene, &volume);
-    }
-    scene.volume.path = Some(absolute);
-    Ok(scene)
+    let opened = crate::open::scene_for_volume(path, None, &crate::open::scenes_dir())?;
+    eprintln!("vkvol view: {}: {}", path.display(), opened.how);
+    Ok(opened.scene)
 }
 
 fn synthetic_scene(kind: FieldKind) -> Scene {
@@ -285,17 +271,14 @@ impl App {
         Ok(())
     }
 
-    /// Writes the current scene as JSON with an absolute volume path, so `vkvol render` of the
-    /// file (from anywhere) gives the image shown.
+    /// Writes the current scene as JSON ([`Scene::save`]: the volume path resolves from the
+    /// saved file's folder, the write is atomic), so `vkvol render` of the file gives the image
+    /// shown.
     ///
     /// # Errors
     /// [`Error::Io`].
     pub fn save_scene(&self, path: &Path) -> Result<()> {
-        let mut scene = self.scene.clone();
-        if let Some(p) = scene.volume_path() {
-            scene.volume.path = Some(std::path::absolute(&p).map_err(|e| Error::io(&p, e))?);
-        }
-        std::fs::write(path, scene.to_json()).map_err(|e| Error::io(path, e))
+        self.scene.save(path)
     }
 
     /// Writes the storage image at full quality (rendering it first if the last image was an
@@ -365,8 +348,7 @@ impl App {
                     deadline,
                 } => {
                     if self.window_size() == (width, height)
-                        && self.scene.camera.width == width
-                        && self.scene.camera.height == height
+                        && (self.scene.camera.width, self.scene.camera.height) == self.render_area()
                     {
                         self.wait = Wait::Frames(1);
                         self.redraw();
