@@ -36,7 +36,7 @@ pub struct Args {
     #[arg(long, value_name = "K")]
     downsample: Option<u32>,
     /// Apply a study method (plain, corrected, preintegrated, ...-jitter, iso-r0, iso-r4,
-    /// iso-exact) to the scene at its step.
+    /// iso-exact; preintegrated2 with --reference only) to the scene at its step.
     #[arg(long, value_name = "METHOD")]
     method: Option<String>,
     /// Write the scene actually rendered (after overrides) as JSON.
@@ -78,9 +78,16 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .get_or_insert_with(Default::default)
             .downsample = Some(k);
     }
+    let mut cpu_method = None;
     if let Some(name) = &args.method {
         let method: vkvol::study::method::Method = name.parse()?;
         scene = method.apply(&scene, scene.render.step)?;
+        if method.cpu_only() {
+            if !args.reference {
+                bail!("--method {method} has no GPU pass: add --reference");
+            }
+            cpu_method = Some(method);
+        }
     }
     scene.validate()?;
     if args.repeat == Some(0) {
@@ -92,7 +99,15 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     let volume = vkvol::load_scene_volume(&scene)?;
     if args.reference {
-        let frame = vkvol::reference::render(&scene, &volume);
+        let frame = match cpu_method {
+            Some(_) => vkvol::reference::render_preintegrated(
+                &scene,
+                &volume,
+                vkvol::reference::SegmentModel::Quadratic,
+                None,
+            ),
+            None => vkvol::reference::render(&scene, &volume),
+        };
         frame.save_png(&args.out, true)?;
         println!("wrote {} (CPU reference)", args.out.display());
         return Ok(());

@@ -23,8 +23,9 @@ pub struct Args {
     /// Steps as MIN:MAX:COUNT, spaced evenly in log scale.
     #[arg(long, default_value = "0.002:0.05:7")]
     steps: String,
-    /// Comma-separated methods: plain, corrected, preintegrated, plain-jitter,
-    /// corrected-jitter, preintegrated-jitter (DVR scenes); iso-r0, iso-r4, iso-exact (iso).
+    /// Comma-separated methods: plain, corrected, preintegrated, preintegrated2 (CPU only),
+    /// plain-jitter, corrected-jitter, preintegrated-jitter (DVR scenes); iso-r0, iso-r4,
+    /// iso-exact (iso).
     #[arg(long, default_value = "plain,corrected,preintegrated")]
     methods: String,
     /// Output folder (created if missing).
@@ -36,7 +37,8 @@ pub struct Args {
     /// Timed dispatches per run (after one warm-up).
     #[arg(long, default_value_t = 5)]
     repeats: usize,
-    /// The ground truth's step is the smallest step divided by this (at least 8).
+    /// The ground truth's step (DVR: its first quadrature sub-step) is the smallest step
+    /// divided by this (at least 8).
     #[arg(long, default_value_t = 8.0)]
     truth_divisor: f64,
 }
@@ -116,13 +118,19 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
 
     let volume = vkvol::load_scene_volume(&scene)?;
     eprintln!(
-        "ground truth: CPU reference at step {:.6} ({}x{})...",
+        "ground truth: CPU reference, step {:.6} ({}x{})...",
         steps[0] / args.truth_divisor,
         scene.camera.width,
         scene.camera.height
     );
     let truth = sweep::ground_truth(&scene, &volume, steps[0], args.truth_divisor)?;
-    eprintln!("ground truth took {:.1} s", truth.seconds);
+    match truth.error {
+        Some(e) => eprintln!(
+            "ground truth took {:.1} s, estimated error (RMSE) {e:.1e}",
+            truth.seconds
+        ),
+        None => eprintln!("ground truth took {:.1} s", truth.seconds),
+    }
     truth
         .frame
         .save_png(&images.join("ground_truth.png"), true)?;
@@ -140,6 +148,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     let runs = sweep::run(
         &mut renderer,
         &scene,
+        &volume,
         &desc,
         &truth.frame,
         &mut progress(Instant::now()),
@@ -151,7 +160,16 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         r.frame
             .save_png(&images.join(image_name(r.method, r.step)), true)?;
     }
-    write_outputs(&args.out, &name, &runs, &methods, &truth, &renderer)?;
+    let floors = if scene.render.mode == vkvol::scene::Mode::Dvr {
+        eprintln!("device floors: CPU reference of each GPU method at the smallest step...");
+        sweep::device_floors(&runs, &scene, &volume)?
+    } else {
+        Vec::new()
+    };
+    let orders = report::fit_orders(&runs, &methods, truth.error.unwrap_or(0.0), &floors);
+    write_outputs(
+        &args.out, &name, &runs, &methods, &truth, &renderer, &orders,
+    )?;
     check_validation(&device)
 }
 
@@ -162,12 +180,22 @@ fn write_outputs(
     methods: &[Method],
     truth: &sweep::GroundTruth,
     renderer: &Renderer,
+    orders: &[report::OrderFit],
 ) -> Result<()> {
     report::write(&out.join("study.csv"), &report::csv(runs))?;
     if let Err(why) = charts::font_status() {
         eprintln!("warning: {why}");
     }
-    charts::write_all(out, runs, methods, name)?;
+    charts::write_all(
+        out,
+        &charts::ChartDesc {
+            runs,
+            methods,
+            title: name,
+            orders,
+            truth_error: truth.error,
+        },
+    )?;
     let device = renderer.device();
     let device_name = format!("{} ({})", device.info.name, device.info.driver);
     let first = runs
@@ -182,11 +210,12 @@ fn write_outputs(
             truth,
             methods,
             preint_build_ms: renderer.preint_build_ms(),
+            orders,
         },
     );
     report::write(&out.join("summary.md"), &summary)?;
     println!(
-        "wrote {}: study.csv, summary.md, psnr_vs_step and rmse_vs_time (.png, .svg), images/",
+        "wrote {}: study.csv, summary.md, psnr_vs_step, rmse_vs_step and rmse_vs_time (.png, .svg), images/",
         out.display()
     );
     Ok(())

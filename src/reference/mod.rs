@@ -6,11 +6,14 @@
 //! the method under test, the fine-step opacity-corrected reference is the ground truth. No
 //! Vulkan.
 
+mod exact;
 mod iso;
 mod preint;
 mod sampling;
 
+pub use exact::{Exact, ExactDesc, render_exact, render_exact_with};
 pub use iso::Hit;
+pub use preint::{SegmentModel, render_preintegrated};
 pub use sampling::Field;
 
 use glam::DVec3;
@@ -67,13 +70,32 @@ impl<'a> Reference<'a> {
         }
     }
 
+    /// The same reference on the analytic field `kind` instead of the voxels (accuracy
+    /// studies; the volume must have been sampled from `kind` for the result to mean anything).
+    pub fn with_analytic_field(mut self, kind: crate::volume::synthetic::FieldKind) -> Self {
+        self.field = Field::analytic(self.field.volume(), self.scene.volume.window, kind);
+        self
+    }
+
     /// Renders the whole image.
     pub fn render(&self) -> Frame {
+        self.render_pixels(|px, py| self.pixel(px, py))
+    }
+
+    /// Renders every pixel whose ray hits the box with `shade` (the background elsewhere).
+    fn render_with(&self, shade: impl Fn(&Ray) -> [f64; 4] + Sync) -> Frame {
+        self.render_pixels(|px, py| match self.ray(px, py) {
+            Some(ray) => shade(&ray),
+            None => self.background(),
+        })
+    }
+
+    fn render_pixels(&self, pixel: impl Fn(u32, u32) -> [f64; 4] + Sync) -> Frame {
         let (w, h) = (self.view.width, self.view.height);
         let pixels: Vec<[f32; 4]> = (0..h)
             .into_par_iter()
             .flat_map_iter(|py| (0..w).map(move |px| (px, py)))
-            .map(|(px, py)| self.pixel(px, py).map(|v| v as f32))
+            .map(|(px, py)| pixel(px, py).map(|v| v as f32))
             .collect();
         Frame {
             width: w,

@@ -1,24 +1,55 @@
-//! Trilinear density with exact f64 weights (SPEC §2).
+//! Trilinear density with exact f64 weights (SPEC §2); for accuracy studies, optionally the
+//! analytic field a synthetic volume was sampled from.
 
 use glam::DVec3;
 
 use crate::volume::Volume;
+use crate::volume::synthetic::FieldKind;
 
 /// A volume seen as a continuous density field over U.
 pub struct Field<'a> {
     volume: &'a Volume,
     window: [f64; 2],
+    /// Evaluate this field exactly instead of interpolating the voxels (studies of the
+    /// methods' order on a density that is smooth along every ray; no GPU pass can do this).
+    analytic: Option<FieldKind>,
 }
 
 impl<'a> Field<'a> {
     /// The field of `volume` through `window`.
     pub fn new(volume: &'a Volume, window: [f64; 2]) -> Self {
-        Field { volume, window }
+        Field {
+            volume,
+            window,
+            analytic: None,
+        }
+    }
+
+    /// The analytic field `kind` through `window`, on `volume`'s box (its voxels unused).
+    pub fn analytic(volume: &'a Volume, window: [f64; 2], kind: FieldKind) -> Self {
+        Field {
+            volume,
+            window,
+            analytic: Some(kind),
+        }
+    }
+
+    /// The underlying volume.
+    pub fn volume(&self) -> &'a Volume {
+        self.volume
+    }
+
+    /// Voxel counts of the underlying volume.
+    pub fn dims(&self) -> [u32; 3] {
+        self.volume.dims
     }
 
     /// Trilinear interpolation of the normalized voxel values at `u` in U, clamped to the edge
     /// texels: texel space `x = (u + 1) / 2 * n - 0.5`.
     pub fn value(&self, u: DVec3) -> f64 {
+        if let Some(kind) = self.analytic {
+            return kind.eval(u.to_array());
+        }
         let n = self.volume.dims;
         let mut i0 = [0u32; 3];
         let mut i1 = [0u32; 3];

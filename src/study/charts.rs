@@ -1,7 +1,9 @@
 //! The study's charts, drawn with plotters as PNG and SVG.
 //!
-//! Two charts: PSNR against step (log x), with the 40 dB line and each method's failure step
-//! marked; RMSE against GPU time (log-log), one curve per method, the Pareto front dashed.
+//! Three charts: PSNR against step (log x), with the 40 dB line and each method's failure step
+//! marked; RMSE against step (log-log) with the expected slopes 1, 2 and 3, the ground truth's
+//! estimated error and each method's fitted order; RMSE against GPU time (log-log), one curve
+//! per method, the Pareto front dashed.
 //! Text needs a TrueType font, loaded at run time from `VKVOL_FONT` or DejaVu Sans (Debian's
 //! `fonts-dejavu-core`); without one the charts are drawn without any text, and
 //! [`font_status`] says why.
@@ -14,7 +16,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::method::Method;
-use super::report::{STABLE_PSNR, pareto_front, stability};
+use super::report::{FIT_SATURATION, OrderFit, STABLE_PSNR, pareto_front, stability};
 use super::sweep::Run;
 use crate::error::{Error, Result};
 
@@ -46,10 +48,11 @@ pub fn font_status() -> std::result::Result<(), String> {
 
 /// The colour a method is drawn in (the same in every chart).
 fn color(method: Method) -> RGBColor {
-    const PALETTE: [RGBColor; 9] = [
+    const PALETTE: [RGBColor; 10] = [
         RGBColor(214, 39, 40),
         RGBColor(31, 119, 180),
         RGBColor(44, 160, 44),
+        RGBColor(23, 190, 207),
         RGBColor(255, 127, 14),
         RGBColor(148, 103, 189),
         RGBColor(140, 86, 75),
@@ -61,21 +64,35 @@ fn color(method: Method) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
 
-/// Writes `<stem>.png` and `<stem>.svg` of both charts into `dir`: `psnr_vs_step` and
-/// `rmse_vs_time`. Returns the paths written.
+/// What the charts draw.
+pub struct ChartDesc<'a> {
+    /// The runs.
+    pub runs: &'a [Run],
+    /// The methods, in legend order.
+    pub methods: &'a [Method],
+    /// The scene's name.
+    pub title: &'a str,
+    /// The fitted orders (may be empty).
+    pub orders: &'a [OrderFit],
+    /// The ground truth's estimated RMSE, when known.
+    pub truth_error: Option<f64>,
+}
+
+/// Writes `<stem>.png` and `<stem>.svg` of the three charts into `dir`: `psnr_vs_step`,
+/// `rmse_vs_step` and `rmse_vs_time`. Returns the paths written.
 ///
 /// # Errors
 /// [`Error::Image`] when drawing or encoding fails, [`Error::Io`] when a file cannot be written.
-pub fn write_all(dir: &Path, runs: &[Run], methods: &[Method], title: &str) -> Result<Vec<String>> {
+pub fn write_all(dir: &Path, desc: &ChartDesc<'_>) -> Result<Vec<String>> {
     let text = font_status().is_ok();
     let mut written = Vec::new();
-    for kind in [Kind::PsnrVsStep, Kind::RmseVsTime] {
+    for kind in [Kind::PsnrVsStep, Kind::RmseVsStep, Kind::RmseVsTime] {
         let stem = kind.stem();
         let svg_path = dir.join(format!("{stem}.svg"));
         let mut svg = String::new();
         {
             let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-            draw(kind, runs, methods, title, text, &root).map_err(|e| chart_error(&svg_path, e))?;
+            draw(kind, desc, text, &root).map_err(|e| chart_error(&svg_path, e))?;
             root.present()
                 .map_err(|e| chart_error(&svg_path, e.to_string()))?;
         }
@@ -84,7 +101,7 @@ pub fn write_all(dir: &Path, runs: &[Run], methods: &[Method], title: &str) -> R
         let mut rgb = vec![0u8; (SIZE.0 * SIZE.1 * 3) as usize];
         {
             let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
-            draw(kind, runs, methods, title, text, &root).map_err(|e| chart_error(&png_path, e))?;
+            draw(kind, desc, text, &root).map_err(|e| chart_error(&png_path, e))?;
             root.present()
                 .map_err(|e| chart_error(&png_path, e.to_string()))?;
         }
@@ -106,6 +123,7 @@ pub fn write_all(dir: &Path, runs: &[Run], methods: &[Method], title: &str) -> R
 #[derive(Clone, Copy)]
 enum Kind {
     PsnrVsStep,
+    RmseVsStep,
     RmseVsTime,
 }
 
@@ -113,6 +131,7 @@ impl Kind {
     fn stem(self) -> &'static str {
         match self {
             Kind::PsnrVsStep => "psnr_vs_step",
+            Kind::RmseVsStep => "rmse_vs_step",
             Kind::RmseVsTime => "rmse_vs_time",
         }
     }
@@ -120,15 +139,14 @@ impl Kind {
 
 fn draw<DB: DrawingBackend>(
     kind: Kind,
-    runs: &[Run],
-    methods: &[Method],
-    title: &str,
+    d: &ChartDesc<'_>,
     text: bool,
     root: &DrawingArea<DB, Shift>,
 ) -> Chart {
     match kind {
-        Kind::PsnrVsStep => psnr_vs_step(runs, methods, title, text, root),
-        Kind::RmseVsTime => rmse_vs_time(runs, methods, title, text, root),
+        Kind::PsnrVsStep => psnr_vs_step(d.runs, d.methods, d.title, text, root),
+        Kind::RmseVsStep => rmse_vs_step(d, text, root),
+        Kind::RmseVsTime => rmse_vs_time(d.runs, d.methods, d.title, text, root),
     }
 }
 
@@ -286,6 +304,123 @@ fn psnr_vs_step<DB: DrawingBackend>(
     }
     if text {
         draw_legend(&mut chart)?;
+    }
+    Ok(())
+}
+
+fn rmse_vs_step<DB: DrawingBackend>(
+    d: &ChartDesc<'_>,
+    text: bool,
+    root: &DrawingArea<DB, Shift>,
+) -> Chart {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let finite = |r: &&Run| r.metrics.rmse.is_finite() && r.metrics.rmse > 0.0;
+    let x = log_range(d.runs.iter().map(|r| r.step));
+    let y = log_range(
+        d.runs
+            .iter()
+            .filter(finite)
+            .map(|r| r.metrics.rmse)
+            .chain(d.truth_error.filter(|v| *v > 0.0)),
+    );
+    let mut builder = ChartBuilder::on(root);
+    builder
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72);
+    if text {
+        builder.caption(
+            format!("{}: error against step, expected slopes 1, 2, 3", d.title),
+            ("sans-serif", 24),
+        );
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x.clone(), y.clone())
+        .map_err(e)?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc("step (world units, log scale)")
+            .x_labels(10)
+            .x_label_formatter(&log_label)
+            .y_desc("RMSE against ground truth (log scale)")
+            .y_labels(10)
+            .y_label_formatter(&log_label)
+            .label_style(("sans-serif", 16));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw().map_err(e)?;
+    // The expected slopes: lines through the largest step at the saturation error (or the top
+    // of the chart), falling to the left with slope 1, 2 and 3 in log-log.
+    let x_top = x.end - 0.05 * (x.end - x.start);
+    let y_top = FIT_SATURATION.log10().min(y.end);
+    for (slope, dash) in [(1.0, 3u32), (2.0, 8), (3.0, 14)] {
+        let gray = RGBColor(120, 120, 120);
+        let line = chart
+            .draw_series(DashedLineSeries::new(
+                [(x.start, y_top - slope * (x_top - x.start)), (x_top, y_top)],
+                dash,
+                5,
+                gray.stroke_width(1),
+            ))
+            .map_err(e)?;
+        if text {
+            line.label(format!("slope {slope:.0}"))
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], gray.stroke_width(1))
+                });
+        }
+    }
+    if let Some(floor) = d.truth_error.filter(|v| *v > 0.0) {
+        let black = BLACK.stroke_width(2);
+        let line = chart
+            .draw_series(DashedLineSeries::new(
+                [(x.start, floor.log10()), (x.end, floor.log10())],
+                2,
+                4,
+                black,
+            ))
+            .map_err(e)?;
+        if text {
+            line.label("ground truth's estimated error")
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], black));
+        }
+    }
+    for &m in d.methods {
+        let c = color(m);
+        let pts: Vec<(f64, f64)> = method_runs(d.runs, m)
+            .into_iter()
+            .filter(finite)
+            .map(|r| (r.step.log10(), r.metrics.rmse.log10()))
+            .collect();
+        let series = chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+            .map_err(e)?;
+        if text {
+            let fit = d
+                .orders
+                .iter()
+                .find(|o| o.method == m)
+                .and_then(|o| o.fit)
+                .map_or(String::new(), |f| format!(" (order {:.2})", f.order));
+            series
+                .label(format!("{m}{fit}"))
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+            .map_err(e)?;
+    }
+    if text {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(|e| e.to_string())?;
     }
     Ok(())
 }

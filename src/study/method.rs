@@ -22,6 +22,9 @@ pub enum Method {
     Corrected,
     /// Pre-integrated classification (opacity meant per reference step).
     Preintegrated,
+    /// Second-order pre-integration: a quadratic density model over each segment, integrated
+    /// by quadrature (CPU reference only, see `reference::SegmentModel::Quadratic`).
+    Preintegrated2,
     /// `Plain` with jittered ray starts.
     PlainJitter,
     /// `Corrected` with jittered ray starts.
@@ -38,10 +41,11 @@ pub enum Method {
 
 impl Method {
     /// Every method, in chart order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Plain,
         Method::Corrected,
         Method::Preintegrated,
+        Method::Preintegrated2,
         Method::PlainJitter,
         Method::CorrectedJitter,
         Method::PreintegratedJitter,
@@ -56,6 +60,7 @@ impl Method {
             Method::Plain => "plain",
             Method::Corrected => "corrected",
             Method::Preintegrated => "preintegrated",
+            Method::Preintegrated2 => "preintegrated2",
             Method::PlainJitter => "plain-jitter",
             Method::CorrectedJitter => "corrected-jitter",
             Method::PreintegratedJitter => "preintegrated-jitter",
@@ -70,6 +75,24 @@ impl Method {
         match self {
             Method::IsoR0 | Method::IsoR4 | Method::IsoExact => Mode::Iso,
             _ => Mode::Dvr,
+        }
+    }
+
+    /// Whether only the CPU reference renders this method (no GPU pass, no GPU time).
+    pub fn cpu_only(self) -> bool {
+        self == Method::Preintegrated2
+    }
+
+    /// The convergence order the literature predicts against the step (Etiene et al. 2014:
+    /// Riemann sums first order, pre-integration with a linear density model second, with a
+    /// quadratic one third, on a density smooth along the ray); `None` where no order applies
+    /// (plain converges to another image; isosurfaces are measured otherwise).
+    pub fn expected_order(self) -> Option<f64> {
+        match self {
+            Method::Corrected | Method::CorrectedJitter => Some(1.0),
+            Method::Preintegrated | Method::PreintegratedJitter => Some(2.0),
+            Method::Preintegrated2 => Some(3.0),
+            _ => None,
         }
     }
 
@@ -121,7 +144,7 @@ impl Method {
         let (correction, preint, jitter) = match self {
             Method::Plain => (None, false, false),
             Method::Corrected => (corrected, false, false),
-            Method::Preintegrated => (corrected, true, false),
+            Method::Preintegrated | Method::Preintegrated2 => (corrected, true, false),
             Method::PlainJitter => (None, false, true),
             Method::CorrectedJitter => (corrected, false, true),
             Method::PreintegratedJitter => (corrected, true, true),

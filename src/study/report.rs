@@ -17,7 +17,10 @@ samples_per_s,rmse,psnr,ssim,max_err,nan_count";
 
 /// Indices of the runs no other run beats in both GPU time and RMSE, by increasing time.
 pub fn pareto_front(runs: &[Run]) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..runs.len()).collect();
+    // Runs without a GPU time (CPU-only methods) are not on the front.
+    let mut order: Vec<usize> = (0..runs.len())
+        .filter(|&i| runs[i].gpu_ms.is_finite())
+        .collect();
     order.sort_by(|&a, &b| {
         runs[a]
             .gpu_ms
@@ -124,6 +127,92 @@ pub fn budget_winners(runs: &[Run], budgets: &[f64]) -> Vec<(f64, Option<usize>)
         .collect()
 }
 
+/// A fit counts only errors at least this many times the larger of the ground truth's estimated
+/// error and the device floor: closer to them, their error is part of what is measured.
+pub const FIT_FLOOR_FACTOR: f64 = 4.0;
+/// A fit counts only errors up to this RMSE: beyond it the error saturates (features are missed
+/// as a whole) and no longer follows the method's leading error term.
+pub const FIT_SATURATION: f64 = 0.03;
+
+/// A fitted convergence order.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fit {
+    /// The slope of log RMSE against log step (least squares).
+    pub order: f64,
+    /// The smallest and largest step fitted.
+    pub steps: (f64, f64),
+    /// Steps fitted.
+    pub points: usize,
+}
+
+/// One method's convergence order, or why it has none.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OrderFit {
+    /// The method.
+    pub method: Method,
+    /// What the literature predicts ([`Method::expected_order`]).
+    pub expected: Option<f64>,
+    /// The error below which nothing is fitted: [`FIT_FLOOR_FACTOR`] times the larger of the
+    /// truth's error estimate and the method's device floor.
+    pub floor: f64,
+    /// The fit over the valid steps; `None` with fewer than 3 of them.
+    pub fit: Option<Fit>,
+}
+
+/// Least-squares slope of `ln y` against `ln x`.
+pub fn log_slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (sx, sy) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x.ln(), b + y.ln()));
+    let (mx, my) = (sx / n, sy / n);
+    let (mut num, mut den) = (0.0, 0.0);
+    for &(x, y) in points {
+        num += (x.ln() - mx) * (y.ln() - my);
+        den += (x.ln() - mx).powi(2);
+    }
+    num / den
+}
+
+/// Fits each method's order over the steps whose RMSE lies between its floor and
+/// [`FIT_SATURATION`]; `truth_error` is the ground truth's estimated RMSE (0 when unknown),
+/// `device_floors` the GPU-against-CPU RMSE per method at the smallest step.
+pub fn fit_orders(
+    runs: &[Run],
+    methods: &[Method],
+    truth_error: f64,
+    device_floors: &[(Method, f64)],
+) -> Vec<OrderFit> {
+    methods
+        .iter()
+        .map(|&method| {
+            let device = device_floors
+                .iter()
+                .find(|f| f.0 == method)
+                .map_or(0.0, |f| f.1);
+            let floor = FIT_FLOOR_FACTOR * truth_error.max(device);
+            let mut valid: Vec<(f64, f64)> = runs
+                .iter()
+                .filter(|r| r.method == method)
+                .map(|r| (r.step, r.metrics.rmse))
+                .filter(|&(_, e)| e.is_finite() && e > floor && e > 0.0 && e <= FIT_SATURATION)
+                .collect();
+            valid.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let fit = (valid.len() >= 3).then(|| Fit {
+                order: log_slope(&valid),
+                steps: (valid[0].0, valid[valid.len() - 1].0),
+                points: valid.len(),
+            });
+            OrderFit {
+                method,
+                expected: method.expected_order(),
+                floor,
+                fit,
+            }
+        })
+        .collect()
+}
+
 /// Budgets spread in log scale from the fastest run's time to the slowest's (six of them).
 pub fn default_budgets(runs: &[Run]) -> Vec<f64> {
     let times = runs.iter().map(|r| r.gpu_ms).filter(|t| *t > 0.0);
@@ -174,6 +263,8 @@ pub struct SummaryDesc<'a> {
     pub methods: &'a [Method],
     /// Milliseconds of the last pre-integration table build, when one ran.
     pub preint_build_ms: Option<f64>,
+    /// The fitted orders ([`fit_orders`]).
+    pub orders: &'a [OrderFit],
 }
 
 /// `summary.md`: the stability table, the Pareto front and the winner per time budget.
@@ -184,17 +275,32 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
         .methods
         .iter()
         .all(|m| m.mode() == crate::scene::Mode::Iso);
-    let truth_kind = if iso {
-        "8 bisection halvings and exact f64 gradients"
+    if iso {
+        let _ = writeln!(
+            t,
+            "{}x{} pixels on {}. Ground truth: the CPU reference (f64) at step {:.6} with \
+             8 bisection halvings and exact f64 gradients ({:.1} s). Errors are over RGB of \
+             float (RGBA32F) images.\n",
+            d.size.0, d.size.1, d.device, d.truth.step, d.truth.seconds
+        );
     } else {
-        "opacity correction, no jitter"
-    };
-    let _ = writeln!(
-        t,
-        "{}x{} pixels on {}. Ground truth: the CPU reference (f64) at step {:.6} with \
-         {truth_kind} ({:.1} s). Errors are over RGB of float (RGBA32F) images.\n",
-        d.size.0, d.size.1, d.device, d.truth.step, d.truth.seconds
-    );
+        let _ = writeln!(
+            t,
+            "{}x{} pixels on {}. Ground truth: the emission-absorption ray integral of the \
+             opacity-corrected model by adaptive quadrature in f64 (RK4 on the pieces between \
+             voxel-centre planes, refined from sub-step {:.6} until two refinements agree to \
+             {:.0e} per unit length; {:.1} s). Its estimated error (RMSE against the coarser \
+             refinement, a conservative bound) is **{:.1e}**. Errors are over RGB of float \
+             (RGBA32F) images.\n",
+            d.size.0,
+            d.size.1,
+            d.device,
+            d.truth.step,
+            super::sweep::TRUTH_TOLERANCE,
+            d.truth.seconds,
+            d.truth.error.unwrap_or(0.0)
+        );
+    }
     if d.methods
         .iter()
         .any(|m| matches!(m, Method::Plain | Method::PlainJitter))
@@ -212,6 +318,9 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
             t,
             "Pre-integration table (256x256 RGBA32F) built on the CPU in {ms:.1} ms per step.\n"
         );
+    }
+    if !d.orders.is_empty() && !iso {
+        t.push_str(&orders_table(d.orders));
     }
     t.push_str("## Stability: the largest step that keeps PSNR >= 40 dB\n\n");
     t.push_str("| method | largest step with PSNR >= 40 dB | fails at | why |\n");
@@ -258,6 +367,38 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
             }
         }
     }
+    t
+}
+
+/// The convergence-order section of `summary.md`.
+pub fn orders_table(orders: &[OrderFit]) -> String {
+    let mut t = String::from("## Convergence order (RMSE against step)\n\n");
+    let _ = writeln!(
+        t,
+        "Fitted by least squares of log RMSE against log step over the steps whose RMSE is \
+         above the floor ({FIT_FLOOR_FACTOR} times the larger of the truth's estimated error \
+         and the method's device floor, the GPU image against the CPU reference of the same \
+         method at the smallest step) and at most {FIT_SATURATION} (saturation). Fewer than 3 \
+         such steps: no order is quoted.\n"
+    );
+    t.push_str("| method | expected | fitted order | steps fitted | floor (RMSE) |\n");
+    t.push_str("| --- | --- | --- | --- | --- |\n");
+    for o in orders {
+        let expected = o.expected.map_or("-".to_string(), |e| format!("{e:.0}"));
+        let (order, range) = match o.fit {
+            Some(f) => (
+                format!("{:.2}", f.order),
+                format!("{:.5} to {:.5} ({} steps)", f.steps.0, f.steps.1, f.points),
+            ),
+            None => ("-".to_string(), "fewer than 3 valid steps".to_string()),
+        };
+        let _ = writeln!(
+            t,
+            "| {} | {expected} | {order} | {range} | {:.1e} |",
+            o.method, o.floor
+        );
+    }
+    t.push('\n');
     t
 }
 

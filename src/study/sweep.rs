@@ -1,11 +1,16 @@
 //! The step-length sweep: every method at every step, timed on the GPU and measured against one
 //! ground truth from the CPU reference.
 //!
-//! The ground truth is the f64 reference at `min_step / truth_divisor` (8 at least), without
-//! jitter, opacity-corrected for DVR ([`ground_truth_scene`]). The plain method does not
-//! converge to it: its opacity per unit length grows with the sample count, so as its step
-//! shrinks it converges to a more opaque image. The study shows that as an error that stops
-//! falling. No file output here ([`super::report`] writes the files).
+//! For DVR the ground truth is the ray integral the corrected and pre-integrated methods
+//! converge to, by adaptive quadrature ([`reference::render_exact`]: pieces between voxel-centre
+//! planes, RK4 refined from `min_step / truth_divisor` until two refinements agree), with its
+//! own error estimate ([`GroundTruth::error`]). For isosurfaces it is the f64 reference at
+//! `min_step / truth_divisor` (8 at least) with 8 halvings ([`ground_truth_scene`]). The plain
+//! method does not converge to either: its opacity per unit length grows with the sample
+//! count, so as its step shrinks it converges to a more opaque image. The study shows that as
+//! an error that stops falling. Methods with no GPU pass ([`Method::cpu_only`]) are rendered by
+//! the CPU reference and have no GPU time (NaN). No file output here ([`super::report`] writes
+//! the files).
 
 use std::time::Instant;
 
@@ -13,10 +18,14 @@ use super::method::{Method, ground_truth_scene};
 use super::metrics::{Metrics, measure};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::reference;
+use crate::reference::{self, ExactDesc, SegmentModel};
 use crate::render::{OutputFormat, Pass, Renderer};
-use crate::scene::Scene;
+use crate::scene::{Mode, Scene};
 use crate::volume::Volume;
+
+/// The DVR ground truth's refinement stops when two refinements agree to this per unit of
+/// ray length (each colour channel and the transmittance).
+pub const TRUTH_TOLERANCE: f64 = 1e-7;
 
 /// What to sweep.
 #[derive(Clone, Debug)]
@@ -40,7 +49,7 @@ pub struct Run {
     pub method: Method,
     /// The step (world units).
     pub step: f64,
-    /// Median GPU milliseconds of one dispatch.
+    /// Median GPU milliseconds of one dispatch (NaN for a CPU-only method).
     pub gpu_ms: f64,
     /// 10th percentile GPU milliseconds.
     pub gpu_ms_p10: f64,
@@ -61,10 +70,13 @@ pub struct Run {
 pub struct GroundTruth {
     /// The image.
     pub frame: Frame,
-    /// Its step.
+    /// Its step: the first quadrature sub-step for DVR, the march step for isosurfaces.
     pub step: f64,
     /// Seconds the CPU reference took.
     pub seconds: f64,
+    /// Its own estimated RMSE (DVR: against the coarser of its last two refinements, a
+    /// conservative bound); `None` where no estimate exists (isosurfaces).
+    pub error: Option<f64>,
 }
 
 /// `count` steps from `min` to `max`, evenly spaced in log scale (both ends included).
@@ -102,12 +114,44 @@ pub fn ground_truth(
 ) -> Result<GroundTruth> {
     let truth_scene = ground_truth_scene(scene, min_step, divisor)?;
     let start = Instant::now();
+    if scene.render.mode == Mode::Dvr {
+        let desc = ExactDesc {
+            initial_step: truth_scene.render.step,
+            tolerance: TRUTH_TOLERANCE,
+        };
+        let exact = reference::render_exact(&truth_scene, volume, &desc);
+        return Ok(GroundTruth {
+            error: Some(exact.error_rmse()),
+            frame: exact.frame,
+            step: desc.initial_step,
+            seconds: start.elapsed().as_secs_f64(),
+        });
+    }
     let frame = reference::render(&truth_scene, volume);
     Ok(GroundTruth {
         frame,
         step: truth_scene.render.step,
         seconds: start.elapsed().as_secs_f64(),
+        error: None,
     })
+}
+
+/// How far each GPU method's image at the smallest step lies from the CPU reference of the
+/// same method and step: the device's own floor (f32, fixed-point filter weights), below which
+/// its error against the truth says nothing about the method. CPU-only methods have none.
+pub fn device_floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec<(Method, f64)>> {
+    let mut floors = Vec::new();
+    let Some(min_step) = runs.iter().map(|r| r.step).reduce(f64::min) else {
+        return Ok(floors);
+    };
+    for r in runs
+        .iter()
+        .filter(|r| r.step == min_step && !r.method.cpu_only())
+    {
+        let cpu = reference::render(&r.method.apply(scene, r.step)?, volume);
+        floors.push((r.method, measure(&r.frame, &cpu).rmse));
+    }
+    Ok(floors)
 }
 
 /// Runs every method at every step on the GPU (the volume must already be uploaded) and
@@ -118,6 +162,7 @@ pub fn ground_truth(
 pub fn run(
     renderer: &mut Renderer,
     scene: &Scene,
+    volume: &Volume,
     desc: &SweepDesc,
     truth: &Frame,
     progress: &mut dyn FnMut(usize, usize, &str),
@@ -134,6 +179,22 @@ pub fn run(
         for &method in &desc.methods {
             progress(runs.len(), total, &format!("{method} step {step:.5}"));
             let s = method.apply(scene, step)?;
+            if method.cpu_only() {
+                let frame =
+                    reference::render_preintegrated(&s, volume, SegmentModel::Quadratic, None);
+                runs.push(Run {
+                    method,
+                    step,
+                    gpu_ms: f64::NAN,
+                    gpu_ms_p10: f64::NAN,
+                    gpu_ms_p90: f64::NAN,
+                    samples: 0,
+                    samples_per_s: 0.0,
+                    metrics: measure(&frame, truth),
+                    frame,
+                });
+                continue;
+            }
             let pass = Pass::for_scene(&s);
             let rendered = renderer.render_pass(&s, pass, OutputFormat::Rgba32f)?;
             let timing = renderer.time_pass(&s, pass, desc.warmup, desc.repeats.max(1))?;

@@ -60,7 +60,13 @@ impl PreintTable {
     /// Builds the table for `lut` over segments of length `step`, the TF's opacity meant per
     /// `reference_step` (both > 0; the scene check guarantees it).
     pub fn build(lut: &Lut, step: f64, reference_step: f64) -> PreintTable {
-        let n = PREINT_SIZE;
+        PreintTable::build_sized(lut, step, reference_step, PREINT_SIZE)
+    }
+
+    /// [`PreintTable::build`] with `size` entries per side (at least 2), for measuring how the
+    /// table's resolution bounds the method's error.
+    pub fn build_sized(lut: &Lut, step: f64, reference_step: f64, size: usize) -> PreintTable {
+        let n = size.max(2);
         let entries: Vec<[f64; 4]> = (0..n)
             .into_par_iter()
             .flat_map_iter(|j| (0..n).map(move |i| (i, j)))
@@ -101,6 +107,21 @@ impl PreintTable {
             let hi = c[k] + wx * (d[k] - c[k]);
             lo + wy * (hi - lo)
         })
+    }
+
+    /// A segment of `fraction` times the table's step (entry and exit segments, `0 <
+    /// fraction <= 1`) over the same density ramp: its optical depth is the table's times
+    /// `fraction` (exact for the linear model), its colour per unit opacity the table's (exact
+    /// for constant density). `glsl/dvr_preint.comp` does the same in f32.
+    pub fn sample_partial(&self, df: f64, db: f64, fraction: f64) -> [f64; 4] {
+        let s = self.sample(df, db);
+        if (fraction - 1.0).abs() < 1e-9 {
+            return s;
+        }
+        let depth = -(-s[3].min(1.0)).ln_1p();
+        let alpha = -(-fraction * depth).exp_m1();
+        let scale = if s[3] > 0.0 { alpha / s[3] } else { fraction };
+        [s[0] * scale, s[1] * scale, s[2] * scale, alpha]
     }
 
     /// The entries as f32 RGBA, for upload.
