@@ -1,16 +1,21 @@
 //! Step-length study machinery on lavapipe with validation: timestamps, the pre-integrated pass
-//! against its CPU reference, and pre-integration's accuracy against the ground truth.
+//! against its CPU reference, pre-integration's accuracy against the ground truth, and the
+//! convergence orders of the methods (CPU and GPU) against the adaptive-quadrature truth.
 
 mod common;
 
 use common::{
     Tolerance, assert_close, assert_validation_silent, gpu_render, renderer, small_scene,
 };
-use vkvol::reference;
-use vkvol::render::{Pass, percentile};
+use vkvol::frame::Frame;
+use vkvol::reference::{self, ExactDesc, Reference, SegmentModel};
+use vkvol::render::{OutputFormat, Pass, percentile};
 use vkvol::scene::Scene;
 use vkvol::study::method::{Method, ground_truth_scene};
 use vkvol::study::metrics::measure;
+use vkvol::study::report::log_slope;
+use vkvol::volume::Volume;
+use vkvol::volume::synthetic::FieldKind;
 
 /// A TF with one narrow, nearly opaque peak: the case pre-integration exists for (a point
 /// sample lands in the peak only now and then, so post-classification bands and misses it).
@@ -163,4 +168,159 @@ fn timestamps_are_positive_and_grow_with_the_sample_count() {
         "4x the samples took only {:.2}x the time",
         medians[2] / medians[0]
     );
+}
+
+/// A smooth scene for convergence orders: the Marschner-Lobb field (41³, nonzero at the box
+/// faces, so the Riemann sum's first-order end terms show), a piecewise-linear TF that is
+/// transparent up to d = 0.05 (no jump in extinction where the density reaches 0 and the
+/// threshold rule takes over), opacity correction, no clip, no early termination.
+fn smooth_scene(size: u32) -> Scene {
+    small_scene(
+        r#", "render": {"early_termination": 1.0, "opacity_correction": {"reference_step": 0.01}},
+        "transfer_function": {"points": [
+            {"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.05, "rgba": [0, 0, 0, 0]},
+            {"d": 0.3, "rgba": [0.2, 0.4, 0.9, 0.03]}, {"d": 0.7, "rgba": [0.9, 0.6, 0.2, 0.08]},
+            {"d": 1, "rgba": [1, 0.3, 0.1, 0.2]}]}"#,
+        size,
+        size,
+    )
+}
+
+/// The steps the order tests fit over: errors there are far above the truth's (about 1e-8) and
+/// the GPU's floors, and below saturation.
+const ORDER_STEPS: [f64; 4] = [0.005, 0.01, 0.02, 0.04];
+
+/// The adaptive-quadrature truth, checked to be far below the errors it measures.
+fn exact_truth(reference: &Reference<'_>) -> Frame {
+    let truth = reference::render_exact_with(
+        reference,
+        &ExactDesc {
+            initial_step: 0.001,
+            tolerance: 1e-7,
+        },
+    );
+    let e = truth.error_rmse();
+    assert!(e < 1e-7, "the ground truth's own error estimate is {e:.2e}");
+    truth.frame
+}
+
+/// RMSE per step of `render(step)` against `truth`, and the fitted order.
+fn order_of(truth: &Frame, mut render: impl FnMut(f64) -> Frame) -> (Vec<f64>, f64) {
+    let errors: Vec<f64> = ORDER_STEPS
+        .iter()
+        .map(|&step| measure(&render(step), truth).rmse)
+        .collect();
+    let points: Vec<(f64, f64)> = ORDER_STEPS.iter().copied().zip(errors.clone()).collect();
+    (errors, log_slope(&points))
+}
+
+/// Errors in short scientific notation.
+fn sci(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|e| format!("{e:.2e}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// Corrected within 0.85-1.25, pre-integrated at least 1.8 and more accurate at every step.
+fn assert_orders(who: &str, corrected: &(Vec<f64>, f64), preint: &(Vec<f64>, f64)) {
+    eprintln!(
+        "{who}: corrected RMSE {}, order {:.2}; preintegrated RMSE {}, order {:.2}",
+        sci(&corrected.0), corrected.1, sci(&preint.0), preint.1
+    );
+    assert!(
+        (0.85..=1.25).contains(&corrected.1),
+        "{who}: corrected order {:.2} outside 0.85-1.25 ({})",
+        corrected.1,
+        sci(&corrected.0)
+    );
+    assert!(
+        preint.1 >= 1.8,
+        "{who}: pre-integration order {:.2} below 1.8 ({})",
+        preint.1,
+        sci(&preint.0)
+    );
+    for (i, step) in ORDER_STEPS.iter().enumerate() {
+        assert!(
+            preint.0[i] < corrected.0[i],
+            "{who}: at step {step} pre-integration ({:.2e}) is not more accurate than the \
+             corrected Riemann sum ({:.2e})",
+            preint.0[i],
+            corrected.0[i]
+        );
+    }
+}
+
+fn method_scene(base: &Scene, method: Method, step: f64) -> Scene {
+    method.apply(base, step).expect("method")
+}
+
+#[test]
+fn convergence_orders_hold_on_a_smooth_scene_cpu() {
+    let base = smooth_scene(32);
+    let volume = vkvol::load_scene_volume(&base).expect("volume");
+    let truth = exact_truth(&Reference::new(&base, &volume));
+    let corrected = order_of(&truth, |step| {
+        reference::render(&method_scene(&base, Method::Corrected, step), &volume)
+    });
+    let preint = order_of(&truth, |step| {
+        reference::render(&method_scene(&base, Method::Preintegrated, step), &volume)
+    });
+    assert_orders("CPU", &corrected, &preint);
+}
+
+#[test]
+fn convergence_orders_hold_on_a_smooth_scene_gpu() {
+    let base = smooth_scene(32);
+    let volume: Volume = vkvol::load_scene_volume(&base).expect("volume");
+    let truth = exact_truth(&Reference::new(&base, &volume));
+    let Some(mut r) = renderer() else { return };
+    r.upload_volume(&volume).expect("upload");
+    let mut gpu = |method: Method, step: f64| {
+        r.render(&method_scene(&base, method, step), OutputFormat::Rgba32f)
+            .expect("render")
+            .frame
+    };
+    let corrected = order_of(&truth, |step| gpu(Method::Corrected, step));
+    let preint = order_of(&truth, |step| gpu(Method::Preintegrated, step));
+    assert_validation_silent(r.device());
+    assert_orders("GPU", &corrected, &preint);
+}
+
+#[test]
+fn second_order_preintegration_is_third_order_on_a_smooth_density() {
+    // On the analytic field the density is C-infinity along every ray: the quadratic model's
+    // error is third order. (On trilinear data the field is only C0 across voxel-centre
+    // planes, which holds every model that ignores the grid at second order; the study's
+    // summary shows that.)
+    let base = smooth_scene(32);
+    let volume = vkvol::load_scene_volume(&base).expect("volume");
+    let kind = FieldKind::MarschnerLobb;
+    let truth = exact_truth(&Reference::new(&base, &volume).with_analytic_field(kind));
+    let (base, volume) = (&base, &volume);
+    let model = |m: SegmentModel| {
+        move |step: f64| {
+            let s = method_scene(base, Method::Preintegrated, step);
+            reference::render_preintegrated(&s, volume, m, Some(kind))
+        }
+    };
+    let linear = order_of(&truth, model(SegmentModel::Linear));
+    let quadratic = order_of(&truth, model(SegmentModel::Quadratic));
+    eprintln!(
+        "analytic ML: linear RMSE {}, order {:.2}; quadratic RMSE {}, order {:.2}",
+        sci(&linear.0), linear.1, sci(&quadratic.0), quadratic.1
+    );
+    assert!(
+        linear.1 >= 1.8,
+        "linear model order {:.2} ({})",
+        linear.1,
+        sci(&linear.0)
+    );
+    assert!(
+        quadratic.1 >= 2.5,
+        "second-order pre-integration order {:.2} below 2.5 ({})",
+        quadratic.1,
+        sci(&quadratic.0)
+    );
+    for i in 0..ORDER_STEPS.len() {
+        assert!(quadratic.0[i] < linear.0[i], "step {}", ORDER_STEPS[i]);
+    }
 }
