@@ -316,7 +316,8 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
     if let Some(ms) = d.preint_build_ms {
         let _ = writeln!(
             t,
-            "Pre-integration table (256x256 RGBA32F) built on the CPU in {ms:.1} ms per step.\n"
+            "Pre-integration table ({n}x{n} RGBA32F) built on the CPU in {ms:.1} ms per step.\n",
+            n = crate::transfer::preint::PREINT_SIZE
         );
     }
     if !d.orders.is_empty() && !iso {

@@ -37,8 +37,12 @@ use rayon::prelude::*;
 
 use super::{LUT_SIZE, Lut};
 
-/// Entries per side of the table.
-pub const PREINT_SIZE: usize = 256;
+/// Entries per side of the table: 513 puts a table node on every knot of the 256-entry LUT
+/// (`(i + 0.5) / 256` is node `2 i + 1` of 512 intervals), so bilinear lookups never straddle a
+/// kink of the TF's extinction, and halves the spacing; its interpolation error, a floor of the
+/// method independent of the step, falls about 8x against 256 entries on the smooth sphere
+/// study (7.7e-6 to 1.0e-6 RMSE at step 0.005; `docs/studies/README.md`).
+pub const PREINT_SIZE: usize = 2 * LUT_SIZE + 1;
 
 /// Sub-segments at least, for segments of (nearly) constant density.
 const MIN_SUBSTEPS: usize = 4;
