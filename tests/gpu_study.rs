@@ -224,7 +224,10 @@ fn sci(v: &[f64]) -> String {
 fn assert_orders(who: &str, corrected: &(Vec<f64>, f64), preint: &(Vec<f64>, f64)) {
     eprintln!(
         "{who}: corrected RMSE {}, order {:.2}; preintegrated RMSE {}, order {:.2}",
-        sci(&corrected.0), corrected.1, sci(&preint.0), preint.1
+        sci(&corrected.0),
+        corrected.1,
+        sci(&preint.0),
+        preint.1
     );
     assert!(
         (0.85..=1.25).contains(&corrected.1),
@@ -306,7 +309,10 @@ fn second_order_preintegration_is_third_order_on_a_smooth_density() {
     let quadratic = order_of(&truth, model(SegmentModel::Quadratic));
     eprintln!(
         "analytic ML: linear RMSE {}, order {:.2}; quadratic RMSE {}, order {:.2}",
-        sci(&linear.0), linear.1, sci(&quadratic.0), quadratic.1
+        sci(&linear.0),
+        linear.1,
+        sci(&quadratic.0),
+        quadratic.1
     );
     assert!(
         linear.1 >= 1.8,

@@ -82,7 +82,7 @@ fn study_runs_end_to_end_and_writes_valid_files() {
     }
 
     // Charts: PNGs decode, SVGs are SVG.
-    for stem in ["psnr_vs_step", "rmse_vs_time"] {
+    for stem in ["psnr_vs_step", "rmse_vs_step", "rmse_vs_time"] {
         let png = image::open(out.join(format!("{stem}.png"))).unwrap();
         assert!(png.width() >= 300 && png.height() >= 200);
         let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
@@ -108,6 +108,9 @@ fn study_runs_end_to_end_and_writes_valid_files() {
         "{summary}"
     );
     assert!(summary.contains("| preintegrated |"), "{summary}");
+    // The orders section and the ground truth's own error estimate.
+    assert!(summary.contains("## Convergence order"), "{summary}");
+    assert!(summary.contains("Its estimated error"), "{summary}");
 }
 
 #[test]

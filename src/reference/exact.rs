@@ -22,12 +22,14 @@
 //! The ray is cut into pieces wherever the integrand may have a kink the quadrature must not
 //! straddle: the voxel-centre planes (between them the trilinear field is a cubic in `t`,
 //! across them only continuous) and the clip plane (a piece is hidden or not as a whole).
-//! Each piece is integrated by classical Runge-Kutta (4th order) on `(D, C)` with `n`, `2n`,
-//! `4n`, ... sub-steps until two successive results agree to `tolerance` per unit length; the
-//! finer result is composited into [`Exact::frame`], the coarser one into [`Exact::coarse`].
-//! Their difference bounds the finer image's error (by a factor of about 16 for smooth pieces,
-//! 4 or 8 where a TF kink lies inside a sub-step): [`Exact::error_rmse`] is the truth's error
-//! estimate a study states and does not fit below.
+//! Each piece is cut into sub-steps of at most `initial_step`, and each sub-step is integrated
+//! by classical Runge-Kutta (4th order) on `(D, C)` in one step and in two half steps; where
+//! the two disagree by more than `tolerance` per unit length it is halved and the halves are
+//! treated the same way (local refinement: only the sub-steps at a TF kink or a steep peak go
+//! deep). The two-half-step results are composited into [`Exact::frame`], the one-step results
+//! of the same leaves into [`Exact::coarse`]. Their difference bounds the finer image's error
+//! (by a factor of about 16 for smooth pieces, 4 or 8 where a TF kink lies inside a sub-step):
+//! [`Exact::error_rmse`] is the truth's error estimate a study states and does not fit below.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -41,8 +43,8 @@ use crate::volume::Volume;
 
 /// The largest TF opacity the model takes: `α = 1` is an infinite extinction.
 const MAX_ALPHA: f64 = 1.0 - 1e-12;
-/// Sub-steps per piece at most (a piece is at most a voxel long).
-const MAX_SUBSTEPS: usize = 1 << 14;
+/// The shortest sub-step the refinement takes (world units).
+const MIN_SUBSTEP: f64 = 1e-6;
 
 /// The extinction and emission of the absorption model.
 pub(super) struct Medium<'a> {
@@ -124,6 +126,16 @@ impl Accum {
 
     pub(super) fn alpha(&self) -> f64 {
         -(-self.depth).exp_m1()
+    }
+}
+
+/// Two consecutive pieces as one.
+fn compose(front: &Piece, back: &Piece) -> Piece {
+    let transmit = (-front.depth).exp();
+    Piece {
+        color: std::array::from_fn(|i| front.color[i] + transmit * back.color[i]),
+        depth: front.depth + back.depth,
+        ended: front.ended || back.ended,
     }
 }
 
@@ -232,19 +244,18 @@ impl Reference<'_> {
                 self.field
                     .density(ray.eye_unit + (ta + s * len) * ray.dir_unit)
             };
-            let mut n = (len / desc.initial_step).ceil().max(1.0) as usize;
-            let mut lo = integrate(&medium, &density, len, n, depth_limit - coarse.depth);
-            loop {
-                let hi = integrate(&medium, &density, len, 2 * n, depth_limit - fine.depth);
-                n *= 2;
-                if hi.differs(&lo) <= desc.tolerance * len || n >= MAX_SUBSTEPS {
-                    fine.add(&hi);
-                    coarse.add(&lo);
+            let n = (len / desc.initial_step).ceil().max(1.0) as usize;
+            for i in 0..n {
+                let (wa, wb) = (i as f64 / n as f64, (i + 1) as f64 / n as f64);
+                let (hi, lo) =
+                    self.refine(&medium, &density, (wa, wb), len, desc, depth_limit, &fine);
+                fine.add(&hi);
+                coarse.add(&lo);
+                if fine.ended {
                     break;
                 }
-                lo = hi;
             }
-            if fine.ended && coarse.ended {
+            if fine.ended {
                 break;
             }
         }
@@ -254,16 +265,53 @@ impl Reference<'_> {
         )
     }
 
+    /// Integrates the fraction `[wa, wb]` of a piece `len` long: one RK4 step against two half
+    /// steps, halving where they disagree by more than `tolerance` per unit length (down to
+    /// [`MIN_SUBSTEP`]: a TF kink inside a sub-step then costs only `MIN_SUBSTEP²` terms).
+    /// Returns `(fine, coarse)`, `coarse` the one-step results of the leaves.
+    #[allow(clippy::too_many_arguments)]
+    fn refine(
+        &self,
+        medium: &Medium<'_>,
+        density: &dyn Fn(f64) -> f64,
+        (wa, wb): (f64, f64),
+        len: f64,
+        desc: &ExactDesc,
+        depth_limit: f64,
+        before: &Accum,
+    ) -> (Piece, Piece) {
+        let sub = |a: f64, b: f64, n: usize, limit: f64| {
+            let f = |w: f64| density(a + w * (b - a));
+            integrate(medium, &f, (b - a) * len, n, limit)
+        };
+        let limit = depth_limit - before.depth;
+        let coarse = sub(wa, wb, 1, limit);
+        let wm = 0.5 * (wa + wb);
+        let fine = sub(wa, wb, 2, limit);
+        let h = (wb - wa) * len;
+        if fine.differs(&coarse) <= desc.tolerance * h || h <= 2.0 * MIN_SUBSTEP {
+            return (fine, coarse);
+        }
+        let (f1, c1) = self.refine(medium, density, (wa, wm), len, desc, depth_limit, before);
+        if f1.ended {
+            return (f1, c1);
+        }
+        let mut after = *before;
+        after.add(&f1);
+        let (f2, c2) = self.refine(medium, density, (wm, wb), len, desc, depth_limit, &after);
+        (compose(&f1, &f2), compose(&c1, &c2))
+    }
+
     /// `t_enter`, every crossing of a voxel-centre plane and of the clip plane, `t_exit`, sorted.
     fn cuts(&self, ray: &Ray) -> Vec<f64> {
         let mut cuts = vec![ray.t_enter, ray.t_exit];
         let n = self.field.dims();
-        for a in 0..3 {
+        for (a, &count) in n.iter().enumerate() {
             let dir = ray.dir_unit[a];
             if dir == 0.0 {
                 continue;
             }
-            let size = f64::from(n[a]);
+            let size = f64::from(count);
             // Texel coordinate x(t) = (u(t) + 1) / 2 n - 0.5, linear in t; planes at x = k.
             let x = |t: f64| (ray.eye_unit[a] + t * dir + 1.0) * 0.5 * size - 0.5;
             let (xa, xb) = (x(ray.t_enter), x(ray.t_exit));
@@ -302,27 +350,24 @@ pub fn render_exact(scene: &Scene, volume: &Volume, desc: &ExactDesc) -> Exact {
 /// [`render_exact`] for a prepared reference (e.g. one on the analytic field).
 pub fn render_exact_with(reference: &Reference<'_>, desc: &ExactDesc) -> Exact {
     let (w, h) = (reference.view.width, reference.view.height);
-    let pixels: Vec<([f32; 4], [f32; 4])> = (0..h)
+    let pixels: Vec<[[f32; 4]; 2]> = (0..h)
         .into_par_iter()
         .flat_map_iter(|py| (0..w).map(move |px| (px, py)))
         .map(|(px, py)| match reference.ray(px, py) {
-            None => {
-                let b = reference.background().map(|v| v as f32);
-                (b, b)
-            }
+            None => [reference.background().map(|v| v as f32); 2],
             Some(ray) => {
                 let (f, c) = reference.exact_ray(&ray, desc);
-                (f.map(|v| v as f32), c.map(|v| v as f32))
+                [f.map(|v| v as f32), c.map(|v| v as f32)]
             }
         })
         .collect();
-    let frame = |pick: fn(&([f32; 4], [f32; 4])) -> [f32; 4]| Frame {
+    let frame = |which: usize| Frame {
         width: w,
         height: h,
-        pixels: pixels.iter().map(pick).collect(),
+        pixels: pixels.iter().map(|p| p[which]).collect(),
     };
     Exact {
-        frame: frame(|p| p.0),
-        coarse: frame(|p| p.1),
+        frame: frame(0),
+        coarse: frame(1),
     }
 }

@@ -470,6 +470,31 @@ mod tests {
     }
 
     #[test]
+    fn orders_are_fitted_only_between_the_floor_and_saturation() {
+        // Error 0.5 h^2 above a truth error of 1e-6: the floor (4e-6) drops the smallest
+        // step, saturation (0.03) the largest.
+        let steps = [0.001, 0.004, 0.01, 0.02, 0.04, 0.3];
+        let runs: Vec<Run> = steps
+            .iter()
+            .map(|&h| run(Method::Preintegrated, h, 1.0, 0.5 * h * h))
+            .collect();
+        let fits = fit_orders(&runs, &[Method::Preintegrated, Method::Plain], 1e-6, &[]);
+        let f = fits[0].fit.expect("a fit");
+        assert!((f.order - 2.0).abs() < 1e-9, "{f:?}");
+        assert_eq!((f.steps, f.points), ((0.004, 0.04), 4));
+        assert_eq!(fits[0].expected, Some(2.0));
+        assert!(fits[1].fit.is_none(), "no plain runs: no fit");
+        // A device floor above the truth's error raises the cut.
+        let fits = fit_orders(
+            &runs,
+            &[Method::Preintegrated],
+            1e-6,
+            &[(Method::Preintegrated, 1e-5)],
+        );
+        assert_eq!(fits[0].fit.map(|f| f.points), Some(3));
+    }
+
+    #[test]
     fn csv_has_a_row_per_run_with_every_column() {
         let runs = vec![run(Method::Plain, 0.01, 1.0, 0.1)];
         let text = csv(&runs);
