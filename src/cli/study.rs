@@ -161,8 +161,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .save_png(&images.join(image_name(r.method, r.step)), true)?;
     }
     let floors = if scene.render.mode == vkvol::scene::Mode::Dvr {
-        eprintln!("device floors: CPU reference of each GPU method at the smallest step...");
-        sweep::device_floors(&runs, &scene, &volume)?
+        eprintln!("floors: CPU reference of each GPU method at the smallest step...");
+        sweep::floors(&runs, &scene, &volume)?
     } else {
         Vec::new()
     };

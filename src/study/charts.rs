@@ -317,13 +317,9 @@ fn rmse_vs_step<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(e)?;
     let finite = |r: &&Run| r.metrics.rmse.is_finite() && r.metrics.rmse > 0.0;
     let x = log_range(d.runs.iter().map(|r| r.step));
-    let y = log_range(
-        d.runs
-            .iter()
-            .filter(finite)
-            .map(|r| r.metrics.rmse)
-            .chain(d.truth_error.filter(|v| *v > 0.0)),
-    );
+    // The data's range; the truth's error line only where it falls inside (its value is in
+    // the legend either way).
+    let y = log_range(d.runs.iter().filter(finite).map(|r| r.metrics.rmse));
     let mut builder = ChartBuilder::on(root);
     builder
         .margin(16)
@@ -355,35 +351,44 @@ fn rmse_vs_step<DB: DrawingBackend>(
     // of the chart), falling to the left with slope 1, 2 and 3 in log-log.
     let x_top = x.end - 0.05 * (x.end - x.start);
     let y_top = FIT_SATURATION.log10().min(y.end);
-    for (slope, dash) in [(1.0, 3u32), (2.0, 8), (3.0, 14)] {
-        let gray = RGBColor(120, 120, 120);
-        let line = chart
+    let gray = RGBColor(110, 110, 110);
+    for slope in [1.0, 2.0, 3.0] {
+        chart
             .draw_series(DashedLineSeries::new(
                 [(x.start, y_top - slope * (x_top - x.start)), (x_top, y_top)],
-                dash,
+                6,
                 5,
                 gray.stroke_width(1),
             ))
             .map_err(e)?;
         if text {
-            line.label(format!("slope {slope:.0}"))
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], gray.stroke_width(1))
-                });
+            // The slope's number where its line meets the chart's lower or left edge.
+            let xs = (x_top - (y_top - y.start) / slope).max(x.start);
+            let ys = y_top - slope * (x_top - xs);
+            let at = (xs + 0.01 * (x.end - x.start), ys + 0.04 * (y.end - y.start));
+            chart
+                .draw_series([Text::new(
+                    format!("slope {slope:.0}"),
+                    at,
+                    ("sans-serif", 14).into_font().color(&gray),
+                )])
+                .map_err(e)?;
         }
     }
     if let Some(floor) = d.truth_error.filter(|v| *v > 0.0) {
         let black = BLACK.stroke_width(2);
+        let inside = y.contains(&floor.log10());
+        let pts = if inside {
+            vec![(x.start, floor.log10()), (x.end, floor.log10())]
+        } else {
+            Vec::new()
+        };
         let line = chart
-            .draw_series(DashedLineSeries::new(
-                [(x.start, floor.log10()), (x.end, floor.log10())],
-                2,
-                4,
-                black,
-            ))
+            .draw_series(DashedLineSeries::new(pts, 2, 4, black))
             .map_err(e)?;
         if text {
-            line.label("ground truth's estimated error")
+            let below = if inside { "" } else { ", below the chart" };
+            line.label(format!("ground truth's estimated error {floor:.1e}{below}"))
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], black));
         }
     }

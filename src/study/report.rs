@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::method::Method;
-use super::sweep::{GroundTruth, Run};
+use super::sweep::{Floor, GroundTruth, Run};
 use crate::error::{Error, Result};
 
 /// The PSNR a method must keep to count as stable.
@@ -130,9 +130,10 @@ pub fn budget_winners(runs: &[Run], budgets: &[f64]) -> Vec<(f64, Option<usize>)
 /// A fit counts only errors at least this many times the larger of the ground truth's estimated
 /// error and the device floor: closer to them, their error is part of what is measured.
 pub const FIT_FLOOR_FACTOR: f64 = 4.0;
-/// A fit counts only errors up to this RMSE: beyond it the error saturates (features are missed
-/// as a whole) and no longer follows the method's leading error term.
-pub const FIT_SATURATION: f64 = 0.03;
+/// A fit counts only errors up to this RMSE (40 dB, [`STABLE_PSNR`]): beyond it the error
+/// saturates (narrow TF bands are missed or smeared as a whole) and no longer follows the
+/// method's leading error term.
+pub const FIT_SATURATION: f64 = 0.01;
 
 /// A fitted convergence order.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -152,9 +153,11 @@ pub struct OrderFit {
     pub method: Method,
     /// What the literature predicts ([`Method::expected_order`]).
     pub expected: Option<f64>,
-    /// The error below which nothing is fitted: [`FIT_FLOOR_FACTOR`] times the larger of the
-    /// truth's error estimate and the method's device floor.
+    /// The error below which nothing is fitted: [`FIT_FLOOR_FACTOR`] times the largest of the
+    /// truth's error estimate and the method's [`Floor`]s.
     pub floor: f64,
+    /// The method's floors, when measured.
+    pub floors: Option<Floor>,
     /// The fit over the valid steps; `None` with fewer than 3 of them.
     pub fit: Option<Fit>,
 }
@@ -176,21 +179,18 @@ pub fn log_slope(points: &[(f64, f64)]) -> f64 {
 
 /// Fits each method's order over the steps whose RMSE lies between its floor and
 /// [`FIT_SATURATION`]; `truth_error` is the ground truth's estimated RMSE (0 when unknown),
-/// `device_floors` the GPU-against-CPU RMSE per method at the smallest step.
+/// `floors` the device and table floors per method at the smallest step.
 pub fn fit_orders(
     runs: &[Run],
     methods: &[Method],
     truth_error: f64,
-    device_floors: &[(Method, f64)],
+    floors: &[Floor],
 ) -> Vec<OrderFit> {
     methods
         .iter()
         .map(|&method| {
-            let device = device_floors
-                .iter()
-                .find(|f| f.0 == method)
-                .map_or(0.0, |f| f.1);
-            let floor = FIT_FLOOR_FACTOR * truth_error.max(device);
+            let mine = floors.iter().find(|f| f.method == method).copied();
+            let floor = FIT_FLOOR_FACTOR * truth_error.max(mine.map_or(0.0, |f| f.rmse()));
             let mut valid: Vec<(f64, f64)> = runs
                 .iter()
                 .filter(|r| r.method == method)
@@ -207,6 +207,7 @@ pub fn fit_orders(
                 method,
                 expected: method.expected_order(),
                 floor,
+                floors: mine,
                 fit,
             }
         })
@@ -377,13 +378,17 @@ pub fn orders_table(orders: &[OrderFit]) -> String {
     let _ = writeln!(
         t,
         "Fitted by least squares of log RMSE against log step over the steps whose RMSE is \
-         above the floor ({FIT_FLOOR_FACTOR} times the larger of the truth's estimated error \
-         and the method's device floor, the GPU image against the CPU reference of the same \
-         method at the smallest step) and at most {FIT_SATURATION} (saturation). Fewer than 3 \
-         such steps: no order is quoted.\n"
+         above the floor ({FIT_FLOOR_FACTOR} times the largest of the truth's estimated error, \
+         the method's device floor, its GPU image against the CPU reference of the same method \
+         at the smallest step, and for table pre-integration the table floor, the CPU table \
+         image against the same linear model integrated without a table) and at most \
+         {FIT_SATURATION} (40 dB; beyond it the error saturates). Fewer than 3 such steps: no \
+         order is quoted.\n"
     );
-    t.push_str("| method | expected | fitted order | steps fitted | floor (RMSE) |\n");
-    t.push_str("| --- | --- | --- | --- | --- |\n");
+    t.push_str(
+        "| method | expected | fitted order | steps fitted | device floor | table floor | \
+         fit floor |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+    );
     for o in orders {
         let expected = o.expected.map_or("-".to_string(), |e| format!("{e:.0}"));
         let (order, range) = match o.fit {
@@ -393,9 +398,14 @@ pub fn orders_table(orders: &[OrderFit]) -> String {
             ),
             None => ("-".to_string(), "fewer than 3 valid steps".to_string()),
         };
+        let device = o.floors.map_or("-".into(), |f| format!("{:.1e}", f.device));
+        let table = o
+            .floors
+            .and_then(|f| f.table)
+            .map_or("-".into(), |v| format!("{v:.1e}"));
         let _ = writeln!(
             t,
-            "| {} | {expected} | {order} | {range} | {:.1e} |",
+            "| {} | {expected} | {order} | {range} | {device} | {table} | {:.1e} |",
             o.method, o.floor
         );
     }
@@ -471,17 +481,17 @@ mod tests {
 
     #[test]
     fn orders_are_fitted_only_between_the_floor_and_saturation() {
-        // Error 0.5 h^2 above a truth error of 1e-6: the floor (4e-6) drops the smallest
-        // step, saturation (0.03) the largest.
-        let steps = [0.001, 0.004, 0.01, 0.02, 0.04, 0.3];
+        // Error h^2 / 8 above a truth error of 1e-6: the floor (4e-6) drops the smallest
+        // step, saturation (0.01) the largest.
+        let steps = [0.001, 0.008, 0.01, 0.02, 0.04, 0.3];
         let runs: Vec<Run> = steps
             .iter()
-            .map(|&h| run(Method::Preintegrated, h, 1.0, 0.5 * h * h))
+            .map(|&h| run(Method::Preintegrated, h, 1.0, h * h / 8.0))
             .collect();
         let fits = fit_orders(&runs, &[Method::Preintegrated, Method::Plain], 1e-6, &[]);
         let f = fits[0].fit.expect("a fit");
         assert!((f.order - 2.0).abs() < 1e-9, "{f:?}");
-        assert_eq!((f.steps, f.points), ((0.004, 0.04), 4));
+        assert_eq!((f.steps, f.points), ((0.008, 0.04), 4));
         assert_eq!(fits[0].expected, Some(2.0));
         assert!(fits[1].fit.is_none(), "no plain runs: no fit");
         // A device floor above the truth's error raises the cut.
@@ -489,7 +499,11 @@ mod tests {
             &runs,
             &[Method::Preintegrated],
             1e-6,
-            &[(Method::Preintegrated, 1e-5)],
+            &[Floor {
+                method: Method::Preintegrated,
+                device: 2.5e-6,
+                table: None,
+            }],
         );
         assert_eq!(fits[0].fit.map(|f| f.points), Some(3));
     }

@@ -27,6 +27,10 @@ use crate::volume::Volume;
 /// ray length (each colour channel and the transmittance).
 pub const TRUTH_TOLERANCE: f64 = 1e-7;
 
+/// The least error the DVR ground truth states: its frames are stored in f32, whose rounding
+/// alone is an RMSE of about this for values up to 1.
+pub const TRUTH_F32_FLOOR: f64 = 3e-8;
+
 /// What to sweep.
 #[derive(Clone, Debug)]
 pub struct SweepDesc {
@@ -121,7 +125,7 @@ pub fn ground_truth(
         };
         let exact = reference::render_exact(&truth_scene, volume, &desc);
         return Ok(GroundTruth {
-            error: Some(exact.error_rmse()),
+            error: Some(exact.error_rmse().max(TRUTH_F32_FLOOR)),
             frame: exact.frame,
             step: desc.initial_step,
             seconds: start.elapsed().as_secs_f64(),
@@ -136,10 +140,32 @@ pub fn ground_truth(
     })
 }
 
-/// How far each GPU method's image at the smallest step lies from the CPU reference of the
-/// same method and step: the device's own floor (f32, fixed-point filter weights), below which
-/// its error against the truth says nothing about the method. CPU-only methods have none.
-pub fn device_floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec<(Method, f64)>> {
+/// What bounds a method's error from below at the smallest step, whatever the step does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Floor {
+    /// The method.
+    pub method: Method,
+    /// RMSE of its GPU image against the CPU reference of the same method and step: the
+    /// device's own error (f32, fixed-point filter weights).
+    pub device: f64,
+    /// For table pre-integration: RMSE of the CPU table image against the same linear model
+    /// integrated without a table: the table's interpolation error.
+    pub table: Option<f64>,
+}
+
+impl Floor {
+    /// The larger of the two.
+    pub fn rmse(&self) -> f64 {
+        self.device.max(self.table.unwrap_or(0.0))
+    }
+}
+
+/// The [`Floor`] of each GPU method, measured at the smallest step (CPU-only methods have
+/// none).
+///
+/// # Errors
+/// [`Error::Scene`] when a method does not fit the scene.
+pub fn floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec<Floor>> {
     let mut floors = Vec::new();
     let Some(min_step) = runs.iter().map(|r| r.step).reduce(f64::min) else {
         return Ok(floors);
@@ -148,8 +174,17 @@ pub fn device_floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec
         .iter()
         .filter(|r| r.step == min_step && !r.method.cpu_only())
     {
-        let cpu = reference::render(&r.method.apply(scene, r.step)?, volume);
-        floors.push((r.method, measure(&r.frame, &cpu).rmse));
+        let s = r.method.apply(scene, r.step)?;
+        let cpu = reference::render(&s, volume);
+        let table = s.render.preintegrated.then(|| {
+            let exact = reference::render_preintegrated(&s, volume, SegmentModel::Linear, None);
+            measure(&cpu, &exact).rmse
+        });
+        floors.push(Floor {
+            method: r.method,
+            device: measure(&r.frame, &cpu).rmse,
+            table,
+        });
     }
     Ok(floors)
 }
