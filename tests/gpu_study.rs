@@ -326,7 +326,7 @@ fn second_order_preintegration_is_third_order_on_a_smooth_density() {
         quadratic.1,
         sci(&quadratic.0)
     );
-    for i in 0..ORDER_STEPS.len() {
-        assert!(quadratic.0[i] < linear.0[i], "step {}", ORDER_STEPS[i]);
+    for (step, (q, l)) in ORDER_STEPS.iter().zip(quadratic.0.iter().zip(&linear.0)) {
+        assert!(q < l, "step {step}: quadratic {q:.2e}, linear {l:.2e}");
     }
 }

@@ -324,7 +324,7 @@ fn rmse_vs_step<DB: DrawingBackend>(
     builder
         .margin(16)
         .x_label_area_size(48)
-        .y_label_area_size(72);
+        .y_label_area_size(96);
     if text {
         builder.caption(
             format!("{}: error against step, expected slopes 1, 2, 3", d.title),
