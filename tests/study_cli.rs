@@ -140,3 +140,42 @@ fn study_rejects_bad_arguments_with_a_message() {
         assert!(err.contains(expect), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn second_order_preintegration_renders_on_the_reference_only() {
+    let scene = tmp("preint2.json");
+    std::fs::write(
+        &scene,
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": 12}},
+            "camera": {"width": 8, "height": 8},
+            "render": {"step": 0.05, "opacity_correction": {"reference_step": 0.02}}}"#,
+    )
+    .unwrap();
+    let out = tmp("preint2.png");
+    let render = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_vkvol"))
+            .arg("render")
+            .arg(&scene)
+            .args(["--method", "preintegrated2", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // No GPU pass: asking for one is an error that says what to do (no device needed).
+    let run = render(&[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && err.contains("--reference"),
+        "{err}"
+    );
+    let _ = std::fs::remove_file(&out);
+    let run = render(&["--reference"]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let png = image::open(&out).unwrap();
+    assert_eq!((png.width(), png.height()), (8, 8));
+}

@@ -371,3 +371,75 @@ pub fn render_exact_with(reference: &Reference<'_>, desc: &ExactDesc) -> Exact {
         coarse: frame(1),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transfer::{Point, TransferFunction};
+
+    fn medium(lut: &Lut) -> Medium<'_> {
+        Medium {
+            lut,
+            gray: false,
+            threshold: 0.0,
+            per_reference: 1.0 / 0.01,
+        }
+    }
+
+    #[test]
+    fn a_homogeneous_piece_has_the_closed_form() {
+        // Constant density: C = c (1 - exp(-τ L)) and D = τ L, whatever the sub-steps.
+        let lut = TransferFunction::Points(vec![
+            Point {
+                d: 0.0,
+                rgba: [0.2, 0.5, 0.9, 0.3],
+            },
+            Point {
+                d: 1.0,
+                rgba: [0.2, 0.5, 0.9, 0.3],
+            },
+        ])
+        .bake();
+        let m = medium(&lut);
+        let len = 0.05;
+        let tau = -(0.7f64).ln() / 0.01;
+        for (n, tol) in [(1, 1e-2), (4, 1e-4), (16, 1e-6)] {
+            let p = integrate(&m, &|_| 0.5, len, n, f64::INFINITY);
+            assert!((p.depth - tau * len).abs() < 1e-12, "{n}: {}", p.depth);
+            let a = 1.0 - (-tau * len).exp();
+            for (c, want) in p.color.iter().zip([0.2, 0.5, 0.9]) {
+                // RK4 on exp(-D) with D exact (τ L = 1.8 here): fourth order in τ L / n.
+                assert!((c - want * a).abs() < tol * a, "{n}: {c} vs {}", want * a);
+            }
+        }
+    }
+
+    #[test]
+    fn a_ramp_converges_at_fourth_order_and_stops_at_the_depth_limit() {
+        // A TF without kinks over the ramp's densities: the integrand is smooth.
+        let lut = TransferFunction::Points(vec![
+            Point {
+                d: 0.0,
+                rgba: [0.1, 0.2, 0.9, 0.1],
+            },
+            Point {
+                d: 1.0,
+                rgba: [1.0, 0.6, 0.1, 0.6],
+            },
+        ])
+        .bake();
+        let m = medium(&lut);
+        let ramp = |w: f64| 0.2 + 0.6 * w;
+        let exact = integrate(&m, &ramp, 0.1, 4096, f64::INFINITY);
+        let err = |n: usize| {
+            let p = integrate(&m, &ramp, 0.1, n, f64::INFINITY);
+            p.differs(&exact)
+        };
+        // Halving the sub-step shrinks the error about 16x (12x at least).
+        let (e1, e2) = (err(4), err(8));
+        assert!(e2 < e1 / 12.0, "{e1:.2e} -> {e2:.2e}");
+        // Early termination: the depth stops at the limit and the piece says so.
+        let p = integrate(&m, &ramp, 0.1, 64, 0.5 * exact.depth);
+        assert!(p.ended && (p.depth - 0.5 * exact.depth).abs() < 1e-12);
+    }
+}
