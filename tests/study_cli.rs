@@ -82,7 +82,7 @@ fn study_runs_end_to_end_and_writes_valid_files() {
     }
 
     // Charts: PNGs decode, SVGs are SVG.
-    for stem in ["psnr_vs_step", "rmse_vs_time"] {
+    for stem in ["psnr_vs_step", "rmse_vs_step", "rmse_vs_time"] {
         let png = image::open(out.join(format!("{stem}.png"))).unwrap();
         assert!(png.width() >= 300 && png.height() >= 200);
         let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
@@ -108,6 +108,9 @@ fn study_runs_end_to_end_and_writes_valid_files() {
         "{summary}"
     );
     assert!(summary.contains("| preintegrated |"), "{summary}");
+    // The orders section and the ground truth's own error estimate.
+    assert!(summary.contains("## Convergence order"), "{summary}");
+    assert!(summary.contains("Its estimated error"), "{summary}");
 }
 
 #[test]
@@ -136,4 +139,43 @@ fn study_rejects_bad_arguments_with_a_message() {
         assert!(!run.status.success(), "{args:?} succeeded");
         assert!(err.contains(expect), "{args:?}: {err}");
     }
+}
+
+#[test]
+fn second_order_preintegration_renders_on_the_reference_only() {
+    let scene = tmp("preint2.json");
+    std::fs::write(
+        &scene,
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": 12}},
+            "camera": {"width": 8, "height": 8},
+            "render": {"step": 0.05, "opacity_correction": {"reference_step": 0.02}}}"#,
+    )
+    .unwrap();
+    let out = tmp("preint2.png");
+    let render = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_vkvol"))
+            .arg("render")
+            .arg(&scene)
+            .args(["--method", "preintegrated2", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // No GPU pass: asking for one is an error that says what to do (no device needed).
+    let run = render(&[]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && err.contains("--reference"),
+        "{err}"
+    );
+    let _ = std::fs::remove_file(&out);
+    let run = render(&["--reference"]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let png = image::open(&out).unwrap();
+    assert_eq!((png.width(), png.height()), (8, 8));
 }

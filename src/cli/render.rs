@@ -64,7 +64,7 @@ pub struct Args {
     #[arg(long, value_name = "K")]
     downsample: Option<u32>,
     /// Apply a study method (plain, corrected, preintegrated, ...-jitter, iso-r0, iso-r4,
-    /// iso-exact) to the scene at its step.
+    /// iso-exact; preintegrated2 with --reference only) to the scene at its step.
     #[arg(long, value_name = "METHOD")]
     method: Option<String>,
     /// Write the scene actually rendered (after overrides) as JSON; its volume path resolves
@@ -241,6 +241,9 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
     if let Some(name) = &args.method {
         let method: vkvol::study::method::Method =
             name.parse().map_err(|e| flag_error("--method", e))?;
+        if method.cpu_only() && !args.reference {
+            bail!("--method {method} has no GPU pass: add --reference");
+        }
         *scene = method
             .apply(scene, scene.render.step)
             .map_err(|e| flag_error("--method", e))?;
@@ -331,7 +334,20 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         );
     }
     if args.reference {
-        let frame = vkvol::reference::render(&scene, &volume);
+        let cpu_method = match &args.method {
+            Some(name) => Some(name.parse::<vkvol::study::method::Method>()?),
+            None => None,
+        }
+        .filter(|m| m.cpu_only());
+        let frame = match cpu_method {
+            Some(_) => vkvol::reference::render_preintegrated(
+                &scene,
+                &volume,
+                vkvol::reference::SegmentModel::Quadratic,
+                None,
+            ),
+            None => vkvol::reference::render(&scene, &volume),
+        };
         output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
         return Ok(());
