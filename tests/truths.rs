@@ -145,10 +145,19 @@ fn assert_pixel(name: &str, side: &str, got: [f64; 4], want: [f64; 4], tol: f64)
 
 /// The centre pixel on the CPU reference and on the GPU against `want`.
 fn check_constant(name: &str, scene: &Scene, q: u16, want: [f64; 4]) {
+    check_constant_within(name, scene, q, want, CPU_TOL);
+}
+
+/// The pre-integration table's own floor on its diagonal between nodes (measured: 8.2e-5 in
+/// colour, 2e-6 in alpha, over the 19 segments of the centre ray); a planted LUT or segment bug
+/// moves the pixel by 1e-3 or more.
+const PREINT_TOL: f64 = 2e-4;
+
+fn check_constant_within(name: &str, scene: &Scene, q: u16, want: [f64; 4], cpu_tol: f64) {
     let volume = constant_volume(8, q);
     let (px, py) = CENTRE;
     let cpu = Reference::new(scene, &volume).pixel(px, py);
-    assert_pixel(name, "CPU reference", cpu, want, CPU_TOL);
+    assert_pixel(name, "CPU reference", cpu, want, cpu_tol);
     let Some(mut r) = renderer() else { return };
     let gpu = gpu_render(&mut r, scene, &volume).frame.at(px, py);
     assert_pixel(name, "GPU", gpu.map(f64::from), want, GPU_TOL);
@@ -180,21 +189,18 @@ fn constant_density_opacity_correction() {
 
 #[test]
 fn constant_density_preintegrated() {
-    // Between equal densities the segment integral is the corrected point sample exactly (the
-    // density is constant along it), and n samples make n - 1 segments.
+    // The density is constant along the ray, so the emission-absorption integral over the
+    // whole chord (t0 = 2.5 to t1 = 4.5: the segments between samples and the exit segment
+    // after the last) is one corrected sample of length t1 - t0. The table is read on its
+    // diagonal between nodes, where its bilinear weights differ from the integral by O(1/512^2).
     let c = RAMP.eval(0.4);
-    let want = closed_form(
-        [c[0], c[1], c[2]],
-        c[3],
-        STEP / 0.2,
-        centre_samples(STEP) - 1,
-    );
+    let want = closed_form([c[0], c[1], c[2]], c[3], 2.0 / 0.2, 1);
     let scene = constant_scene(
         &RAMP,
         [0.0, 1.0],
         r#", "preintegrated": true, "opacity_correction": {"reference_step": 0.2}"#,
     );
-    check_constant("pre-integrated", &scene, Q_04, want);
+    check_constant_within("pre-integrated", &scene, Q_04, want, PREINT_TOL);
 }
 
 #[test]
@@ -400,10 +406,11 @@ fn linear_alpha_table() -> PreintTable {
 #[test]
 fn preintegration_of_a_constant_segment_is_the_corrected_point_sample() {
     // Constant density d over a segment of two reference steps: the emission-absorption
-    // integral is alpha = 1 - (1 - alpha(d))^2 and colour rgb alpha. Table entries j / 255.
+    // integral is alpha = 1 - (1 - alpha(d))^2 and colour rgb alpha. Table nodes j / (size - 1).
     let table = linear_alpha_table();
-    for j in [40, 102, 200] {
-        let d = f64::from(j) / 255.0;
+    let last = (table.size - 1) as f64;
+    for fraction in [0.16, 0.4, 0.78] {
+        let d = (fraction * last).round() / last;
         assert!(LINEAR_ALPHA.lut_is_exact_at(d));
         let c = LINEAR_ALPHA.eval(d);
         let a = 1.0 - (1.0 - c[3]).powi(2);
