@@ -3,9 +3,6 @@
 // skipping, a brick whose maximum cannot beat the ray's running maximum is not sampled.
 #include "common.glsl"
 
-// One brick per run: the running maximum decides again at every brick (measured: docs/perf.md).
-const uint MIP_RUN_BRICKS = 1u;
-
 void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
@@ -27,7 +24,7 @@ void main() {
     // beats 1.
     while (k < span.end && max_d < 1.0) {
         uint stride;
-        uint run_end = next_run(ray, k, span, max_d, 1.0, MIP_RUN_BRICKS, spent, stride);
+        uint run_end = next_run(ray, k, span, max_d, 1.0, RUN_BRICKS, spent, stride);
         for (; k < run_end; k++) {
             float d = density(ray.eye_unit + sample_t(ray, k) * ray.dir_unit);
             samples++;

@@ -24,7 +24,7 @@ pub(super) struct Bricks {
 impl Reference<'_> {
     /// The brick holding `u` and the distance at which the ray leaves it.
     fn brick_at(&self, bricks: &Bricks, ray: &Ray, t: f64) -> (usize, f64) {
-        let n = self.field_dims().map(f64::from);
+        let n = self.dims.map(f64::from);
         let side = f64::from(BRICK_SIDE);
         let g = bricks.grid.dims;
         let u = ray.eye_unit + t * ray.dir_unit;

@@ -157,11 +157,6 @@ impl<'a> Reference<'a> {
         }
     }
 
-    /// The volume's voxel counts.
-    fn field_dims(&self) -> [u32; 3] {
-        self.dims
-    }
-
     /// SPEC §3: lattice sample `k` of `ray` is at `t0 + (k + j) step`.
     pub(super) fn lattice_t(&self, ray: &Ray, k: u64) -> f64 {
         ray.t_enter + (k as f64 + ray.jitter) * self.scene.render.step

@@ -107,9 +107,10 @@ impl Renderer {
         self.update_lut(scene)?;
         let empty_fraction = self.update_mask(scene, pass)?;
         // With few empty bricks the brick tests cost more than they save (docs/perf.md).
-        // MIP also skips bricks that cannot beat a ray's running maximum, empty or not.
-        let worth = empty_fraction > MIN_EMPTY || pass == Pass::Mip;
-        if scene.render.empty_space_skipping && pass.skips() && worth {
+        // MIP also skips bricks that cannot beat a ray's running maximum, but that alone did
+        // not pay for the brick walk on VisMale (docs/perf.md §5): it walks only where some
+        // bricks are empty, as the other passes do.
+        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > MIN_EMPTY {
             params.flags |= params::FLAG_SKIP;
         }
         // Adaptive steps walk the bricks too: the walk is what reads their variation.

@@ -10,9 +10,12 @@
 //! | 3 | output storage image, RGBA8 or RGBA32F |
 //! | 4 | samples taken per pixel (u32 storage buffer) |
 //! | 5 | [`params::Params`] uniform buffer |
-//! | 8 | pre-integration table, 256² x RGBA32F 2D texture ([`preint`]) |
+//! | 6 | per brick (min, max, neighbour slope, -) of the voxel values, written by `minmax.comp` |
+//! | 7 | per brick (variation, slope) or [`skipping::EMPTY`], written by the host ([`skipping`]) |
+//! | 8 | pre-integration table, RGBA32F 2D texture ([`preint`]) |
 //!
-//! Choosing a mode picks a pipeline, never a branch inside one shader.
+//! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
+//! inside DVR ([`Variant`]): on a SIMD CPU driver both sides of a branch run.
 
 mod dispatch;
 mod interactive;
