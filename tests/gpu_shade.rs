@@ -7,7 +7,7 @@ mod common;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
-use vkvol::scene::Scene;
+use vkvol::scene::{GradientFilter, Scene};
 use vkvol::volume::{Volume, Voxels};
 
 /// A TF with semi-transparent shells and an opaque core, so lit surfaces at several depths show.
@@ -206,4 +206,76 @@ fn shaded_skipping_is_bit_identical_and_flat_fields_stay_finite() {
         "NaN in a flat shaded field"
     );
     assert_close("shade_flat", &flat_gpu.frame, &flat_cpu, TEXTURE_FILTER);
+}
+
+const SWEEP_H: [f64; 7] = [1e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.2];
+
+/// The stability sweep (issue 12): gradient offsets from 1e-4 to 0.2 on both filter paths, 16-
+/// and 8-bit data, a flat field and noise. Never a NaN on either side; on the exact path (f32
+/// weights) the GPU stays within the DVR tolerance of the reference at every h; the table shows
+/// where the sampler's 8-bit weights take over.
+#[test]
+fn stability_sweep_and_table() {
+    let sphere_text = format!(
+        r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 48}}}},
+            "camera": {{"eye": [1.5, 1.2, 2.8], "width": 48, "height": 48}},
+            "render": {{{SHADING}}} {SHELLS_TF}}}"#
+    );
+    let sphere = Scene::from_json(&sphere_text, ".".into()).unwrap();
+    let sphere16 = vkvol::load_scene_volume(&sphere).unwrap();
+    let to_8bit = |v: &Volume| {
+        let mut out = v.clone();
+        out.voxels = Voxels::U8(
+            (0..v.voxels.len())
+                .map(|i| (v.voxels.normalized(i) * 255.0).round() as u8)
+                .collect(),
+        );
+        out
+    };
+    let sphere8 = to_8bit(&sphere16);
+    // Noise: a hash of the voxel index, uniform in [0, 1].
+    let mut noise = sphere16.clone();
+    noise.voxels = Voxels::U16(
+        (0..sphere16.voxels.len() as u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 16) as u16)
+            .collect(),
+    );
+    // Flat: the window maps every voxel of the sphere field's corner region to 0 or 1.
+    let mut flat = sphere.clone();
+    flat.volume.window = [0.0, 1e-6];
+    println!("| field | h | filter | bits | RMSE vs reference | max | NaN |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    let Some(mut r) = renderer() else { return };
+    let cases: [(&str, &Scene, &Volume, u32); 4] = [
+        ("sphere", &sphere, &sphere16, 16),
+        ("sphere", &sphere, &sphere8, 8),
+        ("noise", &sphere, &noise, 16),
+        ("flat", &flat, &sphere16, 16),
+    ];
+    for (field, scene, volume, bits) in cases {
+        for filter in [GradientFilter::Hardware, GradientFilter::Exact] {
+            for h in SWEEP_H {
+                let mut s = scene.clone();
+                s.iso.gradient_filter = filter;
+                if let Some(sh) = s.render.shading.as_mut() {
+                    sh.gradient_h = Some(h);
+                }
+                let cpu = reference::render(&s, volume);
+                let gpu = gpu_render(&mut r, &s, volume).frame;
+                let nan = cpu.non_finite_count() + gpu.non_finite_count();
+                let d = compare(&gpu, &cpu, 4.0 / 255.0).unwrap();
+                println!(
+                    "| {field} | {h} | {filter:?} | {bits} | {:.5} | {:.4} | {nan} |",
+                    d.rmse, d.max_abs
+                );
+                assert_eq!(nan, 0, "{field} h {h} {filter:?} {bits}-bit: NaN");
+                if filter == GradientFilter::Exact && field != "noise" {
+                    assert!(
+                        d.rmse <= TEXTURE_FILTER.rmse,
+                        "{field} h {h} exact {bits}-bit: {d}"
+                    );
+                }
+            }
+        }
+    }
 }
