@@ -22,7 +22,10 @@ use std::path::{Path, PathBuf};
 const PASSES: &[(&str, &[&[&str]])] = &[
     (
         "dvr",
-        &[&["", "oc", "adaptive"], &["", "shade", "shade_exact"]],
+        &[
+            &["", "oc", "adaptive"],
+            &["", "shade", "shade_exact", "shade_volume"],
+        ],
     ),
     ("mip", &[]),
     ("iso", &[]),
@@ -52,7 +55,7 @@ fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {
 /// Output storage-image formats each pass is built for.
 const FORMATS: &[&str] = &["rgba8", "rgba32f"];
 /// Compute shaders that write no image: built once (the shared include still needs a format).
-const UTILITIES: &[&str] = &["minmax"];
+const UTILITIES: &[&str] = &["minmax", "gradients"];
 
 /// The expanded source and, for each of its lines, where it came from.
 struct Expanded {

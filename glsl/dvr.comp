@@ -3,18 +3,34 @@
 // with early ray termination. Specializations (build.rs defines them; each costs only where
 // compiled in): OC corrects opacity for the step, ADAPTIVE takes adaptive steps (SPEC 3b) with
 // opacity corrected for each, SHADE / SHADE_EXACT Phong-light every visible sample (SPEC 4b)
-// with the sampler's or f32 gradient weights.
+// with the sampler's or f32 gradient weights; SHADE_VOLUME reads precomputed gradients.
 #include "common.glsl"
 
-#if defined(SHADE) || defined(SHADE_EXACT)
+#if defined(SHADE) || defined(SHADE_EXACT) || defined(SHADE_VOLUME)
 #define SHADED 1
 #include "gradient.glsl"
+
+#ifdef SHADE_VOLUME
+// Binding 9: the precomputed gradient volume (gradients.comp), value units per unit of U.
+layout(set = 0, binding = 9) uniform texture3D gradient_tex;
+#endif
+
+// SPEC 4b's gradient at u: central differences of the trilinear density, or the precomputed
+// voxel gradients read trilinearly and taken through the window's scale.
+vec3 sample_gradient(vec3 u) {
+#ifdef SHADE_VOLUME
+    return textureLod(sampler3D(gradient_tex, linear_clamp), u * 0.5 + 0.5, 0.0).xyz
+        * p.window_scale;
+#else
+    return gradient_unit(u, p.shade_h);
+#endif
+}
 
 // SPEC 4b: the lit colour of a sample classified `c` at u (distance t), or c.rgb where the
 // gradient vanishes. `grad_len` returns |g| for the gradient-opacity ramp.
 vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, out float grad_len) {
     // The clip plane does not hide gradient taps: a cut face is lit by the data's own gradient.
-    vec3 g = gradient_unit(u, p.shade_h);
+    vec3 g = sample_gradient(u);
     grad_len = length(g);
     if (grad_len < MIN_GRADIENT) {
         return rgb;

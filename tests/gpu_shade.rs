@@ -279,3 +279,48 @@ fn stability_sweep_and_table() {
         }
     }
 }
+
+/// The precomputed gradient volume (`render.shading.gradients = precomputed`): the GPU against
+/// the f64 reference of the same approximation, and close to SPEC 4b's on-the-fly gradients at
+/// a one-voxel offset.
+#[test]
+fn precomputed_gradients_match_their_reference_and_the_on_the_fly_image() {
+    let precomputed = r#""shading": {"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradients": "precomputed"}"#;
+    check(
+        "shade_precomputed_ml",
+        &small_scene(
+            &format!(r#"{SHELLS_TF}, "render": {{{precomputed}}}"#),
+            80,
+            80,
+        ),
+    );
+    // On a smooth field the approximation is close to central differences of the trilinear
+    // field at one voxel (2 / 48 in U).
+    let text = format!(
+        r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 48}}}},
+            "camera": {{"eye": [1.5, 1.2, 2.8], "width": 80, "height": 80}},
+            "render": {{{precomputed}}} {SHELLS_TF}}}"#
+    );
+    let scene = Scene::from_json(&text, ".".into()).unwrap();
+    let fast = check("shade_precomputed_sphere", &scene);
+    let mut exact = scene.clone();
+    if let Some(sh) = exact.render.shading.as_mut() {
+        sh.gradients = vkvol::scene::GradientSource::OnTheFly;
+        sh.gradient_h = Some(2.0 / 48.0);
+    }
+    let volume = vkvol::load_scene_volume(&exact).unwrap();
+    let d = compare(&fast, &reference::render(&exact, &volume), 4.0 / 255.0).unwrap();
+    eprintln!("precomputed against on-the-fly at one voxel: {d}");
+    assert!(d.rmse < 0.02, "the approximation strays: {d}");
+    let text = format!(
+        r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": [40, 28, 20], "spacing": [1, 1, 2]}}, "window": [0.1, 0.9]}},
+            "model": {{"rotation_deg": [20, 35, -10]}},
+            "camera": {{"eye": [0.5, 1.0, 3.8], "width": 80, "height": 80}},
+            "clip": {{"enabled": true, "plane": [0.3, 0.2, 1.0, -0.1]}},
+            "render": {{"threshold": 0.2, {precomputed}}} {SHELLS_TF}}}"#
+    );
+    check(
+        "shade_precomputed_model",
+        &Scene::from_json(&text, ".".into()).unwrap(),
+    );
+}

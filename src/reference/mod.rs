@@ -39,6 +39,9 @@ pub struct Reference<'a> {
     preint: Option<PreintTable>,
     /// The occupancy grid and brick info, when the scene asks for adaptive steps.
     bricks: Option<adaptive::Bricks>,
+    /// Per voxel, the central-difference gradient of the values, when shading asks for
+    /// precomputed gradients.
+    voxel_gradients: Option<Vec<DVec3>>,
     dims: [u32; 3],
     view: View,
 }
@@ -74,12 +77,18 @@ impl<'a> Reference<'a> {
             let info = grid.brick_info(&key);
             adaptive::Bricks { grid, info }
         });
+        let voxel_gradients = r
+            .shading
+            .as_ref()
+            .filter(|sh| sh.gradients == crate::scene::GradientSource::Precomputed)
+            .map(|_| shade::voxel_gradients(volume));
         Reference {
             scene,
             field: Field::new(volume, scene.volume.window),
             lut,
             preint,
             bricks,
+            voxel_gradients,
             dims: volume.dims,
             view: View::new(scene, volume.extent()),
         }

@@ -6,6 +6,34 @@
 use glam::DVec3;
 
 use super::{Ray, Reference};
+use crate::volume::Volume;
+
+/// Per voxel (x fastest), central differences of the normalized values with a one-voxel offset,
+/// one-sided at the faces, in value units per unit of U: what `glsl/gradients.comp` stores.
+pub(super) fn voxel_gradients(volume: &Volume) -> Vec<DVec3> {
+    let n = volume.dims;
+    let mut out = Vec::with_capacity(n.iter().map(|&d| d as usize).product());
+    for z in 0..n[2] {
+        for y in 0..n[1] {
+            for x in 0..n[0] {
+                let i = [x, y, z];
+                let mut g = [0.0; 3];
+                for a in 0..3 {
+                    let (mut lo, mut hi) = (i, i);
+                    lo[a] = i[a].saturating_sub(1);
+                    hi[a] = (i[a] + 1).min(n[a] - 1);
+                    let span = f64::from(hi[a] - lo[a]) * 2.0 / f64::from(n[a]);
+                    if span > 0.0 {
+                        g[a] = (volume.at(hi[0], hi[1], hi[2]) - volume.at(lo[0], lo[1], lo[2]))
+                            / span;
+                    }
+                }
+                out.push(DVec3::from(g));
+            }
+        }
+    }
+    out
+}
 
 /// SPEC §4b: a gradient shorter than this leaves the sample unlit.
 const MIN_GRADIENT: f64 = 1e-6;
@@ -18,6 +46,32 @@ impl Reference<'_> {
         DVec3::new(diff(DVec3::X), diff(DVec3::Y), diff(DVec3::Z)) / (2.0 * h)
     }
 
+    /// The precomputed voxel gradients read at `u` with SPEC 2's trilinear rule, taken through
+    /// the window's scale (the window's clamp is not applied: a precomputed approximation).
+    fn interpolated_gradient(&self, grads: &[DVec3], u: DVec3) -> DVec3 {
+        let n = self.dims;
+        let mut i0 = [0usize; 3];
+        let mut i1 = [0usize; 3];
+        let mut w = [0.0; 3];
+        for a in 0..3 {
+            let x = (u[a] + 1.0) * 0.5 * f64::from(n[a]) - 0.5;
+            let f = x.floor();
+            w[a] = x - f;
+            let max = i64::from(n[a]) - 1;
+            i0[a] = (f as i64).clamp(0, max) as usize;
+            i1[a] = (f as i64 + 1).clamp(0, max) as usize;
+        }
+        let (nx, ny) = (n[0] as usize, n[1] as usize);
+        let at = |x: usize, y: usize, z: usize| grads[(z * ny + y) * nx + x];
+        let lerp = |a: DVec3, b: DVec3, t: f64| a + t * (b - a);
+        let c00 = lerp(at(i0[0], i0[1], i0[2]), at(i1[0], i0[1], i0[2]), w[0]);
+        let c10 = lerp(at(i0[0], i1[1], i0[2]), at(i1[0], i1[1], i0[2]), w[0]);
+        let c01 = lerp(at(i0[0], i0[1], i1[2]), at(i1[0], i0[1], i1[2]), w[0]);
+        let c11 = lerp(at(i0[0], i1[1], i1[2]), at(i1[0], i1[1], i1[2]), w[0]);
+        let [lo, hi] = self.scene.volume.window;
+        lerp(lerp(c00, c10, w[1]), lerp(c01, c11, w[1]), w[2]) / (hi - lo)
+    }
+
     /// The sample classified `c` at `u` (distance `t` along `ray`) lit as SPEC §4b says, with
     /// its opacity scaled by the gradient-opacity ramp; `c` itself without `render.shading`.
     pub(super) fn lit(&self, c: [f64; 4], u: DVec3, t: f64, ray: &Ray) -> [f64; 4] {
@@ -25,7 +79,10 @@ impl Reference<'_> {
         let Some(sh) = &s.render.shading else {
             return c;
         };
-        let g = self.gradient_with(u, sh.gradient_h.unwrap_or(s.iso.gradient_h));
+        let g = match &self.voxel_gradients {
+            Some(grads) => self.interpolated_gradient(grads, u),
+            None => self.gradient_with(u, sh.gradient_h.unwrap_or(s.iso.gradient_h)),
+        };
         let g_len = g.length();
         let mut out = c;
         if let Some([lo, hi]) = sh.gradient_opacity {

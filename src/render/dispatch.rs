@@ -98,6 +98,11 @@ impl Renderer {
         format: OutputFormat,
         extra_flags: u32,
     ) -> Result<Variant> {
+        let variant = Variant::for_scene(scene, pass);
+        if variant.shade == Some(super::ShadePath::Volume) {
+            // Before the parameters: the builder writes its own into the same buffer.
+            self.ensure_gradients()?;
+        }
         let volume = self
             .volume
             .as_ref()
@@ -140,7 +145,7 @@ impl Renderer {
                 .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
             self.target = Some(target);
         }
-        Ok(Variant::for_scene(scene, pass))
+        Ok(variant)
     }
 
     /// Records and runs one frame of `pass`: poison the output, dispatch between two

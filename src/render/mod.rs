@@ -13,6 +13,8 @@
 //! | 6 | per brick (min, max, neighbour slope, -) of the voxel values, written by `minmax.comp` |
 //! | 7 | per brick (variation, slope) or [`skipping::EMPTY`], written by the host ([`skipping`]) |
 //! | 8 | pre-integration table, RGBA32F 2D texture ([`preint`]) |
+//! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
+//! | 10 | the same image as a storage image, written by `gradients.comp` |
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]): on a SIMD CPU driver both sides of a branch run.
@@ -106,8 +108,19 @@ pub enum Opacity {
 pub struct Variant {
     /// DVR: how opacity is taken.
     pub opacity: Opacity,
-    /// DVR: shading on (SPEC §4b), with this gradient filter.
-    pub shade: Option<crate::scene::GradientFilter>,
+    /// DVR: shading on (SPEC §4b), with gradients from this path.
+    pub shade: Option<ShadePath>,
+}
+
+/// Where shaded DVR takes its gradients from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ShadePath {
+    /// Six filtered reads with the sampler's weights.
+    Sampler,
+    /// Six trilinear reads from eight fetched texels each, f32 weights.
+    Exact,
+    /// One filtered read of the precomputed gradient volume.
+    Volume,
 }
 
 impl Variant {
@@ -133,7 +146,14 @@ impl Variant {
         };
         Variant {
             opacity,
-            shade: r.shading.as_ref().map(|_| scene.iso.gradient_filter),
+            shade: r
+                .shading
+                .as_ref()
+                .map(|sh| match (sh.gradients, scene.iso.gradient_filter) {
+                    (crate::scene::GradientSource::Precomputed, _) => ShadePath::Volume,
+                    (_, crate::scene::GradientFilter::Hardware) => ShadePath::Sampler,
+                    (_, crate::scene::GradientFilter::Exact) => ShadePath::Exact,
+                }),
         }
     }
 
@@ -146,8 +166,9 @@ impl Variant {
         };
         let shade = match self.shade {
             None => "",
-            Some(crate::scene::GradientFilter::Hardware) => "-shade",
-            Some(crate::scene::GradientFilter::Exact) => "-shade_exact",
+            Some(ShadePath::Sampler) => "-shade",
+            Some(ShadePath::Exact) => "-shade_exact",
+            Some(ShadePath::Volume) => "-shade_volume",
         };
         format!("{opacity}{shade}")
     }
@@ -201,6 +222,12 @@ pub struct Renderer {
     /// Built on first use, by module name (lavapipe compiles each in tens of milliseconds).
     pipelines: Vec<(String, ComputePipeline)>,
     minmax: ComputePipeline,
+    /// Builds the precomputed gradient volume (`gradients.comp`).
+    gradient_builder: ComputePipeline,
+    /// What bindings 9 and 10 point at while no gradient volume exists (a descriptor must not
+    /// name a destroyed view, even one no bound pipeline reads: lavapipe reads every binding of
+    /// a set it binds). `None` where RGBA16F cannot be a storage image.
+    gradient_placeholder: Option<Image>,
     set: DescriptorSet,
     /// Owned here; the set and the pipelines were made from it.
     _set_layout: SetLayout,
@@ -218,7 +245,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 9] = [
+const BINDINGS: [(u32, vk::DescriptorType); 11] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -228,6 +255,8 @@ const BINDINGS: [(u32, vk::DescriptorType); 9] = [
     (6, vk::DescriptorType::STORAGE_BUFFER),
     (7, vk::DescriptorType::STORAGE_BUFFER),
     (8, vk::DescriptorType::SAMPLED_IMAGE),
+    (9, vk::DescriptorType::SAMPLED_IMAGE),
+    (10, vk::DescriptorType::STORAGE_IMAGE),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -258,6 +287,8 @@ impl Renderer {
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
         let pipelines = Vec::new();
         let minmax = ComputePipeline::new(device, "minmax", shaders::MINMAX, &set_layout)?;
+        let gradient_builder =
+            ComputePipeline::new(device, "gradients", shaders::GRADIENTS, &set_layout)?;
         let set = DescriptorSet::new(device, &set_layout)?;
         let sampler = Sampler::linear_clamp(device)?;
         let lut = Image::new(
@@ -287,9 +318,26 @@ impl Renderer {
         );
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
         let preint = preint::PreintTexture::new(device, &set)?;
+        let gradient_placeholder = upload::gradient_placeholder(device)?;
+        if let Some(image) = &gradient_placeholder {
+            set.write_image(
+                9,
+                vk::DescriptorType::SAMPLED_IMAGE,
+                image.view,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            );
+            set.write_image(
+                10,
+                vk::DescriptorType::STORAGE_IMAGE,
+                image.view,
+                vk::ImageLayout::GENERAL,
+            );
+        }
         Ok(Renderer {
             pipelines,
             minmax,
+            gradient_builder,
+            gradient_placeholder,
             set,
             _set_layout: set_layout,
             volume: None,

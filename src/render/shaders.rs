@@ -14,6 +14,9 @@ pub fn module_name(pass: Pass, variant: Variant, format: OutputFormat) -> String
     format!("{}{}.{}.spv", pass.name(), variant.suffix(), format.name())
 }
 
+/// The precomputed-gradient builder (one format: it writes no output image).
+pub const GRADIENTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients.spv"));
+
 /// The SPIR-V of `pass` specialized as `variant`, writing `format`.
 ///
 /// # Errors

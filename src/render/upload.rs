@@ -23,6 +23,8 @@ pub(super) struct GpuVolume {
     pub(super) dims: [u32; 3],
     pub(super) extent: [f64; 3],
     bricks: Bricks,
+    /// The precomputed gradient volume (bindings 9 and 10), built when a scene first asks.
+    gradients: Option<Image>,
 }
 
 /// The volume's occupancy grid and the current empty-brick mask.
@@ -78,6 +80,7 @@ impl Renderer {
         )?;
         // The old texture goes first so peak GPU memory is one volume.
         self.volume = None;
+        self.point_gradients_at_placeholder();
         let [nx, ny, nz] = volume.dims;
         let image = Image::new(
             &self.device,
@@ -106,6 +109,7 @@ impl Renderer {
             dims: volume.dims,
             extent: volume.extent(),
             bricks,
+            gradients: None,
         });
         Ok(())
     }
@@ -214,6 +218,125 @@ impl Renderer {
         Ok(bricks.empty_fraction)
     }
 
+    /// Points bindings 9 and 10 at the placeholder (after the gradient volume was dropped).
+    fn point_gradients_at_placeholder(&self) {
+        if let Some(image) = &self.gradient_placeholder {
+            self.set.write_image(
+                9,
+                vk::DescriptorType::SAMPLED_IMAGE,
+                image.view,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            );
+            self.set.write_image(
+                10,
+                vk::DescriptorType::STORAGE_IMAGE,
+                image.view,
+                vk::ImageLayout::GENERAL,
+            );
+        }
+    }
+
+    /// Builds the precomputed gradient volume of the uploaded volume unless it exists:
+    /// `gradients.comp` writes it (RGBA16F, 8 bytes a voxel) once per volume.
+    ///
+    /// # Errors
+    /// [`Error::MissingFeature`] when RGBA16F cannot be a filtered 3D storage image; Vulkan and
+    /// allocation errors.
+    pub(super) fn ensure_gradients(&mut self) -> Result<()> {
+        let Some(volume) = self.volume.as_ref() else {
+            return Ok(());
+        };
+        if volume.gradients.is_some() {
+            return Ok(());
+        }
+        let format = GRADIENT_FORMAT;
+        self.device.require_format(
+            format,
+            vk::FormatFeatureFlags::STORAGE_IMAGE
+                | vk::FormatFeatureFlags::SAMPLED_IMAGE
+                | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR,
+            "the precomputed gradient volume (render.shading.gradients = precomputed)",
+        )?;
+        let dims = volume.dims;
+        let image = Image::new(
+            &self.device,
+            &ImageDesc {
+                name: "gradient volume",
+                kind: ImageKind::D3(dims[0], dims[1], dims[2]),
+                format,
+                usage: vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::SAMPLED,
+            },
+        )?;
+        self.set.write_image(
+            10,
+            vk::DescriptorType::STORAGE_IMAGE,
+            image.view,
+            vk::ImageLayout::GENERAL,
+        );
+        self.set.write_image(
+            9,
+            vk::DescriptorType::SAMPLED_IMAGE,
+            image.view,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        );
+        let mut params = <Params as bytemuck::Zeroable>::zeroed();
+        params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
+        self.params.write(bytemuck::bytes_of(&params))?;
+        let (pipeline, layout, set) = (
+            self.gradient_builder.raw,
+            self.gradient_builder.layout,
+            self.set.raw,
+        );
+        let raw_image = image.raw;
+        let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
+        self.commands.submit_and_wait(|dev, cmd| {
+            // Nothing before: every texel is written.
+            cmd_image_barrier(
+                dev,
+                cmd,
+                raw_image,
+                (vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL),
+                access::NONE,
+                access::COMPUTE_WRITE,
+            );
+            // SAFETY: recording; the pipeline and a set with bindings 0, 1, 5 and 10 are live.
+            unsafe {
+                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+                dev.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    layout,
+                    0,
+                    &[set],
+                    &[],
+                );
+                dev.cmd_dispatch(
+                    cmd,
+                    dims[0].div_ceil(wx),
+                    dims[1].div_ceil(wy),
+                    dims[2].div_ceil(wz),
+                );
+            }
+            // The builder's writes must finish before the passes sample the volume.
+            cmd_image_barrier(
+                dev,
+                cmd,
+                raw_image,
+                (
+                    vk::ImageLayout::GENERAL,
+                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+                ),
+                access::COMPUTE_WRITE,
+                access::COMPUTE_READ,
+            );
+            Ok(())
+        })?;
+        if let Some(v) = self.volume.as_mut() {
+            v.gradients = Some(image);
+        }
+        Ok(())
+    }
+
     /// Uploads the scene's LUT unless the same one is already there.
     pub(super) fn update_lut(&mut self, scene: &Scene) -> Result<()> {
         let lut = scene.transfer_function.bake();
@@ -230,6 +353,28 @@ impl Renderer {
         self.lut_baked = Some(lut);
         Ok(())
     }
+}
+
+/// The gradient volume's format.
+const GRADIENT_FORMAT: vk::Format = vk::Format::R16G16B16A16_SFLOAT;
+
+/// A 1x1x1 gradient image that bindings 9 and 10 name while no gradient volume exists, or
+/// `None` where the format cannot be a storage image (then precomputed gradients are refused).
+pub(super) fn gradient_placeholder(device: &Arc<Device>) -> Result<Option<Image>> {
+    let needed = vk::FormatFeatureFlags::STORAGE_IMAGE | vk::FormatFeatureFlags::SAMPLED_IMAGE;
+    if device.require_format(GRADIENT_FORMAT, needed, "").is_err() {
+        return Ok(None);
+    }
+    Image::new(
+        device,
+        &ImageDesc {
+            name: "gradient placeholder",
+            kind: ImageKind::D3(1, 1, 1),
+            format: GRADIENT_FORMAT,
+            usage: vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::SAMPLED,
+        },
+    )
+    .map(Some)
 }
 
 /// Copies `bytes` into `image` through a staging buffer and leaves it shader-readable.

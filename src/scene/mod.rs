@@ -313,10 +313,32 @@ pub struct Shading {
     pub shininess: f64,
     /// Central-difference offset in U; `null` takes `iso.gradient_h`.
     pub gradient_h: Option<f64>,
+    /// Where gradients come from: `on_the_fly` (SPEC 4b: central differences of the trilinear
+    /// field at each sample, six reads) or `precomputed` (central differences at the voxels,
+    /// built once on the GPU, read trilinearly: one read, 8 bytes a voxel, an approximation).
+    #[serde(skip_serializing_if = "GradientSource::is_on_the_fly")]
+    pub gradients: GradientSource,
     /// `[lo, hi]`: opacity scaled by `clamp((|g| - lo) / (hi - lo), 0, 1)` (boundary emphasis,
     /// `|g|` in density per unit of U); `null` leaves opacity alone.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gradient_opacity: Option<[f64; 2]>,
+}
+
+/// `render.shading.gradients`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GradientSource {
+    /// SPEC 4b: central differences of the trilinear density at each sample.
+    #[default]
+    OnTheFly,
+    /// Central differences at the voxels (offset one voxel), interpolated trilinearly.
+    Precomputed,
+}
+
+impl GradientSource {
+    fn is_on_the_fly(&self) -> bool {
+        *self == GradientSource::OnTheFly
+    }
 }
 
 impl Default for Shading {
@@ -327,6 +349,7 @@ impl Default for Shading {
             specular: 0.2,
             shininess: 10.0,
             gradient_h: None,
+            gradients: GradientSource::OnTheFly,
             gradient_opacity: None,
         }
     }

@@ -8,7 +8,9 @@ use egui::{Color32, RichText, Slider, Ui};
 
 use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
-use crate::scene::{Classification, GradientFilter, Mode, OpacityCorrection, Scene, Shading};
+use crate::scene::{
+    Classification, GradientFilter, GradientSource, Mode, OpacityCorrection, Scene, Shading,
+};
 
 /// Something the panel asks the app to do.
 #[derive(Clone, Debug, PartialEq)]
@@ -530,6 +532,21 @@ fn shade_section(ui: &mut Ui, scene: &mut Scene) {
         "Specular exponent",
         true,
     );
+    let mut precomputed = sh.gradients == GradientSource::Precomputed;
+    if ui
+        .checkbox(&mut precomputed, "precomputed gradients")
+        .on_hover_text(
+            "One read of a gradient volume built once on the GPU (8 bytes a voxel, offset one \
+             voxel) instead of six reads per sample: about twice as fast on lavapipe",
+        )
+        .changed()
+    {
+        sh.gradients = if precomputed {
+            GradientSource::Precomputed
+        } else {
+            GradientSource::OnTheFly
+        };
+    }
     ui.checkbox(&mut scene.light.headlight, "headlight")
         .on_hover_text("The light at the eye (L = V), as VTK's default light");
     let mut ramp = sh.gradient_opacity.is_some();
