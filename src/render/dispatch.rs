@@ -9,7 +9,7 @@ use super::{OutputFormat, Pass, Rendered, Renderer, Timing, Variant, interactive
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
-use crate::vk::{access, cmd_image_barrier, cmd_memory_barrier};
+use crate::vk::{access, cmd_bind_compute, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier};
 
 /// Skipping starts to pay once more than this fraction of the bricks is empty (measured: docs/perf.md).
 const MIN_EMPTY: f64 = 0.0;
@@ -167,22 +167,10 @@ impl Renderer {
         self.commands.submit_and_wait(|dev, cmd| {
             timestamps.cmd_reset(dev, cmd);
             cmd_poison(dev, cmd, target);
-            // SAFETY: recording; pipeline, layout and set are live and the set is complete.
-            unsafe {
-                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
-                dev.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    layout,
-                    0,
-                    &[set],
-                    &[],
-                );
-            }
+            cmd_bind_compute(dev, cmd, pipeline, layout, set);
             // BOTTOM_OF_PIPE: written once everything before (the poisoning) has finished.
             timestamps.cmd_write(dev, cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, 0);
-            // SAFETY: recording with a compute pipeline bound.
-            unsafe { dev.cmd_dispatch(cmd, groups.0, groups.1, 1) };
+            cmd_dispatch(dev, cmd, [groups.0, groups.1, 1]);
             timestamps.cmd_write(dev, cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, 1);
             match finish {
                 Finish::Nothing => {}

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::vk::{
     Buffer, BufferDesc, CommandPool, Device, Image, ImageDesc, ImageKind, MemoryLocation, access,
-    cmd_image_barrier, cmd_memory_barrier,
+    cmd_bind_compute, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier,
 };
 use crate::volume::{Volume, Voxels};
 
@@ -152,24 +152,17 @@ impl Renderer {
         // One invocation per brick, in groups of the shaders' workgroup size.
         let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
         self.commands.submit_and_wait(|dev, cmd| {
-            // SAFETY: recording; the pipeline and a set with bindings 0, 5 and 6 are live.
-            unsafe {
-                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
-                dev.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    layout,
-                    0,
-                    &[set],
-                    &[],
-                );
-                dev.cmd_dispatch(
-                    cmd,
+            // The set holds the volume (0), the parameters (5) and the ranges (6).
+            cmd_bind_compute(dev, cmd, pipeline, layout, set);
+            cmd_dispatch(
+                dev,
+                cmd,
+                [
                     grid_dims[0].div_ceil(wx),
                     grid_dims[1].div_ceil(wy),
                     grid_dims[2].div_ceil(wz),
-                );
-            }
+                ],
+            );
             // The shader's writes must be visible to the host's read after the fence.
             cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::HOST_READ);
             Ok(())
@@ -299,24 +292,17 @@ impl Renderer {
                 access::NONE,
                 access::COMPUTE_WRITE,
             );
-            // SAFETY: recording; the pipeline and a set with bindings 0, 1, 5 and 10 are live.
-            unsafe {
-                dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
-                dev.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    layout,
-                    0,
-                    &[set],
-                    &[],
-                );
-                dev.cmd_dispatch(
-                    cmd,
+            // The set holds the volume (0), the sampler (1), the parameters (5), the output (10).
+            cmd_bind_compute(dev, cmd, pipeline, layout, set);
+            cmd_dispatch(
+                dev,
+                cmd,
+                [
                     dims[0].div_ceil(wx),
                     dims[1].div_ceil(wy),
                     dims[2].div_ceil(wz),
-                );
-            }
+                ],
+            );
             // The builder's writes must finish before the passes sample the volume.
             cmd_image_barrier(
                 dev,

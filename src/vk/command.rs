@@ -148,6 +148,28 @@ pub mod access {
     pub const COLOR_WRITE: Access = (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE);
 }
 
+/// Binds the compute pipeline `pipeline` (with its `layout`) and descriptor set `set` at set 0.
+/// The handles must be live: every caller passes those of objects it owns.
+pub fn cmd_bind_compute(
+    dev: &ash::Device,
+    cmd: vk::CommandBuffer,
+    pipeline: vk::Pipeline,
+    layout: vk::PipelineLayout,
+    set: vk::DescriptorSet,
+) {
+    // SAFETY: recording; the caller's handles are live and the set matches the layout.
+    unsafe {
+        dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+        dev.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &[set], &[]);
+    }
+}
+
+/// Dispatches `groups` workgroups of the bound compute pipeline.
+pub fn cmd_dispatch(dev: &ash::Device, cmd: vk::CommandBuffer, groups: [u32; 3]) {
+    // SAFETY: recording; a compute pipeline and its set were bound by `cmd_bind_compute`.
+    unsafe { dev.cmd_dispatch(cmd, groups[0], groups[1], groups[2]) };
+}
+
 /// Records a layout transition / memory dependency on the whole colour range of `image`.
 #[allow(clippy::too_many_arguments)]
 pub fn cmd_image_barrier(

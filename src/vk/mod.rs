@@ -19,8 +19,8 @@ mod swapchain;
 
 pub use buffer::{Buffer, BufferDesc};
 pub use command::{
-    Access, CommandPool, access, cmd_blit_image, cmd_clear_image, cmd_copy_image,
-    cmd_copy_image_to_buffer, cmd_image_barrier, cmd_memory_barrier,
+    Access, CommandPool, access, cmd_bind_compute, cmd_blit_image, cmd_clear_image, cmd_copy_image,
+    cmd_copy_image_to_buffer, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier,
 };
 pub use device::{Device, DeviceDesc, DeviceInfo, ValidationLog, list_devices};
 pub use frames::{FRAME_TIMESTAMPS, FrameCmd, Frames, cmd_begin_rendering, cmd_end_rendering};
