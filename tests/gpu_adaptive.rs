@@ -138,11 +138,10 @@ fn adaptive_holds_the_bound_on_real_presets() {
     let mut ran = 0;
     for preset in ["engine", "vismale", "aneurism", "daisy"] {
         let mut scene = Scene::load(&dir.join(format!("{preset}.json"))).unwrap();
-        let Some(path) = scene.volume_path().filter(|p| p.exists()) else {
+        if !scene.volume_path().is_some_and(|p| p.exists()) {
             eprintln!("skipping {preset}: its volume file is not here");
             continue;
-        };
-        let _ = path;
+        }
         scene.camera.width = 96;
         scene.camera.height = 96;
         scene.render.adaptive_error = 0.0;

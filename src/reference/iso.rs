@@ -111,10 +111,7 @@ impl Reference<'_> {
 
     /// Central differences of the trilinear density in U with offset `iso.gradient_h`.
     pub fn gradient(&self, u: DVec3) -> DVec3 {
-        let h = self.scene.iso.gradient_h;
-        let f = |v: DVec3| self.field.density(v);
-        let diff = |e: DVec3| f(u + h * e) - f(u - h * e);
-        DVec3::new(diff(DVec3::X), diff(DVec3::Y), diff(DVec3::Z)) / (2.0 * h)
+        self.gradient_with(u, self.scene.iso.gradient_h)
     }
 
     /// One iso pixel: Phong (or the normals view) on a hit, the background otherwise.

@@ -319,21 +319,7 @@ impl Renderer {
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
         let preint = preint::PreintTexture::new(device, &set)?;
         let gradient_placeholder = upload::gradient_placeholder(device)?;
-        if let Some(image) = &gradient_placeholder {
-            set.write_image(
-                9,
-                vk::DescriptorType::SAMPLED_IMAGE,
-                image.view,
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-            );
-            set.write_image(
-                10,
-                vk::DescriptorType::STORAGE_IMAGE,
-                image.view,
-                vk::ImageLayout::GENERAL,
-            );
-        }
-        Ok(Renderer {
+        let renderer = Renderer {
             pipelines,
             minmax,
             gradient_builder,
@@ -350,7 +336,9 @@ impl Renderer {
             timestamps: TimestampPool::new(device, 2)?,
             commands: CommandPool::new(device, "renderer commands")?,
             device: device.clone(),
-        })
+        };
+        renderer.point_gradients_at_placeholder();
+        Ok(renderer)
     }
 
     /// The device this renderer runs on.

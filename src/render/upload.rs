@@ -211,8 +211,9 @@ impl Renderer {
         Ok(bricks.empty_fraction)
     }
 
-    /// Points bindings 9 and 10 at the placeholder (after the gradient volume was dropped).
-    fn point_gradients_at_placeholder(&self) {
+    /// Points bindings 9 and 10 at the placeholder (at creation, and after a gradient volume
+    /// was dropped).
+    pub(super) fn point_gradients_at_placeholder(&self) {
         if let Some(image) = &self.gradient_placeholder {
             self.set.write_image(
                 9,
