@@ -16,7 +16,7 @@ void main() {
     float sum = 0.0;
     uint samples = 0u;
     for (uint k = 0u; k < p.max_steps; k++) {
-        float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
+        float t = sample_t(ray, k);
         if (t >= ray.t_exit) {
             break;
         }

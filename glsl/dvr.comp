@@ -3,7 +3,8 @@
 // with early ray termination. Specializations (build.rs defines them; each costs only where
 // compiled in): OC corrects opacity for the step, ADAPTIVE takes adaptive steps (SPEC 3b) with
 // opacity corrected for each, SHADE / SHADE_EXACT Phong-light every visible sample (SPEC 4b)
-// with the sampler's or f32 gradient weights; SHADE_VOLUME reads precomputed gradients.
+// with the sampler's or f32 gradient weights; SHADE_VOLUME reads precomputed gradients. The
+// march itself is glsl/march.glsl's; this pass composites what it visits.
 #include "common.glsl"
 
 #if defined(SHADE) || defined(SHADE_EXACT) || defined(SHADE_VOLUME)
@@ -50,69 +51,66 @@ vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, out float grad_len) {
 }
 #endif
 
+// The ray's state, shared by the march hooks.
+vec3 acc = vec3(0.0);
+float alpha = 0.0;
+Ray ray;
+
+bool march_more() {
+    return true;
+}
+
+float march_floor() {
+    return -1.0;
+}
+
+float march_transmittance() {
+    return 1.0 - alpha;
+}
+
+// Composites the sample (SPEC 4); true when the ray terminates.
+bool march_visit(uint k, float t, vec3 u, float d, uint len) {
+    if (d <= p.threshold) {
+        return false;
+    }
+    vec4 c = classify(d);
+#ifdef SHADED
+    float grad_len;
+    c.rgb = shade(c.rgb, u, t, ray, grad_len);
+    if ((p.flags & FLAG_GRADIENT_OPACITY) != 0u) {
+        c.a *= clamp((grad_len - p.gradient_opacity_lo) * p.gradient_opacity_scale, 0.0, 1.0);
+    }
+#endif
+#if defined(ADAPTIVE)
+    // The sample stands for `len` lattice steps (the last of a run may be shorter than the
+    // stride): alpha' = 1 - (1 - alpha)^(len step / ref); on a lattice step without
+    // correction, alpha itself.
+    float a = (p.flags & FLAG_OPACITY_CORRECTION) != 0u || len > 1u
+        ? 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent * float(len))
+        : c.a;
+#elif defined(OC)
+    float a = 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent);
+#else
+    float a = c.a;
+#endif
+    acc += (1.0 - alpha) * c.rgb * a;
+    alpha += (1.0 - alpha) * a;
+    return alpha >= p.early_termination;
+}
+
+#include "march.glsl"
+
 void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;
     }
-    Ray ray;
     if (!setup_ray(pix, ray)) {
         write_pixel(pix, vec4(p.background.rgb, 0.0), 0u);
         return;
     }
-    vec3 acc = vec3(0.0);
-    float alpha = 0.0;
-    uint samples = 0u;
-    bool done = false;
     Span span = visible_span(ray);
-    // The error budget adaptive steps have spent so far (SPEC 3b).
-    float spent = 0.0;
     uint k = span.first;
-    // Bounded: every pass advances k (next_run's contract), and k stops at span.end.
-    while (!done && k < span.end) {
-        uint stride;
-        uint run_end = next_run(ray, k, span, -1.0, 1.0 - alpha, (p.flags & FLAG_ADAPTIVE) != 0u ? 1u : RUN_BRICKS, spent, stride);
-#if defined(ADAPTIVE)
-        for (; k < run_end; k += stride) {
-#else
-        for (; k < run_end; k++) {
-#endif
-            float t = sample_t(ray, k);
-            vec3 u = ray.eye_unit + t * ray.dir_unit;
-            float d = density(u);
-            samples++;
-            if (d <= p.threshold) {
-                continue;
-            }
-            vec4 c = classify(d);
-#ifdef SHADED
-            float grad_len;
-            c.rgb = shade(c.rgb, u, t, ray, grad_len);
-            if ((p.flags & FLAG_GRADIENT_OPACITY) != 0u) {
-                c.a *= clamp((grad_len - p.gradient_opacity_lo) * p.gradient_opacity_scale, 0.0,
-                             1.0);
-            }
-#endif
-#if defined(ADAPTIVE)
-            // The sample stands for `len` lattice steps (the last of a run may be shorter than
-            // the stride): alpha' = 1 - (1 - alpha)^(len step / ref); on a lattice step without
-            // correction, alpha itself.
-            uint len = min(stride, run_end - k);
-            float a = (p.flags & FLAG_OPACITY_CORRECTION) != 0u || len > 1u
-                ? 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent * float(len))
-                : c.a;
-#elif defined(OC)
-            float a = 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent);
-#else
-            float a = c.a;
-#endif
-            acc += (1.0 - alpha) * c.rgb * a;
-            alpha += (1.0 - alpha) * a;
-            if (alpha >= p.early_termination) {
-                done = true;
-                break;
-            }
-        }
-    }
+    uint samples = march(ray, span, k);
     write_pixel(pix, output_color(acc, alpha), samples);
 }

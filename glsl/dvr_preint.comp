@@ -66,7 +66,7 @@ void main() {
     // Whether the loop reached the box exit (not max_steps, not early termination).
     bool at_exit = false;
     for (uint k = 0u; k < p.max_steps; k++) {
-        float t = ray.t_enter + (float(k) + ray.jitter) * p.step;
+        float t = sample_t(ray, k);
         if (t >= ray.t_exit) {
             at_exit = true;
             break;

@@ -15,6 +15,7 @@
 // - Gradient samples ignore the clip plane: the normal is the field's, not the plane's.
 // - V = normalize(eye - p) = -ray direction exactly (p lies on the ray), which also covers a
 //   hit at t = 0 (camera inside the volume) without a NaN.
+// - The march is glsl/march.glsl's: the first accepted sample ends it.
 #include "common.glsl"
 #include "gradient.glsl"
 
@@ -29,6 +30,34 @@ bool accepted_density(float d) {
         && ((p.flags & FLAG_TF) == 0u || classify(d).a >= p.min_alpha - ALPHA_SLACK);
 }
 
+// The first accepted sample, when the march found one.
+bool hit = false;
+float t_hit = 0.0;
+float d_hit = 0.0;
+
+bool march_more() {
+    return true;
+}
+
+float march_floor() {
+    return -1.0;
+}
+
+float march_transmittance() {
+    return 1.0;
+}
+
+bool march_visit(uint k, float t, vec3 u, float d, uint len) {
+    if (accepted_density(d)) {
+        hit = true;
+        t_hit = t;
+        d_hit = d;
+    }
+    return hit;
+}
+
+#include "march.glsl"
+
 void main() {
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
@@ -39,32 +68,9 @@ void main() {
         write_pixel(pix, vec4(p.background.rgb, 0.0), 0u);
         return;
     }
-    uint samples = 0u;
-    bool hit = false;
-    float t_hit = 0.0;
-    float d_hit = 0.0;
-    bool done = false;
     Span span = visible_span(ray);
-    // Adaptive steps' error budget (SPEC 3b): DVR's; unused here.
-    float spent = 0.0;
     uint k = span.first;
-    // Bounded: every pass advances k (next_run's contract), and k stops at span.end.
-    while (!done && k < span.end) {
-        uint stride;
-        uint run_end = next_run(ray, k, span, -1.0, 1.0, RUN_BRICKS, spent, stride);
-        for (; k < run_end; k++) {
-            float t = sample_t(ray, k);
-            float d = density(ray.eye_unit + t * ray.dir_unit);
-            samples++;
-            if (accepted_density(d)) {
-                hit = true;
-                t_hit = t;
-                d_hit = d;
-                done = true;
-                break;
-            }
-        }
-    }
+    uint samples = march(ray, span, k);
     if (!hit) {
         write_pixel(pix, vec4(p.background.rgb, 0.0), samples);
         return;

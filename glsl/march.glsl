@@ -1,0 +1,52 @@
+// The march every ray-marching pass shares (SPEC 3): the lattice samples of a ray's visible
+// span in order, the bricks that add nothing skipped (next_run), each sample's density handed
+// to the pass. Included after common.glsl by a pass that defines, before the include:
+//
+//   bool march_more()            checked before each run: false ends the march (MIP: no
+//                                density can beat the running maximum any more)
+//   float march_floor()          the density a brick must beat to be sampled (-1: any)
+//   float march_transmittance()  what is left of the ray's light (adaptive steps spend their
+//                                error budget by it)
+//   bool march_visit(uint k, float t, vec3 u, float d, uint len)
+//                                takes lattice sample k at distance t, point u, density d,
+//                                standing for `len` lattice steps (1 but with ADAPTIVE); true
+//                                ends the march there
+//
+// The pass keeps its own state in globals the hooks share (private to an invocation).
+
+// Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
+// the march, k is left at that sample; else at span.end.
+uint march(Ray ray, Span span, inout uint k) {
+    uint samples = 0u;
+    // The error budget adaptive steps have spent so far (SPEC 3b).
+    float spent = 0.0;
+    bool ended = false;
+#ifdef ADAPTIVE
+    // A run is one brick: its stride is chosen for it.
+    const uint run_bricks = 1u;
+#else
+    const uint run_bricks = RUN_BRICKS;
+#endif
+    // Bounded: every pass advances k (next_run's contract), and k stops at span.end.
+    while (!ended && k < span.end && march_more()) {
+        uint stride;
+        uint run_end = next_run(ray, k, span, march_floor(), march_transmittance(), run_bricks,
+                                spent, stride);
+#ifdef ADAPTIVE
+        for (; k < run_end; k += stride) {
+#else
+        for (; k < run_end; k++) {
+#endif
+            float t = sample_t(ray, k);
+            vec3 u = ray.eye_unit + t * ray.dir_unit;
+            float d = density(u);
+            samples++;
+            // The last sample of a run may stand for fewer steps than the stride.
+            if (march_visit(k, t, u, d, min(stride, run_end - k))) {
+                ended = true;
+                break;
+            }
+        }
+    }
+    return samples;
+}
