@@ -16,7 +16,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop, EventLoopProxy}
 use winit::window::{Window, WindowId};
 
 use super::ViewerOptions;
-use super::input::{Drag, Step, Wait};
+use super::input::{Drag, Soak, Step, Wait};
 use super::loader::{Loader, volume_key};
 use super::present::{Drawn, Gpu, OverlayFrame};
 use super::script::Command;
@@ -75,6 +75,8 @@ pub(super) struct App {
     pub egui_repaint_at: Option<Instant>,
     /// Pixels of the window the docked panel takes on the left (0 when it floats or is hidden).
     pub dock_left: u32,
+    /// The soak commands' state: frame counts, a simulated zero size, the stats file.
+    pub soak: Soak,
     pub result: Result<()>,
 }
 
@@ -140,6 +142,7 @@ impl App {
             last_present: None,
             egui_repaint_at: None,
             dock_left: 0,
+            soak: Soak::default(),
             result: Ok(()),
         };
         app.request_volume();
@@ -178,6 +181,9 @@ impl App {
 
     /// The window's size in pixels.
     pub fn window_size(&self) -> (u32, u32) {
+        if self.soak.zero_size {
+            return (0, 0);
+        }
         self.running
             .as_ref()
             .map_or((self.scene.camera.width, self.scene.camera.height), |r| {
@@ -379,7 +385,7 @@ impl App {
                 self.presented();
             }
             Drawn::Retry => r.window.request_redraw(),
-            Drawn::Skipped => {}
+            Drawn::Skipped => self.skipped(),
         }
         // egui wants another frame (an animation now, a tooltip after a delay).
         self.egui_repaint_at = repaint
@@ -488,16 +494,7 @@ impl ApplicationHandler<UserEvent> for App {
             WindowEvent::RedrawRequested => {
                 self.frame(event_loop, false);
             }
-            WindowEvent::Resized(size) => {
-                if size.width > 0 && size.height > 0 {
-                    // The next frame's layout may undock the panel; until then keep its room.
-                    self.scene.camera.width = size.width.saturating_sub(self.dock_left).max(1);
-                    self.scene.camera.height = size.height;
-                }
-                if let Some(r) = &self.running {
-                    r.window.request_redraw();
-                }
-            }
+            WindowEvent::Resized(size) => self.resized(size),
             other => self.input_event(event_loop, other, response.consumed),
         }
     }
@@ -541,6 +538,7 @@ impl ApplicationHandler<UserEvent> for App {
         drop(r);
         let messages = device.validation_log().take();
         drop(device);
+        self.stats_at_exit();
         if !messages.is_empty() && self.result.is_ok() {
             for m in &messages {
                 eprintln!("validation: {m}");

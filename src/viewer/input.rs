@@ -2,7 +2,7 @@
 //! script's progress, the overlay's actions, opening and saving files, and the end of a
 //! headless run.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use winit::dpi::PhysicalSize;
@@ -12,11 +12,12 @@ use winit::keyboard::Key;
 
 use super::app::App;
 use super::camera;
-use super::script::{Command, DragButton};
+use super::script::{Command, DragButton, Stats};
 use super::sources::SourceKind;
 use super::ui::Action;
 use crate::error::{Error, Result};
 use crate::scene::{Mode, Scene};
+use crate::transfer::{Point, TransferFunction};
 use crate::volume::synthetic::FieldKind;
 
 /// How long a scripted resize may take before the script fails.
@@ -58,6 +59,31 @@ pub enum Wait {
         /// When the script gives up.
         deadline: Instant,
     },
+}
+
+/// What the soak commands ([`super::script`]: `minimize`, `restore`, `stats`) keep.
+#[derive(Clone, Debug, Default)]
+pub struct Soak {
+    /// The window counts as zero-sized (minimized) until the next non-zero `Resized`.
+    pub zero_size: bool,
+    /// Frames presented.
+    pub presented: u64,
+    /// Draws that drew nothing because the window was zero-sized.
+    pub skipped: u64,
+    /// Where the last `stats` line went; the exit line goes there too.
+    pub stats_file: Option<PathBuf>,
+}
+
+/// Moves `points[index]` to density `d` and opacity `alpha` by the editor's rule: the ends stay
+/// at 0 and 1, inner points stay between their neighbours.
+fn move_point(points: &mut [Point], index: usize, d: f64, alpha: f64) {
+    let last = points.len() - 1;
+    points[index].d = match index {
+        0 => 0.0,
+        i if i == last => 1.0,
+        i => d.clamp(points[i - 1].d, points[i + 1].d),
+    };
+    points[index].rgba[3] = alpha;
 }
 
 /// Reads a scene file, or builds the scene for a volume file: its preset from `scenes/` when
@@ -131,6 +157,18 @@ impl App {
             WindowEvent::DroppedFile(path) => self.open(&path),
             _ => {}
         }
+    }
+
+    /// The window's new size (the event loop's `Resized`, and the script's `minimize` and
+    /// `restore`): zero means minimized, where frames draw nothing.
+    pub fn resized(&mut self, size: PhysicalSize<u32>) {
+        self.soak.zero_size = size.width == 0 || size.height == 0;
+        if !self.soak.zero_size {
+            // The next frame's layout may undock the panel; until then keep its room.
+            self.scene.camera.width = size.width.saturating_sub(self.dock_left).max(1);
+            self.scene.camera.height = size.height;
+        }
+        self.redraw();
     }
 
     fn redraw(&self) {
@@ -313,6 +351,33 @@ impl App {
 
     /// Counts a presented frame for the script and for a headless run's end.
     pub fn presented(&mut self) {
+        self.soak.presented += 1;
+        self.count_frame();
+    }
+
+    /// A draw that drew nothing: counted like a presented frame when the window is
+    /// zero-sized, so `frames N` goes on while minimized.
+    pub fn skipped(&mut self) {
+        if self.soak.zero_size {
+            self.soak.skipped += 1;
+            self.count_frame();
+        }
+    }
+
+    /// After the device is gone: the last stats line, to the file the script last named.
+    pub fn stats_at_exit(&mut self) {
+        let Some(path) = self.soak.stats_file.clone() else {
+            return;
+        };
+        let counts = (self.soak.presented, self.soak.skipped);
+        if let Err(e) = Stats::now("exit", counts, None).append(&path)
+            && self.result.is_ok()
+        {
+            self.result = Err(e);
+        }
+    }
+
+    fn count_frame(&mut self) {
         if !self.ready() {
             return;
         }
@@ -425,6 +490,43 @@ impl App {
                 if let Some(e) = self.panel.error.clone() {
                     return Err(Error::Viewer(e));
                 }
+            }
+            Step::Command(Command::Minimize) => {
+                if let Some(r) = &self.running {
+                    r.window.set_minimized(true);
+                }
+                self.resized(PhysicalSize::new(0, 0));
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Restore) => {
+                let size = self.running.as_ref().map(|r| {
+                    r.window.set_minimized(false);
+                    r.window.inner_size()
+                });
+                if let Some(size) = size {
+                    self.resized(size);
+                }
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::TfPoint { index, d, alpha }) => {
+                let TransferFunction::Points(points) = &mut self.scene.transfer_function else {
+                    return Err(Error::Viewer(
+                        "tf: the transfer function has intervals, not points".into(),
+                    ));
+                };
+                if index >= points.len() {
+                    let n = points.len();
+                    return Err(Error::Viewer(format!("tf: no point {index} (it has {n})")));
+                }
+                move_point(points, index, d, alpha);
+                self.redraw();
+                self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Stats(path, label)) => {
+                let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());
+                let counts = (self.soak.presented, self.soak.skipped);
+                Stats::now(&label, counts, device).append(&path)?;
+                self.soak.stats_file = Some(path);
             }
         }
         Ok(())

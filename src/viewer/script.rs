@@ -10,10 +10,23 @@
 //! | `screenshot FILE` | write the storage image (what `vkvol render` gives) as PNG |
 //! | `save FILE` | save the current scene as JSON |
 //! | `open FILE` | open a volume or scene, and wait until it is loaded |
+//! | `minimize` | the window as minimized: asks the window manager to iconify it and feeds the event loop's `Resized(0x0)` path (see below); `frames N` then counts draws that draw nothing |
+//! | `restore` | undoes `minimize`: the window's real size through the same path |
+//! | `tf I D A` | moves point I of a piecewise linear transfer function to density D and opacity A, as the editor's drag does (the ends stay at 0 and 1, inner points between their neighbours) |
+//! | `stats FILE [LABEL]` | appends a JSON line to FILE: frames so far, RSS, the device memory and the census of live Vulkan objects ([`crate::vk::census`]); after the device is gone at exit, a last line labelled `exit` goes to the last FILE named |
+//!
+//! `minimize` does not wait for the window manager: under Xvfb without one, an iconify request
+//! never arrives, and X11 reports no 0x0 size for an iconified window anyway (that is what
+//! Windows does). So the script marks the window zero-sized itself, through the handler that a
+//! real `Resized(0x0)` takes, until `restore` or the next real resize.
 
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::vk::census::{self, Census, DeviceMemory};
 
 /// Which button a scripted drag holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,6 +65,87 @@ pub enum Command {
     Save(PathBuf),
     /// Open this volume or scene.
     Open(PathBuf),
+    /// Treat the window as minimized (zero-sized).
+    Minimize,
+    /// Back to the window's real size.
+    Restore,
+    /// Move a transfer-function point.
+    TfPoint {
+        /// The point's index.
+        index: usize,
+        /// Its new density (clamped between its neighbours).
+        d: f64,
+        /// Its new opacity.
+        alpha: f64,
+    },
+    /// Append a stats line to this file, with this label.
+    Stats(PathBuf, String),
+}
+
+/// One `stats` line (JSON): what a soak compares over time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// The script's label (`exit` for the line written after the device is gone).
+    pub label: String,
+    /// Frames presented so far.
+    pub presented: u64,
+    /// Draws that drew nothing because the window was zero-sized.
+    pub skipped: u64,
+    /// Resident set size, bytes (`VmRSS` of `/proc/self/status`; 0 where there is none).
+    pub rss_bytes: u64,
+    /// Validation messages reported so far (0 without `--validate`).
+    pub validation_messages: u64,
+    /// What the allocator holds from the driver (`None` once the device is gone).
+    pub device_memory: Option<DeviceMemory>,
+    /// Live Vulkan objects.
+    pub census: Census,
+}
+
+impl Stats {
+    /// The line for `label` now.
+    pub fn now(
+        label: &str,
+        (presented, skipped): (u64, u64),
+        device: Option<&crate::vk::Device>,
+    ) -> Stats {
+        Stats {
+            label: label.to_string(),
+            presented,
+            skipped,
+            rss_bytes: rss_bytes(),
+            validation_messages: device.map_or(0, |d| d.validation_log().len() as u64),
+            device_memory: device.map(census::device_memory),
+            census: census::snapshot(),
+        }
+    }
+
+    /// Appends the line to `path`.
+    ///
+    /// # Errors
+    /// [`Error::Io`].
+    pub fn append(&self, path: &Path) -> Result<()> {
+        let mut line = serde_json::to_string(self).map_err(|e| Error::Viewer(e.to_string()))?;
+        line.push('\n');
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        file.write_all(line.as_bytes())
+            .map_err(|e| Error::io(path, e))
+    }
+}
+
+/// This process's resident set size in bytes: `VmRSS` from `/proc/self/status` (the same
+/// counter as the second field of `/proc/self/statm`, already in bytes, so no page size is
+/// needed); 0 where the file does not exist.
+pub fn rss_bytes() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
 }
 
 fn bad(line_no: usize, line: &str, why: &str) -> Error {
@@ -126,12 +220,37 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
         "screenshot" => Command::Screenshot(path()?),
         "save" => Command::Save(path()?),
         "open" => Command::Open(path()?),
+        "minimize" | "restore" if !args.is_empty() => {
+            return Err(bad(line_no, line, "takes no arguments"));
+        }
+        "minimize" => Command::Minimize,
+        "restore" => Command::Restore,
+        "tf" => {
+            if args.len() != 3 {
+                return Err(bad(line_no, line, "expects `tf INDEX DENSITY OPACITY`"));
+            }
+            let (d, alpha) = (number(1)?, number(2)?);
+            if !(0.0..=1.0).contains(&d) || !(0.0..=1.0).contains(&alpha) {
+                return Err(bad(line_no, line, "density and opacity must be in [0, 1]"));
+            }
+            Command::TfPoint {
+                index: count(0, 0, 1023)? as usize,
+                d,
+                alpha,
+            }
+        }
+        "stats" => match args {
+            [p] => Command::Stats(PathBuf::from(p), String::new()),
+            [p, label] => Command::Stats(PathBuf::from(p), (*label).to_string()),
+            _ => return Err(bad(line_no, line, "expects `stats FILE [LABEL]`")),
+        },
         other => {
             return Err(bad(
                 line_no,
                 line,
                 &format!(
-                    "unknown command `{other}` (drag, wheel, key, resize, frames, screenshot, save, open)"
+                    "unknown command `{other}` (drag, wheel, key, resize, frames, screenshot, \
+                     save, open, minimize, restore, tf, stats)"
                 ),
             ));
         }
@@ -161,9 +280,9 @@ mod tests {
     fn parses_every_command() {
         let script = "# a test\ndrag 100 100 150 120\ndrag 1 2 3 4 right\nwheel -1.5\nkey I\n\
                       resize 400 300\nframes 5 # trailing comment\nscreenshot a.png\nsave s.json\n\
-                      open v.pvm\n\n";
+                      open v.pvm\n\nminimize\nrestore\ntf 2 0.4 0.25\nstats s.jsonl warm\nstats s.jsonl\n";
         let c = parse(script).unwrap();
-        assert_eq!(c.len(), 9);
+        assert_eq!(c.len(), 14);
         assert_eq!(
             c[0],
             Command::Drag {
@@ -183,6 +302,18 @@ mod tests {
         assert_eq!(c[3], Command::Key('i'));
         assert_eq!(c[4], Command::Resize(400, 300));
         assert_eq!(c[5], Command::Frames(5));
+        assert_eq!(c[9], Command::Minimize);
+        assert_eq!(c[10], Command::Restore);
+        assert_eq!(
+            c[11],
+            Command::TfPoint {
+                index: 2,
+                d: 0.4,
+                alpha: 0.25
+            }
+        );
+        assert_eq!(c[12], Command::Stats("s.jsonl".into(), "warm".into()));
+        assert_eq!(c[13], Command::Stats("s.jsonl".into(), String::new()));
     }
 
     #[test]
@@ -195,6 +326,11 @@ mod tests {
             ("key ab", "one character"),
             ("frames 2.5", "whole number"),
             ("wheel inf", "not a number"),
+            ("minimize now", "no arguments"),
+            ("tf 1 0.5", "tf INDEX"),
+            ("tf 1 1.5 0.2", "[0, 1]"),
+            ("tf -1 0.5 0.2", "whole number"),
+            ("stats", "stats FILE"),
         ] {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(needle), "{text}: {e}");

@@ -7,6 +7,7 @@ use gpu_allocator::MemoryLocation;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 
 use super::Device;
+use super::census::{self, Kind};
 use crate::error::{Error, Result, VkResultExt};
 
 /// How to create a [`Buffer`].
@@ -44,6 +45,7 @@ impl Buffer {
             .sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info.
         let raw = unsafe { device.raw.create_buffer(&buffer_info, None) }.call("vkCreateBuffer")?;
+        census::created(Kind::Buffer);
         // Wrapped at once: from here a failure destroys the buffer through Drop.
         let mut buffer = Buffer {
             raw,
@@ -73,6 +75,7 @@ impl Buffer {
                 .raw
                 .bind_buffer_memory(raw, allocation.memory(), allocation.offset())
         };
+        census::allocated(allocation.size());
         buffer.allocation = Some(allocation);
         bound.call("vkBindBufferMemory")?;
         Ok(buffer)
@@ -117,7 +120,9 @@ impl Drop for Buffer {
         // SAFETY: the owner guarantees the GPU is done with this buffer (see the module docs of
         // `vk`); the allocation is freed after the buffer that used it.
         unsafe { self.device.raw.destroy_buffer(self.raw, None) };
+        census::destroyed(Kind::Buffer);
         if let Some(allocation) = self.allocation.take() {
+            census::freed(allocation.size());
             // A failed free only leaks; never panic in Drop.
             let _ = self.device.allocator().free(allocation);
         }

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::Device;
+use super::census::{self, Kind};
 use super::image::color_range;
 use crate::error::{Result, VkResultExt};
 
@@ -30,6 +31,7 @@ impl CommandPool {
         // SAFETY: valid create info.
         let pool = unsafe { device.raw.create_command_pool(&pool_info, None) }
             .call("vkCreateCommandPool")?;
+        census::created(Kind::CommandPool);
         let mut this = CommandPool {
             pool,
             cmd: vk::CommandBuffer::null(),
@@ -44,6 +46,7 @@ impl CommandPool {
         // SAFETY: the pool is live; one buffer is requested.
         this.cmd = unsafe { device.raw.allocate_command_buffers(&alloc_info) }
             .call("vkAllocateCommandBuffers")?[0];
+        census::created(Kind::CommandBuffer);
         // SAFETY: plain fence creation.
         this.fence = unsafe {
             device
@@ -51,6 +54,7 @@ impl CommandPool {
                 .create_fence(&vk::FenceCreateInfo::default(), None)
         }
         .call("vkCreateFence")?;
+        census::created(Kind::Fence);
         Ok(this)
     }
 
@@ -114,8 +118,13 @@ impl Drop for CommandPool {
         unsafe {
             if self.fence != vk::Fence::null() {
                 self.device.raw.destroy_fence(self.fence, None);
+                census::destroyed(Kind::Fence);
             }
             self.device.raw.destroy_command_pool(self.pool, None);
+        }
+        census::destroyed(Kind::CommandPool);
+        if self.cmd != vk::CommandBuffer::null() {
+            census::destroyed(Kind::CommandBuffer);
         }
     }
 }

@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
+use super::census::{self, Kind};
 use super::physical::{
     MakeSurface, SurfaceProbe, choose_physical, device_name, require_window_support, version_string,
 };
@@ -340,6 +341,7 @@ impl Device {
             log,
             queue_lock: Mutex::new(()),
         });
+        census::created(Kind::Device);
         Ok((device, surface))
     }
 
@@ -463,5 +465,6 @@ impl Drop for Device {
             }
             self.instance.destroy_instance(None);
         }
+        census::destroyed(Kind::Device);
     }
 }

@@ -11,6 +11,7 @@ use std::sync::Arc;
 
 use ash::vk;
 
+use super::census::{self, Kind};
 use super::{Device, TimestampPool};
 use crate::error::{Error, Result, VkResultExt};
 
@@ -79,6 +80,7 @@ impl Frames {
             // SAFETY: valid create info.
             let pool =
                 unsafe { dev.create_command_pool(&pool_info, None) }.call("vkCreateCommandPool")?;
+            census::created(Kind::CommandPool);
             // Wrapped at once: a later failure destroys it through `Frames::drop`.
             frames.slots.push(Slot {
                 pool,
@@ -99,15 +101,18 @@ impl Frames {
             // SAFETY: live pool, one buffer.
             slot.cmd = unsafe { dev.allocate_command_buffers(&alloc_info) }
                 .call("vkAllocateCommandBuffers")?[0];
+            census::created(Kind::CommandBuffer);
             // Created signalled: the first wait on a fresh slot returns at once.
             let fence_info = vk::FenceCreateInfo::default().flags(vk::FenceCreateFlags::SIGNALED);
             // SAFETY: plain creation.
             slot.fence = unsafe { dev.create_fence(&fence_info, None) }.call("vkCreateFence")?;
+            census::created(Kind::Fence);
             device.set_name(slot.fence, &format!("frame {i} fence"));
             // SAFETY: plain creation.
             slot.image_available =
                 unsafe { dev.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) }
                     .call("vkCreateSemaphore")?;
+            census::created(Kind::Semaphore);
             device.set_name(slot.image_available, &format!("frame {i} image available"));
             // Timestamps are a nicety: a queue without them just shows no frame times.
             slot.timestamps = TimestampPool::new(device, FRAME_TIMESTAMPS).ok();
@@ -245,11 +250,17 @@ impl Drop for Frames {
                 let dev = &self.device.raw;
                 if slot.image_available != vk::Semaphore::null() {
                     dev.destroy_semaphore(slot.image_available, None);
+                    census::destroyed(Kind::Semaphore);
                 }
                 if slot.fence != vk::Fence::null() {
                     dev.destroy_fence(slot.fence, None);
+                    census::destroyed(Kind::Fence);
                 }
                 dev.destroy_command_pool(slot.pool, None);
+            }
+            census::destroyed(Kind::CommandPool);
+            if slot.cmd != vk::CommandBuffer::null() {
+                census::destroyed(Kind::CommandBuffer);
             }
         }
     }

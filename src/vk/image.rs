@@ -7,6 +7,7 @@ use gpu_allocator::MemoryLocation;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 
 use super::Device;
+use super::census::{self, Kind};
 use crate::error::{Error, Result, VkResultExt};
 
 /// Image dimensionality and size.
@@ -91,6 +92,7 @@ impl Image {
             .initial_layout(vk::ImageLayout::UNDEFINED);
         // SAFETY: valid create info.
         let raw = unsafe { device.raw.create_image(&image_info, None) }.call("vkCreateImage")?;
+        census::created(Kind::Image);
         // Wrapped at once: from here a failure destroys what exists through Drop.
         let mut image = Image {
             raw,
@@ -122,6 +124,7 @@ impl Image {
                 .raw
                 .bind_image_memory(raw, allocation.memory(), allocation.offset())
         };
+        census::allocated(allocation.size());
         image.allocation = Some(allocation);
         bound.call("vkBindImageMemory")?;
         let view_info = vk::ImageViewCreateInfo::default()
@@ -132,6 +135,7 @@ impl Image {
         // SAFETY: the image is live and bound.
         image.view =
             unsafe { device.raw.create_image_view(&view_info, None) }.call("vkCreateImageView")?;
+        census::created(Kind::ImageView);
         device.set_name(image.view, &format!("{} view", desc.name));
         Ok(image)
     }
@@ -160,10 +164,13 @@ impl Drop for Image {
         unsafe {
             if self.view != vk::ImageView::null() {
                 self.device.raw.destroy_image_view(self.view, None);
+                census::destroyed(Kind::ImageView);
             }
             self.device.raw.destroy_image(self.raw, None);
+            census::destroyed(Kind::Image);
         }
         if let Some(allocation) = self.allocation.take() {
+            census::freed(allocation.size());
             let _ = self.device.allocator().free(allocation);
         }
     }
@@ -194,6 +201,7 @@ impl Sampler {
         // SAFETY: valid create info.
         let raw =
             unsafe { device.raw.create_sampler(&sampler_info, None) }.call("vkCreateSampler")?;
+        census::created(Kind::Sampler);
         device.set_name(raw, "linear clamp sampler");
         Ok(Sampler {
             raw,
@@ -206,5 +214,6 @@ impl Drop for Sampler {
     fn drop(&mut self) {
         // SAFETY: the owner guarantees no pending work uses the sampler.
         unsafe { self.device.raw.destroy_sampler(self.raw, None) };
+        census::destroyed(Kind::Sampler);
     }
 }

@@ -8,6 +8,7 @@
 //! ([`Frames`]) wait on their frame's fence, or the viewer waits for idle (see `viewer::present`).
 
 mod buffer;
+pub mod census;
 mod command;
 mod device;
 mod frames;

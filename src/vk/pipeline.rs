@@ -5,6 +5,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::Device;
+use super::census::{self, Kind};
 use crate::error::{Error, Result, VkResultExt};
 
 /// A descriptor set layout: the binding table a pass declares.
@@ -40,6 +41,7 @@ impl SetLayout {
         // SAFETY: valid create info.
         let raw = unsafe { device.raw.create_descriptor_set_layout(&layout_info, None) }
             .call("vkCreateDescriptorSetLayout")?;
+        census::created(Kind::SetLayout);
         device.set_name(raw, name);
         Ok(SetLayout {
             raw,
@@ -58,6 +60,7 @@ impl Drop for SetLayout {
                 .raw
                 .destroy_descriptor_set_layout(self.raw, None)
         };
+        census::destroyed(Kind::SetLayout);
     }
 }
 
@@ -89,6 +92,7 @@ impl DescriptorSet {
         // SAFETY: valid create info.
         let pool = unsafe { device.raw.create_descriptor_pool(&pool_info, None) }
             .call("vkCreateDescriptorPool")?;
+        census::created(Kind::DescriptorPool);
         let mut set = DescriptorSet {
             raw: vk::DescriptorSet::null(),
             pool,
@@ -101,6 +105,7 @@ impl DescriptorSet {
         // SAFETY: the pool has room for exactly this set.
         set.raw = unsafe { device.raw.allocate_descriptor_sets(&alloc_info) }
             .call("vkAllocateDescriptorSets")?[0];
+        census::created(Kind::DescriptorSet);
         Ok(set)
     }
 
@@ -156,6 +161,10 @@ impl Drop for DescriptorSet {
     fn drop(&mut self) {
         // SAFETY: no pending work uses the set; destroying the pool frees it.
         unsafe { self.device.raw.destroy_descriptor_pool(self.pool, None) };
+        census::destroyed(Kind::DescriptorPool);
+        if self.raw != vk::DescriptorSet::null() {
+            census::destroyed(Kind::DescriptorSet);
+        }
     }
 }
 
@@ -190,6 +199,7 @@ impl ComputePipeline {
         // SAFETY: valid create info.
         let layout = unsafe { device.raw.create_pipeline_layout(&layout_info, None) }
             .call("vkCreatePipelineLayout")?;
+        census::created(Kind::PipelineLayout);
         let mut pipeline = ComputePipeline {
             raw: vk::Pipeline::null(),
             layout,
@@ -223,6 +233,9 @@ impl ComputePipeline {
             .into_iter()
             .next()
             .unwrap_or_default();
+        if pipeline.raw != vk::Pipeline::null() {
+            census::created(Kind::Pipeline);
+        }
         device.set_name(pipeline.raw, name);
         Ok(pipeline)
     }
@@ -234,8 +247,10 @@ impl Drop for ComputePipeline {
         unsafe {
             if self.raw != vk::Pipeline::null() {
                 self.device.raw.destroy_pipeline(self.raw, None);
+                census::destroyed(Kind::Pipeline);
             }
             self.device.raw.destroy_pipeline_layout(self.layout, None);
         }
+        census::destroyed(Kind::PipelineLayout);
     }
 }

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::Device;
+use super::census::{self, Kind};
 use crate::error::{Error, Result, VkResultExt};
 
 /// A pool of timestamp queries, used in pairs (begin, end) around a pass.
@@ -35,6 +36,7 @@ impl TimestampPool {
         // SAFETY: valid create info.
         let raw =
             unsafe { device.raw.create_query_pool(&pool_info, None) }.call("vkCreateQueryPool")?;
+        census::created(Kind::QueryPool);
         device.set_name(raw, "timestamps");
         Ok(TimestampPool {
             raw,
@@ -102,5 +104,6 @@ impl Drop for TimestampPool {
     fn drop(&mut self) {
         // SAFETY: results were read after the work finished; nothing pending uses the pool.
         unsafe { self.device.raw.destroy_query_pool(self.raw, None) };
+        census::destroyed(Kind::QueryPool);
     }
 }

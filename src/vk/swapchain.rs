@@ -9,6 +9,7 @@ use ash::vk;
 use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
 
 use super::Device;
+use super::census::{self, Kind};
 use super::device::DeviceDesc;
 use crate::error::{Error, Result, VkResultExt};
 
@@ -69,6 +70,7 @@ impl Surface {
         };
         let (device, probe) = Device::open(&desc, Some(&make))?;
         let probe = probe.ok_or_else(|| Error::NoDevice("no surface was created".into()))?;
+        census::created(Kind::Surface);
         Ok((
             device.clone(),
             Surface {
@@ -86,6 +88,7 @@ impl Drop for Surface {
         // dropped first by its owner (the presenter's field order); the instance is alive (the
         // device root, which owns it, is held here).
         unsafe { self.loader.destroy_surface(self.raw, None) };
+        census::destroyed(Kind::Surface);
     }
 }
 
@@ -244,6 +247,7 @@ impl Swapchain {
         // to be destroyed.
         let raw = unsafe { sc_loader.create_swapchain(&swapchain_info, None) }
             .call("vkCreateSwapchainKHR")?;
+        census::created(Kind::Swapchain);
         let mut this = Swapchain {
             raw,
             format: chosen.format,
@@ -268,6 +272,7 @@ impl Swapchain {
             // SAFETY: the image belongs to the live swapchain.
             let view = unsafe { device.raw.create_image_view(&view_info, None) }
                 .call("vkCreateImageView")?;
+            census::created(Kind::ImageView);
             this.views.push(view);
             device.set_name(view, &format!("swapchain view {i}"));
             // SAFETY: plain semaphore creation.
@@ -277,6 +282,7 @@ impl Swapchain {
                     .create_semaphore(&vk::SemaphoreCreateInfo::default(), None)
             }
             .call("vkCreateSemaphore")?;
+            census::created(Kind::Semaphore);
             this.render_finished.push(sem);
             device.set_name(sem, &format!("rendering finished {i}"));
         }
@@ -343,11 +349,14 @@ impl Drop for Swapchain {
         unsafe {
             for &sem in &self.render_finished {
                 self.device.raw.destroy_semaphore(sem, None);
+                census::destroyed(Kind::Semaphore);
             }
             for &view in &self.views {
                 self.device.raw.destroy_image_view(view, None);
+                census::destroyed(Kind::ImageView);
             }
             self.loader.destroy_swapchain(self.raw, None);
         }
+        census::destroyed(Kind::Swapchain);
     }
 }
