@@ -73,7 +73,7 @@ fn lap(k: u32, dir: &Path, stats: &Path) -> String {
     let (a, b, s) = (path(&a), path(&b), path(stats));
     let f = FRAMES_PER_STEP;
     // Alternate the edit so consecutive laps upload different transfer functions.
-    let alpha = if k % 2 == 0 { 0.2 } else { 0.35 };
+    let alpha = if k.is_multiple_of(2) { 0.2 } else { 0.35 };
     format!(
         "resize 520 180\nframes {f}\n\
          drag 400 90 430 100\nwheel 1\nframes {f}\n\
