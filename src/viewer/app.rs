@@ -534,11 +534,11 @@ impl ApplicationHandler<UserEvent> for App {
         let Some(r) = self.running.take() else {
             return;
         };
-        let device = r.gpu.device().clone();
+        // Read after the device root is gone: destroying it reports any object still alive.
+        let log = r.gpu.device().shared_validation_log();
         drop(r);
-        let messages = device.validation_log().take();
-        drop(device);
         self.stats_at_exit();
+        let messages = log.take();
         if !messages.is_empty() && self.result.is_ok() {
             for m in &messages {
                 eprintln!("validation: {m}");

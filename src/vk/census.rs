@@ -6,8 +6,9 @@
 //! and the viewer's swapchain and frames own). What it does not: objects other libraries create
 //! on our device through their own `ash::Device` (the overlay's `egui-ash-renderer` pipeline,
 //! buffers, textures and their memory), and the instance, messenger and logical device, which
-//! the [`Census::devices`] count stands for. The validation layer reports anything still alive
-//! at `vkDestroyDevice`, egui's objects included, so a run with `--validate` covers those.
+//! the [`Census::devices`] count stands for. The validation layer reports every object still
+//! alive at `vkDestroyDevice` (`VUID-vkDestroyDevice-device-00378`), egui's included, and the
+//! viewer reads its log after the device root has dropped, so `--validate` covers those.
 //!
 //! The soak test ([`crate::viewer::script`]'s `stats` command, `tests/soak.rs`) reads
 //! [`snapshot`] during a long scripted session and after the device is gone: every count must

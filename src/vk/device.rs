@@ -350,6 +350,12 @@ impl Device {
         &self.log
     }
 
+    /// The same log, shared: it outlives the root, so what the layer reports while the root
+    /// drops (objects never destroyed, `VUID-vkDestroyDevice-device-00378`) can still be read.
+    pub fn shared_validation_log(&self) -> Arc<ValidationLog> {
+        self.log.clone()
+    }
+
     /// Locks the allocator.
     pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
         // The allocator's state is consistent between calls: a poisoned lock is still usable.
