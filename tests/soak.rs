@@ -36,14 +36,13 @@ const DEFAULT_FRAMES: u64 = 1200;
 const FRAMES_PER_STEP: u32 = 10;
 
 /// How much RSS may grow after warm-up: 8 MiB. Measured on lavapipe (Mesa's CPU driver, whose
-/// command buffers, pipelines and images live in this process's heap): the first lap adds about
-/// 15 MiB (pipelines, egui's fonts), the second about 1 MiB; after that RSS rises in steps of
+/// command buffers, pipelines and images live in this process's heap): the first lap adds 10 to
+/// 15 MiB (pipelines, egui's fonts), the second 0.5 to 1 MiB; after that RSS rises in steps of
 /// 0.4 to 0.8 MiB with flat laps between them, by 0.5 to 2.8 MiB in four CI-length runs (seven
-/// laps) and by 2.1 MiB over 4,800 frames in the long run (docs/testing.md has the figures). 8 MiB
-/// is about three times the largest rise seen, so the test does not flake on the heap's growth
-/// steps; it still fails for a CPU-side leak of 8 KiB a frame in the CI version (1,000 frames
-/// compared) and of 2 KiB a frame in the long one. GPU objects do not rely on this bound: the
-/// census catches a single one.
+/// compared laps) and by 1.1 and 2.1 MiB over 4,800 frames in two long runs (docs/testing.md).
+/// 8 MiB is about three times the largest rise seen, so the heap's growth steps do not flake
+/// the test. Planted leaks: 16 KiB of heap a frame fails the CI version (+13.5 MiB), 8 KiB a
+/// frame does not (+4.3 MiB). GPU objects do not rely on this bound: the census catches one.
 const RSS_TOLERANCE: u64 = 8 << 20;
 
 /// The starting scene: the Marschner-Lobb field with a banded transfer function (six points).
