@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
+use super::census::{self, Kind};
 use super::physical::{
     MakeSurface, SurfaceProbe, choose_physical, device_name, require_window_support, version_string,
 };
@@ -340,12 +341,19 @@ impl Device {
             log,
             queue_lock: Mutex::new(()),
         });
+        census::created(Kind::Device);
         Ok((device, surface))
     }
 
     /// The validation messages (always empty without validation).
     pub fn validation_log(&self) -> &ValidationLog {
         &self.log
+    }
+
+    /// The same log, shared: it outlives the root, so what the layer reports while the root
+    /// drops (objects never destroyed, `VUID-vkDestroyDevice-device-00378`) can still be read.
+    pub fn shared_validation_log(&self) -> Arc<ValidationLog> {
+        self.log.clone()
     }
 
     /// Locks the allocator.
@@ -463,5 +471,6 @@ impl Drop for Device {
             }
             self.instance.destroy_instance(None);
         }
+        census::destroyed(Kind::Device);
     }
 }
