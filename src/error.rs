@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use ash::vk;
+use crate::vk::VkCode;
 
 /// What went wrong, in words a user can act on.
 #[derive(Debug, thiserror::Error)]
@@ -17,7 +17,7 @@ pub enum Error {
         /// The entry point, e.g. `vkCreateImage`.
         call: &'static str,
         /// The code it returned.
-        result: vk::Result,
+        result: VkCode,
     },
     /// The Vulkan loader (`libvulkan.so.1`) could not be opened.
     #[error(
@@ -129,18 +129,6 @@ pub fn io_reason(error: &std::io::Error) -> String {
     match text.rfind(" (os error ") {
         Some(i) if text.ends_with(')') => text[..i].to_string(),
         _ => text,
-    }
-}
-
-/// Extension to turn `ash` results into [`Error::Vulkan`] with the call's name.
-pub(crate) trait VkResultExt<T> {
-    /// Names the call that produced this result.
-    fn call(self, call: &'static str) -> Result<T>;
-}
-
-impl<T> VkResultExt<T> for std::result::Result<T, vk::Result> {
-    fn call(self, call: &'static str) -> Result<T> {
-        self.map_err(|result| Error::Vulkan { call, result })
     }
 }
 

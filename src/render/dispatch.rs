@@ -1,15 +1,27 @@
-//! Rendering a frame: parameters, poisoning the output, the dispatch between two timestamps,
-//! and copying results to the host.
-
-use ash::vk;
+//! Rendering a frame: parameters ([`Renderer::prepare`]), then the frame's commands
+//! ([`Renderer::cmd_render`]: poisoning the output, the dispatch between two timestamps, what
+//! comes after), recorded into a command buffer the caller owns. The headless renderer records
+//! one frame into its own buffer and submits it once ([`Renderer::run`]).
 
 use super::params::{self, Params};
 use super::target::Target;
-use super::{OutputFormat, Pass, Rendered, Renderer, Timing, Variant, interactive};
+use super::{OutputFormat, Pass, Rendered, Renderer, Timing, interactive};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
-use crate::vk::{access, cmd_bind_compute, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier};
+use crate::vk::{Cmd, access, raw as vk};
+
+/// A frame [`Renderer::prepare`] made ready: which pipeline [`Renderer::cmd_render`] binds and
+/// how many workgroups it dispatches. Valid until the next `prepare` (which may replace the
+/// target).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Prepared {
+    /// Index into the renderer's pipelines (which only grow).
+    pipeline: usize,
+    groups: [u32; 3],
+    /// The format of the target the frame writes.
+    pub format: OutputFormat,
+}
 
 /// Skipping starts to pay once more than this fraction of the bricks is empty (measured: docs/perf.md).
 const MIN_EMPTY: f64 = 0.0;
@@ -35,8 +47,8 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
     ) -> Result<Rendered> {
-        let variant = self.prepare(scene, pass, format, 0)?;
-        let gpu_ms = self.run(pass, variant, format, Finish::ReadBack)?;
+        let prepared = self.prepare(scene, pass, format, 0)?;
+        let gpu_ms = self.run(&prepared, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
         Ok(Rendered {
@@ -54,8 +66,8 @@ impl Renderer {
     /// As [`Renderer::render`].
     pub fn render_iso_hits(&mut self, scene: &Scene) -> Result<Frame> {
         let format = OutputFormat::Rgba32f;
-        let variant = self.prepare(scene, Pass::Iso, format, params::FLAG_ISO_DEPTH)?;
-        self.run(Pass::Iso, variant, format, Finish::ReadBack)?;
+        let prepared = self.prepare(scene, Pass::Iso, format, params::FLAG_ISO_DEPTH)?;
+        self.run(&prepared, Finish::ReadBack)?;
         self.target.as_ref().ok_or_else(no_target)?.frame()
     }
 
@@ -71,9 +83,9 @@ impl Renderer {
         repeats: usize,
     ) -> Result<Timing> {
         let format = OutputFormat::Rgba8;
-        let variant = self.prepare(scene, pass, format, 0)?;
+        let prepared = self.prepare(scene, pass, format, 0)?;
         for _ in 0..warmup {
-            self.run(pass, variant, format, Finish::Nothing)?;
+            self.run(&prepared, Finish::Nothing)?;
         }
         let mut ms = Vec::with_capacity(repeats);
         for i in 0..repeats {
@@ -82,7 +94,7 @@ impl Renderer {
             } else {
                 Finish::Nothing
             };
-            ms.push(self.run(pass, variant, format, finish)?);
+            ms.push(self.run(&prepared, finish)?);
         }
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -90,15 +102,17 @@ impl Renderer {
     }
 
     /// Uploads the LUT, the empty-brick mask and the parameters (with `extra_flags` set) for
-    /// `pass`, and makes sure a target of the right size exists.
+    /// `pass`, builds its pipeline on first use, and makes sure a target of the right size
+    /// exists. Submits and waits for its uploads, and replaces the target: nothing in flight may
+    /// read the target, LUT, parameters or masks (the viewer waits for its frames first).
     pub(super) fn prepare(
         &mut self,
         scene: &Scene,
         pass: Pass,
         format: OutputFormat,
         extra_flags: u32,
-    ) -> Result<Variant> {
-        let variant = Variant::for_scene(scene, pass);
+    ) -> Result<Prepared> {
+        let variant = super::Variant::for_scene(scene, pass);
         if variant.shade == Some(super::ShadePath::Volume) {
             // Before the parameters: the builder writes its own into the same buffer.
             self.ensure_gradients()?;
@@ -145,47 +159,62 @@ impl Renderer {
                 .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
             self.target = Some(target);
         }
-        Ok(variant)
+        let pipeline = self.pipeline_index(pass, variant, format)?;
+        let [wx, wy, _] = params::WORKGROUP_SIZE;
+        Ok(Prepared {
+            pipeline,
+            groups: [w.div_ceil(wx), h.div_ceil(wy), 1],
+            format,
+        })
     }
 
-    /// Records and runs one frame of `pass`: poison the output, dispatch between two
-    /// timestamps, then what `finish` asks. Returns the GPU milliseconds.
-    pub(super) fn run(
-        &mut self,
-        pass: Pass,
-        variant: Variant,
-        format: OutputFormat,
+    /// Records one frame of `prepared` into `cmd`, a command buffer the caller owns and submits:
+    /// poison the output, bind, `stamp(cmd, 0)`, dispatch, `stamp(cmd, 1)`, then what `finish`
+    /// asks, with the barriers each step needs. `stamp` writes the caller's timestamps (or
+    /// nothing).
+    ///
+    /// # Errors
+    /// [`Error::Scene`] when nothing was prepared.
+    pub fn cmd_render(
+        &self,
+        cmd: Cmd<'_>,
+        prepared: &Prepared,
         finish: Finish,
-    ) -> Result<f64> {
-        let pipeline = self.pipeline(pass, variant, format)?;
-        let (pipeline, layout) = (pipeline.raw, pipeline.layout);
+        mut stamp: impl FnMut(Cmd<'_>, u32),
+    ) -> Result<()> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
-        let set = self.set.raw;
+        let pipeline = &self.pipelines[prepared.pipeline].1;
+        cmd_poison(cmd, target);
+        cmd.bind_compute(pipeline, &self.set);
+        stamp(cmd, 0);
+        cmd.dispatch(prepared.groups);
+        stamp(cmd, 1);
+        match finish {
+            Finish::Nothing => {}
+            Finish::ReadBack => cmd_read_back(cmd, target),
+            Finish::ForTransfer => interactive::cmd_ready_for_transfer(cmd, target),
+        }
+        Ok(())
+    }
+
+    /// Records one frame of `prepared` into the renderer's own command buffer, submits it once
+    /// and waits. Returns the pass's GPU milliseconds.
+    pub(super) fn run(&self, prepared: &Prepared, finish: Finish) -> Result<f64> {
         let timestamps = &self.timestamps;
-        let [wx, wy, _] = params::WORKGROUP_SIZE;
-        let groups = (target.width.div_ceil(wx), target.height.div_ceil(wy));
-        self.commands.submit_and_wait(|dev, cmd| {
-            timestamps.cmd_reset(dev, cmd);
-            cmd_poison(dev, cmd, target);
-            cmd_bind_compute(dev, cmd, pipeline, layout, set);
+        self.commands.submit_and_wait(|cmd| {
+            cmd.reset_timestamps(timestamps);
             // BOTTOM_OF_PIPE: written once everything before (the poisoning) has finished.
-            timestamps.cmd_write(dev, cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, 0);
-            cmd_dispatch(dev, cmd, [groups.0, groups.1, 1]);
-            timestamps.cmd_write(dev, cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, 1);
-            match finish {
-                Finish::Nothing => {}
-                Finish::ReadBack => cmd_read_back(dev, cmd, target),
-                Finish::ForTransfer => interactive::cmd_ready_for_transfer(dev, cmd, target),
-            }
-            Ok(())
+            self.cmd_render(cmd, prepared, finish, |cmd, i| {
+                cmd.write_timestamp(timestamps, vk::PipelineStageFlags::BOTTOM_OF_PIPE, i)
+            })
         })?;
         Ok(self.timestamps.read_intervals_ms(2)?[0])
     }
 }
 
-/// What a run does after the dispatch.
+/// What a frame does after the dispatch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Finish {
+pub enum Finish {
     /// Nothing: the image stays in GENERAL (timing runs).
     Nothing,
     /// Copy the image and counts to their host buffers.
@@ -200,11 +229,10 @@ pub(super) fn no_target() -> Error {
 
 /// Fills the output with a value no pass writes (NaN, or magenta with alpha 0.5 in RGBA8) and
 /// the counts with u32::MAX, so a pass that writes nothing fails every comparison.
-fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
-    // The previous frame's contents are discarded; its reads finished before the fence.
-    cmd_image_barrier(
-        dev,
-        cmd,
+fn cmd_poison(cmd: Cmd<'_>, target: &Target) {
+    // The previous frame's contents are discarded; its reads finished before the fence (or,
+    // in the viewer, before `prepare` waited for the frames in flight).
+    cmd.image_barrier(
         target.image.raw,
         (
             vk::ImageLayout::UNDEFINED,
@@ -217,22 +245,10 @@ fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
         OutputFormat::Rgba8 => [1.0, 0.0, 1.0, 0.5],
         OutputFormat::Rgba32f => [f32::NAN; 4],
     };
-    let clear = vk::ClearColorValue { float32: poison };
-    // SAFETY: recording; the image is in TRANSFER_DST_OPTIMAL and the buffer is live.
-    unsafe {
-        dev.cmd_clear_color_image(
-            cmd,
-            target.image.raw,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            &clear,
-            &[crate::vk::color_range()],
-        );
-        dev.cmd_fill_buffer(cmd, target.counts.raw, 0, vk::WHOLE_SIZE, u32::MAX);
-    }
+    cmd.clear_image(target.image.raw, poison);
+    cmd.fill_buffer(&target.counts, u32::MAX);
     // The poison must land before the pass writes the image (WAW) and the counts.
-    cmd_image_barrier(
-        dev,
-        cmd,
+    cmd.image_barrier(
         target.image.raw,
         (
             vk::ImageLayout::TRANSFER_DST_OPTIMAL,
@@ -241,33 +257,19 @@ fn cmd_poison(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
         access::TRANSFER_WRITE,
         access::COMPUTE_WRITE,
     );
-    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::COMPUTE_WRITE);
+    cmd.memory_barrier(access::TRANSFER_WRITE, access::COMPUTE_WRITE);
 }
 
 /// Copies the output image and counts to their host-visible buffers.
-fn cmd_read_back(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
+fn cmd_read_back(cmd: Cmd<'_>, target: &Target) {
     // The pass's writes must finish before the copies read them.
-    interactive::cmd_ready_for_transfer(dev, cmd, target);
-    let region = vk::BufferImageCopy::default()
-        .image_subresource(vk::ImageSubresourceLayers {
-            aspect_mask: vk::ImageAspectFlags::COLOR,
-            mip_level: 0,
-            base_array_layer: 0,
-            layer_count: 1,
-        })
-        .image_extent(target.image.extent());
-    let whole = vk::BufferCopy::default().size(target.counts.size);
-    // SAFETY: recording; sizes match the image and counts exactly.
-    unsafe {
-        dev.cmd_copy_image_to_buffer(
-            cmd,
-            target.image.raw,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            target.image_readback.raw,
-            &[region],
-        );
-        dev.cmd_copy_buffer(cmd, target.counts.raw, target.counts_readback.raw, &[whole]);
-    }
+    interactive::cmd_ready_for_transfer(cmd, target);
+    cmd.copy_image_to_buffer(
+        target.image.raw,
+        target.image.extent(),
+        target.image_readback.raw,
+    );
+    cmd.copy_buffer(&target.counts, &target.counts_readback);
     // The copies must finish before the host maps and reads the buffers.
-    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
+    cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
 }

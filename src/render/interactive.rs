@@ -1,32 +1,82 @@
-//! The renderer's interactive side: render into the output target without a host readback (a
-//! window blits it), and read the target or the sample counts back only when asked.
+//! The renderer's interactive side: a frame recorded into the caller's command buffer that
+//! leaves the output target ready for a blit (a window shows it), and readbacks of the target
+//! or the sample counts only when asked.
 //!
 //! The target is single-buffered: whoever blits it must have finished reading it (waited for
-//! its frames in flight) before the next [`Renderer::render_to_target`] overwrites it.
+//! its frames in flight) before the next [`Renderer::prepare_for_target`], which may replace
+//! it, and before the next frame writes it.
 
-use ash::vk;
-
-use super::dispatch::{Finish, no_target};
+use super::dispatch::{Finish, Prepared, no_target};
 use super::target::Target;
 use super::{OutputFormat, Pass, Renderer};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
-use crate::vk::cmd_memory_barrier;
-use crate::vk::{Image, access, cmd_copy_image_to_buffer, cmd_image_barrier};
+use crate::vk::{Cmd, Image, access, raw as vk};
 
 impl Renderer {
-    /// Renders `scene` with the pass its mode selects into the RGBA8 target and leaves the image
-    /// in TRANSFER_SRC_OPTIMAL, visible to transfers in later submissions on the device's queue.
-    /// Returns the image and the pass's GPU milliseconds. Submits and waits.
+    /// Makes a frame of `scene` with the pass its mode selects ready to be recorded into the
+    /// RGBA8 target ([`Renderer::cmd_render_to_target`]): uploads its parameters, LUT and
+    /// masks (submitting and waiting) and resizes the target. Nothing in flight may still
+    /// read the target or those resources.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`]; the target keeps its last image on a scene error.
+    pub fn prepare_for_target(&mut self, scene: &Scene) -> Result<Prepared> {
+        let pass = Pass::for_scene(scene);
+        self.prepare(scene, pass, OutputFormat::Rgba8, 0)
+    }
+
+    /// Records the frame `prepared` into `cmd` (the caller submits it) and leaves the image in
+    /// TRANSFER_SRC_OPTIMAL, visible to transfers later in the same command buffer and in later
+    /// submissions on the device's queue. `stamp(cmd, 0)` and `stamp(cmd, 1)` are called just
+    /// before and after the dispatch, for the caller's timestamps. Returns the target image.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] when `prepared` was not made for an RGBA8 target.
+    pub fn cmd_render_to_target(
+        &self,
+        cmd: Cmd<'_>,
+        prepared: &Prepared,
+        stamp: impl FnMut(Cmd<'_>, u32),
+    ) -> Result<&Image> {
+        if prepared.format != OutputFormat::Rgba8 {
+            return Err(Error::scene(
+                "camera",
+                "a frame for the target must be RGBA8",
+            ));
+        }
+        self.cmd_render(cmd, prepared, Finish::ForTransfer, stamp)?;
+        let target = self.target.as_ref().ok_or_else(no_target)?;
+        Ok(&target.image)
+    }
+
+    /// Renders `scene` into the RGBA8 target in one submission of the renderer's own and waits,
+    /// leaving the image as [`Renderer::cmd_render_to_target`] does. Returns the image and the
+    /// pass's GPU milliseconds.
     ///
     /// # Errors
     /// As [`Renderer::render`]; the target keeps its last image on a scene error.
     pub fn render_to_target(&mut self, scene: &Scene) -> Result<(&Image, f64)> {
-        let pass = Pass::for_scene(scene);
-        let format = OutputFormat::Rgba8;
-        let variant = self.prepare(scene, pass, format, 0)?;
-        let gpu_ms = self.run(pass, variant, format, Finish::ForTransfer)?;
+        let prepared = self.prepare_for_target(scene)?;
+        let gpu_ms = self.run(&prepared, Finish::ForTransfer)?;
+        let target = self.target.as_ref().ok_or_else(no_target)?;
+        Ok((&target.image, gpu_ms))
+    }
+
+    /// Runs the frame `prepared` (for the target) in one submission of the renderer's own and
+    /// waits, as [`Renderer::render_to_target`] does. Returns the image and the GPU milliseconds.
+    ///
+    /// # Errors
+    /// As [`Renderer::cmd_render_to_target`]; Vulkan errors.
+    pub fn render_prepared(&mut self, prepared: &Prepared) -> Result<(&Image, f64)> {
+        if prepared.format != OutputFormat::Rgba8 {
+            return Err(Error::scene(
+                "camera",
+                "a frame for the target must be RGBA8",
+            ));
+        }
+        let gpu_ms = self.run(prepared, Finish::ForTransfer)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         Ok((&target.image, gpu_ms))
     }
@@ -44,18 +94,41 @@ impl Renderer {
                 "the last render was not RGBA8: render_to_target first",
             ));
         }
-        let (image, buffer) = (target.image.raw, target.image_readback.raw);
-        let extent = vk::Extent2D {
-            width: target.width,
-            height: target.height,
-        };
-        self.commands.submit_and_wait(|dev, cmd| {
-            cmd_copy_image_to_buffer(dev, cmd, image, extent, buffer);
+        self.commands.submit_and_wait(|cmd| {
+            cmd.copy_image_to_buffer(
+                target.image.raw,
+                target.image.extent(),
+                target.image_readback.raw,
+            );
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
+            cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
             Ok(())
         })?;
         target.frame()
+    }
+
+    /// Records a copy of the per-pixel sample counts to their host buffer into `cmd`, after a
+    /// frame recorded by [`Renderer::cmd_render_to_target`] (whose barrier makes the counts
+    /// visible to it). Once that submission finished, [`Renderer::samples_read_back`] sums them.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] before any render.
+    pub fn cmd_copy_samples(&self, cmd: Cmd<'_>) -> Result<()> {
+        let target = self.target.as_ref().ok_or_else(no_target)?;
+        cmd.copy_buffer(&target.counts, &target.counts_readback);
+        // The copy must finish before the host maps and reads the buffer.
+        cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
+        Ok(())
+    }
+
+    /// The samples counted by the copy [`Renderer::cmd_copy_samples`] recorded, over all pixels;
+    /// the caller waited for its submission.
+    ///
+    /// # Errors
+    /// [`Error::Scene`] before any render.
+    pub fn samples_read_back(&self) -> Result<u64> {
+        let target = self.target.as_ref().ok_or_else(no_target)?;
+        Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
     }
 
     /// The samples the last render took, over all pixels: copies the per-pixel counts to the
@@ -65,17 +138,10 @@ impl Renderer {
     /// [`Error::Scene`] before any render; Vulkan errors.
     pub fn read_samples(&mut self) -> Result<u64> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
-        let (counts, readback, size) = (
-            target.counts.raw,
-            target.counts_readback.raw,
-            target.counts.size,
-        );
-        self.commands.submit_and_wait(|dev, cmd| {
-            let whole = vk::BufferCopy::default().size(size);
-            // SAFETY: recording; both buffers are live and `size` bytes long.
-            unsafe { dev.cmd_copy_buffer(cmd, counts, readback, &[whole]) };
+        self.commands.submit_and_wait(|cmd| {
+            cmd.copy_buffer(&target.counts, &target.counts_readback);
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
+            cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
             Ok(())
         })?;
         Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
@@ -84,11 +150,9 @@ impl Renderer {
 
 /// Ends a render for a later transfer: the image to TRANSFER_SRC_OPTIMAL, the counts visible
 /// to transfers.
-pub(super) fn cmd_ready_for_transfer(dev: &ash::Device, cmd: vk::CommandBuffer, target: &Target) {
+pub(super) fn cmd_ready_for_transfer(cmd: Cmd<'_>, target: &Target) {
     // The pass's image writes must finish before a later blit, copy or readback reads them.
-    cmd_image_barrier(
-        dev,
-        cmd,
+    cmd.image_barrier(
         target.image.raw,
         (
             vk::ImageLayout::GENERAL,
@@ -98,5 +162,5 @@ pub(super) fn cmd_ready_for_transfer(dev: &ash::Device, cmd: vk::CommandBuffer, 
         access::TRANSFER_READ,
     );
     // The pass's count writes must finish before a later copy reads them.
-    cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::TRANSFER_READ);
+    cmd.memory_barrier(access::COMPUTE_WRITE, access::TRANSFER_READ);
 }

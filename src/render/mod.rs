@@ -1,4 +1,14 @@
-//! The passes and the headless renderer. Knows nothing about windows.
+//! The passes and the headless renderer. Knows nothing about windows, and calls no Vulkan
+//! function itself: it records through [`crate::vk::Cmd`].
+//!
+//! A frame is two steps: `prepare` uploads what the pass reads (parameters, LUT, masks, the
+//! pre-integration table) and sizes the target, then [`Renderer::cmd_render`] records the
+//! pass, with the barriers it needs, into a command buffer the caller owns. The headless
+//! renderer records one frame into its own buffer and submits it once (`render`, `time_pass`,
+//! `render_iso_hits`); the viewer records it at the head of its frame, before the blit and the
+//! overlay ([`Renderer::prepare_for_target`], [`Renderer::cmd_render_to_target`]). The brick and
+//! gradient builders and the uploads are recording functions too, each submitted and waited on
+//! where the data is first needed.
 //!
 //! Every pass shares one binding table (`glsl/common.glsl`):
 //!
@@ -31,16 +41,15 @@ mod upload;
 
 use std::sync::Arc;
 
-use ash::vk;
-
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::scene::{Mode, Scene};
 use crate::transfer::Lut;
 use crate::vk::{
     Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
-    ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool,
+    ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
+pub use dispatch::{Finish, Prepared};
 use params::Params;
 use target::Target;
 pub use timing::{Timing, percentile};
@@ -346,18 +355,19 @@ impl Renderer {
         &self.device
     }
 
-    /// The pipeline of `pass` specialized as `variant` writing `format`, built on first use.
+    /// The index of the pipeline of `pass` specialized as `variant` writing `format`, built on
+    /// first use.
     ///
     /// # Errors
     /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
-    fn pipeline(
+    fn pipeline_index(
         &mut self,
         pass: Pass,
         variant: Variant,
         format: OutputFormat,
-    ) -> Result<&ComputePipeline> {
+    ) -> Result<usize> {
         let name = shaders::module_name(pass, variant, format);
-        let index = match self.pipelines.iter().position(|(n, _)| *n == name) {
+        Ok(match self.pipelines.iter().position(|(n, _)| *n == name) {
             Some(i) => i,
             None => {
                 let spirv = shaders::spirv(pass, variant, format)?;
@@ -365,7 +375,6 @@ impl Renderer {
                 self.pipelines.push((name, pipeline));
                 self.pipelines.len() - 1
             }
-        };
-        Ok(&self.pipelines[index].1)
+        })
     }
 }

@@ -8,7 +8,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use ash::vk;
+use crate::vk::raw as vk;
 
 use super::upload::upload_image;
 use super::{LUT_FORMAT, Renderer};

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use ash::vk;
+use crate::vk::raw as vk;
 
 use super::OutputFormat;
 use crate::error::{Error, Result};

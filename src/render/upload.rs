@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use ash::vk;
+use crate::vk::raw as vk;
 
 use super::params::Params;
 use super::skipping::{self, BrickGrid, MaskKey};
@@ -11,8 +11,8 @@ use super::{Pass, Renderer};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::vk::{
-    Buffer, BufferDesc, CommandPool, Device, Image, ImageDesc, ImageKind, MemoryLocation, access,
-    cmd_bind_compute, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier,
+    Buffer, BufferDesc, Cmd, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
+    ImageKind, MemoryLocation, access,
 };
 use crate::volume::{Volume, Voxels};
 
@@ -148,23 +148,9 @@ impl Renderer {
             skipping::BRICK_SIDE,
         ];
         self.params.write(bytemuck::bytes_of(&params))?;
-        let (pipeline, layout, set) = (self.minmax.raw, self.minmax.layout, self.set.raw);
-        // One invocation per brick, in groups of the shaders' workgroup size.
-        let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
-        self.commands.submit_and_wait(|dev, cmd| {
-            // The set holds the volume (0), the parameters (5) and the ranges (6).
-            cmd_bind_compute(dev, cmd, pipeline, layout, set);
-            cmd_dispatch(
-                dev,
-                cmd,
-                [
-                    grid_dims[0].div_ceil(wx),
-                    grid_dims[1].div_ceil(wy),
-                    grid_dims[2].div_ceil(wz),
-                ],
-            );
-            // The shader's writes must be visible to the host's read after the fence.
-            cmd_memory_barrier(dev, cmd, access::COMPUTE_WRITE, access::HOST_READ);
+        let groups = brick_groups(grid_dims);
+        self.commands.submit_and_wait(|cmd| {
+            cmd_minmax(cmd, &self.minmax, &self.set, groups);
             Ok(())
         })?;
         let bytes = ranges.mapped().ok_or_else(|| Error::Allocation {
@@ -276,46 +262,8 @@ impl Renderer {
         let mut params = <Params as bytemuck::Zeroable>::zeroed();
         params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
         self.params.write(bytemuck::bytes_of(&params))?;
-        let (pipeline, layout, set) = (
-            self.gradient_builder.raw,
-            self.gradient_builder.layout,
-            self.set.raw,
-        );
-        let raw_image = image.raw;
-        let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
-        self.commands.submit_and_wait(|dev, cmd| {
-            // Nothing before: every texel is written.
-            cmd_image_barrier(
-                dev,
-                cmd,
-                raw_image,
-                (vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL),
-                access::NONE,
-                access::COMPUTE_WRITE,
-            );
-            // The set holds the volume (0), the sampler (1), the parameters (5), the output (10).
-            cmd_bind_compute(dev, cmd, pipeline, layout, set);
-            cmd_dispatch(
-                dev,
-                cmd,
-                [
-                    dims[0].div_ceil(wx),
-                    dims[1].div_ceil(wy),
-                    dims[2].div_ceil(wz),
-                ],
-            );
-            // The builder's writes must finish before the passes sample the volume.
-            cmd_image_barrier(
-                dev,
-                cmd,
-                raw_image,
-                (
-                    vk::ImageLayout::GENERAL,
-                    vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-                ),
-                access::COMPUTE_WRITE,
-                access::COMPUTE_READ,
-            );
+        self.commands.submit_and_wait(|cmd| {
+            cmd_build_gradients(cmd, &self.gradient_builder, &self.set, &image, dims);
             Ok(())
         })?;
         if let Some(v) = self.volume.as_mut() {
@@ -381,51 +329,86 @@ pub(super) fn upload_image(
         },
     )?;
     staging.write(bytes)?;
-    let (raw_image, extent, staging_raw) = (image.raw, image.extent(), staging.raw);
-    commands.submit_and_wait(|dev, cmd| {
-        // Nothing before: the whole image is overwritten, its old contents discarded.
-        cmd_image_barrier(
-            dev,
-            cmd,
-            raw_image,
-            (
-                vk::ImageLayout::UNDEFINED,
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            ),
-            access::NONE,
-            access::TRANSFER_WRITE,
-        );
-        let region = vk::BufferImageCopy::default()
-            .image_subresource(vk::ImageSubresourceLayers {
-                aspect_mask: vk::ImageAspectFlags::COLOR,
-                mip_level: 0,
-                base_array_layer: 0,
-                layer_count: 1,
-            })
-            .image_extent(extent);
-        // SAFETY: recording; the buffer holds exactly the image's texels, tightly packed.
-        unsafe {
-            dev.cmd_copy_buffer_to_image(
-                cmd,
-                staging_raw,
-                raw_image,
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                &[region],
-            )
-        };
-        // The copy must finish before any compute pass samples the image.
-        cmd_image_barrier(
-            dev,
-            cmd,
-            raw_image,
-            (
-                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-            ),
-            access::TRANSFER_WRITE,
-            access::COMPUTE_READ,
-        );
+    commands.submit_and_wait(|cmd| {
+        cmd_upload_image(cmd, &staging, image);
         Ok(())
     })
     // The staging buffer drops here, after the wait.
+}
+
+/// One invocation per brick, in groups of the shaders' workgroup size.
+fn brick_groups(grid_dims: [u32; 3]) -> [u32; 3] {
+    let [wx, wy, wz] = super::params::WORKGROUP_SIZE;
+    [
+        grid_dims[0].div_ceil(wx),
+        grid_dims[1].div_ceil(wy),
+        grid_dims[2].div_ceil(wz),
+    ]
+}
+
+/// Records the brick builder (`minmax.comp`, `groups` workgroups) and makes its writes visible
+/// to the host after the fence.
+fn cmd_minmax(cmd: Cmd<'_>, minmax: &ComputePipeline, set: &DescriptorSet, groups: [u32; 3]) {
+    // The set holds the volume (0), the parameters (5) and the ranges (6).
+    cmd.bind_compute(minmax, set);
+    cmd.dispatch(groups);
+    // The shader's writes must be visible to the host's read after the fence.
+    cmd.memory_barrier(access::COMPUTE_WRITE, access::HOST_READ);
+}
+
+/// Records the gradient builder (`gradients.comp`) writing `image`, a volume of `dims` voxels,
+/// and leaves it ready for the passes to sample.
+fn cmd_build_gradients(
+    cmd: Cmd<'_>,
+    builder: &ComputePipeline,
+    set: &DescriptorSet,
+    image: &Image,
+    dims: [u32; 3],
+) {
+    // Nothing before: every texel is written.
+    cmd.image_barrier(
+        image.raw,
+        (vk::ImageLayout::UNDEFINED, vk::ImageLayout::GENERAL),
+        access::NONE,
+        access::COMPUTE_WRITE,
+    );
+    // The set holds the volume (0), the sampler (1), the parameters (5), the output (10).
+    cmd.bind_compute(builder, set);
+    cmd.dispatch(brick_groups(dims));
+    // The builder's writes must finish before the passes sample the volume.
+    cmd.image_barrier(
+        image.raw,
+        (
+            vk::ImageLayout::GENERAL,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        ),
+        access::COMPUTE_WRITE,
+        access::COMPUTE_READ,
+    );
+}
+
+/// Records the copy of `staging` (exactly the image's texels, tightly packed) into the whole
+/// of `image`, and leaves it ready for the passes to sample.
+fn cmd_upload_image(cmd: Cmd<'_>, staging: &Buffer, image: &Image) {
+    // Nothing before: the whole image is overwritten, its old contents discarded.
+    cmd.image_barrier(
+        image.raw,
+        (
+            vk::ImageLayout::UNDEFINED,
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+        ),
+        access::NONE,
+        access::TRANSFER_WRITE,
+    );
+    cmd.copy_buffer_to_image(staging, image.raw, image.extent());
+    // The copy must finish before any compute pass samples the image.
+    cmd.image_barrier(
+        image.raw,
+        (
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        ),
+        access::TRANSFER_WRITE,
+        access::COMPUTE_READ,
+    );
 }

@@ -75,6 +75,9 @@ pub(super) struct App {
     pub egui_repaint_at: Option<Instant>,
     /// Pixels of the window the docked panel takes on the left (0 when it floats or is hidden).
     pub dock_left: u32,
+    /// Print each presented frame's times to stderr (`VKVOL_VIEW_TIMES=1`): present to present,
+    /// and the GPU times of the most recently finished frame.
+    pub log_times: bool,
     pub result: Result<()>,
 }
 
@@ -140,6 +143,7 @@ impl App {
             last_present: None,
             egui_repaint_at: None,
             dock_left: 0,
+            log_times: std::env::var_os("VKVOL_VIEW_TIMES").is_some_and(|v| v == "1"),
             result: Ok(()),
         };
         app.request_volume();
@@ -288,19 +292,16 @@ impl App {
             self.shown = Some(wanted);
             return Ok(());
         }
-        let started = Instant::now();
-        match r.gpu.render(&wanted) {
-            Ok(ms) => {
-                self.panel.figures.march_wall_ms = Some(started.elapsed().as_secs_f64() * 1e3);
+        // Counted once the image settles, not every frame: the frame copies the counts and
+        // `Gpu::samples` has them once it finished.
+        let count = wanted == self.scene;
+        match r.gpu.render(&wanted, count) {
+            Ok(()) => {
                 self.panel.error = None;
                 self.failed = None;
-                self.panel.figures.march_ms = Some(ms);
                 self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
-                if wanted == self.scene {
-                    // Counted once the image settles, not every frame (a readback and a wait).
-                    let n = r.gpu.read_samples()?;
-                    self.panel.figures.samples =
-                        Some((n, wanted.camera.width, wanted.camera.height));
+                if count {
+                    r.gpu.samples = None;
                 }
             }
             Err(e @ Error::Scene { .. }) => {
@@ -366,11 +367,38 @@ impl App {
             textures: &mut self.textures,
         });
         let (drawn, captured) = r.gpu.draw(size, left, background, overlay, capture)?;
-        self.panel.figures.frame_ms = r.gpu.frame_ms.clone();
+        let times = r.gpu.times;
+        let figures = &mut self.panel.figures;
+        if times.march_ms.is_some() {
+            figures.march_ms = times.march_ms;
+            figures.march_wall_ms = times.march_frame_fence_ms;
+        }
+        figures.frame_ms = [times.blit_ms, times.overlay_ms]
+            .into_iter()
+            .map_while(|t| t)
+            .collect();
+        if let Some(n) = r.gpu.samples.take() {
+            let (w, h) = figures.render_size;
+            figures.samples = Some((n, w, h));
+        }
         match drawn {
             Drawn::Presented => {
                 let now = Instant::now();
                 if let Some(t) = self.last_present {
+                    let wall_ms = now.duration_since(t).as_secs_f64() * 1e3;
+                    if self.log_times {
+                        let ms = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1}"));
+                        let (w, h) = self.panel.figures.render_size;
+                        eprintln!(
+                            "vkvol view: frame present_to_present_ms={wall_ms:.1} \
+                             march_gpu_ms={} march_submit_to_fence_ms={} blit_gpu_ms={} \
+                             overlay_gpu_ms={} render={w}x{h}",
+                            ms(times.march_ms),
+                            ms(times.march_frame_fence_ms),
+                            ms(times.blit_ms),
+                            ms(times.overlay_ms),
+                        );
+                    }
                     let fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
                     let f = &mut self.panel.figures.fps;
                     *f = if *f == 0.0 { fps } else { 0.8 * *f + 0.2 * fps };

@@ -1,10 +1,13 @@
 //! `vkvol view`: the interactive viewer. The only code that touches winit or egui.
 //!
-//! A winit window (X11), a swapchain on it, the headless renderer's image blitted onto each
-//! swapchain image and an egui overlay on top ([`present`]); orbit, pan and zoom ([`camera`]);
+//! A winit window (X11), a swapchain on it, and per frame one command buffer submitted once:
+//! the renderer's ray march (when the scene changed), its image blitted onto the swapchain
+//! image and an egui overlay on top, with two frames in flight ([`present`]); orbit, pan and zoom ([`camera`]);
 //! the controls ([`ui`], [`tf_editor`]); background volume loading ([`loader`]); scripted input
 //! for tests ([`script`]). The window redraws only when something changed (`ControlFlow::Wait`),
-//! so an idle viewer uses no CPU.
+//! so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
+//! stderr: present to present (wall clock) and, of the most recently finished frame, the GPU
+//! times of the ray march, blit and overlay and the march frame's submit-to-fence time.
 
 mod app;
 pub mod camera;

@@ -11,12 +11,12 @@ use std::sync::Arc;
 use egui_ash_renderer::{DynamicRendering, Options, RenderMode, Renderer};
 
 use crate::error::{Error, Result};
-use crate::vk::{CommandPool, Device, raw as vk};
+use crate::vk::{Cmd, CommandPool, Device, raw as vk};
 
 /// egui's renderer and the pool its uploads use.
 ///
 /// Field order is drop order: the egui renderer destroys its pipeline, buffers and textures
-/// through a cloned `ash::Device`, so it drops before the upload pool and before the `Arc` that
+/// through a cloned device handle, so it drops before the upload pool and before the `Arc` that
 /// keeps the device root alive.
 pub struct Overlay {
     renderer: Renderer<egui_ash_renderer::allocator::DefaultAllocator>,
@@ -102,19 +102,20 @@ impl Overlay {
         Ok(())
     }
 
-    /// Records egui's triangles into `cmd`, inside a dynamic rendering of the swapchain image.
+    /// Records egui's triangles into `cmd` (the frame's one command buffer), inside a dynamic
+    /// rendering of the swapchain image.
     ///
     /// # Errors
     /// [`Error::Viewer`].
     pub fn cmd_draw(
         &mut self,
-        cmd: vk::CommandBuffer,
+        cmd: Cmd<'_>,
         extent: vk::Extent2D,
         pixels_per_point: f32,
         primitives: &[egui::ClippedPrimitive],
     ) -> Result<()> {
         self.renderer
-            .cmd_draw(cmd, extent, pixels_per_point, primitives)
+            .cmd_draw(cmd.raw(), extent, pixels_per_point, primitives)
             .map_err(overlay_error)
     }
 }

@@ -1,11 +1,17 @@
-//! The window's GPU side. A frame: (when the scene changed) a compute render into the
-//! renderer's target, then a blit of the target onto the acquired swapchain image, the overlay
-//! on top, present.
+//! The window's GPU side. A frame is one command buffer, submitted once: (when the scene
+//! changed) the ray march into the renderer's target, a blit of the target onto the acquired
+//! swapchain image, the overlay on top; then present. The CPU goes on to the next frame (egui,
+//! input) while the GPU works and the image is presented.
 //!
 //! Lifetimes, in one place:
 //! - Two frames in flight ([`Frames`]); each waits for its own fence before reuse.
-//! - The renderer's target is single-buffered: a new compute render first waits for the frames
-//!   in flight, which blit the old image ([`Gpu::render`]).
+//! - The renderer's target is single-buffered: [`Gpu::render`] waits for the frames in flight
+//!   (which blit the old image) before it uploads the new frame's parameters, LUT and masks
+//!   and maybe replaces the target; the ray march is then recorded at the head of the next
+//!   frame. One target per frame in flight would not buy overlap: the queue runs one frame after
+//!   the other, so the next march cannot start before the previous frame's blit anyway, and the
+//!   parameters, LUT and masks it reads would need a copy per frame too. What the wait costs is
+//!   that the CPU's uploads for a march do not overlap the previous frame's GPU work.
 //! - The swapchain is recreated (resize, out of date, suboptimal) after a device wait-idle, so
 //!   the old one and its views drop with nothing in flight. A zero-sized (minimized) window has
 //!   no swapchain and draws nothing.
@@ -20,12 +26,12 @@ use raw_window_handle::{HasDisplayHandle, HasWindowHandle};
 use super::overlay::Overlay;
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::render::{OutputFormat, Renderer};
+use crate::render::{OutputFormat, Prepared, Renderer};
 use crate::scene::Scene;
 use crate::vk::{
-    Acquired, Buffer, BufferDesc, Device, DeviceDesc, Frames, MemoryLocation, Presented, Surface,
-    Swapchain, access, cmd_begin_rendering, cmd_blit_image, cmd_clear_image, cmd_copy_image,
-    cmd_copy_image_to_buffer, cmd_end_rendering, cmd_image_barrier, cmd_memory_barrier, raw as vk,
+    Acquired, Buffer, BufferDesc, Device, DeviceDesc, FrameTimes, Frames, MemoryLocation,
+    Presented, Stamp, Surface, Swapchain, access, cmd_begin_rendering, cmd_end_rendering,
+    raw as vk,
 };
 use crate::volume::Volume;
 
@@ -87,6 +93,37 @@ pub struct OverlayFrame<'a> {
     pub textures: &'a mut TexturesDelta,
 }
 
+/// What the most recently finished frame measured, per pass.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ViewTimes {
+    /// GPU ms of the ray march, when that frame had one (timestamps).
+    pub march_ms: Option<f64>,
+    /// CPU ms from that frame's submission until a fence wait saw it finished, when it had a
+    /// ray march: an upper bound of the frame's GPU time.
+    pub march_frame_fence_ms: Option<f64>,
+    /// GPU ms of the blit (including the wait for the swapchain image).
+    pub blit_ms: Option<f64>,
+    /// GPU ms of the overlay.
+    pub overlay_ms: Option<f64>,
+}
+
+impl ViewTimes {
+    fn from_frame(t: &FrameTimes) -> ViewTimes {
+        let march_ms = t.between_ms(Stamp::Start, Stamp::AfterPass);
+        let before_blit = if march_ms.is_some() {
+            Stamp::AfterPass
+        } else {
+            Stamp::Start
+        };
+        ViewTimes {
+            march_ms,
+            march_frame_fence_ms: march_ms.and(t.submit_to_fence_ms),
+            blit_ms: t.between_ms(before_blit, Stamp::AfterTransfer),
+            overlay_ms: t.between_ms(Stamp::AfterTransfer, Stamp::AfterOverlay),
+        }
+    }
+}
+
 /// The device, renderer, swapchain, frames and overlay of one window.
 ///
 /// Field order is drop order: the overlay (egui's renderer, which holds a cloned device
@@ -104,8 +141,15 @@ pub struct Gpu {
     requested: (u32, u32),
     /// The last rendered target image (owned by the renderer) and its size.
     target: Option<(vk::Image, vk::Extent2D)>,
-    /// GPU ms of the last frame's blit and overlay (from its timestamps).
-    pub frame_ms: Vec<f64>,
+    /// A ray march prepared by [`Gpu::render`], recorded at the head of the next frame, and
+    /// whether that frame also copies its sample counts to the host.
+    pending: Option<(Prepared, bool)>,
+    /// Frames submitted since the one that copied sample counts (`None`: no copy in flight).
+    counts_age: Option<usize>,
+    /// The samples of the last march that copied its counts, once its frame finished.
+    pub samples: Option<u64>,
+    /// What the most recently finished frame measured.
+    pub times: ViewTimes,
 }
 
 impl Gpu {
@@ -149,7 +193,10 @@ impl Gpu {
             needs_recreate: false,
             requested: size,
             target: None,
-            frame_ms: Vec::new(),
+            pending: None,
+            counts_age: None,
+            samples: None,
+            times: ViewTimes::default(),
         })
     }
 
@@ -172,32 +219,48 @@ impl Gpu {
         self.renderer.upload_volume(volume)
     }
 
-    /// Renders `scene` into the target after the frames in flight (which blit the old image)
-    /// have finished. Returns the pass's GPU milliseconds. On a scene error (a mode without a
-    /// pass, no volume yet) the old image stays.
+    /// Prepares a render of `scene` into the target, after the frames in flight (which blit
+    /// the old image) have finished: the ray march is recorded at the head of the next
+    /// [`Gpu::draw`]. On a scene error (a mode without a pass, no volume yet) the old image
+    /// stays.
     ///
     /// # Errors
-    /// As [`Renderer::render_to_target`].
-    pub fn render(&mut self, scene: &Scene) -> Result<f64> {
-        self.frames.wait_all()?;
-        match self.renderer.render_to_target(scene) {
-            Ok((image, ms)) => {
-                let e = image.extent();
-                self.target = Some((
-                    image.raw,
-                    vk::Extent2D {
-                        width: e.width,
-                        height: e.height,
-                    },
-                ));
-                Ok(ms)
+    /// As [`Renderer::prepare_for_target`].
+    /// With `count_samples`, that frame also copies the sample counts, and [`Gpu::samples`]
+    /// holds their sum once it has finished.
+    pub fn render(&mut self, scene: &Scene, count_samples: bool) -> Result<()> {
+        self.wait_all()?;
+        match self.renderer.prepare_for_target(scene) {
+            Ok(prepared) => {
+                self.pending = Some((prepared, count_samples));
+                Ok(())
             }
             Err(e @ Error::Scene { .. }) => Err(e),
             Err(e) => {
                 self.target = None;
+                self.pending = None;
                 Err(e)
             }
         }
+    }
+
+    /// Waits for every frame in flight; takes their timings and a finished count copy.
+    fn wait_all(&mut self) -> Result<()> {
+        self.frames.wait_all()?;
+        self.times = ViewTimes::from_frame(self.frames.last_times());
+        if self.counts_age.take().is_some() {
+            self.samples = Some(self.renderer.samples_read_back()?);
+        }
+        Ok(())
+    }
+
+    /// Runs a prepared ray march that no frame has recorded yet on its own (before a readback).
+    fn flush_pending(&mut self) -> Result<()> {
+        if let Some((prepared, _)) = self.pending.take() {
+            let (image, _) = self.renderer.render_prepared(&prepared)?;
+            self.target = Some((image.raw, extent_2d(image.extent())));
+        }
+        Ok(())
     }
 
     /// The target as last rendered, read back (what `vkvol render` writes for the same scene).
@@ -205,6 +268,7 @@ impl Gpu {
     /// # Errors
     /// As [`Renderer::read_target`].
     pub fn read_target(&mut self) -> Result<Frame> {
+        self.flush_pending()?;
         self.renderer.read_target()
     }
 
@@ -213,6 +277,7 @@ impl Gpu {
     /// # Errors
     /// As [`Renderer::read_samples`].
     pub fn read_samples(&mut self) -> Result<u64> {
+        self.flush_pending()?;
         self.renderer.read_samples()
     }
 
@@ -253,22 +318,25 @@ impl Gpu {
         if self.needs_recreate || self.swapchain.is_none() || self.requested != size {
             self.recreate(size)?;
         }
-        let Some(sc) = self.swapchain.as_ref() else {
+        let Some((extent, can_read_back)) = self
+            .swapchain
+            .as_ref()
+            .map(|sc| (sc.extent, sc.can_read_back))
+        else {
             return Ok((Drawn::Skipped, None));
         };
-        let extent = sc.extent;
-        let capture = capture && sc.can_read_back;
+        let capture = capture && can_read_back;
         let mut overlay = overlay;
         if let Some(o) = overlay.as_mut()
             && !o.textures.is_empty()
         {
-            self.frames.wait_all()?;
+            self.wait_all()?;
             self.overlay.update_textures(o.textures)?;
         }
         if capture {
             let bytes = 4 * u64::from(extent.width) * u64::from(extent.height);
             if self.capture.as_ref().is_none_or(|b| b.size != bytes) {
-                self.frames.wait_all()?;
+                self.wait_all()?;
                 self.capture = Some(Buffer::new(
                     &self.device,
                     &BufferDesc {
@@ -280,7 +348,15 @@ impl Gpu {
                 )?);
             }
         }
+        let Some(sc) = self.swapchain.as_ref() else {
+            return Ok((Drawn::Skipped, None));
+        };
         let mut f = self.frames.begin()?;
+        // `begin` waited for the frame FRAMES_IN_FLIGHT submissions back.
+        if self.counts_age.is_some_and(|n| n >= FRAMES_IN_FLIGHT) {
+            self.counts_age = None;
+            self.samples = Some(self.renderer.samples_read_back()?);
+        }
         let index = match sc.acquire(f.image_available)? {
             Acquired::NeedsRecreate => {
                 self.frames.abandon();
@@ -292,14 +368,29 @@ impl Gpu {
                 index
             }
         };
-        let (dev, cmd) = (&self.device.raw, f.cmd);
+        let cmd = f.cmd;
         let (image, view) = (sc.images[index as usize], sc.views[index as usize]);
-        f.cmd_timestamp(dev, vk::PipelineStageFlags::TOP_OF_PIPE, 0);
+        if let Some((prepared, count)) = self.pending.take() {
+            // The ray march first, between its own stamps (after the poisoning). Compute does
+            // not wait for the acquire semaphore (it is waited at TRANSFER).
+            let target = self.renderer.cmd_render_to_target(cmd, &prepared, |_, i| {
+                let (stage, stamp) = match i {
+                    0 => (vk::PipelineStageFlags::BOTTOM_OF_PIPE, Stamp::Start),
+                    _ => (vk::PipelineStageFlags::BOTTOM_OF_PIPE, Stamp::AfterPass),
+                };
+                f.cmd_timestamp(stage, stamp);
+            })?;
+            self.target = Some((target.raw, extent_2d(target.extent())));
+            if count {
+                self.renderer.cmd_copy_samples(cmd)?;
+                self.counts_age = Some(0);
+            }
+        } else {
+            f.cmd_timestamp(vk::PipelineStageFlags::TOP_OF_PIPE, Stamp::Start);
+        }
         // The acquire semaphore is waited at TRANSFER: the transition (old contents discarded)
         // and the blit's writes come after the presentation engine has let the image go.
-        cmd_image_barrier(
-            dev,
-            cmd,
+        cmd.image_barrier(
             image,
             (
                 vk::ImageLayout::UNDEFINED,
@@ -323,31 +414,29 @@ impl Gpu {
             (Some((src, src_extent)), TransferPath::Blit(filter)) => {
                 if left > 0 {
                     // Under the docked panel: the background (the panel's frame is opaque).
-                    cmd_clear_image(dev, cmd, image, background);
+                    cmd.clear_image(image, background);
                     // The clear must finish before the blit overwrites part of it (WAW).
-                    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::TRANSFER_WRITE);
+                    cmd.memory_barrier(access::TRANSFER_WRITE, access::TRANSFER_WRITE);
                 }
-                cmd_blit_image(dev, cmd, (src, src_extent), (image, origin, extent), filter);
+                cmd.blit_image((src, src_extent), (image, origin, extent), filter);
             }
             (Some((src, src_extent)), TransferPath::Copy) => {
                 if src_extent != area || left > 0 {
-                    cmd_clear_image(dev, cmd, image, background);
+                    cmd.clear_image(image, background);
                     // The clear must finish before the copy overwrites part of it (WAW).
-                    cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::TRANSFER_WRITE);
+                    cmd.memory_barrier(access::TRANSFER_WRITE, access::TRANSFER_WRITE);
                 }
                 let common = vk::Extent2D {
                     width: src_extent.width.min(area.width),
                     height: src_extent.height.min(area.height),
                 };
-                cmd_copy_image(dev, cmd, src, (image, origin), common);
+                cmd.copy_image(src, (image, origin), common);
             }
-            (None, _) => cmd_clear_image(dev, cmd, image, background),
+            (None, _) => cmd.clear_image(image, background),
         }
-        f.cmd_timestamp(dev, vk::PipelineStageFlags::TRANSFER, 1);
+        f.cmd_timestamp(vk::PipelineStageFlags::TRANSFER, Stamp::AfterTransfer);
         // The blit's writes must land before the overlay blends over them.
-        cmd_image_barrier(
-            dev,
-            cmd,
+        cmd.image_barrier(
             image,
             (
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
@@ -367,7 +456,10 @@ impl Gpu {
             cmd_end_rendering(&self.device, cmd)?;
             drawn?;
         }
-        f.cmd_timestamp(dev, vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT, 2);
+        f.cmd_timestamp(
+            vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
+            Stamp::AfterOverlay,
+        );
         let mut present_src = (
             vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
             vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
@@ -375,9 +467,7 @@ impl Gpu {
         );
         if let (true, Some(buffer)) = (capture, &self.capture) {
             // The overlay's writes must finish before the copy reads the image.
-            cmd_image_barrier(
-                dev,
-                cmd,
+            cmd.image_barrier(
                 image,
                 (
                     vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
@@ -386,9 +476,9 @@ impl Gpu {
                 access::COLOR_WRITE,
                 access::TRANSFER_READ,
             );
-            cmd_copy_image_to_buffer(dev, cmd, image, extent, buffer.raw);
+            cmd.copy_image_to_buffer(image, extent_3d(extent), buffer.raw);
             // The copy must finish before the host maps and reads the buffer.
-            cmd_memory_barrier(dev, cmd, access::TRANSFER_WRITE, access::HOST_READ);
+            cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
             present_src = (
                 vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
                 vk::PipelineStageFlags::TRANSFER,
@@ -397,15 +487,13 @@ impl Gpu {
         }
         // The last writes (overlay) must be done before the layout change for presentation;
         // the semaphore signalled after this batch orders the presentation engine's reads.
-        cmd_image_barrier(
-            dev,
-            cmd,
+        cmd.image_barrier(
             image,
             (present_src.0, vk::ImageLayout::PRESENT_SRC_KHR),
             (present_src.1, present_src.2),
             access::END,
         );
-        let image_available = f.image_available;
+        let (image_available, format) = (f.image_available, sc.format);
         self.frames.submit(
             Some((image_available, vk::PipelineStageFlags::TRANSFER)),
             Some(sc.render_finished(index)),
@@ -413,15 +501,33 @@ impl Gpu {
         if sc.present(index)? == Presented::NeedsRecreate {
             self.needs_recreate = true;
         }
-        self.frame_ms = self.frames.last_intervals_ms().to_vec();
-        let captured = match (capture, &self.capture) {
-            (true, Some(buffer)) => {
-                self.frames.wait_all()?;
-                Some(read_capture(buffer, extent, sc.format)?)
+        self.counts_age = self.counts_age.map(|n| n + 1);
+        let captured = if capture && self.capture.is_some() {
+            self.wait_all()?;
+            match &self.capture {
+                Some(buffer) => Some(read_capture(buffer, extent, format)?),
+                None => None,
             }
-            _ => None,
+        } else {
+            None
         };
+        self.times = ViewTimes::from_frame(self.frames.last_times());
         Ok((Drawn::Presented, captured))
+    }
+}
+
+fn extent_2d(e: vk::Extent3D) -> vk::Extent2D {
+    vk::Extent2D {
+        width: e.width,
+        height: e.height,
+    }
+}
+
+fn extent_3d(e: vk::Extent2D) -> vk::Extent3D {
+    vk::Extent3D {
+        width: e.width,
+        height: e.height,
+        depth: 1,
     }
 }
 

@@ -7,7 +7,8 @@ use gpu_allocator::MemoryLocation;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 
 use super::Device;
-use crate::error::{Error, Result, VkResultExt};
+use super::error::VkResultExt;
+use crate::error::{Error, Result};
 
 /// How to create a [`Buffer`].
 #[derive(Clone, Debug)]

@@ -1,21 +1,28 @@
-//! Command recording and submission: a pool with one reusable command buffer and its fence,
-//! and barrier helpers.
+//! Command recording and submission: [`Cmd`], the typed recorder every command goes through
+//! (bind and dispatch, barriers, clears, copies, blits, timestamps), and a pool with one reusable
+//! command buffer and its fence for work that is submitted and waited on.
 
 use std::sync::Arc;
 
 use ash::vk;
 
-use super::Device;
+use super::error::VkResultExt;
 use super::image::color_range;
-use crate::error::{Result, VkResultExt};
+use super::{Buffer, ComputePipeline, DescriptorSet, Device, TimestampPool};
+use crate::error::Result;
 
 /// A command pool with one primary command buffer and a fence, for work that is submitted and
 /// waited on (uploads, headless frames, readbacks).
+///
+/// `submit_and_wait` takes `&self` so that a recorder may borrow its owner's other resources;
+/// the pool is not `Sync`, so one thread at a time records and submits.
 pub struct CommandPool {
     pool: vk::CommandPool,
     cmd: vk::CommandBuffer,
     fence: vk::Fence,
     device: Arc<Device>,
+    /// Not `Sync`: the command buffer is externally synchronized.
+    _not_sync: std::marker::PhantomData<std::cell::Cell<()>>,
 }
 
 impl CommandPool {
@@ -35,6 +42,7 @@ impl CommandPool {
             cmd: vk::CommandBuffer::null(),
             fence: vk::Fence::null(),
             device: device.clone(),
+            _not_sync: std::marker::PhantomData,
         };
         device.set_name(pool, name);
         let alloc_info = vk::CommandBufferAllocateInfo::default()
@@ -66,10 +74,7 @@ impl CommandPool {
     /// # Errors
     /// [`crate::Error::Vulkan`] from recording, submission or the wait; an error from
     /// `record` is returned after the buffer is reset.
-    pub fn submit_and_wait(
-        &mut self,
-        record: impl FnOnce(&ash::Device, vk::CommandBuffer) -> Result<()>,
-    ) -> Result<()> {
+    pub fn submit_and_wait(&self, record: impl FnOnce(Cmd<'_>) -> Result<()>) -> Result<()> {
         let dev = &self.device.raw;
         let cmd = self.cmd;
         // SAFETY: the previous submission (if any) was waited on, so the buffer is not in use.
@@ -83,7 +88,7 @@ impl CommandPool {
             )
             .call("vkBeginCommandBuffer")?;
         }
-        let recorded = record(dev, cmd);
+        let recorded = record(Cmd::new(dev, cmd));
         // SAFETY: recording began above.
         let ended = unsafe { dev.end_command_buffer(cmd) }.call("vkEndCommandBuffer");
         recorded?;
@@ -148,186 +153,6 @@ pub mod access {
     pub const COLOR_WRITE: Access = (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE);
 }
 
-/// Binds the compute pipeline `pipeline` (with its `layout`) and descriptor set `set` at set 0.
-/// The handles must be live: every caller passes those of objects it owns.
-pub fn cmd_bind_compute(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    pipeline: vk::Pipeline,
-    layout: vk::PipelineLayout,
-    set: vk::DescriptorSet,
-) {
-    // SAFETY: recording; the caller's handles are live and the set matches the layout.
-    unsafe {
-        dev.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
-        dev.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &[set], &[]);
-    }
-}
-
-/// Dispatches `groups` workgroups of the bound compute pipeline.
-pub fn cmd_dispatch(dev: &ash::Device, cmd: vk::CommandBuffer, groups: [u32; 3]) {
-    // SAFETY: recording; a compute pipeline and its set were bound by `cmd_bind_compute`.
-    unsafe { dev.cmd_dispatch(cmd, groups[0], groups[1], groups[2]) };
-}
-
-/// Records a layout transition / memory dependency on the whole colour range of `image`.
-#[allow(clippy::too_many_arguments)]
-pub fn cmd_image_barrier(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    image: vk::Image,
-    (old_layout, new_layout): (vk::ImageLayout, vk::ImageLayout),
-    (src_stage, src_access): Access,
-    (dst_stage, dst_access): Access,
-) {
-    let barrier = vk::ImageMemoryBarrier::default()
-        .old_layout(old_layout)
-        .new_layout(new_layout)
-        .src_access_mask(src_access)
-        .dst_access_mask(dst_access)
-        .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
-        .image(image)
-        .subresource_range(color_range());
-    // SAFETY: `cmd` is recording and `image` is live.
-    unsafe {
-        dev.cmd_pipeline_barrier(
-            cmd,
-            src_stage,
-            dst_stage,
-            vk::DependencyFlags::empty(),
-            &[],
-            &[],
-            &[barrier],
-        )
-    };
-}
-
-/// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the rectangle of `dst`
-/// (in TRANSFER_DST_OPTIMAL) from `dst_offset` to its `dst_extent` corner, scaling with
-/// `filter` and converting formats (e.g. RGBA to BGRA).
-pub fn cmd_blit_image(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    (src, src_extent): (vk::Image, vk::Extent2D),
-    (dst, dst_offset, dst_extent): (vk::Image, vk::Offset2D, vk::Extent2D),
-    filter: vk::Filter,
-) {
-    let corner = |e: vk::Extent2D| vk::Offset3D {
-        x: e.width as i32,
-        y: e.height as i32,
-        z: 1,
-    };
-    let origin = vk::Offset3D {
-        x: dst_offset.x,
-        y: dst_offset.y,
-        z: 0,
-    };
-    let region = vk::ImageBlit::default()
-        .src_subresource(color_layers())
-        .src_offsets([vk::Offset3D::default(), corner(src_extent)])
-        .dst_subresource(color_layers())
-        .dst_offsets([origin, corner(dst_extent)]);
-    // SAFETY: `cmd` is recording; both images are live, in the layouts named above, and the
-    // regions lie inside them.
-    unsafe {
-        dev.cmd_blit_image(
-            cmd,
-            src,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            dst,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            &[region],
-            filter,
-        )
-    };
-}
-
-/// Records a copy of the top-left `extent` of `src` (TRANSFER_SRC_OPTIMAL) to `dst`
-/// (TRANSFER_DST_OPTIMAL) at `dst_offset`: the fallback when blits are not supported and the
-/// formats match.
-pub fn cmd_copy_image(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    src: vk::Image,
-    (dst, dst_offset): (vk::Image, vk::Offset2D),
-    extent: vk::Extent2D,
-) {
-    let region = vk::ImageCopy::default()
-        .src_subresource(color_layers())
-        .dst_subresource(color_layers())
-        .dst_offset(vk::Offset3D {
-            x: dst_offset.x,
-            y: dst_offset.y,
-            z: 0,
-        })
-        .extent(vk::Extent3D {
-            width: extent.width,
-            height: extent.height,
-            depth: 1,
-        });
-    // SAFETY: `cmd` is recording; both images are live, in the layouts named above, of the same
-    // format, `src` at least `extent` large and `dst` at least `dst_offset + extent`.
-    unsafe {
-        dev.cmd_copy_image(
-            cmd,
-            src,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            dst,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            &[region],
-        )
-    };
-}
-
-/// Records a copy of the whole of `image` (TRANSFER_SRC_OPTIMAL, 4 bytes per texel) into
-/// `buffer`, tightly packed.
-pub fn cmd_copy_image_to_buffer(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    image: vk::Image,
-    extent: vk::Extent2D,
-    buffer: vk::Buffer,
-) {
-    let region = vk::BufferImageCopy::default()
-        .image_subresource(color_layers())
-        .image_extent(vk::Extent3D {
-            width: extent.width,
-            height: extent.height,
-            depth: 1,
-        });
-    // SAFETY: `cmd` is recording; the buffer holds the whole image (the caller sized it).
-    unsafe {
-        dev.cmd_copy_image_to_buffer(
-            cmd,
-            image,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            buffer,
-            &[region],
-        )
-    };
-}
-
-/// Records a clear of the whole colour range of `image` (TRANSFER_DST_OPTIMAL).
-pub fn cmd_clear_image(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    image: vk::Image,
-    rgba: [f32; 4],
-) {
-    let clear = vk::ClearColorValue { float32: rgba };
-    // SAFETY: `cmd` is recording and the image is live in TRANSFER_DST_OPTIMAL.
-    unsafe {
-        dev.cmd_clear_color_image(
-            cmd,
-            image,
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            &clear,
-            &[color_range()],
-        )
-    };
-}
-
 fn color_layers() -> vk::ImageSubresourceLayers {
     vk::ImageSubresourceLayers {
         aspect_mask: vk::ImageAspectFlags::COLOR,
@@ -337,26 +162,254 @@ fn color_layers() -> vk::ImageSubresourceLayers {
     }
 }
 
-/// Records a global memory dependency between two stages.
-pub fn cmd_memory_barrier(
-    dev: &ash::Device,
-    cmd: vk::CommandBuffer,
-    (src_stage, src_access): Access,
-    (dst_stage, dst_access): Access,
-) {
-    let barrier = vk::MemoryBarrier::default()
-        .src_access_mask(src_access)
-        .dst_access_mask(dst_access);
-    // SAFETY: `cmd` is recording.
-    unsafe {
-        dev.cmd_pipeline_barrier(
-            cmd,
-            src_stage,
-            dst_stage,
-            vk::DependencyFlags::empty(),
-            &[barrier],
-            &[],
-            &[],
-        )
-    };
+/// A command buffer in the recording state, and the device that records into it: the one way
+/// to record commands. Obtained from [`CommandPool::submit_and_wait`] or a frame in flight
+/// ([`super::Frames::begin`]); valid until that submission ends recording.
+#[derive(Clone, Copy)]
+pub struct Cmd<'a> {
+    dev: &'a ash::Device,
+    raw: vk::CommandBuffer,
+}
+
+impl<'a> Cmd<'a> {
+    /// Wraps `raw`, which must be recording on `dev`.
+    pub(super) fn new(dev: &'a ash::Device, raw: vk::CommandBuffer) -> Cmd<'a> {
+        Cmd { dev, raw }
+    }
+
+    /// The handle, for libraries that record into it themselves (the overlay's egui renderer).
+    pub fn raw(self) -> vk::CommandBuffer {
+        self.raw
+    }
+
+    /// Binds `pipeline` and the descriptor set `set` (made from the pipeline's layout) at set 0.
+    pub fn bind_compute(self, pipeline: &ComputePipeline, set: &DescriptorSet) {
+        // SAFETY: recording; both objects are live (borrowed) and the set matches the layout.
+        unsafe {
+            self.dev
+                .cmd_bind_pipeline(self.raw, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            self.dev.cmd_bind_descriptor_sets(
+                self.raw,
+                vk::PipelineBindPoint::COMPUTE,
+                pipeline.layout,
+                0,
+                &[set.raw],
+                &[],
+            );
+        }
+    }
+
+    /// Dispatches `groups` workgroups of the compute pipeline bound by [`Cmd::bind_compute`].
+    pub fn dispatch(self, groups: [u32; 3]) {
+        // SAFETY: recording; a compute pipeline and its set were bound.
+        unsafe {
+            self.dev
+                .cmd_dispatch(self.raw, groups[0], groups[1], groups[2])
+        };
+    }
+
+    /// Records a layout transition / memory dependency on the whole colour range of `image`.
+    pub fn image_barrier(
+        self,
+        image: vk::Image,
+        (old_layout, new_layout): (vk::ImageLayout, vk::ImageLayout),
+        (src_stage, src_access): Access,
+        (dst_stage, dst_access): Access,
+    ) {
+        let barrier = vk::ImageMemoryBarrier::default()
+            .old_layout(old_layout)
+            .new_layout(new_layout)
+            .src_access_mask(src_access)
+            .dst_access_mask(dst_access)
+            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .image(image)
+            .subresource_range(color_range());
+        // SAFETY: recording; `image` is live.
+        unsafe {
+            self.dev.cmd_pipeline_barrier(
+                self.raw,
+                src_stage,
+                dst_stage,
+                vk::DependencyFlags::empty(),
+                &[],
+                &[],
+                &[barrier],
+            )
+        };
+    }
+
+    /// Records a global memory dependency between two stages.
+    pub fn memory_barrier(self, (src_stage, src_access): Access, (dst_stage, dst_access): Access) {
+        let barrier = vk::MemoryBarrier::default()
+            .src_access_mask(src_access)
+            .dst_access_mask(dst_access);
+        // SAFETY: recording.
+        unsafe {
+            self.dev.cmd_pipeline_barrier(
+                self.raw,
+                src_stage,
+                dst_stage,
+                vk::DependencyFlags::empty(),
+                &[barrier],
+                &[],
+                &[],
+            )
+        };
+    }
+
+    /// Records a clear of the whole colour range of `image` (TRANSFER_DST_OPTIMAL).
+    pub fn clear_image(self, image: vk::Image, rgba: [f32; 4]) {
+        let clear = vk::ClearColorValue { float32: rgba };
+        // SAFETY: recording; the image is live in TRANSFER_DST_OPTIMAL.
+        unsafe {
+            self.dev.cmd_clear_color_image(
+                self.raw,
+                image,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &clear,
+                &[color_range()],
+            )
+        };
+    }
+
+    /// Records filling the whole of `buffer` with the 32-bit `value`.
+    pub fn fill_buffer(self, buffer: &Buffer, value: u32) {
+        // SAFETY: recording; the buffer is live (borrowed).
+        unsafe {
+            self.dev
+                .cmd_fill_buffer(self.raw, buffer.raw, 0, vk::WHOLE_SIZE, value)
+        };
+    }
+
+    /// Records a copy of the whole of `src` into the start of `dst` (at least as large).
+    pub fn copy_buffer(self, src: &Buffer, dst: &Buffer) {
+        let whole = vk::BufferCopy::default().size(src.size.min(dst.size));
+        // SAFETY: recording; both buffers are live and the region lies inside both.
+        unsafe {
+            self.dev
+                .cmd_copy_buffer(self.raw, src.raw, dst.raw, &[whole])
+        };
+    }
+
+    /// Records a copy of the whole of `image` (TRANSFER_SRC_OPTIMAL, `extent` large) into
+    /// `buffer`, tightly packed; the caller sized the buffer for the image's format.
+    pub fn copy_image_to_buffer(self, image: vk::Image, extent: vk::Extent3D, buffer: vk::Buffer) {
+        let region = vk::BufferImageCopy::default()
+            .image_subresource(color_layers())
+            .image_extent(extent);
+        // SAFETY: recording; the buffer holds the whole image (the caller sized it).
+        unsafe {
+            self.dev.cmd_copy_image_to_buffer(
+                self.raw,
+                image,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                buffer,
+                &[region],
+            )
+        };
+    }
+
+    /// Records a copy of `buffer` (the image's texels, tightly packed) into the whole of
+    /// `image` (TRANSFER_DST_OPTIMAL, `extent` large).
+    pub fn copy_buffer_to_image(self, buffer: &Buffer, image: vk::Image, extent: vk::Extent3D) {
+        let region = vk::BufferImageCopy::default()
+            .image_subresource(color_layers())
+            .image_extent(extent);
+        // SAFETY: recording; the buffer holds exactly the image's texels (the caller's contract).
+        unsafe {
+            self.dev.cmd_copy_buffer_to_image(
+                self.raw,
+                buffer.raw,
+                image,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &[region],
+            )
+        };
+    }
+
+    /// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the rectangle of
+    /// `dst` (in TRANSFER_DST_OPTIMAL) from `dst_offset` to its `dst_extent` corner, scaling
+    /// with `filter` and converting formats (e.g. RGBA to BGRA).
+    pub fn blit_image(
+        self,
+        (src, src_extent): (vk::Image, vk::Extent2D),
+        (dst, dst_offset, dst_extent): (vk::Image, vk::Offset2D, vk::Extent2D),
+        filter: vk::Filter,
+    ) {
+        let corner = |e: vk::Extent2D| vk::Offset3D {
+            x: e.width as i32,
+            y: e.height as i32,
+            z: 1,
+        };
+        let origin = vk::Offset3D {
+            x: dst_offset.x,
+            y: dst_offset.y,
+            z: 0,
+        };
+        let region = vk::ImageBlit::default()
+            .src_subresource(color_layers())
+            .src_offsets([vk::Offset3D::default(), corner(src_extent)])
+            .dst_subresource(color_layers())
+            .dst_offsets([origin, corner(dst_extent)]);
+        // SAFETY: recording; both images are live, in the layouts named above, and the regions
+        // lie inside them.
+        unsafe {
+            self.dev.cmd_blit_image(
+                self.raw,
+                src,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                dst,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &[region],
+                filter,
+            )
+        };
+    }
+
+    /// Records a copy of the top-left `extent` of `src` (TRANSFER_SRC_OPTIMAL) to `dst`
+    /// (TRANSFER_DST_OPTIMAL) at `dst_offset`: the fallback when blits are not supported and
+    /// the formats match.
+    pub fn copy_image(
+        self,
+        src: vk::Image,
+        (dst, dst_offset): (vk::Image, vk::Offset2D),
+        extent: vk::Extent2D,
+    ) {
+        let region = vk::ImageCopy::default()
+            .src_subresource(color_layers())
+            .dst_subresource(color_layers())
+            .dst_offset(vk::Offset3D {
+                x: dst_offset.x,
+                y: dst_offset.y,
+                z: 0,
+            })
+            .extent(vk::Extent3D {
+                width: extent.width,
+                height: extent.height,
+                depth: 1,
+            });
+        // SAFETY: recording; both images are live, in the layouts named above, of the same
+        // format, `src` at least `extent` large and `dst` at least `dst_offset + extent`.
+        unsafe {
+            self.dev.cmd_copy_image(
+                self.raw,
+                src,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+                dst,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &[region],
+            )
+        };
+    }
+
+    /// Records a reset of every query of `pool` (before its writes, outside any rendering).
+    pub fn reset_timestamps(self, pool: &TimestampPool) {
+        pool.cmd_reset(self.dev, self.raw);
+    }
+
+    /// Records timestamp `index` of `pool` once all earlier work reached `stage`.
+    pub fn write_timestamp(self, pool: &TimestampPool, stage: vk::PipelineStageFlags, index: u32) {
+        pool.cmd_write(self.dev, self.raw, stage, index);
+    }
 }

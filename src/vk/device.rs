@@ -8,10 +8,11 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 
+use super::error::VkResultExt;
 use super::physical::{
     MakeSurface, SurfaceProbe, choose_physical, device_name, require_window_support, version_string,
 };
-use crate::error::{Error, Result, VkResultExt};
+use crate::error::{Error, Result};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 

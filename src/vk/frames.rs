@@ -2,20 +2,59 @@
 //! semaphore, timestamp queries and a deferred-drop list; and dynamic rendering.
 //!
 //! The contract: [`Frames::begin`] waits for the slot's previous submission (its fence), reads
-//! its timestamps, drops the objects deferred to it, and starts recording. An object replaced
-//! while frames are in flight goes to [`Frames::defer`] and drops once the frame that may use it
-//! has finished.
+//! its timestamps, drops the objects deferred to it, and starts recording; the caller records
+//! the whole frame into [`FrameCmd::cmd`] and [`Frames::submit`] submits it once. An object
+//! replaced while frames are in flight goes to [`Frames::defer`] and drops once the frame that
+//! may use it has finished.
 
 use std::any::Any;
 use std::sync::Arc;
+use std::time::Instant;
 
 use ash::vk;
 
-use super::{Device, TimestampPool};
-use crate::error::{Error, Result, VkResultExt};
+use super::error::VkResultExt;
+use super::{Cmd, Device, TimestampPool};
+use crate::error::{Error, Result};
 
-/// Timestamps per frame: frame start, after the blit, after the overlay.
-pub const FRAME_TIMESTAMPS: u32 = 3;
+/// The timestamps a frame may write, in recording order; a frame writes [`Stamp::Start`] and
+/// any subset of the others.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stamp {
+    /// Before the frame's first command.
+    Start = 0,
+    /// After a compute pass recorded into the frame (the viewer's ray march).
+    AfterPass = 1,
+    /// After the transfer to the swapchain image (blit or copy).
+    AfterTransfer = 2,
+    /// After the overlay.
+    AfterOverlay = 3,
+}
+
+/// Timestamps per frame: one per [`Stamp`].
+pub const FRAME_TIMESTAMPS: u32 = 4;
+
+/// What a finished frame measured.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FrameTimes {
+    /// GPU milliseconds from [`Stamp::Start`] to each stamp, `None` for stamps the frame did
+    /// not write (or all of them on a queue without timestamps); indexed by `Stamp as usize`.
+    pub since_start_ms: [Option<f64>; FRAME_TIMESTAMPS as usize],
+    /// CPU milliseconds from the submission to the moment a fence wait saw it finished: an
+    /// upper bound of the frame's GPU time (late when the CPU came back late).
+    pub submit_to_fence_ms: Option<f64>,
+}
+
+impl FrameTimes {
+    /// GPU milliseconds from stamp `from` to stamp `to`, when the frame wrote both.
+    pub fn between_ms(&self, from: Stamp, to: Stamp) -> Option<f64> {
+        let (a, b) = (
+            self.since_start_ms[from as usize]?,
+            self.since_start_ms[to as usize]?,
+        );
+        Some(b - a)
+    }
+}
 
 struct Slot {
     pool: vk::CommandPool,
@@ -23,17 +62,41 @@ struct Slot {
     fence: vk::Fence,
     image_available: vk::Semaphore,
     timestamps: Option<TimestampPool>,
-    /// Timestamps the last submission wrote (0: none to read).
+    /// Bit `i`: the last submission wrote timestamp `i`.
     written: u32,
-    /// Last intervals read, milliseconds.
-    intervals_ms: Vec<f64>,
+    /// When the last submission went to the queue (`None`: its results were read).
+    submitted: Option<Instant>,
     deferred: Vec<Box<dyn Any>>,
+}
+
+impl Slot {
+    /// After its fence was waited on: what its last submission measured, once.
+    fn take_times(&mut self, finished: Instant) -> Result<Option<FrameTimes>> {
+        let Some(submitted) = self.submitted.take() else {
+            return Ok(None);
+        };
+        let mut times = FrameTimes {
+            submit_to_fence_ms: Some(finished.duration_since(submitted).as_secs_f64() * 1e3),
+            ..FrameTimes::default()
+        };
+        if let Some(ts) = &self.timestamps
+            && self.written & 1 != 0
+        {
+            for i in 0..FRAME_TIMESTAMPS {
+                if self.written & (1 << i) != 0 {
+                    times.since_start_ms[i as usize] = Some(ts.read_interval_ms(0, i)?);
+                }
+            }
+        }
+        self.written = 0;
+        Ok(Some(times))
+    }
 }
 
 /// What the recording frame offers its recorder.
 pub struct FrameCmd<'a> {
     /// The command buffer, recording.
-    pub cmd: vk::CommandBuffer,
+    pub cmd: Cmd<'a>,
     /// Signalled by the swapchain when the acquired image may be written.
     pub image_available: vk::Semaphore,
     timestamps: Option<&'a TimestampPool>,
@@ -41,14 +104,14 @@ pub struct FrameCmd<'a> {
 }
 
 impl FrameCmd<'_> {
-    /// Records timestamp `index` (< [`FRAME_TIMESTAMPS`]) once earlier work reached `stage`.
-    pub fn cmd_timestamp(&mut self, dev: &ash::Device, stage: vk::PipelineStageFlags, index: u32) {
+    /// Records timestamp `stamp` once earlier work reached `stage` ([`Stamp::Start`] first).
+    pub fn cmd_timestamp(&mut self, stage: vk::PipelineStageFlags, stamp: Stamp) {
         if let Some(ts) = self.timestamps {
-            if index == 0 {
-                ts.cmd_reset(dev, self.cmd);
+            if stamp == Stamp::Start {
+                self.cmd.reset_timestamps(ts);
             }
-            ts.cmd_write(dev, self.cmd, stage, index);
-            *self.written = (*self.written).max(index + 1);
+            self.cmd.write_timestamp(ts, stage, stamp as u32);
+            *self.written |= 1 << stamp as u32;
         }
     }
 }
@@ -57,6 +120,8 @@ impl FrameCmd<'_> {
 pub struct Frames {
     slots: Vec<Slot>,
     current: usize,
+    /// What the most recently read frame measured.
+    last: FrameTimes,
     device: Arc<Device>,
 }
 
@@ -69,6 +134,7 @@ impl Frames {
         let mut frames = Frames {
             slots: Vec::new(),
             current: 0,
+            last: FrameTimes::default(),
             device: device.clone(),
         };
         for i in 0..count.max(1) {
@@ -87,7 +153,7 @@ impl Frames {
                 image_available: vk::Semaphore::null(),
                 timestamps: None,
                 written: 0,
-                intervals_ms: Vec::new(),
+                submitted: None,
                 deferred: Vec::new(),
             });
             let slot = &mut frames.slots[i];
@@ -125,12 +191,11 @@ impl Frames {
         let slot = &mut self.slots[self.current];
         // SAFETY: the fence is live; it is signalled by its last submission (or at creation).
         unsafe { dev.wait_for_fences(&[slot.fence], true, u64::MAX) }.call("vkWaitForFences")?;
+        let finished = Instant::now();
         // SAFETY (for the drops): the frame that could use these has finished.
         slot.deferred.clear();
-        if let (Some(ts), n) = (&slot.timestamps, slot.written)
-            && n >= 2
-        {
-            slot.intervals_ms = ts.read_intervals_ms(n)?;
+        if let Some(times) = slot.take_times(finished)? {
+            self.last = times;
         }
         slot.written = 0;
         // SAFETY: the buffer's last submission finished (fence above).
@@ -145,7 +210,7 @@ impl Frames {
             .call("vkBeginCommandBuffer")?;
         }
         Ok(FrameCmd {
-            cmd: slot.cmd,
+            cmd: Cmd::new(dev, slot.cmd),
             image_available: slot.image_available,
             timestamps: slot.timestamps.as_ref(),
             written: &mut slot.written,
@@ -184,6 +249,7 @@ impl Frames {
                     .call("vkQueueSubmit")?;
             }
         }
+        slot.submitted = Some(Instant::now());
         self.current = (self.current + 1) % self.slots.len();
         Ok(())
     }
@@ -212,23 +278,22 @@ impl Frames {
         // SAFETY: live fences, each signalled by its last submission or at creation.
         unsafe { self.device.raw.wait_for_fences(&fences, true, u64::MAX) }
             .call("vkWaitForFences")?;
-        for slot in &mut self.slots {
+        let finished = Instant::now();
+        // Oldest submission first, so `last` ends with the newest.
+        let n = self.slots.len();
+        for k in 0..n {
+            let slot = &mut self.slots[(self.current + k) % n];
             slot.deferred.clear();
+            if let Some(times) = slot.take_times(finished)? {
+                self.last = times;
+            }
         }
         Ok(())
     }
 
-    /// The GPU milliseconds between consecutive timestamps of the most recently finished frame
-    /// (blit, overlay), or empty when the queue has no timestamps.
-    pub fn last_intervals_ms(&self) -> &[f64] {
-        let n = self.slots.len();
-        // The slot before the current one was submitted last; its predecessor finished last.
-        let finished = (self.current + n - 1) % n;
-        if self.slots[finished].intervals_ms.is_empty() {
-            &self.slots[self.current].intervals_ms
-        } else {
-            &self.slots[finished].intervals_ms
-        }
+    /// What the most recently finished (and waited for) frame measured.
+    pub fn last_times(&self) -> &FrameTimes {
+        &self.last
     }
 }
 
@@ -262,7 +327,7 @@ impl Drop for Frames {
 /// [`Error::MissingFeature`] when the device was not opened for a swapchain.
 pub fn cmd_begin_rendering(
     device: &Device,
-    cmd: vk::CommandBuffer,
+    cmd: Cmd<'_>,
     view: vk::ImageView,
     extent: vk::Extent2D,
 ) -> Result<()> {
@@ -281,7 +346,7 @@ pub fn cmd_begin_rendering(
         .color_attachments(&attachments);
     // SAFETY: `cmd` is recording outside any rendering; the view is live and in the layout
     // named above.
-    unsafe { loader.cmd_begin_rendering(cmd, &rendering_info) };
+    unsafe { loader.cmd_begin_rendering(cmd.raw(), &rendering_info) };
     Ok(())
 }
 
@@ -289,10 +354,10 @@ pub fn cmd_begin_rendering(
 ///
 /// # Errors
 /// [`Error::MissingFeature`] when the device was not opened for a swapchain.
-pub fn cmd_end_rendering(device: &Device, cmd: vk::CommandBuffer) -> Result<()> {
+pub fn cmd_end_rendering(device: &Device, cmd: Cmd<'_>) -> Result<()> {
     let loader = dynamic_rendering(device)?;
     // SAFETY: `cmd` is recording inside the rendering begun by `cmd_begin_rendering`.
-    unsafe { loader.cmd_end_rendering(cmd) };
+    unsafe { loader.cmd_end_rendering(cmd.raw()) };
     Ok(())
 }
 

@@ -1,5 +1,11 @@
 //! The only code that calls `ash`: one file per Vulkan concept.
 //!
+//! Commands are recorded through [`Cmd`] (bind and dispatch, barriers, clears, buffer and image
+//! copies, blits, timestamps), whoever owns the command buffer: a [`CommandPool`] for work
+//! that is submitted and waited on, or a frame in flight ([`Frames`]). Vulkan result codes
+//! become [`crate::Error::Vulkan`] here (`error.rs`), so no other module imports `ash`;
+//! the few raw enums and flags callers pass (formats, layouts, usage) come through [`raw`].
+//!
 //! Every handle is wrapped the moment it is created and its `Drop` destroys exactly what it
 //! owns. Everything holds an `Arc<Device>` (the shared root), so nothing outlives the device; the
 //! root's `Drop` waits for idle, then frees the allocator, the device, the messenger and the
@@ -10,6 +16,7 @@
 mod buffer;
 mod command;
 mod device;
+mod error;
 mod frames;
 mod image;
 mod physical;
@@ -18,12 +25,12 @@ mod query;
 mod swapchain;
 
 pub use buffer::{Buffer, BufferDesc};
-pub use command::{
-    Access, CommandPool, access, cmd_bind_compute, cmd_blit_image, cmd_clear_image, cmd_copy_image,
-    cmd_copy_image_to_buffer, cmd_dispatch, cmd_image_barrier, cmd_memory_barrier,
-};
+pub use command::{Access, Cmd, CommandPool, access};
 pub use device::{Device, DeviceDesc, DeviceInfo, ValidationLog, list_devices};
-pub use frames::{FRAME_TIMESTAMPS, FrameCmd, Frames, cmd_begin_rendering, cmd_end_rendering};
+pub use error::VkCode;
+pub use frames::{
+    FRAME_TIMESTAMPS, FrameCmd, FrameTimes, Frames, Stamp, cmd_begin_rendering, cmd_end_rendering,
+};
 pub use image::{Image, ImageDesc, ImageKind, Sampler, color_range};
 pub use pipeline::{ComputePipeline, DescriptorSet, SetLayout};
 pub use query::TimestampPool;

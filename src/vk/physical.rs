@@ -4,7 +4,8 @@
 use ash::vk;
 
 use super::device::DeviceInfo;
-use crate::error::{Error, Result, VkResultExt};
+use super::error::VkResultExt;
+use crate::error::{Error, Result};
 
 pub(super) fn device_name(props: &vk::PhysicalDeviceProperties) -> String {
     props

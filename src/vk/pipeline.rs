@@ -5,7 +5,8 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::Device;
-use crate::error::{Error, Result, VkResultExt};
+use super::error::VkResultExt;
+use crate::error::{Error, Result};
 
 /// A descriptor set layout: the binding table a pass declares.
 pub struct SetLayout {
@@ -183,7 +184,7 @@ impl ComputePipeline {
         let code =
             ash::util::read_spv(&mut std::io::Cursor::new(spirv)).map_err(|_| Error::Vulkan {
                 call: "ash::util::read_spv",
-                result: vk::Result::ERROR_INVALID_SHADER_NV,
+                result: vk::Result::ERROR_INVALID_SHADER_NV.into(),
             })?;
         let layouts = [set_layout.raw];
         let layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts);
@@ -218,7 +219,7 @@ impl ComputePipeline {
         pipeline.raw = created
             .map_err(|(_, result)| Error::Vulkan {
                 call: "vkCreateComputePipelines",
-                result,
+                result: result.into(),
             })?
             .into_iter()
             .next()

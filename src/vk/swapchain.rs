@@ -10,7 +10,8 @@ use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
 
 use super::Device;
 use super::device::DeviceDesc;
-use crate::error::{Error, Result, VkResultExt};
+use super::error::VkResultExt;
+use crate::error::{Error, Result};
 
 /// The instance extensions a window on `display` needs (surface and platform surface).
 ///
@@ -299,7 +300,7 @@ impl Swapchain {
             Err(vk::Result::ERROR_OUT_OF_DATE_KHR) => Ok(Acquired::NeedsRecreate),
             Err(result) => Err(Error::Vulkan {
                 call: "vkAcquireNextImageKHR",
-                result,
+                result: result.into(),
             }),
         }
     }
@@ -330,7 +331,7 @@ impl Swapchain {
             Ok(true) | Err(vk::Result::ERROR_OUT_OF_DATE_KHR) => Ok(Presented::NeedsRecreate),
             Err(result) => Err(Error::Vulkan {
                 call: "vkQueuePresentKHR",
-                result,
+                result: result.into(),
             }),
         }
     }
