@@ -1,5 +1,6 @@
 //! Command recording and submission: [`Cmd`], the typed recorder every command goes through
-//! (bind and dispatch, barriers, clears, copies, blits, timestamps), and a pool with one reusable
+//! (bind and dispatch, barriers through synchronization2 where the device has it, else the
+//! classic call, clears, copies, blits, timestamps), and a pool with one reusable
 //! command buffer and its fence for work that is submitted and waited on.
 
 use std::sync::Arc;
@@ -88,7 +89,7 @@ impl CommandPool {
             )
             .call("vkBeginCommandBuffer")?;
         }
-        let recorded = record(Cmd::new(dev, cmd));
+        let recorded = record(Cmd::new(&self.device, cmd));
         // SAFETY: recording began above.
         let ended = unsafe { dev.end_command_buffer(cmd) }.call("vkEndCommandBuffer");
         recorded?;
@@ -153,6 +154,16 @@ pub mod access {
     pub const COLOR_WRITE: Access = (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE);
 }
 
+/// The synchronization2 stage with the same bits (the classic bits keep their values there).
+fn stage2(stage: vk::PipelineStageFlags) -> vk::PipelineStageFlags2 {
+    vk::PipelineStageFlags2::from_raw(u64::from(stage.as_raw()))
+}
+
+/// The synchronization2 access with the same bits.
+fn access2(access: vk::AccessFlags) -> vk::AccessFlags2 {
+    vk::AccessFlags2::from_raw(u64::from(access.as_raw()))
+}
+
 fn color_layers() -> vk::ImageSubresourceLayers {
     vk::ImageSubresourceLayers {
         aspect_mask: vk::ImageAspectFlags::COLOR,
@@ -167,14 +178,19 @@ fn color_layers() -> vk::ImageSubresourceLayers {
 /// ([`super::Frames::begin`]); valid until that submission ends recording.
 #[derive(Clone, Copy)]
 pub struct Cmd<'a> {
+    device: &'a Device,
     dev: &'a ash::Device,
     raw: vk::CommandBuffer,
 }
 
 impl<'a> Cmd<'a> {
-    /// Wraps `raw`, which must be recording on `dev`.
-    pub(super) fn new(dev: &'a ash::Device, raw: vk::CommandBuffer) -> Cmd<'a> {
-        Cmd { dev, raw }
+    /// Wraps `raw`, which must be recording on `device`.
+    pub(super) fn new(device: &'a Device, raw: vk::CommandBuffer) -> Cmd<'a> {
+        Cmd {
+            device,
+            dev: &device.raw,
+            raw,
+        }
     }
 
     /// The handle, for libraries that record into it themselves (the overlay's egui renderer).
@@ -216,6 +232,23 @@ impl<'a> Cmd<'a> {
         (src_stage, src_access): Access,
         (dst_stage, dst_access): Access,
     ) {
+        if let Some(sync2) = &self.device.synchronization2 {
+            let barrier = [vk::ImageMemoryBarrier2::default()
+                .src_stage_mask(stage2(src_stage))
+                .src_access_mask(access2(src_access))
+                .dst_stage_mask(stage2(dst_stage))
+                .dst_access_mask(access2(dst_access))
+                .old_layout(old_layout)
+                .new_layout(new_layout)
+                .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+                .image(image)
+                .subresource_range(color_range())];
+            let info = vk::DependencyInfo::default().image_memory_barriers(&barrier);
+            // SAFETY: recording; `image` is live; the device enabled synchronization2.
+            unsafe { sync2.cmd_pipeline_barrier2(self.raw, &info) };
+            return;
+        }
         let barrier = vk::ImageMemoryBarrier::default()
             .old_layout(old_layout)
             .new_layout(new_layout)
@@ -241,6 +274,17 @@ impl<'a> Cmd<'a> {
 
     /// Records a global memory dependency between two stages.
     pub fn memory_barrier(self, (src_stage, src_access): Access, (dst_stage, dst_access): Access) {
+        if let Some(sync2) = &self.device.synchronization2 {
+            let barrier = [vk::MemoryBarrier2::default()
+                .src_stage_mask(stage2(src_stage))
+                .src_access_mask(access2(src_access))
+                .dst_stage_mask(stage2(dst_stage))
+                .dst_access_mask(access2(dst_access))];
+            let info = vk::DependencyInfo::default().memory_barriers(&barrier);
+            // SAFETY: recording; the device enabled synchronization2.
+            unsafe { sync2.cmd_pipeline_barrier2(self.raw, &info) };
+            return;
+        }
         let barrier = vk::MemoryBarrier::default()
             .src_access_mask(src_access)
             .dst_access_mask(dst_access);

@@ -136,6 +136,9 @@ pub struct Device {
     debug_utils: Option<ash::ext::debug_utils::Device>,
     /// `VK_KHR_dynamic_rendering`, loaded when the device was opened for a swapchain.
     pub(crate) dynamic_rendering: Option<ash::khr::dynamic_rendering::Device>,
+    /// `VK_KHR_synchronization2`, loaded where the device has it: [`super::Cmd`]'s barriers use
+    /// `vkCmdPipelineBarrier2` then, else the classic call.
+    pub(crate) synchronization2: Option<ash::khr::synchronization2::Device>,
     messenger: Option<Messenger>,
     log: Arc<ValidationLog>,
     queue_lock: Mutex<()>,
@@ -286,14 +289,25 @@ impl Device {
         let mut extensions = Vec::new();
         let mut dynamic_rendering =
             vk::PhysicalDeviceDynamicRenderingFeaturesKHR::default().dynamic_rendering(true);
-        let mut device_info = vk::DeviceCreateInfo::default().queue_create_infos(&queue_info);
+        let mut synchronization2 =
+            vk::PhysicalDeviceSynchronization2FeaturesKHR::default().synchronization2(true);
+        let has_sync2 = super::physical::has_synchronization2(&instance, physical)?;
         if desc.swapchain {
             require_window_support(&instance, physical, &info.name)?;
             extensions.push(ash::khr::swapchain::NAME.as_ptr());
             extensions.push(ash::khr::dynamic_rendering::NAME.as_ptr());
-            device_info = device_info
-                .enabled_extension_names(&extensions)
-                .push_next(&mut dynamic_rendering);
+        }
+        if has_sync2 {
+            extensions.push(ash::khr::synchronization2::NAME.as_ptr());
+        }
+        let mut device_info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_extension_names(&extensions);
+        if desc.swapchain {
+            device_info = device_info.push_next(&mut dynamic_rendering);
+        }
+        if has_sync2 {
+            device_info = device_info.push_next(&mut synchronization2);
         }
         // SAFETY: `physical` belongs to `instance`; the create info lives until the call ends.
         let raw = unsafe { instance.create_device(physical, &device_info, None) }
@@ -325,6 +339,8 @@ impl Device {
         let dynamic_rendering = desc
             .swapchain
             .then(|| ash::khr::dynamic_rendering::Device::new(&instance, &raw));
+        let synchronization2 =
+            has_sync2.then(|| ash::khr::synchronization2::Device::new(&instance, &raw));
         let (messenger, surface) = guard.disarm();
         let device = Arc::new(Device {
             raw,
@@ -337,6 +353,7 @@ impl Device {
             allocator: ManuallyDrop::new(Mutex::new(allocator)),
             debug_utils,
             dynamic_rendering,
+            synchronization2,
             messenger,
             log,
             queue_lock: Mutex::new(()),

@@ -210,7 +210,7 @@ impl Frames {
             .call("vkBeginCommandBuffer")?;
         }
         Ok(FrameCmd {
-            cmd: Cmd::new(dev, slot.cmd),
+            cmd: Cmd::new(&self.device, slot.cmd),
             image_available: slot.image_available,
             timestamps: slot.timestamps.as_ref(),
             written: &mut slot.written,

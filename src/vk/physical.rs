@@ -198,3 +198,26 @@ pub(super) fn require_window_support(
     }
     Ok(())
 }
+
+/// Whether the device has `VK_KHR_synchronization2` with its feature: barriers then go through
+/// `vkCmdPipelineBarrier2` ([`super::Cmd`]), else through the classic call.
+pub(super) fn has_synchronization2(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+) -> Result<bool> {
+    // SAFETY: `physical` came from this instance.
+    let available = unsafe { instance.enumerate_device_extension_properties(physical) }
+        .call("vkEnumerateDeviceExtensionProperties")?;
+    let wanted = ash::khr::synchronization2::NAME;
+    if !available
+        .iter()
+        .any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == wanted))
+    {
+        return Ok(false);
+    }
+    let mut sync2 = vk::PhysicalDeviceSynchronization2FeaturesKHR::default();
+    let mut features = vk::PhysicalDeviceFeatures2::default().push_next(&mut sync2);
+    // SAFETY: valid physical device; the chain lives until the call returns.
+    unsafe { instance.get_physical_device_features2(physical, &mut features) };
+    Ok(sync2.synchronization2 == vk::TRUE)
+}
