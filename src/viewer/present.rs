@@ -257,6 +257,8 @@ impl Gpu {
     /// Runs a prepared ray march that no frame has recorded yet on its own (before a readback).
     fn flush_pending(&mut self) -> Result<()> {
         if let Some((prepared, _)) = self.pending.take() {
+            // Nothing was submitted since `render` waited, but the target must be free anyway.
+            self.wait_all()?;
             let (image, _) = self.renderer.render_prepared(&prepared)?;
             self.target = Some((image.raw, extent_2d(image.extent())));
         }
