@@ -51,21 +51,9 @@ impl Renderer {
         Ok(&target.image)
     }
 
-    /// Renders `scene` into the RGBA8 target in one submission of the renderer's own and waits,
-    /// leaving the image as [`Renderer::cmd_render_to_target`] does. Returns the image and the
-    /// pass's GPU milliseconds.
-    ///
-    /// # Errors
-    /// As [`Renderer::render`]; the target keeps its last image on a scene error.
-    pub fn render_to_target(&mut self, scene: &Scene) -> Result<(&Image, f64)> {
-        let prepared = self.prepare_for_target(scene)?;
-        let gpu_ms = self.run(&prepared, Finish::ForTransfer)?;
-        let target = self.target.as_ref().ok_or_else(no_target)?;
-        Ok((&target.image, gpu_ms))
-    }
-
     /// Runs the frame `prepared` (for the target) in one submission of the renderer's own and
-    /// waits, as [`Renderer::render_to_target`] does. Returns the image and the GPU milliseconds.
+    /// waits, leaving the image as [`Renderer::cmd_render_to_target`] does. Returns the image
+    /// and the pass's GPU milliseconds.
     ///
     /// # Errors
     /// As [`Renderer::cmd_render_to_target`]; Vulkan errors.
@@ -81,8 +69,9 @@ impl Renderer {
         Ok((&target.image, gpu_ms))
     }
 
-    /// The target image as last rendered by [`Renderer::render_to_target`] (or
-    /// [`Renderer::render`] in RGBA8), read back to the host. Submits and waits.
+    /// The target image as last rendered (by a frame of [`Renderer::cmd_render_to_target`] that
+    /// finished, [`Renderer::render_prepared`], or [`Renderer::render`] in RGBA8), read back to
+    /// the host. Submits and waits.
     ///
     /// # Errors
     /// [`Error::Scene`] before any render; Vulkan errors.
@@ -91,7 +80,7 @@ impl Renderer {
         if target.format != OutputFormat::Rgba8 {
             return Err(Error::scene(
                 "camera",
-                "the last render was not RGBA8: render_to_target first",
+                "the last render was not RGBA8: render into the target first",
             ));
         }
         self.commands.submit_and_wait(|cmd| {

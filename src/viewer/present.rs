@@ -376,11 +376,13 @@ impl Gpu {
             // The ray march first, between its own stamps (after the poisoning). Compute does
             // not wait for the acquire semaphore (it is waited at TRANSFER).
             let target = self.renderer.cmd_render_to_target(cmd, &prepared, |_, i| {
-                let (stage, stamp) = match i {
-                    0 => (vk::PipelineStageFlags::BOTTOM_OF_PIPE, Stamp::Start),
-                    _ => (vk::PipelineStageFlags::BOTTOM_OF_PIPE, Stamp::AfterPass),
+                let stamp = if i == 0 {
+                    Stamp::Start
+                } else {
+                    Stamp::AfterPass
                 };
-                f.cmd_timestamp(stage, stamp);
+                // BOTTOM_OF_PIPE: once everything before (the poisoning, the march) finished.
+                f.cmd_timestamp(vk::PipelineStageFlags::BOTTOM_OF_PIPE, stamp);
             })?;
             self.target = Some((target.raw, extent_2d(target.extent())));
             if count {
