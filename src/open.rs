@@ -1,14 +1,126 @@
-//! What `vkvol render VOLUME` and `vkvol view VOLUME` show for a volume file given without a
-//! scene: the matching preset from `scenes/` when one is known for the file, else a transfer
-//! function made from the volume's histogram ([`crate::transfer::auto`]). Also tells a scene
-//! file from a volume file. No Vulkan.
+//! The one bridge from a scene to a volume, and what `vkvol render VOLUME` and `vkvol view
+//! VOLUME` show for a volume file given without a scene.
+//!
+//! [`crate::scene`] describes a volume (a path and its `volume.load` block, or an analytic
+//! field) and [`crate::volume`] loads one; neither imports the other, so the mapping between
+//! them needs a room above both, and this is it: [`volume_key`] turns a scene's volume section
+//! into the volume module's own request, a [`VolumeKey`] (the canonical path with the
+//! [`LoadOptions`], or the field), and [`VolumeKey::load`] is the only loading there is:
+//! [`load_scene_volume`] calls it directly, [`Cache::load_scene`] and the viewer's loader
+//! through the cache. It lives here rather than in `lib.rs` because `open` already stands above
+//! both (it builds scenes for volume files), so the crate root stays a list of modules.
+//!
+//! For a bare volume file: the matching preset from `scenes/` when one is known for the file,
+//! else a transfer function made from the volume's histogram ([`crate::transfer::auto`]). Also
+//! tells a scene file from a volume file. No Vulkan.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::scene::{LoadDesc, OpacityCorrection, Scene};
 use crate::transfer::auto;
-use crate::volume::Volume;
+use crate::volume::cache::{Cache, VolumeKey};
+use crate::volume::formats::LoadOptions;
+use crate::volume::{Volume, Voxels};
+
+impl LoadDesc {
+    /// The loader options this block asks for, checked; errors name `volume.load.<key>`.
+    ///
+    /// # Errors
+    /// As [`LoadDesc::check`]: [`Error::Scene`] for an unknown type or byte order, a zero
+    /// dimension, a bad spacing, an atlas channel past 3 or a downsample factor outside [1, 64].
+    pub fn to_options(&self) -> Result<LoadOptions> {
+        let checked = self.check()?;
+        Ok(LoadOptions {
+            dims: self.dims,
+            source_type: checked.source_type,
+            endian: checked.endian,
+            spacing: self.spacing,
+            header_skip: self.header_skip.unwrap_or(0),
+            atlas_grid: self.atlas_grid,
+            atlas_slices: self.atlas_slices,
+            atlas_channel: self.atlas_channel,
+            downsample: checked.downsample,
+            series: self.series.clone(),
+        })
+    }
+}
+
+impl Scene {
+    /// The loader options `volume.load` asks for (the defaults without it).
+    ///
+    /// # Errors
+    /// [`Error::Scene`] naming the bad `volume.load` key.
+    pub fn load_options(&self) -> Result<LoadOptions> {
+        match &self.volume.load {
+            Some(load) => load.to_options(),
+            None => Ok(LoadOptions::default()),
+        }
+    }
+}
+
+/// The volume `scene` names, as the volume module's request: the analytic field, or the file
+/// (resolved against the scene's folder, canonical when it exists so two spellings of one file
+/// share a cache entry; a missing file keeps its spelling and fails in [`VolumeKey::load`] with
+/// the loader's own message) with the `volume.load` options.
+///
+/// # Errors
+/// [`Error::Scene`] when the scene names no volume or bad load options.
+pub fn volume_key(scene: &Scene) -> Result<VolumeKey> {
+    if let Some(syn) = &scene.volume.synthetic {
+        return Ok(VolumeKey::Synthetic {
+            kind: syn.kind,
+            n: syn.n.get(),
+            spacing: syn.spacing.get(),
+        });
+    }
+    let path = scene
+        .volume_path()
+        .ok_or_else(|| Error::scene("volume", "no volume given"))?;
+    let options = scene.load_options()?;
+    Ok(VolumeKey::file(&path, options.clone()).unwrap_or(VolumeKey::File { path, options }))
+}
+
+/// Loads (or generates) the volume a scene names, with the scene's `volume.load` options: the
+/// [`VolumeKey::load`] of [`volume_key`], without a cache. To share loads between scenes, use
+/// [`Cache::load_scene`] instead.
+///
+/// # Errors
+/// [`Error::Volume`] when the file cannot be read or is malformed (or is a plain PNG image, not
+/// an atlas), [`Error::Scene`] for bad load options.
+pub fn load_scene_volume(scene: &Scene) -> Result<Volume> {
+    volume_key(scene)?.load()
+}
+
+impl Cache {
+    /// The volume `scene` names, through the cache.
+    ///
+    /// # Errors
+    /// As [`volume_key`] and [`Cache::get_or_load`].
+    pub fn load_scene(&self, scene: &Scene) -> Result<Arc<Volume>> {
+        self.get_or_load(&volume_key(scene)?)
+    }
+}
+
+/// Takes a volume's own defaults into `scene`: a volume placed in the patient (DICOM) stands as
+/// the patient in the world (`model.rotation_deg`, see [`crate::volume::PatientFrame`]) and
+/// opens in the file's WindowCenter/WindowWidth (`volume.window`). Other volumes leave the scene
+/// as it is. For scenes built around a bare volume file (the viewer); a scene file states its
+/// own.
+pub fn apply_volume_defaults(scene: &mut Scene, volume: &Volume) {
+    let Some(p) = &volume.patient else {
+        return;
+    };
+    scene.model.rotation_deg = p.rotation_deg();
+    let max = match volume.voxels {
+        Voxels::U8(_) => 255.0,
+        Voxels::U16(_) => 65535.0,
+    };
+    if let Some(window) = p.density_window(max).filter(|[lo, hi]| hi > lo) {
+        scene.volume.window = window;
+    }
+}
 
 /// A scene made for a volume file, and how it was made.
 #[derive(Debug)]
@@ -90,27 +202,6 @@ pub fn find_preset(volume: &Path, scenes_dir: &Path) -> Option<(PathBuf, Scene)>
     Some((p, s))
 }
 
-/// Fails for a PNG read as one plain 2D image (no atlas grid in its name or options): a render
-/// or a photo passed as a volume.
-///
-/// # Errors
-/// [`Error::Volume`] saying how to mark a real atlas.
-pub fn check_not_plain_image(volume: &Volume, path: &Path) -> Result<()> {
-    if volume
-        .info
-        .format
-        .starts_with(crate::volume::formats::PLAIN_PNG)
-    {
-        return Err(Error::volume(
-            path,
-            "is a plain 2D PNG image, not a slice atlas: an atlas's name ends in _C_R \
-             (tile columns and rows, e.g. teapot_16_16.png), or a scene gives \
-             volume.load.atlas_grid",
-        ));
-    }
-    Ok(())
-}
-
 /// The scene for a volume file without a scene: its preset when one is known, else the
 /// histogram's transfer function, with `load` as the `volume.load` block. Relative paths in
 /// the result resolve against the file's folder.
@@ -152,7 +243,7 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
     scene.render.opacity_correction = Some(OpacityCorrection {
         reference_step: 0.01,
     });
-    let volume = crate::load_scene_volume(&scene)?;
+    let volume = load_scene_volume(&scene)?;
     let chosen = auto::from_voxels(&volume.voxels);
     scene.volume.window = chosen.window;
     scene.transfer_function = chosen.tf.clone();
@@ -163,7 +254,7 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
     if volume.patient.is_some() {
         // A DICOM series: upright in the world, and its own WindowCenter/Width when it has one.
         let before = scene.volume.window;
-        crate::apply_volume_defaults(&mut scene, &volume);
+        apply_volume_defaults(&mut scene, &volume);
         if scene.volume.window != before {
             how = format!(
                 "no preset for this file; the series' window {:.4}..{:.4} and a ramp over it",

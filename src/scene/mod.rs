@@ -2,7 +2,10 @@
 //!
 //! A [`Scene`] is read from JSON with every key optional (defaults are SPEC's) and unknown keys
 //! rejected. [`Scene::validate`] checks every number and names the key and the allowed range on
-//! failure. The camera and model math lives in [`camera`]. No Vulkan, no file formats.
+//! failure. The camera and model math lives in [`camera`]. No Vulkan, no file formats: the
+//! scene describes its volume (a path with a `volume.load` block, or an analytic field, in the
+//! words of [`crate::voxel`]) and never loads it; [`crate::open`] turns the description into
+//! the volume module's request.
 
 pub mod camera;
 mod file;
@@ -13,8 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::transfer::TransferFunction;
-use crate::volume::formats::{Endian, LoadOptions, parse_type};
-use crate::volume::synthetic::FieldKind;
+use crate::voxel::{Endian, FieldKind, SourceType, parse_type};
 
 /// One scene: one volume, one transfer function, one camera, one light, one clip plane.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -60,7 +62,9 @@ pub struct VolumeDesc {
     pub load: Option<LoadDesc>,
 }
 
-/// `volume.load`: the scene-file form of [`LoadOptions`]. Every key is optional.
+/// `volume.load`: the scene-file form of the loader's options
+/// ([`crate::volume::formats::LoadOptions`], made by [`LoadDesc::to_options`] in
+/// [`crate::open`]). Every key is optional.
 ///
 /// ```json
 /// "load": { "dims": [256, 256, 256], "type": "uint16", "endian": "big", "header_skip": 0,
@@ -105,13 +109,24 @@ pub struct LoadDesc {
 /// The largest `volume.load.downsample` factor.
 pub const MAX_DOWNSAMPLE: u32 = 64;
 
+/// A `volume.load` block's words, checked and typed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckedLoad {
+    /// `type`, parsed.
+    pub source_type: Option<SourceType>,
+    /// `endian`, parsed.
+    pub endian: Option<Endian>,
+    /// `downsample`, 1 when absent.
+    pub downsample: u32,
+}
+
 impl LoadDesc {
-    /// The loader options this block asks for, checked; errors name `volume.load.<key>`.
+    /// Checks every key of this block and types the words; errors name `volume.load.<key>`.
     ///
     /// # Errors
     /// [`Error::Scene`] for an unknown type or byte order, a zero dimension, a bad spacing,
     /// an atlas channel past 3 or a downsample factor outside [1, 64].
-    pub fn to_options(&self) -> Result<LoadOptions> {
+    pub fn check(&self) -> Result<CheckedLoad> {
         let key = |k: &str| format!("volume.load.{k}");
         if let Some(i) = self.dims.and_then(|d| d.iter().position(|&n| n == 0)) {
             return Err(Error::scene(
@@ -182,17 +197,10 @@ impl LoadDesc {
                 format!("{downsample} is outside [1, {MAX_DOWNSAMPLE}]"),
             ));
         }
-        Ok(LoadOptions {
-            dims: self.dims,
+        Ok(CheckedLoad {
             source_type,
             endian,
-            spacing: self.spacing,
-            header_skip: self.header_skip.unwrap_or(0),
-            atlas_grid: self.atlas_grid,
-            atlas_slices: self.atlas_slices,
-            atlas_channel: self.atlas_channel,
             downsample,
-            series: self.series.clone(),
         })
     }
 }
@@ -668,17 +676,6 @@ impl Scene {
                 self.base_dir.join(p)
             }
         })
-    }
-
-    /// The loader options `volume.load` asks for (the defaults without it).
-    ///
-    /// # Errors
-    /// [`Error::Scene`] naming the bad `volume.load` key.
-    pub fn load_options(&self) -> Result<LoadOptions> {
-        match &self.volume.load {
-            Some(load) => load.to_options(),
-            None => Ok(LoadOptions::default()),
-        }
     }
 
     /// Checks every value; the error names the key and the allowed range.

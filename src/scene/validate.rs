@@ -149,7 +149,7 @@ fn volume(s: &Scene) -> Result<()> {
                 "load options apply to `path` volumes, not `synthetic` ones",
             ));
         }
-        load.to_options()?;
+        load.check()?;
     }
     finite_all("volume.window", &v.window)?;
     if v.window[0] >= v.window[1] {

@@ -1,36 +1,40 @@
 //! Volumes load on a background thread so no frame blocks: a thread per request and a channel
-//! back; the event loop is woken when a result arrives. The loading itself is the one function
-//! [`load_volume`], so it can switch to the shared volume cache (`src/volume/cache.rs`) later.
+//! back; the event loop is woken when a result arrives. Loading goes through the shared volume
+//! cache ([`crate::volume::cache`], keyed by [`crate::open::volume_key`], so the load options
+//! are part of the key): switching back to a volume seen before takes it from memory, and the
+//! histogram behind the transfer-function editor is [`crate::volume::stats::Histogram`].
 
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 use crate::error::Result;
+use crate::open;
 use crate::scene::Scene;
 use crate::volume::Volume;
+use crate::volume::cache::{Cache, VolumeKey};
+use crate::volume::stats::Histogram;
 
 /// Histogram bins shown behind the transfer-function editor.
 pub const HISTOGRAM_BINS: usize = 128;
 
-/// Loads (or generates) the volume a scene names. The one place the viewer loads voxels.
-///
-/// # Errors
-/// As [`crate::load_scene_volume`].
-pub fn load_volume(scene: &Scene) -> Result<Volume> {
-    crate::load_scene_volume(scene)
-}
+/// Voxel bytes the viewer's cache keeps: a few volumes to switch between, not the whole folder.
+/// The volume just loaded is kept even when it alone is larger.
+pub const CACHE_BYTES: u64 = 1 << 30;
 
 /// What identifies a scene's volume: two scenes with the same key share the loaded voxels.
+/// The text of [`open::volume_key`]: `synthetic KIND N SPACING`, or `file PATH` with the load
+/// options before the path when they are not the defaults (the path stays last, so its file
+/// name ends the key); `none` for a scene without a volume or with bad load options.
 pub fn volume_key(scene: &Scene) -> String {
-    match (&scene.volume.synthetic, scene.volume_path()) {
-        (Some(s), _) => format!(
-            "synthetic {:?} {:?} {:?}",
-            s.kind,
-            s.n.get(),
-            s.spacing.get()
-        ),
-        (None, Some(p)) => format!("file {}", p.display()),
-        (None, None) => "none".into(),
+    match open::volume_key(scene) {
+        Ok(VolumeKey::Synthetic { kind, n, spacing }) => {
+            format!("synthetic {kind:?} {n:?} {spacing:?}")
+        }
+        Ok(VolumeKey::File { path, options }) if options == Default::default() => {
+            format!("file {}", path.display())
+        }
+        Ok(VolumeKey::File { path, options }) => format!("file {options:?} {}", path.display()),
+        Err(_) => "none".into(),
     }
 }
 
@@ -41,7 +45,7 @@ pub struct Loaded {
     /// The key of the volume that was asked for.
     pub key: String,
     /// The volume and the histogram of its normalized values, or why it failed.
-    pub result: Result<(Volume, Vec<u32>)>,
+    pub result: Result<(Arc<Volume>, Vec<u32>)>,
 }
 
 /// Background loads.
@@ -49,6 +53,7 @@ pub struct Loader {
     tx: Sender<Loaded>,
     rx: Receiver<Loaded>,
     wake: Arc<dyn Fn() + Send + Sync>,
+    cache: Cache,
     next_id: u64,
     /// The newest request still running.
     pub pending: Option<(u64, String)>,
@@ -62,6 +67,7 @@ impl Loader {
             tx,
             rx,
             wake: Arc::new(wake),
+            cache: Cache::new(CACHE_BYTES),
             next_id: 0,
             pending: None,
         }
@@ -73,9 +79,14 @@ impl Loader {
         let id = self.next_id;
         let key = volume_key(scene);
         self.pending = Some((id, label));
-        let (tx, scene, wake) = (self.tx.clone(), scene.clone(), self.wake.clone());
+        let (tx, cache, scene, wake) = (
+            self.tx.clone(),
+            self.cache.clone(),
+            scene.clone(),
+            self.wake.clone(),
+        );
         std::thread::spawn(move || {
-            let result = load_volume(&scene).map(|v| {
+            let result = cache.load_scene(&scene).map(|v| {
                 let h = histogram(&v);
                 (v, h)
             });
@@ -98,16 +109,12 @@ impl Loader {
     }
 }
 
-/// Counts of the normalized voxel values in [`HISTOGRAM_BINS`] bins over [0, 1].
+/// Counts of the normalized voxel values in [`HISTOGRAM_BINS`] bins over [0, 1]: the volume
+/// module's [`Histogram`], its counts saturated to the `u32` the editor draws.
 pub fn histogram(volume: &Volume) -> Vec<u32> {
-    let mut bins = vec![0u32; HISTOGRAM_BINS];
-    let n = volume.voxels.len();
-    // A stride keeps this quick on large volumes; a million samples give a smooth histogram.
-    let stride = (n / 1_000_000).max(1);
-    for i in (0..n).step_by(stride) {
-        let v = volume.voxels.normalized(i);
-        let b = ((v * HISTOGRAM_BINS as f64) as usize).min(HISTOGRAM_BINS - 1);
-        bins[b] = bins[b].saturating_add(1);
-    }
-    bins
+    Histogram::new(&volume.voxels, HISTOGRAM_BINS, 0.0, 1.0)
+        .bins
+        .iter()
+        .map(|&c| u32::try_from(c).unwrap_or(u32::MAX))
+        .collect()
 }

@@ -11,13 +11,13 @@
 //! The budget counts voxel bytes ([`Volume::gpu_bytes`]). After each insertion the least recently
 //! used volumes are dropped from the cache until the total fits; the volume just inserted is
 //! always kept, even alone over budget (the caller asked for it). An evicted volume lives on as
-//! long as someone holds its `Arc`; the cache just forgets it. No Vulkan.
+//! long as someone holds its `Arc`; the cache just forgets it. No Vulkan, no scenes: a scene's
+//! key is made in [`crate::open`] (`volume_key`, `Cache::load_scene`).
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
 use crate::error::{Error, Result};
-use crate::scene::Scene;
 use crate::volume::Volume;
 use crate::volume::formats::{self, LoadOptions};
 use crate::volume::synthetic::{self, FieldKind};
@@ -54,32 +54,28 @@ impl VolumeKey {
         Ok(VolumeKey::File { path, options })
     }
 
-    /// The key of the volume `scene` names (its path resolved against the scene's folder).
+    /// Loads or generates the volume: the one loading step there is (the cache calls it on a
+    /// miss; [`crate::open::load_scene_volume`] calls it without a cache). A PNG read as one
+    /// plain 2D image (no atlas grid in its name or options: a render or a photo passed as a
+    /// volume) is refused here, so every way in refuses it.
     ///
     /// # Errors
-    /// [`Error::Scene`] when the scene names no volume or bad load options, [`Error::Io`] when
-    /// the file does not exist.
-    pub fn for_scene(scene: &Scene) -> Result<VolumeKey> {
-        if let Some(syn) = &scene.volume.synthetic {
-            return Ok(VolumeKey::Synthetic {
-                kind: syn.kind,
-                n: syn.n.get(),
-                spacing: syn.spacing.get(),
-            });
-        }
-        match scene.volume_path() {
-            Some(path) => VolumeKey::file(&path, scene.load_options()?),
-            None => Err(Error::scene("volume", "no volume given")),
-        }
-    }
-
-    /// Loads or generates the volume (what the cache calls on a miss).
-    ///
-    /// # Errors
-    /// As [`formats::load`] and [`synthetic::generate`].
+    /// As [`formats::load`] and [`synthetic::generate`]; [`Error::Volume`] saying how to mark a
+    /// real atlas for a plain PNG.
     pub fn load(&self) -> Result<Volume> {
         match self {
-            VolumeKey::File { path, options } => formats::load(path, options),
+            VolumeKey::File { path, options } => {
+                let volume = formats::load(path, options)?;
+                if volume.info.format.starts_with(formats::PLAIN_PNG) {
+                    return Err(Error::volume(
+                        path,
+                        "is a plain 2D PNG image, not a slice atlas: an atlas's name ends in \
+                         _C_R (tile columns and rows, e.g. teapot_16_16.png), or a scene gives \
+                         volume.load.atlas_grid",
+                    ));
+                }
+                Ok(volume)
+            }
             VolumeKey::Synthetic { kind, n, spacing } => synthetic::generate(*kind, *n, *spacing),
         }
     }
@@ -284,14 +280,6 @@ impl Cache {
     /// True while some thread loads `key`.
     pub fn is_loading(&self, key: &VolumeKey) -> bool {
         self.lock().loading.contains(key)
-    }
-
-    /// The volume `scene` names, through the cache.
-    ///
-    /// # Errors
-    /// As [`VolumeKey::for_scene`] and [`Cache::get_or_load`].
-    pub fn load_scene(&self, scene: &Scene) -> Result<Arc<Volume>> {
-        self.get_or_load(&VolumeKey::for_scene(scene)?)
     }
 
     /// Counters: resident volumes and bytes, loads and evictions so far.

@@ -11,6 +11,8 @@ pub mod formats;
 pub mod stats;
 pub mod synthetic;
 
+pub use crate::voxel::SourceType;
+
 use crate::error::{Error, Result};
 
 /// The largest voxel count we accept from any header (2^34 = 16 Gi voxels): past this a
@@ -62,53 +64,6 @@ impl Voxels {
         match self {
             Voxels::U8(v) => v.clone(),
             Voxels::U16(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
-        }
-    }
-}
-
-/// The numeric type the voxels had in their file, before any mapping into 8 or 16 bits.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SourceType {
-    /// Unsigned 8-bit.
-    U8,
-    /// Signed 8-bit.
-    I8,
-    /// Unsigned 16-bit.
-    U16,
-    /// Signed 16-bit.
-    I16,
-    /// Unsigned 32-bit.
-    U32,
-    /// Signed 32-bit.
-    I32,
-    /// 32-bit float.
-    F32,
-    /// 64-bit float.
-    F64,
-}
-
-impl SourceType {
-    /// Bytes per voxel in the file.
-    pub fn size(self) -> usize {
-        match self {
-            SourceType::U8 | SourceType::I8 => 1,
-            SourceType::U16 | SourceType::I16 => 2,
-            SourceType::U32 | SourceType::I32 | SourceType::F32 => 4,
-            SourceType::F64 => 8,
-        }
-    }
-
-    /// The conventional lowercase name (`uint8`, `int16`, `float32`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            SourceType::U8 => "uint8",
-            SourceType::I8 => "int8",
-            SourceType::U16 => "uint16",
-            SourceType::I16 => "int16",
-            SourceType::U32 => "uint32",
-            SourceType::I32 => "int32",
-            SourceType::F32 => "float32",
-            SourceType::F64 => "float64",
         }
     }
 }

@@ -5,24 +5,18 @@
 
 use std::f64::consts::PI;
 
+pub use crate::voxel::FieldKind;
+
 use crate::error::Result;
 use crate::volume::{SourceInfo, SourceType, Volume, Voxels, checked_voxel_count};
-
-/// Which analytic field.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FieldKind {
-    /// `clamp(1 - |u|, 0, 1)`: the isosurface at `t` is the sphere of radius `1 - t`.
-    Sphere,
-    /// The Marschner-Lobb test signal with f_M = 6 and alpha = 0.25.
-    MarschnerLobb,
-}
 
 /// The Marschner-Lobb frequency f_M (their paper's standard choice).
 pub const ML_FM: f64 = 6.0;
 /// The Marschner-Lobb modulation depth alpha.
 pub const ML_ALPHA: f64 = 0.25;
 
+/// The fields' math (the kinds themselves are named in [`crate::voxel`], where a scene reads
+/// them).
 impl FieldKind {
     /// The exact field value at `u` in U, in [0, 1].
     pub fn eval(self, u: [f64; 3]) -> f64 {
@@ -66,14 +60,6 @@ impl FieldKind {
                 let gz = -k * (PI / 2.0) * (PI * z / 2.0).cos();
                 [gx, gy, gz]
             }
-        }
-    }
-
-    /// The name used in scene files.
-    pub fn name(self) -> &'static str {
-        match self {
-            FieldKind::Sphere => "sphere",
-            FieldKind::MarschnerLobb => "marschner_lobb",
         }
     }
 }

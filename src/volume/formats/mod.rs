@@ -25,17 +25,9 @@ pub use atlas::{KNOWN_ATLASES, PLAIN_PNG};
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::volume::{PatientFrame, SourceType, Volume};
+pub use crate::voxel::{Endian, parse_type};
 
-/// Byte order of multi-byte samples.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Endian {
-    /// Least significant byte first (x86, most raw files).
-    #[default]
-    Little,
-    /// Most significant byte first (PVM, some NRRD/NIfTI files).
-    Big,
-}
+use crate::volume::{PatientFrame, SourceType, Volume};
 
 /// Options that change how a file is read. The default reads every self-describing format as
 /// it says; raw files need `dims` unless their name, a `.dat` beside them, or their size tells.
@@ -253,27 +245,6 @@ fn lower_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default()
-}
-
-/// Parses a sample type from the names the formats use (`uint8`, `uchar`, `short`, `float`,
-/// `MET_USHORT`, `USHORT`, ...), case-insensitive; `None` when unknown.
-pub fn parse_type(name: &str) -> Option<SourceType> {
-    let n = name.trim().to_ascii_lowercase();
-    let n = n.strip_prefix("met_").unwrap_or(&n);
-    Some(match n {
-        "uint8" | "uint8_t" | "uchar" | "unsigned char" | "u8" | "ubyte" => SourceType::U8,
-        "int8" | "int8_t" | "char" | "signed char" | "i8" | "byte" => SourceType::I8,
-        "uint16" | "uint16_t" | "ushort" | "unsigned short" | "unsigned short int" | "u16" => {
-            SourceType::U16
-        }
-        "int16" | "int16_t" | "short" | "short int" | "signed short" | "signed short int"
-        | "i16" => SourceType::I16,
-        "uint32" | "uint32_t" | "uint" | "unsigned int" | "u32" => SourceType::U32,
-        "int32" | "int32_t" | "int" | "signed int" | "i32" => SourceType::I32,
-        "float32" | "float" | "f32" => SourceType::F32,
-        "float64" | "double" | "f64" => SourceType::F64,
-        _ => return None,
-    })
 }
 
 #[cfg(test)]
