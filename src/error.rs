@@ -123,6 +123,17 @@ impl Error {
     }
 }
 
+/// `v` as a message shows it: the shortest decimal that reads back as `v`, in exponent form
+/// outside [1e-4, 1e15) so that `1e-320` does not print as 330 digits.
+pub fn readable(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// The OS error in words, without the `(os error N)` code: "No such file or directory".
 pub fn io_reason(error: &std::io::Error) -> String {
     let text = error.to_string();

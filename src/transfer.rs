@@ -11,8 +11,7 @@ pub mod presets;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
-use crate::scene::readable;
+use crate::error::{Error, Result, readable};
 
 /// LUT entries (SPEC §4).
 pub const LUT_SIZE: usize = 256;

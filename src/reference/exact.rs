@@ -35,9 +35,8 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::{Ray, Reference};
-use crate::frame::Frame;
+use crate::frame::{self, Frame};
 use crate::scene::{Classification, Scene};
-use crate::study::metrics::measure;
 use crate::transfer::Lut;
 use crate::volume::Volume;
 
@@ -218,7 +217,8 @@ pub struct Exact {
 impl Exact {
     /// RMSE (over RGB) between the two quadratures: a bound of [`Exact::frame`]'s own error.
     pub fn error_rmse(&self) -> f64 {
-        measure(&self.coarse, &self.frame).rmse
+        // The frames are the same size; a non-finite channel makes the estimate infinite.
+        frame::compare(&self.coarse, &self.frame, f64::INFINITY).map_or(f64::INFINITY, |d| d.rmse)
     }
 }
 

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, readable};
 use crate::transfer::TransferFunction;
 use crate::voxel::{Endian, FieldKind, SourceType, parse_type};
 
@@ -165,8 +165,8 @@ impl LoadDesc {
                         format!("volume.load.spacing[{i}]"),
                         format!(
                             "{} must be finite and > 0 (at least {})",
-                            validate::readable(*s),
-                            validate::readable(f64::MIN_POSITIVE)
+                            readable(*s),
+                            readable(f64::MIN_POSITIVE)
                         ),
                     ));
                 }
@@ -688,4 +688,3 @@ impl Scene {
 }
 
 mod validate;
-pub(crate) use validate::readable;

@@ -1,24 +1,13 @@
 //! Range checks for every scene value. Each failure names the dotted key and the allowed range,
-//! and prints the offending number at a readable precision ([`readable`]).
+//! and prints the offending number at a readable precision ([`crate::error::readable`]).
 
 use super::{Classification, MAX_IMAGE_SIDE, MAX_SYNTHETIC_SIDE, Mode, Scene};
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, readable};
 
 /// The lower bound of the ranges written `(0, x]` and of "must be > 0": the smallest positive
 /// normal f64. A subnormal "positive" value (`1e-320`) is no step, scale or spacing anyone
 /// means, and its reciprocal overflows to infinity.
 const SMALLEST: f64 = f64::MIN_POSITIVE;
-
-/// `v` as a message shows it: the shortest decimal that reads back as `v`, in exponent form
-/// outside [1e-4, 1e15) so that `1e-320` does not print as 330 digits.
-pub(crate) fn readable(v: f64) -> String {
-    let a = v.abs();
-    if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
-}
 
 fn finite(key: &str, v: f64) -> Result<f64> {
     if v.is_finite() {

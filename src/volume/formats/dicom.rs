@@ -28,6 +28,7 @@
 
 mod file;
 mod geometry;
+mod vector;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

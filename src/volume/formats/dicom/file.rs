@@ -393,7 +393,7 @@ pub(super) fn read_header(path: &Path) -> Result<Option<FileHeader>> {
                  SpacingBetweenSlices to place them"
             ))
         })?;
-        let n = super::geometry::normal(&o);
+        let n = super::vector::normal(&o);
         for (k, frame) in frames.iter_mut().enumerate() {
             frame.position = Some([0, 1, 2].map(|i| p[i] + k as f64 * step * n[i]));
         }

@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use super::file::FileHeader;
+use super::vector::{dot, normal, unit};
 use crate::error::{Error, Result};
 
 /// Largest difference of direction cosines between slices of one stack.
@@ -29,28 +30,6 @@ pub(super) struct Stack {
     pub spacing: [f64; 3],
     /// Assumptions made, for the format line (`no PixelSpacing: 1 mm assumed`).
     pub notes: Vec<String>,
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn unit(a: [f64; 3]) -> [f64; 3] {
-    let n = dot(a, a).sqrt();
-    if n > 0.0 { a.map(|v| v / n) } else { a }
-}
-
-/// The slice normal `row x column` (unit length) of an ImageOrientationPatient.
-pub(super) fn normal(o: &[f64; 6]) -> [f64; 3] {
-    unit(cross([o[0], o[1], o[2]], [o[3], o[4], o[5]]))
 }
 
 /// The file name for messages.
