@@ -85,8 +85,8 @@ impl Reference<'_> {
         let mut k = first;
         while k < end {
             let (b, brick_end) = self.brick_at(bricks, ray, self.lattice_t(ray, k));
-            let past = ((brick_end - ray.t_enter) / r.step - ray.jitter)
-                .ceil()
+            let past = self
+                .lattice_k_at_or_after(ray, brick_end)
                 .clamp(0.0, end as f64) as u64;
             let past = past.max(k + 1).min(end);
             let info = bricks.info[b];

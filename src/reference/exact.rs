@@ -31,7 +31,6 @@
 //! (by a factor of about 16 for smooth pieces, 4 or 8 where a TF kink lies inside a sub-step):
 //! [`Exact::error_rmse`] is the truth's error estimate a study states and does not fit below.
 
-use glam::DVec3;
 use rayon::prelude::*;
 
 use super::{Ray, Reference};
@@ -326,10 +325,7 @@ impl Reference<'_> {
                 k += 1.0;
             }
         }
-        let clip = &self.scene.clip;
-        if clip.enabled {
-            let [a, b, c, dc] = clip.plane;
-            let normal = DVec3::new(a, b, c);
+        if let Some((normal, dc)) = self.clip_plane() {
             let along = normal.dot(ray.dir_unit);
             if along != 0.0 {
                 cuts.push(-(normal.dot(ray.eye_unit) + dc) / along);

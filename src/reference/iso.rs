@@ -49,12 +49,6 @@ impl Reference<'_> {
                 || self.lut.sample(d)[3] >= s.iso.min_alpha - ALPHA_SLACK)
     }
 
-    pub(super) fn clipped(&self, u: DVec3) -> bool {
-        let clip = &self.scene.clip;
-        let [a, b, c, dc] = clip.plane;
-        clip.enabled && a * u.x + b * u.y + c * u.z + dc > 0.0
-    }
-
     /// The density at `ray(t)` when that sample is accepted.
     fn accepted_at(&self, ray: &Ray, t: f64) -> Option<f64> {
         let u = ray.eye_unit + t * ray.dir_unit;
@@ -71,7 +65,7 @@ impl Reference<'_> {
         let mut t_prev = ray.t_enter;
         let mut found = None;
         for k in 0..r.max_steps {
-            let t = ray.t_enter + (f64::from(k) + ray.jitter) * r.step;
+            let t = self.lattice_t(ray, u64::from(k));
             if t >= ray.t_exit {
                 break;
             }

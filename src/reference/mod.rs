@@ -1,10 +1,15 @@
 //! The CPU reference renderer: SPEC §3–6 in f64, one pixel at a time, rows in parallel.
 //!
 //! It is the oracle for every GPU pass and the ground truth for studies, so it favours clarity
-//! over speed: no skipping, exact trilinear weights. Pre-integrated rendering reads the same
+//! over speed: exact trilinear weights, and empty-space skipping only where a method under test
+//! (adaptive DVR, [`adaptive`]) itself skips. Pre-integrated rendering reads the same
 //! [`PreintTable`] the GPU uploads (in f64, with exact bilinear weights): the table is part of
-//! the method under test, the fine-step opacity-corrected reference is the ground truth. No
-//! Vulkan.
+//! the method under test, the fine-step opacity-corrected reference is the ground truth.
+//!
+//! Every pass takes its sample positions from one lattice rule (`Reference::lattice_t`, SPEC §3,
+//! with its inverse `lattice_k_at_or_after`) and hides samples by one clip rule
+//! (`Reference::clipped`, over `clip_plane`, which the exact integral also uses to cut its
+//! pieces at the plane). No Vulkan.
 
 mod adaptive;
 mod exact;
@@ -166,9 +171,32 @@ impl<'a> Reference<'a> {
         }
     }
 
-    /// SPEC §3: lattice sample `k` of `ray` is at `t0 + (k + j) step`.
+    /// SPEC §3: lattice sample `k` of `ray` is at `t0 + (k + j) step`. The one lattice rule:
+    /// every pass that marches the lattice (DVR, MIP, isosurface, pre-integration, empty-space
+    /// skipping) takes its sample positions from here.
     pub(super) fn lattice_t(&self, ray: &Ray, k: u64) -> f64 {
         ray.t_enter + (k as f64 + ray.jitter) * self.scene.render.step
+    }
+
+    /// The inverse of [`Reference::lattice_t`]: the smallest `k` (as f64, maybe negative or
+    /// past the end) whose sample lies at or after `t`, `ceil((t - t0) / step - j)`.
+    pub(super) fn lattice_k_at_or_after(&self, ray: &Ray, t: f64) -> f64 {
+        ((t - ray.t_enter) / self.scene.render.step - ray.jitter).ceil()
+    }
+
+    /// The clip plane `a x + b y + c z + d` (in U) as its normal `(a, b, c)` and `d`, when the
+    /// scene's clip is on.
+    pub(super) fn clip_plane(&self) -> Option<(DVec3, f64)> {
+        let clip = &self.scene.clip;
+        let [a, b, c, d] = clip.plane;
+        clip.enabled.then(|| (DVec3::new(a, b, c), d))
+    }
+
+    /// SPEC's clip rule, the one clip test: a sample at `u` is hidden when the plane is on and
+    /// `a x + b y + c z + d > 0` there.
+    pub(super) fn clipped(&self, u: DVec3) -> bool {
+        self.clip_plane()
+            .is_some_and(|(normal, d)| normal.dot(u) + d > 0.0)
     }
 
     /// The lattice indices `[first, end)` of the ray's visible samples: `t_k < t_exit`,

@@ -63,7 +63,7 @@ impl Reference<'_> {
         }
         let mut at_exit = false;
         for k in 0..r.max_steps {
-            let t = ray.t_enter + (f64::from(k) + ray.jitter) * r.step;
+            let t = self.lattice_t(ray, u64::from(k));
             if t >= ray.t_exit {
                 at_exit = true;
                 break;
