@@ -146,6 +146,56 @@ fn write_params_layout(module: &naga::Module, out_dir: &Path) {
     std::fs::write(out_dir.join("params_layout.rs"), text).expect("OUT_DIR is writable");
 }
 
+/// One line per resource binding `module` declares, `(module, set, binding, kind, name)`, for
+/// `bindings.rs`: the kind is the descriptor type the resource needs (`sampled_image`,
+/// `storage_image`, `sampler`, `uniform_buffer`, `storage_buffer`), read from naga's global
+/// variables, so a test can hold the Rust descriptor set layout to what the shaders declare.
+/// Self-contained: `main` calls it once per compiled module and [`write_bindings`] once.
+fn binding_rows(module_name: &str, module: &naga::Module) -> String {
+    let mut rows = String::new();
+    for (_, var) in module.global_variables.iter() {
+        let Some(binding) = &var.binding else {
+            continue;
+        };
+        let kind = match (&var.space, &module.types[var.ty].inner) {
+            (naga::AddressSpace::Uniform, _) => "uniform_buffer",
+            (naga::AddressSpace::Storage { .. }, _) => "storage_buffer",
+            (_, naga::TypeInner::Sampler { .. }) => "sampler",
+            (
+                _,
+                naga::TypeInner::Image {
+                    class: naga::ImageClass::Storage { .. },
+                    ..
+                },
+            ) => "storage_image",
+            (_, naga::TypeInner::Image { .. }) => "sampled_image",
+            _ => "other",
+        };
+        let _ = writeln!(
+            rows,
+            "    ({module_name:?}, {}, {}, {kind:?}, {:?}),",
+            binding.group,
+            binding.binding,
+            // A buffer block's instance may be anonymous: then the block's name.
+            var.name
+                .as_deref()
+                .or(module.types[var.ty].name.as_deref())
+                .unwrap_or("")
+        );
+    }
+    rows
+}
+
+/// Writes `bindings.rs` from [`binding_rows`]' lines of every module.
+fn write_bindings(rows: &str, out_dir: &Path) {
+    let text = format!(
+        "/// `(module, set, binding, kind, name)` of every resource each compiled module \
+         declares, from naga.\npub const SHADER_BINDINGS: &[(&str, u32, u32, &str, &str)] = \
+         &[\n{rows}];\n"
+    );
+    std::fs::write(out_dir.join("bindings.rs"), text).expect("OUT_DIR is writable");
+}
+
 fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga::Module), String> {
     let path = PathBuf::from("glsl").join(format!("{pass}.comp"));
     let mut exp = Expanded {
@@ -228,6 +278,7 @@ fn main() {
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     let write_committed = std::env::var("VKVOL_WRITE_SPIRV").is_ok_and(|v| v == "1");
     let mut failed = false;
+    let mut bindings = String::new();
     let mut builds = Vec::new();
     for (pass, axes) in PASSES {
         for features in combinations(axes) {
@@ -262,6 +313,7 @@ fn main() {
                 if *pass == "dvr" && features.is_empty() {
                     write_params_layout(&module, &out_dir);
                 }
+                bindings.push_str(&binding_rows(name, &module));
                 std::fs::write(out_dir.join(name), &bytes).expect("OUT_DIR is writable");
                 if write_committed {
                     std::fs::create_dir_all("spirv").expect("spirv/ can be created");
@@ -280,6 +332,7 @@ fn main() {
     }
     modules.push_str("];\n");
     std::fs::write(out_dir.join("modules.rs"), modules).expect("OUT_DIR is writable");
+    write_bindings(&bindings, &out_dir);
     if failed {
         panic!("shader compilation failed (see the messages above, with file and line)");
     }

@@ -19,6 +19,8 @@
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]): on a SIMD CPU driver both sides of a branch run.
 
+#[cfg(test)]
+mod binding_table;
 mod dispatch;
 mod interactive;
 pub mod params;

@@ -1,0 +1,244 @@
+//! The benchmark protocol behind `vkvol bench`: which scenes, what is timed and how, and the
+//! figures derived from it, as text and CSV. The CLI only parses its arguments and prints.
+//!
+//! The default set is Marschner-Lobb at 256^3, a sparse synthetic (a small opaque core in a
+//! 256^3 sphere field) and every dataset preset in the scenes folder whose volume file is
+//! present. For each scene and image side (square images), [`measure`] times the scene's pass
+//! without empty-space skipping, then the sampling ceiling (a pass that only takes the DVR
+//! rays' trilinear samples), then the pass with skipping: each the median of `repeats` GPU
+//! timestamped dispatches after [`WARMUP`] untimed ones. A [`Row`] holds the three timings;
+//! the speedup and the fractions of the ceiling come from them. Volumes load once through the
+//! shared cache. Renders through [`crate::render`]; touches no Vulkan itself.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::render::{Pass, Renderer, Timing, percentile};
+use crate::scene::{OneOrThree, Scene, SyntheticDesc};
+use crate::transfer::{Point, TransferFunction};
+use crate::volume::cache::Cache;
+use crate::voxel::FieldKind;
+
+/// Host memory the bench keeps for volumes shared between its runs.
+pub const CACHE_BYTES: u64 = 2 << 30;
+
+/// Untimed dispatches before each measurement.
+pub const WARMUP: usize = 3;
+
+fn synthetic(kind: FieldKind, n: u32) -> Scene {
+    let mut scene = Scene::builtin_default();
+    scene.volume.synthetic = Some(SyntheticDesc {
+        kind,
+        n: OneOrThree::One(n),
+        spacing: OneOrThree::One(1.0),
+    });
+    scene
+}
+
+/// The default benchmark set, named: the two synthetic scenes, then the dataset presets of
+/// `scenes_dir` (not the `iso_*` and `study_*` scenes made from the same files) in file-name
+/// order. Presets whose volume file is missing are left out; the second list says which, one
+/// line each, for the user.
+///
+/// # Errors
+/// [`Error::Io`] when the folder cannot be read, the scene's errors for a preset that does
+/// not load.
+pub fn default_scenes(scenes_dir: &Path) -> Result<(Vec<(String, Scene)>, Vec<String>)> {
+    let mut out = vec![(
+        "marschner_lobb_256".to_string(),
+        synthetic(FieldKind::MarschnerLobb, 256),
+    )];
+    // Sparse: only d > 0.85 of the sphere field is visible, a core of radius 0.15 in U.
+    let mut sparse = synthetic(FieldKind::Sphere, 256);
+    sparse.model.rotation_deg = [0.0; 3];
+    sparse.transfer_function = TransferFunction::Points(vec![
+        Point {
+            d: 0.0,
+            rgba: [0.0; 4],
+        },
+        Point {
+            d: 0.85,
+            rgba: [0.0; 4],
+        },
+        Point {
+            d: 1.0,
+            rgba: [1.0, 0.8, 0.5, 0.6],
+        },
+    ]);
+    out.push(("sparse_core_256".to_string(), sparse));
+    let mut presets: Vec<PathBuf> = std::fs::read_dir(scenes_dir)
+        .map_err(|e| Error::io(scenes_dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    presets.sort();
+    let mut skipped = Vec::new();
+    for path in presets {
+        let scene = Scene::load(&path)?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        // The dataset presets, not the isosurface and study scenes made from the same files.
+        let dataset = |n: &str| !n.starts_with("iso_") && !n.starts_with("study_");
+        match (scene.volume_path(), name) {
+            (Some(volume), Some(name)) if volume.exists() && dataset(&name) => {
+                out.push((name, scene));
+            }
+            (Some(volume), Some(name)) if dataset(&name) => {
+                skipped.push(format!("skipping {name}: {} not here", volume.display()));
+            }
+            _ => {}
+        }
+    }
+    Ok((out, skipped))
+}
+
+/// One measurement: a scene at one image side.
+#[derive(Clone, Debug)]
+pub struct Row {
+    /// The scene's name.
+    pub name: String,
+    /// Image side in pixels.
+    pub size: u32,
+    /// The scene's pass.
+    pub pass: Pass,
+    /// The pass without empty-space skipping.
+    pub off: Timing,
+    /// The pass with it.
+    pub on: Timing,
+    /// The sampling ceiling at the same size.
+    pub ceiling: Timing,
+}
+
+impl Row {
+    /// Time without skipping over time with it.
+    pub fn speedup(&self) -> f64 {
+        self.off.median_ms() / self.on.median_ms()
+    }
+
+    /// Samples per second without skipping, as a fraction of the ceiling's: how close the
+    /// marcher itself comes to what the device can sample.
+    pub fn of_ceiling(&self) -> f64 {
+        self.off.samples_per_second() / self.ceiling.samples_per_second()
+    }
+
+    /// The naive marcher's samples over the time with skipping, as a fraction of the ceiling:
+    /// above 1 where skipping beats the naive bound.
+    pub fn effective_of_ceiling(&self) -> f64 {
+        (self.off.samples as f64 / (self.on.median_ms() / 1e3)) / self.ceiling.samples_per_second()
+    }
+
+    /// The row as the table prints it (columns as [`header`]).
+    pub fn line(&self) -> String {
+        format!(
+            "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2}",
+            self.name,
+            self.size,
+            self.pass.name(),
+            self.off.median_ms(),
+            self.on.median_ms(),
+            self.speedup(),
+            self.off.samples,
+            self.on.samples,
+            self.off.samples_per_second() / 1e6,
+            self.ceiling.samples_per_second() / 1e6,
+            self.of_ceiling(),
+            self.effective_of_ceiling(),
+            1e3 / self.on.median_ms()
+        )
+    }
+}
+
+/// The table's column names, aligned as [`Row::line`].
+pub fn header() -> String {
+    format!(
+        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7}",
+        "scene",
+        "size",
+        "pass",
+        "ms_noskip",
+        "ms_skip",
+        "speedup",
+        "samples",
+        "samp_skip",
+        "Ms/s",
+        "ceil_Ms/s",
+        "of_ceil",
+        "eff_ceil",
+        "fps"
+    )
+}
+
+/// Times every scene at every side as the protocol says (see the module doc), calling `each`
+/// with each row as it is measured.
+///
+/// # Errors
+/// The volume's load errors and the renderer's errors.
+pub fn measure(
+    renderer: &mut Renderer,
+    scenes: &[(String, Scene)],
+    sizes: &[u32],
+    repeats: usize,
+    mut each: impl FnMut(&Row),
+) -> Result<Vec<Row>> {
+    let cache = Cache::new(CACHE_BYTES);
+    let mut rows = Vec::new();
+    for (name, scene) in scenes {
+        let volume = cache.load_scene(scene)?;
+        renderer.upload_volume(&volume)?;
+        let pass = Pass::for_scene(scene);
+        for &size in sizes {
+            let mut scene = scene.clone();
+            scene.camera.width = size;
+            scene.camera.height = size;
+            scene.render.empty_space_skipping = false;
+            let off = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
+            let ceiling = renderer.time_pass(&scene, Pass::Ceiling, WARMUP, repeats)?;
+            scene.render.empty_space_skipping = true;
+            let on = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
+            let row = Row {
+                name: name.clone(),
+                size,
+                pass,
+                off,
+                on,
+                ceiling,
+            };
+            each(&row);
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+/// The rows as CSV, with a header line.
+pub fn csv(rows: &[Row]) -> String {
+    let mut out = String::from(
+        "scene,width,height,pass,ms_noskip,ms_noskip_p10,ms_noskip_p90,ms_skip,ms_skip_p10,\
+         ms_skip_p90,speedup,samples_noskip,samples_skip,samples_per_s_skip,ceiling_ms,\
+         ceiling_samples,ceiling_samples_per_s,fraction_of_ceiling,effective_fraction_of_ceiling\n",
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4}\n",
+            r.name,
+            r.size,
+            r.size,
+            r.pass.name(),
+            r.off.median_ms(),
+            percentile(&r.off.ms, 0.1),
+            percentile(&r.off.ms, 0.9),
+            r.on.median_ms(),
+            percentile(&r.on.ms, 0.1),
+            percentile(&r.on.ms, 0.9),
+            r.speedup(),
+            r.off.samples,
+            r.on.samples,
+            r.on.samples_per_second(),
+            r.ceiling.median_ms(),
+            r.ceiling.samples,
+            r.ceiling.samples_per_second(),
+            r.of_ceiling(),
+            r.effective_of_ceiling()
+        ));
+    }
+    out
+}
