@@ -498,10 +498,11 @@ fn no_two_top_level_modules_import_each_other() {
     };
     let mut found = Vec::new();
     for ((a, b), example) in &edges {
-        if a < b && !allowed(a, b) {
-            if let Some(back) = edges.get(&(b.clone(), a.clone())) {
-                found.push(format!("{a} <-> {b} ({example}; {back})"));
-            }
+        if a < b
+            && !allowed(a, b)
+            && let Some(back) = edges.get(&(b.clone(), a.clone()))
+        {
+            found.push(format!("{a} <-> {b} ({example}; {back})"));
         }
     }
     assert!(

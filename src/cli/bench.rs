@@ -53,10 +53,11 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     let scenes = if args.scenes.is_empty() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
-        let (mut all, skipped) = bench::default_scenes(&dir)?;
-        for line in skipped {
+        let set = bench::default_scenes(&dir)?;
+        for line in &set.skipped {
             eprintln!("note: {line}");
         }
+        let mut all = set.scenes;
         if !args.only.is_empty() {
             let unknown: Vec<&String> = args
                 .only

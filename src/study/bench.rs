@@ -35,15 +35,24 @@ fn synthetic(kind: FieldKind, n: u32) -> Scene {
     scene
 }
 
+/// The default benchmark set.
+#[derive(Clone, Debug)]
+pub struct DefaultSet {
+    /// The scenes by name, in the order they are timed.
+    pub scenes: Vec<(String, Scene)>,
+    /// One line per dataset preset left out because its volume file is missing.
+    pub skipped: Vec<String>,
+}
+
 /// The default benchmark set, named: the two synthetic scenes, then the dataset presets of
 /// `scenes_dir` (not the `iso_*` and `study_*` scenes made from the same files) in file-name
-/// order. Presets whose volume file is missing are left out; the second list says which, one
-/// line each, for the user.
+/// order. Presets whose volume file is missing are left out and listed in
+/// [`DefaultSet::skipped`].
 ///
 /// # Errors
 /// [`Error::Io`] when the folder cannot be read, the scene's errors for a preset that does
 /// not load.
-pub fn default_scenes(scenes_dir: &Path) -> Result<(Vec<(String, Scene)>, Vec<String>)> {
+pub fn default_scenes(scenes_dir: &Path) -> Result<DefaultSet> {
     let mut out = vec![(
         "marschner_lobb_256".to_string(),
         synthetic(FieldKind::MarschnerLobb, 256),
@@ -88,7 +97,10 @@ pub fn default_scenes(scenes_dir: &Path) -> Result<(Vec<(String, Scene)>, Vec<St
             _ => {}
         }
     }
-    Ok((out, skipped))
+    Ok(DefaultSet {
+        scenes: out,
+        skipped,
+    })
 }
 
 /// One measurement: a scene at one image side.
