@@ -1,9 +1,9 @@
 //! The house rules on who may import whom, read from the sources (no build, no GPU).
 //!
-//! Every `src/**/*.rs` file is read as text. Its code (comments and string-free lines are not
-//! parsed, see [`code_lines`]; `#[cfg(test)]` modules and what follows them are left out, tests
-//! may reach anything) gives the file's references: `use` trees (braces expanded) and inline
-//! paths that start with `crate::`, `super::`, `self::` or a child module's name. A reference
+//! Every `src/**/*.rs` file is read as text. Its code (comments and string literals blanked,
+//! see [`code_lines`]; a `#[cfg(test)]` module and what follows it are left out, tests may reach
+//! anything) gives the file's references: `use` trees (braces expanded) and inline paths that
+//! start with `crate::`, `super::`, `self::` or a child module's name. A reference
 //! lands in the deepest file its path names (`crate::volume::formats::LoadOptions` lands in
 //! `src/volume/formats/mod.rs`). References into a crate root (`lib.rs`, `main.rs`) are not
 //! counted: the root only declares modules and re-exports them. `main.rs` and `src/cli/` are the
