@@ -118,3 +118,46 @@ pub fn histogram(volume: &Volume) -> Vec<u32> {
         .map(|&c| u32::try_from(c).unwrap_or(u32::MAX))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::LoadDesc;
+
+    fn raw_scene(downsample: Option<u32>) -> Scene {
+        let mut scene = Scene::default();
+        scene.volume.path = Some("/nowhere/v_8x8x8_uint8.raw".into());
+        scene.volume.load = downsample.map(|d| LoadDesc {
+            downsample: Some(d),
+            ..LoadDesc::default()
+        });
+        scene
+    }
+
+    #[test]
+    fn the_key_tells_load_options_apart_and_ends_in_the_file_name() {
+        let plain = volume_key(&raw_scene(None));
+        assert_eq!(plain, "file /nowhere/v_8x8x8_uint8.raw");
+        let halved = volume_key(&raw_scene(Some(2)));
+        assert_ne!(plain, halved, "the same file downsampled is another volume");
+        assert!(halved.ends_with("/v_8x8x8_uint8.raw"), "{halved}");
+        assert_eq!(halved, volume_key(&raw_scene(Some(2))));
+        assert_eq!(volume_key(&Scene::default()), "none");
+    }
+
+    #[test]
+    fn the_editor_histogram_is_the_volume_modules() {
+        let v =
+            crate::volume::synthetic::generate(crate::voxel::FieldKind::Sphere, [12; 3], [1.0; 3])
+                .expect("sphere");
+        let h = histogram(&v);
+        let expected = Histogram::new(&v.voxels, HISTOGRAM_BINS, 0.0, 1.0);
+        assert_eq!(h.len(), HISTOGRAM_BINS);
+        assert!(
+            h.iter()
+                .map(|&c| u64::from(c))
+                .eq(expected.bins.iter().copied())
+        );
+        assert_eq!(h.iter().map(|&c| u64::from(c)).sum::<u64>(), 12 * 12 * 12);
+    }
+}
