@@ -31,13 +31,11 @@
 //! (by a factor of about 16 for smooth pieces, 4 or 8 where a TF kink lies inside a sub-step):
 //! [`Exact::error_rmse`] is the truth's error estimate a study states and does not fit below.
 
-use glam::DVec3;
 use rayon::prelude::*;
 
 use super::{Ray, Reference};
-use crate::frame::Frame;
+use crate::frame::{self, Frame};
 use crate::scene::{Classification, Scene};
-use crate::study::metrics::measure;
 use crate::transfer::Lut;
 use crate::volume::Volume;
 
@@ -218,7 +216,8 @@ pub struct Exact {
 impl Exact {
     /// RMSE (over RGB) between the two quadratures: a bound of [`Exact::frame`]'s own error.
     pub fn error_rmse(&self) -> f64 {
-        measure(&self.coarse, &self.frame).rmse
+        // The frames are the same size; a non-finite channel makes the estimate infinite.
+        frame::compare(&self.coarse, &self.frame, f64::INFINITY).map_or(f64::INFINITY, |d| d.rmse)
     }
 }
 
@@ -326,10 +325,7 @@ impl Reference<'_> {
                 k += 1.0;
             }
         }
-        let clip = &self.scene.clip;
-        if clip.enabled {
-            let [a, b, c, dc] = clip.plane;
-            let normal = DVec3::new(a, b, c);
+        if let Some((normal, dc)) = self.clip_plane() {
             let along = normal.dot(ray.dir_unit);
             if along != 0.0 {
                 cuts.push(-(normal.dot(ray.eye_unit) + dc) / along);
