@@ -4,9 +4,24 @@
 //! enough context (the Vulkan call, the file, the scene key) for a one-line message a user can act
 //! on. The CLI prints them with `anyhow`; nothing in the library panics on user input.
 
+use std::fmt;
 use std::path::PathBuf;
 
-use crate::vk::VkCode;
+/// A Vulkan result code as [`Error::Vulkan`] carries it: its value and its name (`vk/` makes
+/// them from `ash`'s codes; nothing else names `ash`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct VkCode {
+    /// The `VkResult` value.
+    pub raw: i32,
+    /// Its name, e.g. `ERROR_OUT_OF_DEVICE_MEMORY`.
+    pub name: String,
+}
+
+impl fmt::Display for VkCode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.name)
+    }
+}
 
 /// What went wrong, in words a user can act on.
 #[derive(Debug, thiserror::Error)]

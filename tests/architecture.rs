@@ -27,40 +27,7 @@ use std::path::{Path, PathBuf};
 /// Files outside `src/vk/` that still name `ash::`, each with the reason. The test fails for a
 /// file that names `ash::` and is not listed, and for a listed file that no longer does (then
 /// delete its line), so the list can only shrink.
-const ASH_PENDING: &[(&str, &str)] = &[
-    (
-        "error.rs",
-        "issue 10: `VkResultExt` (ash results to Error::Vulkan) moves into vk/ with the render rework",
-    ),
-    (
-        "render/dispatch.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "render/interactive.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "render/mod.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "render/preint.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "render/target.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "render/upload.rs",
-        "issue 10: render/ records through vk/'s typed helpers after the render rework",
-    ),
-    (
-        "viewer/overlay.rs",
-        "a doc comment names the `ash::Device` egui-ash-renderer clones; the viewer rework words it",
-    ),
-];
+const ASH_PENDING: &[(&str, &str)] = &[];
 
 /// Sibling files allowed to import each other, each with the reason they are one unit.
 const FILE_PAIRS: &[(&str, &str, &str)] = &[
@@ -73,11 +40,6 @@ const FILE_PAIRS: &[(&str, &str, &str)] = &[
         "vk/device.rs",
         "vk/physical.rs",
         "one step, device creation: physical.rs chooses the GPU and fills device.rs's DeviceInfo",
-    ),
-    (
-        "render/dispatch.rs",
-        "render/interactive.rs",
-        "issue 10: the render rework replaces both by passes that record (cmd_*); drop this then",
     ),
 ];
 

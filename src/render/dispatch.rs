@@ -5,7 +5,7 @@
 
 use super::params::{self, Params};
 use super::target::Target;
-use super::{OutputFormat, Pass, Rendered, Renderer, Timing, interactive};
+use super::{OutputFormat, Pass, Rendered, Renderer, Timing};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
@@ -192,7 +192,7 @@ impl Renderer {
         match finish {
             Finish::Nothing => {}
             Finish::ReadBack => cmd_read_back(cmd, target),
-            Finish::ForTransfer => interactive::cmd_ready_for_transfer(cmd, target),
+            Finish::ForTransfer => target.cmd_ready_for_transfer(cmd),
         }
         Ok(())
     }
@@ -263,7 +263,7 @@ fn cmd_poison(cmd: Cmd<'_>, target: &Target) {
 /// Copies the output image and counts to their host-visible buffers.
 fn cmd_read_back(cmd: Cmd<'_>, target: &Target) {
     // The pass's writes must finish before the copies read them.
-    interactive::cmd_ready_for_transfer(cmd, target);
+    target.cmd_ready_for_transfer(cmd);
     cmd.copy_image_to_buffer(
         target.image.raw,
         target.image.extent(),

@@ -7,12 +7,11 @@
 //! it, and before the next frame writes it.
 
 use super::dispatch::{Finish, Prepared, no_target};
-use super::target::Target;
 use super::{OutputFormat, Pass, Renderer};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::Scene;
-use crate::vk::{Cmd, Image, access, raw as vk};
+use crate::vk::{Cmd, Image, access};
 
 impl Renderer {
     /// Makes a frame of `scene` with the pass its mode selects ready to be recorded into the
@@ -135,21 +134,4 @@ impl Renderer {
         })?;
         Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
     }
-}
-
-/// Ends a render for a later transfer: the image to TRANSFER_SRC_OPTIMAL, the counts visible
-/// to transfers.
-pub(super) fn cmd_ready_for_transfer(cmd: Cmd<'_>, target: &Target) {
-    // The pass's image writes must finish before a later blit, copy or readback reads them.
-    cmd.image_barrier(
-        target.image.raw,
-        (
-            vk::ImageLayout::GENERAL,
-            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-        ),
-        access::COMPUTE_WRITE,
-        access::TRANSFER_READ,
-    );
-    // The pass's count writes must finish before a later copy reads them.
-    cmd.memory_barrier(access::COMPUTE_WRITE, access::TRANSFER_READ);
 }

@@ -7,7 +7,9 @@ use crate::vk::raw as vk;
 use super::OutputFormat;
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::vk::{Buffer, BufferDesc, Device, Image, ImageDesc, ImageKind, MemoryLocation};
+use crate::vk::{
+    Buffer, BufferDesc, Cmd, Device, Image, ImageDesc, ImageKind, MemoryLocation, access,
+};
 
 /// The output image and counts of one size and format.
 pub(super) struct Target {
@@ -120,5 +122,24 @@ fn not_mapped() -> Error {
     Error::Allocation {
         what: "readback buffer".into(),
         reason: "not host visible".into(),
+    }
+}
+
+impl Target {
+    /// Ends a render for a later transfer: the image to TRANSFER_SRC_OPTIMAL, the counts
+    /// visible to transfers.
+    pub(super) fn cmd_ready_for_transfer(&self, cmd: Cmd<'_>) {
+        // The pass's image writes must finish before a later blit, copy or readback reads them.
+        cmd.image_barrier(
+            self.image.raw,
+            (
+                vk::ImageLayout::GENERAL,
+                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            ),
+            access::COMPUTE_WRITE,
+            access::TRANSFER_READ,
+        );
+        // The pass's count writes must finish before a later copy reads them.
+        cmd.memory_barrier(access::COMPUTE_WRITE, access::TRANSFER_READ);
     }
 }

@@ -1,24 +1,15 @@
 //! Vulkan result codes as the crate's [`Error::Vulkan`]: the one place that converts them.
 
-use std::fmt;
-
 use ash::vk;
 
-use crate::error::{Error, Result};
-
-/// A Vulkan result code, as [`Error::Vulkan`] carries it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct VkCode(pub(crate) vk::Result);
-
-impl fmt::Display for VkCode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        fmt::Display::fmt(&self.0, f)
-    }
-}
+use crate::error::{Error, Result, VkCode};
 
 impl From<vk::Result> for VkCode {
     fn from(result: vk::Result) -> VkCode {
-        VkCode(result)
+        VkCode {
+            raw: result.as_raw(),
+            name: result.to_string(),
+        }
     }
 }
 

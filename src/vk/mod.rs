@@ -28,7 +28,6 @@ mod swapchain;
 pub use buffer::{Buffer, BufferDesc};
 pub use command::{Access, Cmd, CommandPool, access};
 pub use device::{Device, DeviceDesc, DeviceInfo, ValidationLog, list_devices};
-pub use error::VkCode;
 pub use frames::{
     FRAME_TIMESTAMPS, FrameCmd, FrameTimes, Frames, Stamp, cmd_begin_rendering, cmd_end_rendering,
 };
