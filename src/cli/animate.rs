@@ -152,8 +152,11 @@ pub fn run(
         started.elapsed().as_secs_f64(),
         if reference { ", CPU reference" } else { "" }
     );
-    match &gpu_state {
-        Some((device, _)) => check_validation(device),
+    match gpu_state {
+        Some((device, renderer)) => {
+            drop(renderer);
+            check_validation(device)
+        }
         None => Ok(()),
     }
 }

@@ -228,7 +228,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         vkvol::output::write_atomically(path, csv(&rows).as_bytes())?;
         println!("wrote {}", path.display());
     }
-    check_validation(&device)
+    drop(renderer);
+    check_validation(device)
 }
 
 fn print_row(r: &Row) {

@@ -62,7 +62,7 @@ fn device_info(gpu: &GpuArgs) -> Result<()> {
     ] {
         println!("format {name}: {:?}", device.format_features(format));
     }
-    check_validation(&device)
+    check_validation(device)
 }
 
 fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) -> Result<()> {

@@ -42,9 +42,11 @@ impl GpuArgs {
     }
 }
 
-/// Fails when the validation layer reported anything (always passes without `--validate`).
-pub fn check_validation(device: &Device) -> Result<()> {
-    let messages = device.validation_log().take();
+/// Destroys the device and fails when the validation layer reported anything, during the run or
+/// while the device was destroyed (always passes without `--validate`). Drop everything that
+/// holds the device first (the renderer): a device still held is reported as a message.
+pub fn check_validation(device: Arc<Device>) -> Result<()> {
+    let messages = device.finish();
     if messages.is_empty() {
         return Ok(());
     }

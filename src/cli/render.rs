@@ -380,7 +380,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             timing.samples
         );
     }
-    check_validation(&device)
+    drop(renderer);
+    check_validation(device)
 }
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has

@@ -150,7 +150,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     write_outputs(
         &args.out, &name, &runs, &methods, &truth, &renderer, &orders,
     )?;
-    check_validation(&device)
+    drop(renderer);
+    check_validation(device)
 }
 
 fn write_outputs(

@@ -356,6 +356,31 @@ impl Device {
         self.log.clone()
     }
 
+    /// Destroys the device root and returns every validation message not yet taken, including
+    /// those the layer reports while the device is destroyed (objects never destroyed,
+    /// `VUID-vkDestroyDevice-device-00378`). Call it after every wrapper holding the device is
+    /// gone: when another `Arc` still holds it, nothing is destroyed and, with validation on,
+    /// one more message says so (empty without validation).
+    pub fn finish(self: Arc<Self>) -> Vec<String> {
+        let log = self.log.clone();
+        let validation = self.debug_utils.is_some();
+        let held = match Arc::try_unwrap(self) {
+            Ok(device) => {
+                drop(device);
+                None
+            }
+            Err(shared) => Some(Arc::strong_count(&shared) - 1),
+        };
+        let mut messages = log.take();
+        if let Some(others) = held.filter(|_| validation) {
+            messages.push(format!(
+                "vkvol: the device is still held by {others} other owner(s), so it was not \
+                 destroyed and objects left at vkDestroyDevice went unchecked"
+            ));
+        }
+        messages
+    }
+
     /// Locks the allocator.
     pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
         // The allocator's state is consistent between calls: a poisoned lock is still usable.

@@ -2,8 +2,10 @@
 //! CPU reference comparison, and failure artefacts (actual, expected and difference images).
 #![allow(dead_code)]
 
+use std::ops::{Deref, DerefMut};
 use std::path::PathBuf;
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 use vkvol::frame::{Diff, Frame, compare, difference_image};
 use vkvol::render::{OutputFormat, Renderer};
@@ -11,33 +13,79 @@ use vkvol::scene::Scene;
 use vkvol::vk::{Device, DeviceDesc};
 use vkvol::volume::{Volume, Voxels};
 
-static RENDERER: OnceLock<Option<Mutex<Renderer>>> = OnceLock::new();
+/// The shared renderer, built by the first test that asks and torn down by the last one out.
+static RENDERER: Mutex<Option<Renderer>> = Mutex::new(None);
+/// Tests holding or waiting for the shared renderer.
+static USERS: AtomicUsize = AtomicUsize::new(0);
+
+/// A test's hold on the shared renderer. When the last test holding or waiting for it lets go,
+/// it drops the renderer and the device and fails the test if the validation layer reported
+/// anything not yet taken, including what it reports while the device is destroyed (objects
+/// never destroyed). The next test builds a fresh one.
+pub struct Gpu {
+    slot: MutexGuard<'static, Option<Renderer>>,
+}
+
+impl Deref for Gpu {
+    type Target = Renderer;
+    fn deref(&self) -> &Renderer {
+        self.slot.as_ref().expect("built while held")
+    }
+}
+
+impl DerefMut for Gpu {
+    fn deref_mut(&mut self) -> &mut Renderer {
+        self.slot.as_mut().expect("built while held")
+    }
+}
+
+impl Drop for Gpu {
+    fn drop(&mut self) {
+        // A failing test leaves the renderer to the next one: it has failed already.
+        if USERS.fetch_sub(1, Ordering::SeqCst) != 1 || std::thread::panicking() {
+            return;
+        }
+        let Some(renderer) = self.slot.take() else {
+            return;
+        };
+        let device = renderer.device().clone();
+        drop(renderer);
+        let messages = device.finish();
+        assert!(
+            messages.is_empty(),
+            "validation layer reported {} message(s) by the time the shared device was destroyed:\n{}",
+            messages.len(),
+            messages.join("\n")
+        );
+    }
+}
 
 /// The shared renderer on a device with validation on. Without a Vulkan device the tests fail,
 /// unless `VKVOL_SKIP_GPU=1` says to skip them (and they print that they did).
-pub fn renderer() -> Option<MutexGuard<'static, Renderer>> {
-    let slot = RENDERER.get_or_init(|| {
-        if std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1") {
-            return None;
-        }
+pub fn renderer() -> Option<Gpu> {
+    if std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1") {
+        eprintln!("skipping GPU test: VKVOL_SKIP_GPU=1");
+        return None;
+    }
+    USERS.fetch_add(1, Ordering::SeqCst);
+    let mut slot = RENDERER.lock().unwrap_or_else(|e| e.into_inner());
+    if slot.is_none() {
         let device = Device::new(&DeviceDesc {
             validation: true,
             name: None,
             ..Default::default()
         })
         .unwrap_or_else(|e| {
+            USERS.fetch_sub(1, Ordering::SeqCst);
             panic!("no Vulkan device with validation ({e}); set VKVOL_SKIP_GPU=1 to skip GPU tests")
         });
         eprintln!("GPU tests on {} ({})", device.info.name, device.info.driver);
-        Some(Mutex::new(Renderer::new(&device).expect("renderer")))
-    });
-    match slot {
-        Some(m) => Some(m.lock().unwrap_or_else(|e| e.into_inner())),
-        None => {
-            eprintln!("skipping GPU test: VKVOL_SKIP_GPU=1");
-            None
-        }
+        *slot = Some(Renderer::new(&device).unwrap_or_else(|e| {
+            USERS.fetch_sub(1, Ordering::SeqCst);
+            panic!("renderer: {e}")
+        }));
     }
+    Some(Gpu { slot })
 }
 
 /// Fails the test if the validation layer said anything since the last call.
