@@ -104,5 +104,6 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         vkvol::output::write_atomically(path, bench::csv(&rows).as_bytes())?;
         println!("wrote {}", path.display());
     }
-    check_validation(&device)
+    drop(renderer);
+    check_validation(device)
 }
