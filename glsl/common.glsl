@@ -235,8 +235,11 @@ uint brick_at(Ray ray, float t, out float brick_end) {
 
 // Non-empty bricks one run may span: longer runs mean fewer trips between the brick test and
 // the sampling loop (lanes of a wave diverge less), shorter ones less look-ahead wasted on rays
-// that terminate early. Measured in docs/perf.md.
-const uint RUN_BRICKS = 4u;
+// that terminate early. 64 (in effect: up to the next empty brick) against 4 made VisMale DVR
+// 3% faster and changed nothing on Engine and Daisy (docs/perf.md §6). A pass may define
+// PASS_RUN_BRICKS to take another (MIP: its bricks are judged against the running maximum
+// only at a run's start).
+const uint RUN_BRICKS = 64u;
 // Adaptive steps span at most this many lattice steps: half a 16-voxel brick at one step per
 // voxel, so a step never jumps over a brick's worth of structure.
 const uint MAX_STRIDE = 8u;

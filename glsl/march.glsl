@@ -24,6 +24,8 @@ uint march(Ray ray, Span span, inout uint k) {
 #ifdef ADAPTIVE
     // A run is one brick: its stride is chosen for it.
     const uint run_bricks = 1u;
+#elif defined(PASS_RUN_BRICKS)
+    const uint run_bricks = PASS_RUN_BRICKS;
 #else
     const uint run_bricks = RUN_BRICKS;
 #endif

@@ -23,8 +23,17 @@ pub struct Prepared {
     pub format: OutputFormat,
 }
 
-/// Skipping starts to pay once more than this fraction of the bricks is empty (measured: docs/perf.md).
-const MIN_EMPTY: f64 = 0.0;
+/// Skipping pays for a pass's brick walk once more than this fraction of the bricks is empty
+/// (measured on lavapipe, docs/perf.md §6). DVR: VisMale under the pair TF with 28%, 36%, 54%
+/// and 79% of its bricks empty ran 0.96x, 1.01x, 1.20x and 2.7x as fast with skipping as
+/// without: it breaks even near a third. MIP and iso walk wherever any brick is empty: MIP also skips the bricks that cannot
+/// beat a ray's running maximum, iso stops at its first hit.
+fn min_empty(pass: Pass) -> f64 {
+    match pass {
+        Pass::Dvr => 0.33,
+        _ => 0.0,
+    }
+}
 
 impl Renderer {
     /// Renders `scene` with the pass its mode selects.
@@ -125,11 +134,8 @@ impl Renderer {
         params.flags |= extra_flags;
         self.update_lut(scene)?;
         let empty_fraction = self.update_mask(scene, pass)?;
-        // With few empty bricks the brick tests cost more than they save (docs/perf.md).
-        // MIP also skips bricks that cannot beat a ray's running maximum, but that alone did
-        // not pay for the brick walk on VisMale (docs/perf.md §5): it walks only where some
-        // bricks are empty, as the other passes do.
-        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > MIN_EMPTY {
+        // With few empty bricks the brick walk costs more than it saves (min_empty).
+        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > min_empty(pass) {
             params.flags |= params::FLAG_SKIP;
         }
         // Adaptive steps walk the bricks too: the walk is what reads their variation.
