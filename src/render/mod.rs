@@ -1,5 +1,8 @@
 //! The passes and the headless renderer. Knows nothing about windows, and calls no Vulkan
-//! function itself: it records through [`crate::vk::Cmd`].
+//! function itself: it records through [`crate::vk::Cmd`]. It names Vulkan's enums, flags and
+//! plain structs (formats, layouts, usage, descriptor types) through [`crate::vk::raw`];
+//! the handles it passes (`image.raw`, `image.view`, `buffer.raw`) belong to `vk/`'s wrappers,
+//! which create and destroy them, and go back into `vk/`'s calls. No `unsafe` here.
 //!
 //! A frame is two steps: `prepare` uploads what the pass reads (parameters, LUT, masks, the
 //! pre-integration table) and sizes the target, then [`Renderer::cmd_render`] records the
@@ -10,7 +13,9 @@
 //! gradient builders and the uploads are recording functions too, each submitted and waited on
 //! where the data is first needed.
 //!
-//! Every pass shares one binding table (`glsl/common.glsl`):
+//! Every pass shares one binding table (bindings 0 to 7 declared in `glsl/common.glsl`, 8 to 10
+//! by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
+//! the shaders declare):
 //!
 //! | binding | resource |
 //! | --- | --- |

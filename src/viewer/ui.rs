@@ -191,11 +191,15 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
     ))
     .on_hover_text(
         "GPU time of each pass, from timestamp queries (the blit's includes waiting for the \
-         swapchain image). On lavapipe the ray march's timestamps read near 0 once the overlay \
-         has drawn (a driver quirk): see the wall clock below",
+         swapchain image); the ray march's is from the last frame that had one. Each timestamp \
+         is followed by a spare one, which makes lavapipe take it at once, so the march's \
+         stamps bracket it there too",
     );
     ui.label(format!("ray march wall clock {}", ms(f.march_wall_ms)))
-        .on_hover_text("From submission to the fence, as the CPU sees it");
+        .on_hover_text(
+            "From the ray march frame's submission to its fence, as the CPU sees it (that frame's \
+             blit and overlay included)",
+        );
     ui.horizontal(|ui| {
         ui.label(format!(
             "{:.1} fps  image {}x{}",

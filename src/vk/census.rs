@@ -8,7 +8,8 @@
 //! buffers, textures and their memory), and the instance, messenger and logical device, which
 //! the [`Census::devices`] count stands for. The validation layer reports every object still
 //! alive at `vkDestroyDevice` (`VUID-vkDestroyDevice-device-00378`), egui's included, and the
-//! viewer reads its log after the device root has dropped, so `--validate` covers those.
+//! viewer reads its log after the device root has dropped (the other `--validate` commands
+//! through [`super::Device::finish`]), so `--validate` covers those.
 //!
 //! The soak test ([`crate::viewer::script`]'s `stats` command, `tests/soak.rs`) reads
 //! [`snapshot`] during a long scripted session and after the device is gone: every count must

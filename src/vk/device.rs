@@ -1,5 +1,7 @@
 //! The device root: instance, validation messenger, physical device choice, logical device,
 //! the compute queue and the memory allocator. Everything else holds an `Arc<Device>`.
+//! [`Device::finish`] destroys the device and only then reads the validation log, so what the
+//! layer reports inside `vkDestroyDevice` (objects left alive) is in it.
 
 use std::ffi::{CStr, CString, c_void};
 use std::mem::ManuallyDrop;
