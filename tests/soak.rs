@@ -22,6 +22,8 @@
 //! figures. Like `tests/viewer.rs`, it needs an X display and skips with `VKVOL_SKIP_VIEWER=1`;
 //! it holds one X connection for its run so the server cannot reset under it (docs/testing.md).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -44,19 +46,6 @@ const FRAMES_PER_STEP: u32 = 10;
 /// the test. Planted leaks: 16 KiB of heap a frame fails the CI version (+13.5 MiB), 8 KiB a
 /// frame does not (+4.3 MiB). GPU objects do not rely on this bound: the census catches one.
 const RSS_TOLERANCE: u64 = 8 << 20;
-
-/// The starting scene: the Marschner-Lobb field with a banded transfer function (six points).
-const SCENE_A: &str = r#"{
-  "volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}},
-  "model": {"rotation_deg": [-90, 0, 0]},
-  "camera": {"eye": [2.2, 1.9, 2.2], "width": 160, "height": 120},
-  "background": [0.05, 0.05, 0.08],
-  "render": {"step": 0.02},
-  "transfer_function": {"points": [
-    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.3, "rgba": [0, 0, 0, 0]},
-    {"d": 0.4, "rgba": [0.2, 0.4, 1.0, 0.1]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
-    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.4]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}
-}"#;
 
 /// The other volume: an anisotropic sphere of another size (a new 3D texture, brick grid and
 /// histogram), with the default two-point ramp.
@@ -135,7 +124,7 @@ fn a_long_session_stays_flat_and_frees_everything() {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("soak");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("test folder");
-    std::fs::write(dir.join("a.json"), SCENE_A).expect("scene a");
+    std::fs::write(dir.join("a.json"), common::VIEWER_SCENE).expect("scene a");
     std::fs::write(dir.join("b.json"), SCENE_B).expect("scene b");
     let stats = dir.join("stats.jsonl");
 

@@ -19,24 +19,13 @@
 //! connection before the first test starts a viewer and keeps it until the test process exits:
 //! the server always has a client, so it never resets under the tests.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use vkvol::frame::{Frame, compare};
-
-/// A small scene: the Marschner-Lobb field with a banded transfer function.
-const SCENE: &str = r#"{
-  "volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}},
-  "model": {"rotation_deg": [-90, 0, 0]},
-  "camera": {"eye": [2.2, 1.9, 2.2], "width": 160, "height": 120},
-  "background": [0.05, 0.05, 0.08],
-  "render": {"step": 0.02},
-  "transfer_function": {"points": [
-    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.3, "rgba": [0, 0, 0, 0]},
-    {"d": 0.4, "rgba": [0.2, 0.4, 1.0, 0.1]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
-    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.4]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}
-}"#;
 
 const BACKGROUND: [f32; 3] = [0.05, 0.05, 0.08];
 
@@ -80,7 +69,7 @@ fn workdir(name: &str) -> (PathBuf, PathBuf) {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("test folder");
     let scene = dir.join("scene.json");
-    std::fs::write(&scene, SCENE).expect("scene file");
+    std::fs::write(&scene, common::VIEWER_SCENE).expect("scene file");
     (dir, scene)
 }
 

@@ -212,3 +212,17 @@ pub fn constant_volume(n: u32, q: u16) -> Volume {
     )
     .expect("constant volume")
 }
+
+/// The viewer tests' scene: the Marschner-Lobb field with a banded transfer function (six
+/// points), small enough for lavapipe to march every frame.
+pub const VIEWER_SCENE: &str = r#"{
+  "volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}},
+  "model": {"rotation_deg": [-90, 0, 0]},
+  "camera": {"eye": [2.2, 1.9, 2.2], "width": 160, "height": 120},
+  "background": [0.05, 0.05, 0.08],
+  "render": {"step": 0.02},
+  "transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.3, "rgba": [0, 0, 0, 0]},
+    {"d": 0.4, "rgba": [0.2, 0.4, 1.0, 0.1]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
+    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.4]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}
+}"#;
