@@ -28,6 +28,7 @@ const uint FLAG_SHADE = 256u;
 const uint FLAG_HEADLIGHT = 512u;
 const uint FLAG_ADAPTIVE = 1024u;
 const uint FLAG_GRADIENT_OPACITY = 2048u;
+const uint FLAG_SKIP_ENTRY = 4096u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
@@ -215,22 +216,72 @@ Span visible_span(Ray ray) {
     return s;
 }
 
-// The brick holding the point at distance t (its index), and where the ray leaves it.
-uint brick_at(Ray ray, float t, out float brick_end) {
+// The brick holding the point at distance t: its index, and its box in U.
+uint brick_box(Ray ray, float t, out vec3 lo, out vec3 hi) {
     vec3 n = p.volume_size.xyz;
     float side = float(p.brick_grid.w);
     ivec3 last = ivec3(p.brick_grid.xyz) - 1;
     vec3 x = ((ray.eye_unit + t * ray.dir_unit) * 0.5 + 0.5) * n - 0.5;  // texel space
     ivec3 b = clamp(ivec3(floor(x / side)), ivec3(0), last);
     // The brick spans texel x in [b side, (b + 1) side); the outer bricks reach the box faces.
-    vec3 lo = mix(2.0 * (vec3(b) * side + 0.5) / n - 1.0, vec3(-1.0), equal(b, ivec3(0)));
-    vec3 hi = mix(2.0 * (vec3(b + 1) * side + 0.5) / n - 1.0, vec3(1.0), equal(b, last));
+    lo = mix(2.0 * (vec3(b) * side + 0.5) / n - 1.0, vec3(-1.0), equal(b, ivec3(0)));
+    hi = mix(2.0 * (vec3(b + 1) * side + 0.5) / n - 1.0, vec3(1.0), equal(b, last));
+    return uint(b.x) + p.brick_grid.x * (uint(b.y) + p.brick_grid.y * uint(b.z));
+}
+
+// The brick holding the point at distance t (its index), and where the ray leaves it.
+uint brick_at(Ray ray, float t, out float brick_end) {
+    vec3 lo;
+    vec3 hi;
+    uint b = brick_box(ray, t, lo, hi);
     vec3 face = mix(lo, hi, greaterThan(ray.dir_unit, vec3(0.0)));
     vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
     // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
     t_face = mix(t_face, vec3(3.0e38), equal(ray.dir_unit, vec3(0.0)));
     brick_end = min(min(t_face.x, t_face.y), t_face.z);
-    return uint(b.x) + p.brick_grid.x * (uint(b.y) + p.brick_grid.y * uint(b.z));
+    return b;
+}
+
+// The brick holding the point at distance t (its index), and where the ray enters it.
+uint brick_entered_at(Ray ray, float t, out float brick_start) {
+    vec3 lo;
+    vec3 hi;
+    uint b = brick_box(ray, t, lo, hi);
+    vec3 face = mix(hi, lo, greaterThan(ray.dir_unit, vec3(0.0)));
+    vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
+    t_face = mix(t_face, vec3(-3.0e38), equal(ray.dir_unit, vec3(0.0)));
+    brick_start = max(max(t_face.x, t_face.y), t_face.z);
+    return b;
+}
+
+// Entry and exit skipping (FLAG_SKIP_ENTRY, where few bricks are empty and walking every run
+// would cost more than it saves): the span without the lattice samples in the empty bricks a
+// ray crosses before its first non-empty brick and after its last. What remains is one run.
+// Samples are assigned to bricks as next_run assigns them, so the image does not change.
+Span occupied_span(Ray ray, Span s) {
+    // Bounded as next_run's walk; each pass removes at least one sample.
+    uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
+    for (uint i = 0u; i < crossings && s.first < s.end; i++) {
+        float brick_end;
+        uint b = brick_at(ray, sample_t(ray, s.first), brick_end);
+        if (brick_info[b].x >= 0.0) {
+            break;
+        }
+        float past = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
+        s.first = min(max(lattice_index(past), s.first + 1u), s.end);
+    }
+    for (uint i = 0u; i < crossings && s.end > s.first; i++) {
+        float brick_start;
+        uint b = brick_entered_at(ray, sample_t(ray, s.end - 1u), brick_start);
+        if (brick_info[b].x >= 0.0) {
+            break;
+        }
+        // The first lattice index at or past the brick's entry: it and every later one lie in
+        // this brick or in the empty ones after it.
+        float first = ceil((brick_start - ray.t_enter) / p.step - ray.jitter);
+        s.end = max(min(lattice_index(first), s.end - 1u), s.first);
+    }
+    return s;
 }
 
 // Non-empty bricks one run may span: longer runs mean fewer trips between the brick test and
@@ -280,7 +331,7 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
               uint max_bricks, inout float spent, out uint stride) {
     stride = 1u;
     if ((p.flags & FLAG_SKIP) == 0u) {
-        return span.end;
+        return span.end;  // no skipping, or only at the ends (occupied_span)
     }
     bool adaptive = (p.flags & FLAG_ADAPTIVE) != 0u;
     uint run_end = k;

@@ -17,6 +17,10 @@
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
 // the march, k is left at that sample; else at span.end.
 uint march(Ray ray, Span span, inout uint k) {
+    if ((p.flags & FLAG_SKIP_ENTRY) != 0u) {
+        span = occupied_span(ray, span);
+        k = max(k, span.first);
+    }
     uint samples = 0u;
     // The error budget adaptive steps have spent so far (SPEC 3b).
     float spent = 0.0;

@@ -202,3 +202,55 @@ fn the_mask_follows_the_transfer_function() {
     );
     drop(r);
 }
+
+/// A slab from voxel x = B + 2 on (n = 4 B): the bricks at x = 0 are empty, their one-voxel
+/// apron included. A quarter of the bricks is under the third where DVR walks every run, so it
+/// skips only the empty bricks at each ray's ends (`occupied_span`). Rays along +x enter through the empty
+/// brick, rays along -x leave through it; a faint TF lets them cross the whole slab.
+fn slab_after_first_brick() -> Volume {
+    let side = vkvol::render::skipping::BRICK_SIDE;
+    let n = 4 * side;
+    let mut data = vec![0u8; (n * n * n) as usize];
+    for z in 0..n {
+        for y in 0..n {
+            for x in side + 2..n {
+                data[(x + n * (y + n * z)) as usize] = 200;
+            }
+        }
+    }
+    Volume::new(
+        "slab",
+        [n; 3],
+        [1.0; 3],
+        Voxels::U8(data),
+        SourceInfo {
+            format: "test".into(),
+            source_type: SourceType::U8,
+            value_range: (0.0, 255.0),
+            credits: vec![],
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn few_empty_bricks_are_skipped_at_the_rays_ends_only() {
+    let volume = slab_after_first_brick();
+    for (name, eye) in [("entry", "[-3, 0.4, 0.3]"), ("exit", "[3, 0.3, -0.4]")] {
+        let s = scene(&format!(
+            r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 4}}}},
+                "camera": {{"eye": {eye}, "width": 48, "height": 48}},
+                "render": {{"step": 0.01}},
+                "transfer_function": {{"points": [{{"d": 0, "rgba": [0, 0, 0, 0]}},
+                    {{"d": 0.5, "rgba": [0, 0, 0, 0]}}, {{"d": 0.7, "rgba": [1, 0.6, 0.2, 0.01]}},
+                    {{"d": 1, "rgba": [1, 1, 1, 0.01]}}]}}}}"#
+        ));
+        let Some((off, on)) = same_with_and_without(&format!("slab_{name}"), &s, &volume) else {
+            return;
+        };
+        assert!(
+            on < off,
+            "slab_{name}: the empty end brick should be skipped"
+        );
+    }
+}

@@ -23,11 +23,13 @@ pub struct Prepared {
     pub format: OutputFormat,
 }
 
-/// Skipping pays for a pass's brick walk once more than this fraction of the bricks is empty
-/// (measured on lavapipe, docs/perf.md §6). DVR: VisMale under the pair TF with 28%, 36%, 54%
-/// and 79% of its bricks empty ran 0.96x, 1.01x, 1.20x and 2.7x as fast with skipping as
-/// without: it breaks even near a third. MIP and iso walk wherever any brick is empty: MIP also skips the bricks that cannot
-/// beat a ray's running maximum, iso stops at its first hit.
+/// Walking every run of bricks pays once more than this fraction of them is empty (measured on
+/// lavapipe, docs/perf.md §6). DVR: VisMale under the pair TF with 28%, 36%, 54% and 79% of
+/// its bricks empty ran 0.96x, 1.01x, 1.20x and 2.7x as fast with run skipping as without: it
+/// breaks even near a third; under it DVR skips only the empty bricks at a ray's two ends
+/// (`occupied_span` in `glsl/common.glsl`: VisMale 1.12x). MIP and iso walk wherever any brick
+/// is empty: MIP also skips the bricks that cannot beat a ray's running maximum, iso stops at
+/// its first hit.
 fn min_empty(pass: Pass) -> f64 {
     match pass {
         Pass::Dvr => 0.33,
@@ -134,12 +136,19 @@ impl Renderer {
         params.flags |= extra_flags;
         self.update_lut(scene)?;
         let empty_fraction = self.update_mask(scene, pass)?;
-        // With few empty bricks the brick walk costs more than it saves (min_empty).
-        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > min_empty(pass) {
-            params.flags |= params::FLAG_SKIP;
+        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > 0.0 {
+            // Walking every run pays only past min_empty; below it DVR skips the empty bricks
+            // at a ray's two ends only (one walk each, no runs).
+            if empty_fraction > min_empty(pass) {
+                params.flags |= params::FLAG_SKIP;
+            } else if pass == Pass::Dvr {
+                params.flags |= params::FLAG_SKIP_ENTRY;
+            }
         }
+
         // Adaptive steps walk the bricks too: the walk is what reads their variation.
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
+            params.flags &= !params::FLAG_SKIP_ENTRY;
             params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
         }
         self.params.write(bytemuck::bytes_of(&params))?;

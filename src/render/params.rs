@@ -32,9 +32,12 @@ pub const FLAG_HEADLIGHT: u32 = 512;
 pub const FLAG_ADAPTIVE: u32 = 1024;
 /// Shaded DVR: opacity scaled by the gradient-magnitude ramp.
 pub const FLAG_GRADIENT_OPACITY: u32 = 2048;
+/// With `FLAG_SKIP`: skip only the empty bricks before a ray's first non-empty one, then march
+/// the rest of the ray as one run (set by the renderer where few bricks are empty).
+pub const FLAG_SKIP_ENTRY: u32 = 4096;
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 12] = [
+pub const FLAGS: [(&str, u32); 13] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -47,6 +50,7 @@ pub const FLAGS: [(&str, u32); 12] = [
     ("FLAG_HEADLIGHT", FLAG_HEADLIGHT),
     ("FLAG_ADAPTIVE", FLAG_ADAPTIVE),
     ("FLAG_GRADIENT_OPACITY", FLAG_GRADIENT_OPACITY),
+    ("FLAG_SKIP_ENTRY", FLAG_SKIP_ENTRY),
 ];
 
 /// The shader's `Params` block.
