@@ -110,15 +110,15 @@ fn marschner_lobb_with_the_default_scene() {
 /// read voxel B.
 fn plane_at_brick_border() -> Volume {
     let side = vkvol::render::skipping::BRICK_SIDE;
-    let n = 3 * side;
-    let mut data = vec![0u8; (n * n * n) as usize];
-    for z in 0..n {
-        for y in 0..n {
-            data[(side + n * (y + n * z)) as usize] = 255;
-        }
-    }
+    varying_along_x("plane", 3 * side, |x| if x == side { 255 } else { 0 })
+}
+
+/// An `n`³ 8-bit volume whose voxels depend on x only: `value(x)`.
+fn varying_along_x(name: &str, n: u32, value: impl Fn(u32) -> u8) -> Volume {
+    let row: Vec<u8> = (0..n).map(value).collect();
+    let data = row.repeat((n * n) as usize);
     Volume::new(
-        "plane",
+        name,
         [n; 3],
         [1.0; 3],
         Voxels::U8(data),
@@ -209,28 +209,7 @@ fn the_mask_follows_the_transfer_function() {
 /// brick, rays along -x leave through it; a faint TF lets them cross the whole slab.
 fn slab_after_first_brick() -> Volume {
     let side = vkvol::render::skipping::BRICK_SIDE;
-    let n = 4 * side;
-    let mut data = vec![0u8; (n * n * n) as usize];
-    for z in 0..n {
-        for y in 0..n {
-            for x in side + 2..n {
-                data[(x + n * (y + n * z)) as usize] = 200;
-            }
-        }
-    }
-    Volume::new(
-        "slab",
-        [n; 3],
-        [1.0; 3],
-        Voxels::U8(data),
-        SourceInfo {
-            format: "test".into(),
-            source_type: SourceType::U8,
-            value_range: (0.0, 255.0),
-            credits: vec![],
-        },
-    )
-    .unwrap()
+    varying_along_x("slab", 4 * side, |x| if x >= side + 2 { 200 } else { 0 })
 }
 
 #[test]
