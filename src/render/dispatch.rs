@@ -136,7 +136,10 @@ impl Renderer {
         params.flags |= extra_flags;
         self.update_lut(scene)?;
         let empty_fraction = self.update_mask(scene, pass)?;
-        if scene.render.empty_space_skipping && pass.skips() && empty_fraction > 0.0 {
+        if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
+            // Adaptive steps walk every brick, skipping or not: the walk reads their variation.
+            params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
+        } else if scene.render.empty_space_skipping && pass.skips() && empty_fraction > 0.0 {
             // Walking every run pays only past min_empty; below it DVR skips the empty bricks
             // at a ray's two ends only (one walk each, no runs).
             if empty_fraction > min_empty(pass) {
@@ -144,12 +147,6 @@ impl Renderer {
             } else if pass == Pass::Dvr {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
-        }
-
-        // Adaptive steps walk the bricks too: the walk is what reads their variation.
-        if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
-            params.flags &= !params::FLAG_SKIP_ENTRY;
-            params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
         }
         self.params.write(bytemuck::bytes_of(&params))?;
         if pass == Pass::DvrPreint {
