@@ -18,20 +18,26 @@ use std::path::{Path, PathBuf};
 
 /// The passes, one compute shader each, and their specializations: one module for every
 /// combination of one choice per axis (`""` is the feature left out). A feature `f` defines `F`
-/// in the shader and adds `-f` to the module's name (`dvr-oc-shade.rgba8.spv`).
+/// in the shader and adds `-f` to the module's name (`dvr-oc-shade.rgba8.spv`). Every pass is
+/// also built for each volume layout ([`LAYOUTS`]).
 const PASSES: &[(&str, &[&[&str]])] = &[
     (
         "dvr",
         &[
             &["", "oc", "adaptive"],
             &["", "shade", "shade_exact", "shade_volume"],
+            LAYOUTS,
         ],
     ),
-    ("mip", &[]),
-    ("iso", &[]),
-    ("ceiling", &[]),
-    ("dvr_preint", &[]),
+    ("mip", &[LAYOUTS]),
+    ("iso", &[LAYOUTS]),
+    ("ceiling", &[LAYOUTS]),
+    ("dvr_preint", &[LAYOUTS]),
 ];
+
+/// The volume's layouts on the device (`VolumeLayout` in `src/render/mod.rs`): a 3D texture, or
+/// slice pairs in an RG 2D array (`PAIRS`).
+const LAYOUTS: &[&str] = &["", "pairs"];
 
 /// Every combination of one choice per axis of `axes`.
 fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {
@@ -54,7 +60,8 @@ fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {
 }
 /// Output storage-image formats each pass is built for.
 const FORMATS: &[&str] = &["rgba8", "rgba32f"];
-/// Compute shaders that write no image: built once (the shared include still needs a format).
+/// Compute shaders that write no image: built once per layout (the shared include still needs a
+/// format).
 const UTILITIES: &[&str] = &["minmax", "gradients"];
 
 /// The expanded source and, for each of its lines, where it came from.
@@ -272,6 +279,14 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
     Ok((words.iter().flat_map(|w| w.to_le_bytes()).collect(), module))
 }
 
+/// A module's name before its format: the pass and its features, joined by `-`.
+fn stem(pass: &str, features: &[&str]) -> String {
+    std::iter::once(pass)
+        .chain(features.iter().copied())
+        .collect::<Vec<_>>()
+        .join("-")
+}
+
 fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-env-changed=VKVOL_WRITE_SPIRV");
@@ -282,10 +297,7 @@ fn main() {
     let mut builds = Vec::new();
     for (pass, axes) in PASSES {
         for features in combinations(axes) {
-            let stem: String = std::iter::once(*pass)
-                .chain(features.iter().copied())
-                .collect::<Vec<_>>()
-                .join("-");
+            let stem = stem(pass, &features);
             for format in FORMATS {
                 builds.push((
                     *pass,
@@ -297,7 +309,10 @@ fn main() {
         }
     }
     for u in UTILITIES {
-        builds.push((*u, "rgba32f", Vec::new(), format!("{u}.spv")));
+        for features in combinations(&[LAYOUTS]) {
+            let name = format!("{}.spv", stem(u, &features));
+            builds.push((*u, "rgba32f", features, name));
+        }
     }
     let mut modules = String::from(
         "/// Every module `build.rs` produces, by file name (what `spirv/` must hold).\n\

@@ -4,8 +4,16 @@
 // 8x8 = 64 invocations: a whole wave on most GPUs, square for coherent neighbouring rays.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
+#ifdef PAIRS
+// Binding 11: the volume as slice pairs (the PAIRS layout, src/render/upload.rs): layer z of an
+// RG 2D array holds slice z in r and slice z + 1 in g (the last slice twice), R8G8_UNORM or
+// R16G16_UNORM. One bilinear read at layer z gives both slices, so a trilinear sample is one
+// filtered read and a lerp instead of a 3D filtered read (on lavapipe, half the texel fetches).
+layout(set = 0, binding = 11) uniform texture2DArray volume_pairs;
+#else
 // Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1.
 layout(set = 0, binding = 0) uniform texture3D volume_tex;
+#endif
 // Binding 1: linear filtering, clamp to edge: SPEC 2's trilinear rule.
 layout(set = 0, binding = 1) uniform sampler linear_clamp;
 // Binding 2: the transfer function LUT (256 x RGBA), sampled with binding 1.
@@ -132,9 +140,29 @@ float window(float v) {
     return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
 }
 
+// The normalized voxel at texel i (inside the volume).
+float voxel(ivec3 i) {
+#ifdef PAIRS
+    return texelFetch(sampler2DArray(volume_pairs, linear_clamp), i, 0).r;
+#else
+    return texelFetch(sampler3D(volume_tex, linear_clamp), i, 0).r;
+#endif
+}
+
 // SPEC 2: trilinear sample at u in U (uvw = (u + 1) / 2), through the window.
 float density(vec3 u) {
-    return window(textureLod(sampler3D(volume_tex, linear_clamp), u * 0.5 + 0.5, 0.0).r);
+    vec3 uvw = u * 0.5 + 0.5;
+#ifdef PAIRS
+    // Clamp to edge along z as the sampler does along x and y: texel z in [0, n - 1], where the
+    // last layer pairs the last slice with itself.
+    float n = p.volume_size.z;
+    float z = clamp(uvw.z * n - 0.5, 0.0, n - 1.0);
+    float layer = floor(z);
+    vec2 v = textureLod(sampler2DArray(volume_pairs, linear_clamp), vec3(uvw.xy, layer), 0.0).rg;
+    return window(mix(v.x, v.y, z - layer));
+#else
+    return window(textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r);
+#endif
 }
 
 // SPEC 4: (d, d, d, d) or LUT(d), the LUT read at texel coordinate d N - 0.5 by the sampler.

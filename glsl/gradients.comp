@@ -8,10 +8,6 @@
 // Binding 10: the gradient volume (RGBA16F), read back through binding 9 by dvr.comp.
 layout(set = 0, binding = 10, rgba16f) uniform writeonly image3D gradient_out;
 
-float voxel(ivec3 i) {
-    return texelFetch(sampler3D(volume_tex, linear_clamp), i, 0).r;
-}
-
 void main() {
     ivec3 i = ivec3(gl_GlobalInvocationID);
     ivec3 n = ivec3(p.volume_size.xyz);

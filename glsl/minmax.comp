@@ -22,14 +22,14 @@ void main() {
     for (int z = first.z; z <= last.z; z++) {
         for (int y = first.y; y <= last.y; y++) {
             for (int x = first.x; x <= last.x; x++) {
-                float v = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(x, y, z), 0).r;
+                float v = voxel(ivec3(x, y, z));
                 lo_v = min(lo_v, v);
                 hi_v = max(hi_v, v);
                 // Neighbours inside the region: +x, +y, +z (clamped to it: a zero difference).
                 ivec3 q = min(ivec3(x, y, z) + 1, last);
-                float vx = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(q.x, y, z), 0).r;
-                float vy = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(x, q.y, z), 0).r;
-                float vz = texelFetch(sampler3D(volume_tex, linear_clamp), ivec3(x, y, q.z), 0).r;
+                float vx = voxel(ivec3(q.x, y, z));
+                float vy = voxel(ivec3(x, q.y, z));
+                float vz = voxel(ivec3(x, y, q.z));
                 slope = max(slope, max(abs(vx - v), max(abs(vy - v), abs(vz - v))));
             }
         }

@@ -74,6 +74,14 @@ pub enum Error {
         /// What is wrong and what is allowed.
         reason: String,
     },
+    /// An environment variable of ours holds a value we do not know.
+    #[error("environment variable {variable}: {reason}")]
+    Environment {
+        /// The variable, e.g. `VKVOL_VOLUME_LAYOUT`.
+        variable: String,
+        /// What is wrong and what is allowed.
+        reason: String,
+    },
     /// A file could not be read or written. The OS error is part of the message, not a
     /// `source`: printed with its chain (`{:#}`) it would appear twice.
     #[error("{}: {}", .path.display(), io_reason(.error))]

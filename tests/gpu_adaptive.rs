@@ -1,7 +1,9 @@
-//! Adaptive sampling (SPEC §3b): the GPU against the f64 reference of the same scheme, and the
-//! bound it promises: against the lattice image (`adaptive_error = 0`), RMSE <= 1/255 and the
-//! 99th percentile <= 3/255 at `adaptive_error = 1/255`, on every test scene, never with more
-//! samples; a larger bound takes fewer.
+//! Adaptive sampling (SPEC §3b): the scheme itself (`AdaptivePolicy::Always`), the GPU against
+//! the f64 reference of the same scheme, and the bound it promises: against the lattice image
+//! (`adaptive_error = 0`), RMSE <= 1/255 and the 99th percentile <= 3/255 at
+//! `adaptive_error = 1/255`, on every test scene, never with more samples; a larger bound takes
+//! fewer. And what users get (`WherePays`): the lattice image itself wherever the scheme cannot
+//! save enough to pay for its walk, on the GPU and in the reference alike.
 
 mod common;
 
@@ -10,6 +12,7 @@ use std::path::Path;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
+use vkvol::render::skipping::AdaptivePolicy;
 use vkvol::scene::Scene;
 
 /// SPEC §3b's unit: one PNG level.
@@ -73,9 +76,12 @@ fn adaptive_gpu_matches_its_reference() {
     for (name, scene) in scenes() {
         let adaptive = with_error(&scene, LEVEL);
         let volume = vkvol::load_scene_volume(&adaptive).unwrap();
-        let cpu = reference::render(&adaptive, &volume);
+        let cpu =
+            reference::render_with_adaptive_policy(&adaptive, &volume, AdaptivePolicy::Always);
         let Some(mut r) = renderer() else { return };
+        r.set_adaptive_policy(AdaptivePolicy::Always);
         let gpu = gpu_render(&mut r, &adaptive, &volume);
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
         assert_close(
             &format!("adaptive_{name}"),
             &gpu.frame,
@@ -92,7 +98,7 @@ fn adaptive_holds_the_bound_and_never_takes_more_samples() {
         let volume = vkvol::load_scene_volume(&scene).unwrap();
         // The f64 reference: the scheme's own error, without texture filtering in it.
         let d = compare(
-            &reference::render(&adaptive, &volume),
+            &reference::render_with_adaptive_policy(&adaptive, &volume, AdaptivePolicy::Always),
             &reference::render(&scene, &volume),
             3.0 * LEVEL,
         )
@@ -101,7 +107,9 @@ fn adaptive_holds_the_bound_and_never_takes_more_samples() {
         assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
         let Some(mut r) = renderer() else { continue };
         let lattice = gpu_render(&mut r, &scene, &volume);
+        r.set_adaptive_policy(AdaptivePolicy::Always);
         let fast = gpu_render(&mut r, &adaptive, &volume);
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
         let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
         eprintln!(
             "{name} (GPU, adaptive vs lattice): {d}; samples {} vs {}",
@@ -117,11 +125,13 @@ fn adaptive_zero_is_the_lattice_and_a_larger_bound_saves_more() {
     let (_, scene) = scenes().remove(2);
     let volume = vkvol::load_scene_volume(&scene).unwrap();
     let Some(mut r) = renderer() else { return };
+    r.set_adaptive_policy(AdaptivePolicy::Always);
     let lattice = gpu_render(&mut r, &scene, &volume);
     let zero = gpu_render(&mut r, &with_error(&scene, 0.0), &volume);
     assert_eq!(lattice.frame.pixels, zero.frame.pixels);
     let small = gpu_render(&mut r, &with_error(&scene, LEVEL), &volume);
     let large = gpu_render(&mut r, &with_error(&scene, 8.0 * LEVEL), &volume);
+    r.set_adaptive_policy(AdaptivePolicy::WherePays);
     assert!(
         large.samples < small.samples && small.samples < lattice.samples,
         "samples: lattice {}, E = 1/255 {}, E = 8/255 {}",
@@ -131,7 +141,42 @@ fn adaptive_zero_is_the_lattice_and_a_larger_bound_saves_more() {
     );
 }
 
-/// The shared datasets' presets, when the files are here: the bound on real data.
+/// Users' policy on the test scenes at 1/255, where the scheme saves a few percent at most: the
+/// lattice image and sample count exactly, on the GPU and in the reference.
+#[test]
+fn where_adaptive_steps_cannot_pay_the_lattice_is_kept() {
+    let mut scheme_saved = false;
+    for (name, scene) in scenes() {
+        let adaptive = with_error(&scene, LEVEL);
+        let volume = vkvol::load_scene_volume(&scene).unwrap();
+        assert_eq!(
+            reference::render(&adaptive, &volume).pixels,
+            reference::render(&scene, &volume).pixels,
+            "{name}: the reference left the lattice"
+        );
+        let Some(mut r) = renderer() else { continue };
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
+        let lattice = gpu_render(&mut r, &scene, &volume);
+        let kept = gpu_render(&mut r, &adaptive, &volume);
+        assert_eq!(kept.frame.pixels, lattice.frame.pixels, "{name}: image");
+        assert_eq!(kept.samples, lattice.samples, "{name}: samples");
+        // Where the scheme itself leaves the lattice, keeping it was a decision.
+        r.set_adaptive_policy(AdaptivePolicy::Always);
+        let scheme = gpu_render(&mut r, &adaptive, &volume);
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
+        eprintln!(
+            "{name}: the scheme takes {} samples, the lattice {}",
+            scheme.samples, lattice.samples
+        );
+        scheme_saved |= scheme.samples < lattice.samples;
+    }
+    assert!(
+        scheme_saved || renderer().is_none(),
+        "the scheme saved samples on no scene: the test decides nothing"
+    );
+}
+
+/// The shared datasets' presets, when the files are here: the scheme's bound on real data.
 #[test]
 fn adaptive_holds_the_bound_on_real_presets() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
@@ -148,7 +193,9 @@ fn adaptive_holds_the_bound_on_real_presets() {
         let volume = vkvol::load_scene_volume(&scene).unwrap();
         let Some(mut r) = renderer() else { return };
         let lattice = gpu_render(&mut r, &scene, &volume);
+        r.set_adaptive_policy(AdaptivePolicy::Always);
         let fast = gpu_render(&mut r, &with_error(&scene, LEVEL), &volume);
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
         let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
         eprintln!(
             "{preset}: {d}; samples {} vs {}",

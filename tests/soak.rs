@@ -55,6 +55,10 @@ const SCENE_B: &str = r#"{
   "render": {"step": 0.02}
 }"#;
 
+/// Bytes of alignment padding one sub-allocation may gain or lose by landing elsewhere in its
+/// block (images align to at most 256 bytes on the devices we know).
+const ALIGNMENT_SLACK: u64 = 256;
+
 /// One lap: every kind of change, ending where it started (scene A reopened, 560x200).
 fn lap(k: u32, dir: &Path, stats: &Path) -> String {
     let (a, b) = (dir.join("a.json"), dir.join("b.json"));
@@ -177,10 +181,25 @@ fn a_long_session_stays_flat_and_frees_everything() {
             "{}: live Vulkan objects differ from the end of the first lap",
             s.label
         );
+        // The allocator's byte total counts each sub-allocation's alignment padding, which
+        // depends on where in the block it landed; the census above holds the requested bytes
+        // exactly, so the total may only move by padding.
+        let (m, f) = (
+            s.device_memory.expect("stats has device memory"),
+            first.device_memory.expect("stats has device memory"),
+        );
         assert_eq!(
-            s.device_memory, first.device_memory,
+            (m.blocks, m.block_bytes, m.allocations),
+            (f.blocks, f.block_bytes, f.allocations),
             "{}: device memory differs from the end of the first lap",
             s.label
+        );
+        assert!(
+            m.allocated_bytes.abs_diff(f.allocated_bytes) <= ALIGNMENT_SLACK * m.allocations,
+            "{}: allocated device bytes moved by more than alignment padding: {} against {}",
+            s.label,
+            m.allocated_bytes,
+            f.allocated_bytes
         );
     }
     let rss_peak = compared.iter().map(|s| s.rss_bytes).max().unwrap_or(0);

@@ -10,7 +10,7 @@
 use glam::DVec3;
 
 use super::{Ray, Reference};
-use crate::render::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY};
+use crate::render::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY, stride_cost};
 
 /// The longest stride an adaptive sample may take, in lattice steps (as the shader).
 const MAX_STRIDE: u64 = 8;
@@ -59,12 +59,9 @@ impl Reference<'_> {
     /// `transmittance`, within the budget left (`spent` grows by what the stride costs).
     fn stride(&self, info: [f32; 2], n: u64, transmittance: f64, spent: &mut f64) -> u64 {
         let e = self.scene.render.adaptive_error * BUDGET_PER_ERROR;
-        let (variation, slope) = (f64::from(info[0]), f64::from(info[1]));
         let mut m = MAX_STRIDE;
         while m > 1 {
-            let fm = m as f64;
-            let per_sample = ((fm - 1.0) * variation).min(slope * fm * (fm - 1.0) * 0.5);
-            let cost = per_sample * n.div_ceil(m) as f64 * transmittance;
+            let cost = stride_cost(info, m, n) * transmittance;
             if *spent + cost <= e {
                 *spent += cost;
                 return m;

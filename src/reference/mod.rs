@@ -28,7 +28,7 @@ use rayon::prelude::*;
 
 use crate::frame::Frame;
 use crate::render::Pass;
-use crate::render::skipping::{BrickGrid, MaskKey};
+use crate::render::skipping::{AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey};
 use crate::scene::camera::{View, intersect_unit_box, jitter};
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
@@ -71,17 +71,33 @@ pub struct Ray {
 impl<'a> Reference<'a> {
     /// Prepares a reference render of `scene` over `volume`.
     pub fn new(scene: &'a Scene, volume: &'a Volume) -> Self {
+        Reference::with_adaptive_policy(scene, volume, AdaptivePolicy::WherePays)
+    }
+
+    /// Prepares a reference render of `scene` over `volume` whose adaptive steps follow
+    /// `policy`, as the renderer's (`Renderer::set_adaptive_policy`).
+    pub fn with_adaptive_policy(
+        scene: &'a Scene,
+        volume: &'a Volume,
+        policy: AdaptivePolicy,
+    ) -> Self {
         let lut = scene.transfer_function.bake();
         let r = &scene.render;
         let preint = r
             .preintegrated
             .then(|| PreintTable::build(&lut, r.step, r.absorption_reference_step()));
-        let bricks = (r.adaptive_error > 0.0 && r.mode == Mode::Dvr).then(|| {
-            let grid = BrickGrid::from_volume(volume);
-            let key = MaskKey::new(scene, Pass::Dvr, &lut, volume.dims, volume.extent());
-            let info = grid.brick_info(&key);
-            adaptive::Bricks { grid, info }
-        });
+        // Adaptive steps where the policy runs them, as the renderer decides; else the lattice.
+        let bricks = (r.adaptive_error > 0.0 && r.mode == Mode::Dvr)
+            .then(|| {
+                let grid = BrickGrid::from_volume(volume);
+                let key = MaskKey::new(scene, Pass::Dvr, &lut, volume.dims, volume.extent());
+                let info = grid.brick_info(&key);
+                let budget = r.adaptive_error * BUDGET_PER_ERROR;
+                policy
+                    .runs(&info, budget, key.samples_per_brick())
+                    .then_some(adaptive::Bricks { grid, info })
+            })
+            .flatten();
         let voxel_gradients = r
             .shading
             .as_ref()
@@ -300,4 +316,13 @@ impl<'a> Reference<'a> {
 /// Renders `scene` over `volume` on the CPU.
 pub fn render(scene: &Scene, volume: &Volume) -> Frame {
     Reference::new(scene, volume).render()
+}
+
+/// [`render`] with adaptive steps following `policy`.
+pub fn render_with_adaptive_policy(
+    scene: &Scene,
+    volume: &Volume,
+    policy: AdaptivePolicy,
+) -> Frame {
+    Reference::with_adaptive_policy(scene, volume, policy).render()
 }

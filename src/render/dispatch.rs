@@ -123,7 +123,26 @@ impl Renderer {
         format: OutputFormat,
         extra_flags: u32,
     ) -> Result<Prepared> {
-        let variant = super::Variant::for_scene(scene, pass);
+        let layout = self
+            .volume
+            .as_ref()
+            .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?
+            .layout;
+        self.update_lut(scene)?;
+        let mask = self.update_mask(scene, pass)?;
+        // Where adaptive steps cannot pay, the lattice: the `adaptive_error = 0` image.
+        let lattice;
+        let scene = if scene.render.adaptive_error > 0.0 && !mask.adaptive_pays {
+            lattice = {
+                let mut s = scene.clone();
+                s.render.adaptive_error = 0.0;
+                s
+            };
+            &lattice
+        } else {
+            scene
+        };
+        let variant = super::Variant::for_scene(scene, pass, layout);
         if variant.shade == Some(super::ShadePath::Volume) {
             // Before the parameters: the builder writes its own into the same buffer.
             self.ensure_gradients()?;
@@ -134,8 +153,7 @@ impl Renderer {
             .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
         let mut params = Params::new(scene, volume.dims, volume.extent);
         params.flags |= extra_flags;
-        self.update_lut(scene)?;
-        let empty_fraction = self.update_mask(scene, pass)?;
+        let empty_fraction = mask.empty_fraction;
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
             // Adaptive steps walk every brick, skipping or not: the walk reads their variation.
             params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;

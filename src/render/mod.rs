@@ -13,13 +13,13 @@
 //! gradient builders and the uploads are recording functions too, each submitted and waited on
 //! where the data is first needed.
 //!
-//! Every pass shares one binding table (bindings 0 to 7 declared in `glsl/common.glsl`, 8 to 10
-//! by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
+//! Every pass shares one binding table (bindings 0 to 7 and 11 declared in `glsl/common.glsl`, 8
+//! to 10 by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
 //! the shaders declare):
 //!
 //! | binding | resource |
 //! | --- | --- |
-//! | 0 | the volume, R8_UNORM or R16_UNORM 3D texture |
+//! | 0 | the volume, R8_UNORM or R16_UNORM 3D texture ([`VolumeLayout::Texture3D`]) |
 //! | 1 | linear clamp-to-edge sampler |
 //! | 2 | transfer-function LUT, 256 x RGBA32F 1D texture |
 //! | 3 | output storage image, RGBA8 or RGBA32F |
@@ -30,6 +30,10 @@
 //! | 8 | pre-integration table, RGBA32F 2D texture ([`preint`]) |
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
+//! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
+//!
+//! A volume is uploaded in one layout; the binding of the other names a placeholder, and every
+//! pass is built for both (`-pairs` modules read binding 11).
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]): on a SIMD CPU driver both sides of a branch run.
@@ -48,13 +52,13 @@ mod upload;
 
 use std::sync::Arc;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::scene::{Mode, Scene};
 use crate::transfer::Lut;
 use crate::vk::{
-    Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
-    ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
+    Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, DeviceInfo, Image,
+    ImageDesc, ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
 pub use dispatch::{Finish, Prepared};
 use params::Params;
@@ -118,14 +122,71 @@ pub enum Opacity {
     Adaptive,
 }
 
+/// How the volume's voxels sit on the device. Both hold the data in its own precision; every
+/// pass is built for each (`build.rs`'s `LAYOUTS`), and a sample is SPEC 2's trilinear value in
+/// both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum VolumeLayout {
+    /// One 3D texture (R8 or R16), read by the sampler's trilinear filter: one voxel's bytes
+    /// per voxel. The layout for GPUs, whose texture units filter 3D textures in hardware.
+    Texture3D,
+    /// An RG 2D array (RG8 or RG16) whose layer z holds slice z beside slice z + 1: a sample is
+    /// one bilinear read and a lerp along z. Twice the memory, half the texel fetches: on
+    /// lavapipe, which filters in code, the sampling ceiling rises from 98 to 165 M samples/s
+    /// on VisMale (`docs/perf.md` §7). The layout for CPU devices.
+    SlicePairs,
+}
+
+impl VolumeLayout {
+    /// The layout for `device`: `VKVOL_VOLUME_LAYOUT` (`3d` or `pairs`) when set, else slice
+    /// pairs on a CPU device and a 3D texture elsewhere.
+    ///
+    /// # Errors
+    /// [`Error::Environment`] when the variable holds anything else.
+    pub fn for_device(device: &DeviceInfo) -> Result<VolumeLayout> {
+        match std::env::var("VKVOL_VOLUME_LAYOUT").ok().as_deref() {
+            None | Some("") => Ok(if device.is_cpu {
+                VolumeLayout::SlicePairs
+            } else {
+                VolumeLayout::Texture3D
+            }),
+            Some("3d") => Ok(VolumeLayout::Texture3D),
+            Some("pairs") => Ok(VolumeLayout::SlicePairs),
+            Some(other) => Err(Error::Environment {
+                variable: "VKVOL_VOLUME_LAYOUT".into(),
+                reason: format!("is `{other}`; it must be `3d` or `pairs` (or unset)"),
+            }),
+        }
+    }
+
+    /// The module-name suffix `build.rs` gives this layout.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            VolumeLayout::Texture3D => "",
+            VolumeLayout::SlicePairs => "-pairs",
+        }
+    }
+
+    /// Bytes on the device per voxel byte.
+    pub fn bytes_per_voxel_byte(self) -> u64 {
+        match self {
+            VolumeLayout::Texture3D => 1,
+            VolumeLayout::SlicePairs => 2,
+        }
+    }
+}
+
 /// A pass's compile-time specialization: the features a scene uses, each compiled in only
-/// when used (`build.rs` builds every combination for DVR; the other passes have one).
+/// when used (`build.rs` builds every combination for DVR; the other passes have one), and the
+/// volume's layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Variant {
     /// DVR: how opacity is taken.
     pub opacity: Opacity,
     /// DVR: shading on (SPEC §4b), with gradients from this path.
     pub shade: Option<ShadePath>,
+    /// How the volume the pass reads is laid out.
+    pub layout: VolumeLayout,
 }
 
 /// Where shaded DVR takes its gradients from.
@@ -140,16 +201,14 @@ pub enum ShadePath {
 }
 
 impl Variant {
-    /// The one specialization of passes other than DVR.
-    pub const BASE: Variant = Variant {
-        opacity: Opacity::Lattice,
-        shade: None,
-    };
-
-    /// The specialization `pass` needs for `scene`.
-    pub fn for_scene(scene: &Scene, pass: Pass) -> Variant {
+    /// The specialization `pass` needs for `scene` over a volume laid out as `layout`.
+    pub fn for_scene(scene: &Scene, pass: Pass, layout: VolumeLayout) -> Variant {
         if pass != Pass::Dvr {
-            return Variant::BASE;
+            return Variant {
+                opacity: Opacity::Lattice,
+                shade: None,
+                layout,
+            };
         }
         let r = &scene.render;
         let opacity = if r.adaptive_error > 0.0 {
@@ -162,6 +221,7 @@ impl Variant {
         };
         Variant {
             opacity,
+            layout,
             shade: r
                 .shading
                 .as_ref()
@@ -186,7 +246,7 @@ impl Variant {
             Some(ShadePath::Exact) => "-shade_exact",
             Some(ShadePath::Volume) => "-shade_volume",
         };
-        format!("{opacity}{shade}")
+        format!("{opacity}{shade}{}", self.layout.suffix())
     }
 }
 
@@ -236,10 +296,16 @@ pub struct Rendered {
 /// last (each wrapper also holds an `Arc` to it).
 pub struct Renderer {
     /// Built on first use, by module name (lavapipe compiles each in tens of milliseconds).
+    /// Includes the builders of the occupancy grid (`minmax.comp`) and of the precomputed
+    /// gradient volume (`gradients.comp`).
     pipelines: Vec<(String, ComputePipeline)>,
-    minmax: ComputePipeline,
-    /// Builds the precomputed gradient volume (`gradients.comp`).
-    gradient_builder: ComputePipeline,
+    /// The layout volumes are uploaded in where they fit it ([`VolumeLayout::for_device`]).
+    layout: VolumeLayout,
+    /// Where adaptive steps run.
+    adaptive_policy: skipping::AdaptivePolicy,
+    /// What the binding of the layout not in use points at (0: a 1x1x1 3D texture, 11: a
+    /// one-layer 2D array), for the same reason as `gradient_placeholder`.
+    volume_placeholders: [Image; 2],
     /// What bindings 9 and 10 point at while no gradient volume exists (a descriptor must not
     /// name a destroyed view, even one no bound pipeline reads: lavapipe reads every binding of
     /// a set it binds). `None` where RGBA16F cannot be a storage image.
@@ -261,7 +327,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 11] = [
+const BINDINGS: [(u32, vk::DescriptorType); 12] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -273,6 +339,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 11] = [
     (8, vk::DescriptorType::SAMPLED_IMAGE),
     (9, vk::DescriptorType::SAMPLED_IMAGE),
     (10, vk::DescriptorType::STORAGE_IMAGE),
+    (11, vk::DescriptorType::SAMPLED_IMAGE),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -302,9 +369,7 @@ impl Renderer {
         }
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
         let pipelines = Vec::new();
-        let minmax = ComputePipeline::new(device, "minmax", shaders::MINMAX, &set_layout)?;
-        let gradient_builder =
-            ComputePipeline::new(device, "gradients", shaders::GRADIENTS, &set_layout)?;
+        let layout = VolumeLayout::for_device(&device.info)?;
         let set = DescriptorSet::new(device, &set_layout)?;
         let sampler = Sampler::linear_clamp(device)?;
         let lut = Image::new(
@@ -337,8 +402,9 @@ impl Renderer {
         let gradient_placeholder = upload::gradient_placeholder(device)?;
         let renderer = Renderer {
             pipelines,
-            minmax,
-            gradient_builder,
+            layout,
+            adaptive_policy: skipping::AdaptivePolicy::WherePays,
+            volume_placeholders: upload::volume_placeholders(device)?,
             gradient_placeholder,
             set,
             _set_layout: set_layout,
@@ -374,14 +440,39 @@ impl Renderer {
         format: OutputFormat,
     ) -> Result<usize> {
         let name = shaders::module_name(pass, variant, format);
+        self.pipeline_named(name)
+    }
+
+    /// The index of the pipeline of the module `name` (one of `build.rs`'s), built on first use.
+    ///
+    /// # Errors
+    /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
+    fn pipeline_named(&mut self, name: String) -> Result<usize> {
         Ok(match self.pipelines.iter().position(|(n, _)| *n == name) {
             Some(i) => i,
             None => {
-                let spirv = shaders::spirv(pass, variant, format)?;
+                let spirv = shaders::spirv_named(&name)?;
                 let pipeline = ComputePipeline::new(&self.device, &name, spirv, &self._set_layout)?;
                 self.pipelines.push((name, pipeline));
                 self.pipelines.len() - 1
             }
         })
+    }
+
+    /// Where adaptive steps run from the next frame on (users get
+    /// [`skipping::AdaptivePolicy::WherePays`]; `Always` measures and tests the scheme).
+    pub fn set_adaptive_policy(&mut self, policy: skipping::AdaptivePolicy) {
+        self.adaptive_policy = policy;
+    }
+
+    /// The layout volumes are uploaded in where they fit it.
+    pub fn volume_layout(&self) -> VolumeLayout {
+        self.layout
+    }
+
+    /// Uploads later volumes in `layout` where they fit it (the one already uploaded stays as
+    /// it is until the next upload). For measuring and testing both layouts on one device.
+    pub fn set_volume_layout(&mut self, layout: VolumeLayout) {
+        self.layout = layout;
     }
 }

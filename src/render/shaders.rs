@@ -1,21 +1,21 @@
 //! The embedded SPIR-V modules, one per pass, specialization and output format (built by
 //! `build.rs`, whose pass table is the one list of them).
 
-use super::{OutputFormat, Pass, Variant};
+use super::{OutputFormat, Pass, Variant, VolumeLayout};
 use crate::error::{Error, Result};
 
 include!(concat!(env!("OUT_DIR"), "/modules.rs"));
-
-/// The occupancy-grid builder (one format: it writes no image).
-pub const MINMAX: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/minmax.spv"));
 
 /// The module name of `pass` specialized as `variant`, writing `format`.
 pub fn module_name(pass: Pass, variant: Variant, format: OutputFormat) -> String {
     format!("{}{}.{}.spv", pass.name(), variant.suffix(), format.name())
 }
 
-/// The precomputed-gradient builder (one format: it writes no output image).
-pub const GRADIENTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients.spv"));
+/// The module name of a utility shader (`minmax`, `gradients`: one format, they write no output
+/// image) over a volume laid out as `layout`.
+pub fn utility_name(utility: &str, layout: VolumeLayout) -> String {
+    format!("{utility}{}.spv", layout.suffix())
+}
 
 /// The SPIR-V of `pass` specialized as `variant`, writing `format`.
 ///
@@ -23,7 +23,14 @@ pub const GRADIENTS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients
 /// [`Error::MissingFeature`] when `build.rs` built no such module (a pass asked for a
 /// specialization its table does not list).
 pub fn spirv(pass: Pass, variant: Variant, format: OutputFormat) -> Result<&'static [u8]> {
-    let name = module_name(pass, variant, format);
+    spirv_named(&module_name(pass, variant, format))
+}
+
+/// The SPIR-V of the module `name`.
+///
+/// # Errors
+/// [`Error::MissingFeature`] when `build.rs` built no such module.
+pub fn spirv_named(name: &str) -> Result<&'static [u8]> {
     ALL.iter()
         .find(|(n, _)| *n == name)
         .map(|(_, bytes)| *bytes)

@@ -31,6 +31,64 @@ pub const BRICK_SIDE: u32 = 16;
 /// while saving 7% of the samples, so the worst cases are not loose enough to trade.
 pub const BUDGET_PER_ERROR: f64 = 1.0;
 
+/// Adaptive steps run only where they can leave out at least this share of the lattice samples
+/// of the non-empty bricks ([`adaptive_pays`]); elsewhere the lattice is kept, which SPEC §3b
+/// allows ("where no bound is known the renderer keeps the lattice") and which is the
+/// `adaptive_error = 0` image exactly. They walk every brick in one-brick runs and correct each
+/// sample's opacity by its own step: where they saved under 1% of the samples they made VisMale
+/// 1.76x, Bucky 1.41x, Daisy 1.24x and Engine 1.18x slower than the lattice (`docs/perf.md` §7).
+pub const ADAPTIVE_MIN_SAVINGS: f64 = 0.5;
+
+/// SPEC §3b's error bound for taking every `m`-th of the `n` lattice samples of a brick with
+/// `info` (variation, slope), before the transmittance: one sample standing for m lattice
+/// samples errs by at most min((m - 1) variation, slope m (m - 1) / 2), for each of the brick's
+/// ceil(n / m) samples (`adaptive_stride` in `glsl/common.glsl` spends the same bound).
+pub fn stride_cost(info: [f32; 2], m: u64, n: u64) -> f64 {
+    let fm = m as f64;
+    let (variation, slope) = (f64::from(info[0]), f64::from(info[1]));
+    let per_sample = ((fm - 1.0) * variation).min(slope * fm * (fm - 1.0) * 0.5);
+    per_sample * n.div_ceil(m) as f64
+}
+
+/// Whether adaptive steps with the ray budget `budget` can pay over bricks with `info`: the
+/// share of the non-empty bricks' samples they could leave out, each brick given the whole
+/// budget at full transmittance and `samples_per_brick` lattice samples, reaches
+/// [`ADAPTIVE_MIN_SAVINGS`]. Rays share their budget among their bricks, so this share is
+/// what the best placed ray could save in each brick.
+pub fn adaptive_pays(info: &[[f32; 2]], budget: f64, samples_per_brick: u64) -> bool {
+    let (mut bricks, mut saved) = (0usize, 0.0);
+    for &i in info.iter().filter(|&&i| i != EMPTY) {
+        let m = [8u64, 4, 2]
+            .into_iter()
+            .find(|&m| stride_cost(i, m, samples_per_brick) <= budget)
+            .unwrap_or(1);
+        bricks += 1;
+        saved += 1.0 - 1.0 / m as f64;
+    }
+    bricks > 0 && saved / bricks as f64 >= ADAPTIVE_MIN_SAVINGS
+}
+
+/// Where adaptive steps run when a scene asks for them (SPEC §3b leaves the renderer to take the
+/// lattice where it cannot bound what fewer samples would change, or where they would not pay).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AdaptivePolicy {
+    /// Where [`adaptive_pays`], else the lattice: what users get.
+    #[default]
+    WherePays,
+    /// Wherever a DVR scene asks: the scheme itself, for its tests and measurements.
+    Always,
+}
+
+impl AdaptivePolicy {
+    /// Whether adaptive steps run over bricks with `info` (see [`adaptive_pays`]).
+    pub fn runs(self, info: &[[f32; 2]], budget: f64, samples_per_brick: u64) -> bool {
+        match self {
+            AdaptivePolicy::Always => true,
+            AdaptivePolicy::WherePays => adaptive_pays(info, budget, samples_per_brick),
+        }
+    }
+}
+
 /// The brick info value of an empty brick.
 pub const EMPTY: [f32; 2] = [-1.0, 0.0];
 /// A slope bound that allows nothing (a step across the threshold, or lighting).
@@ -91,6 +149,14 @@ pub struct MaskKey {
 }
 
 impl MaskKey {
+    /// Lattice samples a ray takes in one brick at least (it crosses at least a brick side of
+    /// texels, at most `texels_per_step` a step), for [`adaptive_pays`].
+    pub fn samples_per_brick(&self) -> u64 {
+        (f64::from(BRICK_SIDE) / self.texels_per_step.max(1e-9))
+            .ceil()
+            .clamp(1.0, 1e6) as u64
+    }
+
     /// The key of `scene` rendered with `pass` over a volume of `dims` voxels and box
     /// half-extent `extent`.
     pub fn new(scene: &Scene, pass: Pass, lut: &Lut, dims: [u32; 3], extent: [f64; 3]) -> MaskKey {
@@ -350,6 +416,26 @@ mod tests {
             .iter()
             .map(|&v| u32::from(v == EMPTY))
             .collect()
+    }
+
+    #[test]
+    fn adaptive_steps_pay_only_where_half_the_samples_can_go() {
+        let e = 1.0 / 255.0;
+        // Constant bricks cost nothing at any stride: every one takes stride 8 (7/8 saved).
+        let flat = [[0.0, 0.0]; 4];
+        assert!(adaptive_pays(&flat, e, 16));
+        // Bricks whose contribution may vary by 0.1: no stride fits, nothing is saved.
+        let busy = [[0.1, 0.1]; 4];
+        assert!(!adaptive_pays(&busy, e, 16));
+        // Half flat, half busy: 7/16 saved, under the bar; empty bricks do not count.
+        let half = [flat[0], flat[0], busy[0], busy[0], EMPTY, EMPTY];
+        assert!(!adaptive_pays(&half, e, 16));
+        assert!(adaptive_pays(&half[..2], e, 16));
+        // No brick to sample: nothing to save.
+        assert!(!adaptive_pays(&[EMPTY; 3], e, 16));
+        // The policy that always runs them.
+        assert!(AdaptivePolicy::Always.runs(&busy, e, 16));
+        assert!(!AdaptivePolicy::WherePays.runs(&busy, e, 16));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crate::vk::raw as vk;
 
 use super::params::Params;
 use super::skipping::{self, BrickGrid, MaskKey};
-use super::{Pass, Renderer};
+use super::{Pass, Renderer, VolumeLayout, shaders};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::vk::{
@@ -21,13 +21,22 @@ use crate::volume::{Volume, Voxels};
 
 /// The volume texture on the GPU.
 pub(super) struct GpuVolume {
-    /// Owned here; the descriptor set points at its view.
+    /// Owned here; the descriptor set points at its view (binding 0 or 11, by layout).
     _image: Image,
+    pub(super) layout: VolumeLayout,
     pub(super) dims: [u32; 3],
     pub(super) extent: [f64; 3],
     bricks: Bricks,
     /// The precomputed gradient volume (bindings 9 and 10), built when a scene first asks.
     gradients: Option<Image>,
+}
+
+/// What the current brick info says about a frame.
+pub(super) struct MaskStats {
+    /// The fraction of bricks marked empty.
+    pub(super) empty_fraction: f64,
+    /// Whether the scene asks for adaptive steps and they can pay ([`skipping::adaptive_pays`]).
+    pub(super) adaptive_pays: bool,
 }
 
 /// The volume's occupancy grid and the current empty-brick mask.
@@ -41,18 +50,29 @@ struct Bricks {
     key: Option<MaskKey>,
     /// The fraction of bricks that info marks empty (with few, skipping could only cost time).
     empty_fraction: f64,
+    /// The info in `mask`, kept to judge whether adaptive steps pay.
+    info: Vec<[f32; 2]>,
+    /// Lattice samples a ray takes in a brick at least, for the key in `key`.
+    samples_per_brick: u64,
 }
 
 impl Renderer {
-    /// Uploads `volume` as a 3D texture in its own precision (R8 or R16), replacing any other.
+    /// Uploads `volume` in its own precision (R8 or R16), replacing any other: as slice pairs
+    /// where the renderer's layout says so and the volume fits the device's 2D-array limits
+    /// with a filterable RG format, else as a 3D texture.
     ///
     /// # Errors
     /// [`Error::MissingFeature`] when a dimension passes `maxImageDimension3D` or the format
     /// cannot be filtered, [`Error::Allocation`] when it does not fit in memory.
     pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
+        let layout = match self.layout {
+            VolumeLayout::SlicePairs if self.pairs_fit(volume) => VolumeLayout::SlicePairs,
+            _ => VolumeLayout::Texture3D,
+        };
         let info = &self.device.info;
         let limit = info.max_image_dimension_3d;
-        if volume.dims.iter().any(|&d| d > limit) {
+        let bytes_needed = volume.gpu_bytes() * layout.bytes_per_voxel_byte();
+        if layout == VolumeLayout::Texture3D && volume.dims.iter().any(|&d| d > limit) {
             return Err(Error::MissingFeature {
                 device: info.name.clone(),
                 feature: format!(
@@ -61,54 +81,40 @@ impl Renderer {
                 ),
             });
         }
-        if volume.gpu_bytes() > info.device_local_bytes {
+        if bytes_needed > info.device_local_bytes {
             return Err(Error::Allocation {
-                what: format!("volume texture ({} bytes)", volume.gpu_bytes()),
+                what: format!("volume texture ({bytes_needed} bytes)"),
                 reason: format!(
                     "larger than the device's memory ({} bytes); downsample on load",
                     info.device_local_bytes
                 ),
             });
         }
-        let format = match volume.voxels {
-            Voxels::U8(_) => vk::Format::R8_UNORM,
-            Voxels::U16(_) => vk::Format::R16_UNORM,
-        };
-        self.device.require_format(
-            format,
-            vk::FormatFeatureFlags::SAMPLED_IMAGE
-                | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
-                | vk::FormatFeatureFlags::TRANSFER_DST,
-            "the volume texture with linear filtering",
-        )?;
         // The old texture goes first so peak GPU memory is one volume.
         self.volume = None;
         self.point_gradients_at_placeholder();
-        let [nx, ny, nz] = volume.dims;
-        let image = Image::new(
-            &self.device,
-            &ImageDesc {
-                name: "volume",
-                kind: ImageKind::D3(nx, ny, nz),
-                format,
-                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
-            },
-        )?;
-        let bytes: &[u8] = match &volume.voxels {
-            Voxels::U8(v) => v,
-            // Vulkan reads buffer data in host byte order; u16 in memory is what R16 expects.
-            Voxels::U16(v) => bytemuck::cast_slice(v),
+        let image = match layout {
+            VolumeLayout::Texture3D => upload_3d(&self.device, &mut self.commands, volume)?,
+            VolumeLayout::SlicePairs => upload_pairs(&self.device, &mut self.commands, volume)?,
         };
-        upload_image(&self.device, &mut self.commands, &image, bytes)?;
-        self.set.write_image(
-            0,
-            vk::DescriptorType::SAMPLED_IMAGE,
-            image.view,
-            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-        );
-        let bricks = self.build_bricks(volume.dims)?;
+        // The layout not in use names its placeholder.
+        let [placeholder_3d, placeholder_pairs] = &self.volume_placeholders;
+        let views = match layout {
+            VolumeLayout::Texture3D => [(0, image.view), (11, placeholder_pairs.view)],
+            VolumeLayout::SlicePairs => [(11, image.view), (0, placeholder_3d.view)],
+        };
+        for (b, view) in views {
+            self.set.write_image(
+                b,
+                vk::DescriptorType::SAMPLED_IMAGE,
+                view,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            );
+        }
+        let bricks = self.build_bricks(volume.dims, layout)?;
         self.volume = Some(GpuVolume {
             _image: image,
+            layout,
             dims: volume.dims,
             extent: volume.extent(),
             bricks,
@@ -117,8 +123,25 @@ impl Renderer {
         Ok(())
     }
 
-    /// Runs `minmax.comp` over the just-uploaded volume (binding 0) and reads the grid back.
-    fn build_bricks(&mut self, dims: [u32; 3]) -> Result<Bricks> {
+    /// Whether `volume` fits the slice-pair layout on this device: its slices within
+    /// `maxImageDimension2D`, its depth within `maxImageArrayLayers`, and the RG format
+    /// filterable.
+    fn pairs_fit(&self, volume: &Volume) -> bool {
+        let info = &self.device.info;
+        let [nx, ny, nz] = volume.dims;
+        let format = pairs_format(volume);
+        nx.max(ny) <= info.max_image_dimension_2d
+            && nz <= info.max_image_array_layers
+            && self
+                .device
+                .require_format(format, VOLUME_FEATURES, "")
+                .is_ok()
+    }
+
+    /// Runs `minmax.comp` over the just-uploaded volume (laid out as `layout`) and reads the
+    /// grid back.
+    fn build_bricks(&mut self, dims: [u32; 3], layout: VolumeLayout) -> Result<Bricks> {
+        let minmax = self.pipeline_named(shaders::utility_name("minmax", layout))?;
         let grid_dims = skipping::grid_dims(dims);
         let bricks = grid_dims.iter().map(|&g| u64::from(g)).product::<u64>();
         let storage = |name: &str, size: u64, location| {
@@ -153,7 +176,7 @@ impl Renderer {
         self.params.write(bytemuck::bytes_of(&params))?;
         let groups = brick_groups(grid_dims);
         self.commands.submit_and_wait(|cmd| {
-            cmd_minmax(cmd, &self.minmax, &self.set, groups);
+            cmd_minmax(cmd, &self.pipelines[minmax].1, &self.set, groups);
             Ok(())
         })?;
         let bytes = ranges.mapped().ok_or_else(|| Error::Allocation {
@@ -176,17 +199,23 @@ impl Renderer {
             mask,
             key: None,
             empty_fraction: 0.0,
+            info: Vec::new(),
+            samples_per_brick: 1,
         })
     }
 
     /// Rebuilds the brick info when what decides it changed (TF, window, threshold,
     /// classification, shading, pass). Returns the fraction of empty bricks.
-    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<f64> {
+    pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<MaskStats> {
+        let none = MaskStats {
+            empty_fraction: 0.0,
+            adaptive_pays: false,
+        };
         let Some(lut) = self.lut_baked.as_ref() else {
-            return Ok(0.0);
+            return Ok(none);
         };
         let Some(volume) = self.volume.as_mut() else {
-            return Ok(0.0);
+            return Ok(none);
         };
         let key = MaskKey::new(scene, pass, lut, volume.dims, volume.extent);
         let bricks = &mut volume.bricks;
@@ -195,9 +224,21 @@ impl Renderer {
             bricks.mask.write(bytemuck::cast_slice(&info))?;
             let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
             bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
+            bricks.samples_per_brick = key.samples_per_brick();
+            bricks.info = info;
             bricks.key = Some(key);
         }
-        Ok(bricks.empty_fraction)
+        let e = scene.render.adaptive_error;
+        Ok(MaskStats {
+            empty_fraction: bricks.empty_fraction,
+            adaptive_pays: pass == Pass::Dvr
+                && e > 0.0
+                && self.adaptive_policy.runs(
+                    &bricks.info,
+                    e * skipping::BUDGET_PER_ERROR,
+                    bricks.samples_per_brick,
+                ),
+        })
     }
 
     /// Points bindings 9 and 10 at the placeholder (at creation, and after a gradient volume
@@ -240,7 +281,8 @@ impl Renderer {
                 | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR,
             "the precomputed gradient volume (render.shading.gradients = precomputed)",
         )?;
-        let dims = volume.dims;
+        let (dims, layout) = (volume.dims, volume.layout);
+        let builder = self.pipeline_named(shaders::utility_name("gradients", layout))?;
         let image = Image::new(
             &self.device,
             &ImageDesc {
@@ -266,7 +308,7 @@ impl Renderer {
         params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
         self.params.write(bytemuck::bytes_of(&params))?;
         self.commands.submit_and_wait(|cmd| {
-            cmd_build_gradients(cmd, &self.gradient_builder, &self.set, &image, dims);
+            cmd_build_gradients(cmd, &self.pipelines[builder].1, &self.set, &image, dims);
             Ok(())
         })?;
         if let Some(v) = self.volume.as_mut() {
@@ -296,6 +338,35 @@ impl Renderer {
 /// The gradient volume's format.
 const GRADIENT_FORMAT: vk::Format = vk::Format::R16G16B16A16_SFLOAT;
 
+/// What bindings 0 and 11 name while the other layout is in use: a 1x1x1 R8 3D texture and a
+/// one-layer 1x1 RG8 2D array. Never read (no pipeline of the layout in use declares the other
+/// binding).
+pub(super) fn volume_placeholders(device: &Arc<Device>) -> Result<[Image; 2]> {
+    let placeholder = |name, kind, format| {
+        Image::new(
+            device,
+            &ImageDesc {
+                name,
+                kind,
+                format,
+                usage: vk::ImageUsageFlags::SAMPLED,
+            },
+        )
+    };
+    Ok([
+        placeholder(
+            "volume placeholder (3D)",
+            ImageKind::D3(1, 1, 1),
+            vk::Format::R8_UNORM,
+        )?,
+        placeholder(
+            "volume placeholder (slice pairs)",
+            ImageKind::D2Array(1, 1, 1),
+            vk::Format::R8G8_UNORM,
+        )?,
+    ])
+}
+
 /// A 1x1x1 gradient image that bindings 9 and 10 name while no gradient volume exists, or
 /// `None` where the format cannot be a storage image (then precomputed gradients are refused).
 pub(super) fn gradient_placeholder(device: &Arc<Device>) -> Result<Option<Image>> {
@@ -313,6 +384,95 @@ pub(super) fn gradient_placeholder(device: &Arc<Device>) -> Result<Option<Image>
         },
     )
     .map(Some)
+}
+
+/// What the volume's format must support, in either layout.
+const VOLUME_FEATURES: vk::FormatFeatureFlags = vk::FormatFeatureFlags::from_raw(
+    vk::FormatFeatureFlags::SAMPLED_IMAGE.as_raw()
+        | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR.as_raw()
+        | vk::FormatFeatureFlags::TRANSFER_DST.as_raw(),
+);
+
+/// Uploads `volume` as a 3D texture (R8 or R16).
+fn upload_3d(device: &Arc<Device>, commands: &mut CommandPool, volume: &Volume) -> Result<Image> {
+    let format = match volume.voxels {
+        Voxels::U8(_) => vk::Format::R8_UNORM,
+        Voxels::U16(_) => vk::Format::R16_UNORM,
+    };
+    device.require_format(
+        format,
+        VOLUME_FEATURES,
+        "the volume texture with linear filtering",
+    )?;
+    let [nx, ny, nz] = volume.dims;
+    let image = Image::new(
+        device,
+        &ImageDesc {
+            name: "volume",
+            kind: ImageKind::D3(nx, ny, nz),
+            format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+        },
+    )?;
+    let bytes: &[u8] = match &volume.voxels {
+        Voxels::U8(v) => v,
+        // Vulkan reads buffer data in host byte order; u16 in memory is what R16 expects.
+        Voxels::U16(v) => bytemuck::cast_slice(v),
+    };
+    upload_image(device, commands, &image, bytes)?;
+    Ok(image)
+}
+
+/// The slice-pair format of `volume`: RG in its precision.
+fn pairs_format(volume: &Volume) -> vk::Format {
+    match volume.voxels {
+        Voxels::U8(_) => vk::Format::R8G8_UNORM,
+        Voxels::U16(_) => vk::Format::R16G16_UNORM,
+    }
+}
+
+/// `voxels` (x fastest, `slice` voxels a slice) with each voxel followed by the one a slice
+/// further on, the last slice's by itself: layer z of the slice-pair layout.
+fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<T> {
+    let mut out = vec![T::default(); voxels.len() * 2];
+    let slices: Vec<&[T]> = voxels.chunks_exact(slice).collect();
+    for (z, pairs) in out.chunks_exact_mut(2 * slice).enumerate() {
+        let next = slices[(z + 1).min(slices.len() - 1)];
+        for ((pair, &v), &w) in pairs.chunks_exact_mut(2).zip(slices[z]).zip(next) {
+            pair[0] = v;
+            pair[1] = w;
+        }
+    }
+    out
+}
+
+/// Uploads `volume` as slice pairs: an RG 2D array (RG8 or RG16) whose layer z holds slice z
+/// and slice z + 1 (the last slice twice), so the bilinear read at layer z gives both slices'
+/// values and a trilinear sample is one filtered read and a lerp along z.
+fn upload_pairs(
+    device: &Arc<Device>,
+    commands: &mut CommandPool,
+    volume: &Volume,
+) -> Result<Image> {
+    let [nx, ny, nz] = volume.dims;
+    let slice = nx as usize * ny as usize;
+    let format = pairs_format(volume);
+    let bytes: Vec<u8> = match &volume.voxels {
+        Voxels::U8(v) => slice_pairs(v, slice),
+        // Host byte order, as for R16.
+        Voxels::U16(v) => bytemuck::cast_slice(&slice_pairs(v, slice)).to_vec(),
+    };
+    let image = Image::new(
+        device,
+        &ImageDesc {
+            name: "volume pairs",
+            kind: ImageKind::D2Array(nx, ny, nz),
+            format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+        },
+    )?;
+    upload_image(device, commands, &image, &bytes)?;
+    Ok(image)
 }
 
 /// Copies `bytes` into `image` through a staging buffer and leaves it shader-readable.
@@ -403,7 +563,7 @@ fn cmd_upload_image(cmd: Cmd<'_>, staging: &Buffer, image: &Image) {
         access::NONE,
         access::TRANSFER_WRITE,
     );
-    cmd.copy_buffer_to_image(staging, image.raw, image.extent());
+    cmd.copy_buffer_to_image(staging, image);
     // The copy must finish before any compute pass samples the image.
     cmd.image_barrier(
         image.raw,

@@ -367,7 +367,8 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
         )
         .on_hover_text(
             "Longer steps where the classified signal provably cannot move a pixel by more than \
-             the bound (SPEC 3b), 1/255 by default",
+             the bound (SPEC 3b), 1/255 by default; where they could not save half the samples \
+             the renderer keeps the lattice (they would cost more than they save)",
         )
         .changed()
     {

@@ -10,7 +10,7 @@ use ash::vk;
 use super::census::{self, Kind};
 use super::error::VkResultExt;
 use super::image::color_range;
-use super::{Buffer, ComputePipeline, DescriptorSet, Device, TimestampPool};
+use super::{Buffer, ComputePipeline, DescriptorSet, Device, Image, TimestampPool};
 use crate::error::Result;
 
 /// A command pool with one primary command buffer and a fence, for work that is submitted and
@@ -363,18 +363,21 @@ impl<'a> Cmd<'a> {
         };
     }
 
-    /// Records a copy of `buffer` (the image's texels, tightly packed) into the whole of
-    /// `image` (TRANSFER_DST_OPTIMAL, `extent` large).
-    pub fn copy_buffer_to_image(self, buffer: &Buffer, image: vk::Image, extent: vk::Extent3D) {
+    /// Records a copy of `buffer` (the image's texels, tightly packed, layer after layer) into
+    /// the whole of `image` (TRANSFER_DST_OPTIMAL).
+    pub fn copy_buffer_to_image(self, buffer: &Buffer, image: &Image) {
         let region = vk::BufferImageCopy::default()
-            .image_subresource(color_layers())
-            .image_extent(extent);
+            .image_subresource(vk::ImageSubresourceLayers {
+                layer_count: image.kind.layers(),
+                ..color_layers()
+            })
+            .image_extent(image.extent());
         // SAFETY: recording; the buffer holds exactly the image's texels (the caller's contract).
         unsafe {
             self.dev.cmd_copy_buffer_to_image(
                 self.raw,
                 buffer.raw,
-                image,
+                image.raw,
                 vk::ImageLayout::TRANSFER_DST_OPTIMAL,
                 &[region],
             )

@@ -43,6 +43,8 @@ pub struct DeviceInfo {
     pub name: String,
     /// Discrete, integrated, CPU, ...
     pub kind: String,
+    /// Whether the device is a CPU (lavapipe, SwiftShader): it filters textures in code.
+    pub is_cpu: bool,
     /// Vulkan version the device supports.
     pub api_version: String,
     /// Driver name and info.
@@ -51,6 +53,8 @@ pub struct DeviceInfo {
     pub max_image_dimension_3d: u32,
     /// `maxImageDimension2D`.
     pub max_image_dimension_2d: u32,
+    /// `maxImageArrayLayers`.
+    pub max_image_array_layers: u32,
     /// Nanoseconds per timestamp tick.
     pub timestamp_period: f64,
     /// Valid bits of compute-queue timestamps (0: no timestamps).

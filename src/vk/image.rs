@@ -20,6 +20,8 @@ pub enum ImageKind {
     D2(u32, u32),
     /// A 3D image.
     D3(u32, u32, u32),
+    /// An array of `layers` 2D images of w x h, filtered within a layer only.
+    D2Array(u32, u32, u32),
 }
 
 impl ImageKind {
@@ -29,6 +31,7 @@ impl ImageKind {
             ImageKind::D1(w) => (w, 1, 1),
             ImageKind::D2(w, h) => (w, h, 1),
             ImageKind::D3(w, h, d) => (w, h, d),
+            ImageKind::D2Array(w, h, _) => (w, h, 1),
         };
         vk::Extent3D {
             width,
@@ -42,6 +45,15 @@ impl ImageKind {
             ImageKind::D1(_) => (vk::ImageType::TYPE_1D, vk::ImageViewType::TYPE_1D),
             ImageKind::D2(..) => (vk::ImageType::TYPE_2D, vk::ImageViewType::TYPE_2D),
             ImageKind::D3(..) => (vk::ImageType::TYPE_3D, vk::ImageViewType::TYPE_3D),
+            ImageKind::D2Array(..) => (vk::ImageType::TYPE_2D, vk::ImageViewType::TYPE_2D_ARRAY),
+        }
+    }
+
+    /// The number of array layers (1 but for [`ImageKind::D2Array`]).
+    pub fn layers(self) -> u32 {
+        match self {
+            ImageKind::D2Array(_, _, layers) => layers,
+            _ => 1,
         }
     }
 }
@@ -59,7 +71,7 @@ pub struct ImageDesc<'a> {
     pub usage: vk::ImageUsageFlags,
 }
 
-/// A device-local image with one mip level, one layer and a colour view.
+/// A device-local image with one mip level, one layer (or an array's) and a colour view.
 pub struct Image {
     /// The handle.
     pub raw: vk::Image,
@@ -85,7 +97,7 @@ impl Image {
             .format(desc.format)
             .extent(desc.kind.extent())
             .mip_levels(1)
-            .array_layers(1)
+            .array_layers(desc.kind.layers())
             .samples(vk::SampleCountFlags::TYPE_1)
             .tiling(vk::ImageTiling::OPTIMAL)
             .usage(desc.usage)
@@ -147,14 +159,14 @@ impl Image {
     }
 }
 
-/// The whole colour subresource of a one-level, one-layer image.
+/// The whole colour subresource of a one-level image, every layer.
 pub fn color_range() -> vk::ImageSubresourceRange {
     vk::ImageSubresourceRange {
         aspect_mask: vk::ImageAspectFlags::COLOR,
         base_mip_level: 0,
         level_count: 1,
         base_array_layer: 0,
-        layer_count: 1,
+        layer_count: vk::REMAINING_ARRAY_LAYERS,
     }
 }
 

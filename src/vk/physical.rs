@@ -149,10 +149,12 @@ pub(super) fn choose_physical(
     let info = DeviceInfo {
         name: device_name(&props),
         kind: format!("{:?}", props.device_type),
+        is_cpu: props.device_type == vk::PhysicalDeviceType::CPU,
         api_version: version_string(props.api_version),
         driver: format!("{driver_name} {driver_info}").trim().to_string(),
         max_image_dimension_3d: limits.max_image_dimension3_d,
         max_image_dimension_2d: limits.max_image_dimension2_d,
+        max_image_array_layers: limits.max_image_array_layers,
         timestamp_period: f64::from(limits.timestamp_period),
         timestamp_valid_bits: families[family as usize].timestamp_valid_bits,
         device_local_bytes,

@@ -1,0 +1,158 @@
+//! Both volume layouts (`VolumeLayout`: one 3D texture, or slice pairs in an RG 2D array)
+//! against the CPU reference, on every pass that reads the volume. The other GPU tests run in
+//! the device's own layout (slice pairs on lavapipe, a CPU device); these hold both layouts to
+//! the same tolerance on the same scenes, 16- and 8-bit, including the volume's last slice (where
+//! a pair holds one slice twice), a one-slice volume and a rotated anisotropic model.
+
+mod common;
+
+use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
+use vkvol::frame::compare;
+use vkvol::reference;
+use vkvol::render::VolumeLayout;
+use vkvol::scene::Scene;
+use vkvol::volume::{Volume, Voxels};
+
+const LAYOUTS: [VolumeLayout; 2] = [VolumeLayout::Texture3D, VolumeLayout::SlicePairs];
+
+/// A banded TF with sharp edges, so classification errors show.
+const BANDED_TF: &str = r#""transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.35, "rgba": [0, 0, 0, 0]},
+    {"d": 0.45, "rgba": [0.2, 0.4, 1.0, 0.08]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
+    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.3]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}"#;
+
+const SHADING: &str = r#""shading": {"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradient_h": 0.04}"#;
+
+/// The scenes over Marschner-Lobb (41³): one per pass and specialization that reads the volume.
+fn ml_scenes() -> Vec<(&'static str, Scene)> {
+    let clip = r#""clip": {"enabled": true, "plane": [0.2, 0.1, 1.0, -0.2]}"#;
+    [
+        ("dvr", format!(r#", {BANDED_TF}, "render": {{"step": 0.02}}"#)),
+        (
+            "dvr_clip_jitter_corrected",
+            format!(
+                r#", {BANDED_TF}, {clip}, "render": {{"step": 0.02, "jitter": true, "opacity_correction": {{"reference_step": 0.01}}}}"#
+            ),
+        ),
+        (
+            "mip",
+            r#", "render": {"mode": "mip", "step": 0.02}"#.to_string(),
+        ),
+        (
+            "iso",
+            r#", "render": {"mode": "iso", "step": 0.02}, "iso": {"refine_steps": 4}"#.to_string(),
+        ),
+        (
+            "iso_exact_gradients",
+            r#", "render": {"mode": "iso", "step": 0.02}, "iso": {"refine_steps": 4, "gradient_filter": "exact"}"#
+                .to_string(),
+        ),
+        (
+            "shaded",
+            format!(r#", {BANDED_TF}, "render": {{"step": 0.02, {SHADING}}}"#),
+        ),
+        (
+            "shaded_precomputed",
+            format!(
+                r#", {BANDED_TF}, "render": {{"step": 0.02, "shading": {{"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradients": "precomputed"}}}}"#
+            ),
+        ),
+        (
+            "preintegrated",
+            format!(r#", {BANDED_TF}, "render": {{"step": 0.02, "preintegrated": true}}"#),
+        ),
+        (
+            "adaptive",
+            format!(r#", {BANDED_TF}, "render": {{"step": 0.02, "adaptive_error": 0.004}}"#),
+        ),
+    ]
+    .into_iter()
+    .map(|(name, extra)| (name, small_scene(&extra, 64, 64)))
+    .collect()
+}
+
+/// `volume` requantized to 8 bits (R8 and RG8 textures).
+fn eight_bit(mut volume: Volume) -> Volume {
+    let n = volume.voxels.len();
+    volume.voxels = Voxels::U8(
+        (0..n)
+            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
+            .collect(),
+    );
+    volume
+}
+
+/// Renders `scene` over `volume` in each layout, each against the reference; returns the
+/// frames in `LAYOUTS` order.
+fn check_both(
+    r: &mut common::Gpu,
+    name: &str,
+    scene: &Scene,
+    volume: &Volume,
+) -> Vec<vkvol::frame::Frame> {
+    let cpu = reference::render(scene, volume);
+    LAYOUTS
+        .iter()
+        .map(|&layout| {
+            r.set_volume_layout(layout);
+            let gpu = gpu_render(r, scene, volume);
+            assert!(gpu.samples > 0, "{name} ({layout:?}): no samples");
+            assert_close(
+                &format!("{name}_{layout:?}"),
+                &gpu.frame,
+                &cpu,
+                TEXTURE_FILTER,
+            );
+            gpu.frame
+        })
+        .collect()
+}
+
+#[test]
+fn both_layouts_match_the_reference_on_every_pass_16_and_8_bit() {
+    let scenes = ml_scenes();
+    let volume16 = vkvol::load_scene_volume(&scenes[0].1).expect("volume");
+    assert!(matches!(volume16.voxels, Voxels::U16(_)), "ML is 16-bit");
+    let volume8 = eight_bit(volume16.clone());
+    let Some(mut r) = renderer() else { return };
+    let default = r.volume_layout();
+    for (name, scene) in &scenes {
+        for (bits, volume) in [("16", &volume16), ("8", &volume8)] {
+            let frames = check_both(&mut r, &format!("{name}_{bits}bit"), scene, volume);
+            // The two layouts differ only in how the device filters along z.
+            let d = compare(&frames[0], &frames[1], 4.0 / 255.0).expect("same size");
+            assert!(
+                d.rmse < TEXTURE_FILTER.rmse,
+                "{name} ({bits}-bit): the layouts differ by {d}"
+            );
+        }
+    }
+    r.set_volume_layout(default);
+}
+
+#[test]
+fn both_layouts_hold_at_the_last_slice_a_single_slice_and_a_rotated_anisotropic_model() {
+    let scenes = [
+        // Odd sizes, a camera looking along z through the last slice.
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": [40, 28, 21], "spacing": [1, 1, 2]}, "window": [0.1, 0.9]},
+            "model": {"rotation_deg": [20, 35, -10]},
+            "camera": {"eye": [0.5, 1.0, 3.8], "width": 64, "height": 64},
+            "render": {"threshold": 0.2}}"#,
+        // One slice deep: every pair is that slice twice.
+        r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": [33, 33, 1]}},
+            "camera": {"eye": [0.3, 0.2, 3.0], "width": 48, "height": 48},
+            "render": {"mode": "mip"}}"#,
+        // The camera inside the volume.
+        r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}},
+            "camera": {"eye": [0.1, 0.2, 0.3], "target": [1, 1, 1], "width": 48, "height": 48},
+            "render": {"step": 0.02}}"#,
+    ];
+    let Some(mut r) = renderer() else { return };
+    let default = r.volume_layout();
+    for (i, text) in scenes.iter().enumerate() {
+        let scene = Scene::from_json(text, ".".into()).expect("scene");
+        let volume = vkvol::load_scene_volume(&scene).expect("volume");
+        check_both(&mut r, &format!("edge_{i}"), &scene, &volume);
+    }
+    r.set_volume_layout(default);
+}
