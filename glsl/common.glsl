@@ -45,9 +45,11 @@ layout(set = 0, binding = 6, std430) buffer BrickRanges { vec4 brick_range[]; };
 // Binding 7: per brick, x = -1 where no sample in it can add anything for the current transfer
 // function, threshold and pass; else x bounds how much one lattice sample's premultiplied
 // contribution can differ from another's inside the brick, and y how much it can change from
-// one lattice sample to the next: the error bounds of adaptive steps (SPEC 3b). Built by the
-// host from binding 6 (src/render/skipping.rs).
-layout(set = 0, binding = 7, std430) readonly buffer BrickInfo { vec2 brick_info[]; };
+// one lattice sample to the next: the error bounds of adaptive steps (SPEC 3b); z is the brick's
+// largest normalized voxel value (binding 6's y), w unused. Built by the host from binding 6
+// (src/render/skipping.rs), an RGBA32F 3D texture over the brick grid: on lavapipe a texel fetch
+// is far cheaper than a storage-buffer read at a per-ray index (docs/perf.md §7).
+layout(set = 0, binding = 7) uniform texture3D brick_info_tex;
 
 // Binding 5: per-frame parameters; field for field the Rust struct `Params`.
 layout(set = 0, binding = 5, std140) uniform Params {
@@ -244,8 +246,13 @@ Span visible_span(Ray ray) {
     return s;
 }
 
-// The brick holding the point at distance t: its index, and its box in U.
-uint brick_box(Ray ray, float t, out vec3 lo, out vec3 hi) {
+// Binding 7's texel for brick b.
+vec4 brick_info(ivec3 b) {
+    return texelFetch(sampler3D(brick_info_tex, linear_clamp), b, 0);
+}
+
+// The brick holding the point at distance t, and its box in U.
+ivec3 brick_box(Ray ray, float t, out vec3 lo, out vec3 hi) {
     vec3 n = p.volume_size.xyz;
     float side = float(p.brick_grid.w);
     ivec3 last = ivec3(p.brick_grid.xyz) - 1;
@@ -254,14 +261,14 @@ uint brick_box(Ray ray, float t, out vec3 lo, out vec3 hi) {
     // The brick spans texel x in [b side, (b + 1) side); the outer bricks reach the box faces.
     lo = mix(2.0 * (vec3(b) * side + 0.5) / n - 1.0, vec3(-1.0), equal(b, ivec3(0)));
     hi = mix(2.0 * (vec3(b + 1) * side + 0.5) / n - 1.0, vec3(1.0), equal(b, last));
-    return uint(b.x) + p.brick_grid.x * (uint(b.y) + p.brick_grid.y * uint(b.z));
+    return b;
 }
 
-// The brick holding the point at distance t (its index), and where the ray leaves it.
-uint brick_at(Ray ray, float t, out float brick_end) {
+// The brick holding the point at distance t, and where the ray leaves it.
+ivec3 brick_at(Ray ray, float t, out float brick_end) {
     vec3 lo;
     vec3 hi;
-    uint b = brick_box(ray, t, lo, hi);
+    ivec3 b = brick_box(ray, t, lo, hi);
     vec3 face = mix(lo, hi, greaterThan(ray.dir_unit, vec3(0.0)));
     vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
     // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
@@ -270,11 +277,11 @@ uint brick_at(Ray ray, float t, out float brick_end) {
     return b;
 }
 
-// The brick holding the point at distance t (its index), and where the ray enters it.
-uint brick_entered_at(Ray ray, float t, out float brick_start) {
+// The brick holding the point at distance t, and where the ray enters it.
+ivec3 brick_entered_at(Ray ray, float t, out float brick_start) {
     vec3 lo;
     vec3 hi;
-    uint b = brick_box(ray, t, lo, hi);
+    ivec3 b = brick_box(ray, t, lo, hi);
     vec3 face = mix(hi, lo, greaterThan(ray.dir_unit, vec3(0.0)));
     vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
     t_face = mix(t_face, vec3(-3.0e38), equal(ray.dir_unit, vec3(0.0)));
@@ -291,8 +298,8 @@ Span occupied_span(Ray ray, Span s) {
     uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
     for (uint i = 0u; i < crossings && s.first < s.end; i++) {
         float brick_end;
-        uint b = brick_at(ray, sample_t(ray, s.first), brick_end);
-        if (brick_info[b].x >= 0.0) {
+        ivec3 b = brick_at(ray, sample_t(ray, s.first), brick_end);
+        if (brick_info(b).x >= 0.0) {
             break;
         }
         float past = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
@@ -300,8 +307,8 @@ Span occupied_span(Ray ray, Span s) {
     }
     for (uint i = 0u; i < crossings && s.end > s.first; i++) {
         float brick_start;
-        uint b = brick_entered_at(ray, sample_t(ray, s.end - 1u), brick_start);
-        if (brick_info[b].x >= 0.0) {
+        ivec3 b = brick_entered_at(ray, sample_t(ray, s.end - 1u), brick_start);
+        if (brick_info(b).x >= 0.0) {
             break;
         }
         // The first lattice index at or past the brick's entry: it and every later one lie in
@@ -369,10 +376,9 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
     uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
     for (uint i = 0u; i < crossings && run_end < span.end; i++) {
         float brick_end;
-        uint b = brick_at(ray, sample_t(ray, run_end), brick_end);
-        vec2 info = brick_info[b];
+        vec4 info = brick_info(brick_at(ray, sample_t(ray, run_end), brick_end));
         bool empty = info.x < 0.0
-            || (floor_d >= 0.0 && window(brick_range[b].y + RANGE_SLACK) <= floor_d);
+            || (floor_d >= 0.0 && window(info.z + RANGE_SLACK) <= floor_d);
         // The first lattice index at or past the exit.
         float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
         uint past = min(max(lattice_index(first), run_end + 1u), span.end);
@@ -384,7 +390,7 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
         } else {
             run_bricks++;
             if (adaptive) {
-                stride = adaptive_stride(info, past - run_end, transmittance, spent);
+                stride = adaptive_stride(info.xy, past - run_end, transmittance, spent);
             }
             if (run_bricks >= max_bricks) {
                 return past;

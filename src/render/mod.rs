@@ -26,7 +26,7 @@
 //! | 4 | samples taken per pixel (u32 storage buffer) |
 //! | 5 | [`params::Params`] uniform buffer |
 //! | 6 | per brick (min, max, neighbour slope, -) of the voxel values, written by `minmax.comp` |
-//! | 7 | per brick (variation, slope) or [`skipping::EMPTY`], written by the host ([`skipping`]) |
+//! | 7 | per brick (variation, slope) or [`skipping::EMPTY`], and its largest value: RGBA32F 3D texture over the brick grid, written by the host ([`skipping`]) |
 //! | 8 | pre-integration table, RGBA32F 2D texture ([`preint`]) |
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
@@ -335,7 +335,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 12] = [
     (4, vk::DescriptorType::STORAGE_BUFFER),
     (5, vk::DescriptorType::UNIFORM_BUFFER),
     (6, vk::DescriptorType::STORAGE_BUFFER),
-    (7, vk::DescriptorType::STORAGE_BUFFER),
+    (7, vk::DescriptorType::SAMPLED_IMAGE),
     (8, vk::DescriptorType::SAMPLED_IMAGE),
     (9, vk::DescriptorType::SAMPLED_IMAGE),
     (10, vk::DescriptorType::STORAGE_IMAGE),

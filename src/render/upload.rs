@@ -45,7 +45,8 @@ struct Bricks {
     /// Owned here; binding 6, written by `minmax.comp`.
     _ranges: Buffer,
     /// Binding 7, written by the host.
-    mask: Buffer,
+    /// Binding 7: per brick (info, the brick's largest voxel value), RGBA32F over the grid.
+    mask: Image,
     /// What the mask in `mask` was built for.
     key: Option<MaskKey>,
     /// The fraction of bricks that info marks empty (with few, skipping could only cost time).
@@ -157,14 +158,31 @@ impl Renderer {
         };
         // Per brick (min, max, slope, unused) in f32.
         let ranges = storage("brick ranges", 16 * bricks, MemoryLocation::GpuToCpu)?;
-        // Per brick (variation, slope) in f32.
-        let mut mask = storage("brick info", 8 * bricks, MemoryLocation::CpuToGpu)?;
+        let [gx, gy, gz] = grid_dims;
+        let mask = Image::new(
+            &self.device,
+            &ImageDesc {
+                name: "brick info",
+                kind: ImageKind::D3(gx, gy, gz),
+                format: BRICK_INFO_FORMAT,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
         // Nothing is empty until a scene says what is visible (zeros: no variation).
-        mask.write(&vec![0u8; 8 * bricks as usize])?;
+        upload_image(
+            &self.device,
+            &mut self.commands,
+            &mask,
+            &vec![0u8; 16 * bricks as usize],
+        )?;
         self.set
             .write_buffer(6, vk::DescriptorType::STORAGE_BUFFER, ranges.raw);
-        self.set
-            .write_buffer(7, vk::DescriptorType::STORAGE_BUFFER, mask.raw);
+        self.set.write_image(
+            7,
+            vk::DescriptorType::SAMPLED_IMAGE,
+            mask.view,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        );
         let mut params = <Params as bytemuck::Zeroable>::zeroed();
         params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
         params.brick_grid = [
@@ -221,7 +239,18 @@ impl Renderer {
         let bricks = &mut volume.bricks;
         if bricks.key.as_ref() != Some(&key) {
             let info = bricks.grid.brick_info(&key);
-            bricks.mask.write(bytemuck::cast_slice(&info))?;
+            // The info beside each brick's largest value (MIP judges a brick by it).
+            let texels: Vec<[f32; 4]> = info
+                .iter()
+                .zip(&bricks.grid.ranges)
+                .map(|(&[a, b], &[_, max])| [a, b, max, 0.0])
+                .collect();
+            upload_image(
+                &self.device,
+                &mut self.commands,
+                &bricks.mask,
+                bytemuck::cast_slice(&texels),
+            )?;
             let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
             bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
             bricks.samples_per_brick = key.samples_per_brick();
@@ -385,6 +414,9 @@ pub(super) fn gradient_placeholder(device: &Arc<Device>) -> Result<Option<Image>
     )
     .map(Some)
 }
+
+/// The brick info's format: f32, as the host computes it.
+const BRICK_INFO_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
 
 /// What the volume's format must support, in either layout.
 const VOLUME_FEATURES: vk::FormatFeatureFlags = vk::FormatFeatureFlags::from_raw(
