@@ -371,32 +371,61 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
     bool adaptive = (p.flags & FLAG_ADAPTIVE) != 0u;
     uint run_end = k;
     uint run_bricks = 0u;
+    // The brick of sample k, by its position; then the bricks the ray crosses, one face at a
+    // time (a 3D DDA: each crossing costs a comparison and one face, no division of the box).
+    vec3 lo;
+    vec3 hi;
+    ivec3 b = brick_box(ray, sample_t(ray, k), lo, hi);
+    bvec3 up = greaterThan(ray.dir_unit, vec3(0.0));
+    ivec3 dir_step = ivec3(mix(vec3(-1.0), vec3(1.0), up));
+    ivec3 last = ivec3(p.brick_grid.xyz) - 1;
+    vec3 n = p.volume_size.xyz;
+    float side = float(p.brick_grid.w);
+    // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
+    bvec3 flat_axis = equal(ray.dir_unit, vec3(0.0));
+    vec3 t_next = mix((mix(lo, hi, up) - ray.eye_unit) / ray.dir_unit, vec3(3.0e38), flat_axis);
     // Bounded: a ray crosses at most the sum of the grid's sides in bricks (+ slack for rays
     // that graze a face and meet a brick twice through rounding).
     uint crossings = p.brick_grid.x + p.brick_grid.y + p.brick_grid.z + 3u;
     for (uint i = 0u; i < crossings && run_end < span.end; i++) {
-        float brick_end;
-        vec4 info = brick_info(brick_at(ray, sample_t(ray, run_end), brick_end));
-        bool empty = info.x < 0.0
-            || (floor_d >= 0.0 && window(info.z + RANGE_SLACK) <= floor_d);
+        float brick_end = min(min(t_next.x, t_next.y), t_next.z);
         // The first lattice index at or past the exit.
         float first = ceil((brick_end - ray.t_enter) / p.step - ray.jitter);
-        uint past = min(max(lattice_index(first), run_end + 1u), span.end);
-        if (empty) {
-            if (run_bricks > 0u) {
-                break;  // the run ends where the next empty bricks begin
+        uint past = min(lattice_index(first), span.end);
+        // A brick the ray only grazes between two samples (a corner) holds none of them.
+        if (past > run_end) {
+            vec4 info = brick_info(b);
+            bool empty = info.x < 0.0
+                || (floor_d >= 0.0 && window(info.z + RANGE_SLACK) <= floor_d);
+            if (empty) {
+                if (run_bricks > 0u) {
+                    break;  // the run ends where the next empty bricks begin
+                }
+                k = past;  // skip: nothing in this brick can add anything
+            } else {
+                run_bricks++;
+                if (adaptive) {
+                    stride = adaptive_stride(info.xy, past - run_end, transmittance, spent);
+                }
+                if (run_bricks >= max_bricks) {
+                    return past;
+                }
             }
-            k = past;  // skip: nothing in this brick can add anything
-        } else {
-            run_bricks++;
-            if (adaptive) {
-                stride = adaptive_stride(info.xy, past - run_end, transmittance, spent);
-            }
-            if (run_bricks >= max_bricks) {
-                return past;
-            }
+            run_end = past;
         }
-        run_end = past;
+        // Into the next brick through the face the ray meets first.
+        int a = t_next.x <= t_next.y ? (t_next.x <= t_next.z ? 0 : 2)
+                                     : (t_next.y <= t_next.z ? 1 : 2);
+        b[a] += dir_step[a];
+        if (b[a] < 0 || b[a] > last[a]) {
+            // Out of the grid: the rest of the span lies past the box (rounding only).
+            break;
+        }
+        // The brick spans texel x in [b side, (b + 1) side); the outer ones reach the faces.
+        int face = b[a] + (up[a] ? 1 : 0);
+        float u_face = face == 0 ? -1.0
+            : (face == last[a] + 1 ? 1.0 : 2.0 * (float(face) * side + 0.5) / n[a] - 1.0);
+        t_next[a] = (u_face - ray.eye_unit[a]) / ray.dir_unit[a];
     }
     return max(run_end, min(k + 1u, span.end));
 }
