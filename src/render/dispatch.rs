@@ -112,6 +112,16 @@ impl Renderer {
         Ok(Timing { ms, samples })
     }
 
+    /// Whether adaptive steps can pay for `scene` over the uploaded volume
+    /// ([`super::skipping::adaptive_pays`]), as the users' policy judges when it renders DVR.
+    ///
+    /// # Errors
+    /// Upload errors of the LUT.
+    pub fn adaptive_pays(&mut self, scene: &Scene) -> Result<bool> {
+        self.update_lut(scene)?;
+        Ok(self.update_mask(scene, Pass::Dvr)?.adaptive_pays)
+    }
+
     /// Uploads the LUT, the empty-brick mask and the parameters (with `extra_flags` set) for
     /// `pass`, builds its pipeline on first use, and makes sure a target of the right size
     /// exists. Submits and waits for its uploads, and replaces the target: nothing in flight may
@@ -132,7 +142,10 @@ impl Renderer {
         let mask = self.update_mask(scene, pass)?;
         // Where adaptive steps cannot pay, the lattice: the `adaptive_error = 0` image.
         let lattice;
-        let scene = if scene.render.adaptive_error > 0.0 && !mask.adaptive_pays {
+        let keep_lattice = scene.render.adaptive_error > 0.0
+            && self.adaptive_policy == super::skipping::AdaptivePolicy::WherePays
+            && !mask.adaptive_pays;
+        let scene = if keep_lattice {
             lattice = {
                 let mut s = scene.clone();
                 s.render.adaptive_error = 0.0;

@@ -35,7 +35,8 @@ pub(super) struct GpuVolume {
 pub(super) struct MaskStats {
     /// The fraction of bricks marked empty.
     pub(super) empty_fraction: f64,
-    /// Whether the scene asks for adaptive steps and they can pay ([`skipping::adaptive_pays`]).
+    /// Whether the scene asks for adaptive steps and they can pay ([`skipping::adaptive_pays`]),
+    /// whatever the renderer's policy.
     pub(super) adaptive_pays: bool,
 }
 
@@ -262,7 +263,7 @@ impl Renderer {
             empty_fraction: bricks.empty_fraction,
             adaptive_pays: pass == Pass::Dvr
                 && e > 0.0
-                && self.adaptive_policy.runs(
+                && skipping::adaptive_pays(
                     &bricks.info,
                     e * skipping::BUDGET_PER_ERROR,
                     bricks.samples_per_brick,

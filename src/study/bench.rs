@@ -6,13 +6,16 @@
 //! present. For each scene and image side (square images), [`measure`] times the scene's pass
 //! without empty-space skipping, then the sampling ceiling (a pass that only takes the DVR
 //! rays' trilinear samples), then the pass with skipping: each the median of `repeats` GPU
-//! timestamped dispatches after [`WARMUP`] untimed ones. A [`Row`] holds the three timings;
+//! timestamped dispatches after [`WARMUP`] untimed ones; for DVR, then the adaptive scheme
+//! itself (SPEC 3b, at the scene's bound or 1/255) and whether users get it or the lattice (it
+//! runs only where it can pay). A [`Row`] holds the timings;
 //! the speedup and the fractions of the ceiling come from them. Volumes load once through the
 //! shared cache. Renders through [`crate::render`]; touches no Vulkan itself.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::render::skipping::AdaptivePolicy;
 use crate::render::{Pass, Renderer, Timing, percentile};
 use crate::scene::{OneOrThree, Scene, SyntheticDesc};
 use crate::transfer::{Point, TransferFunction};
@@ -118,6 +121,11 @@ pub struct Row {
     pub on: Timing,
     /// The sampling ceiling at the same size.
     pub ceiling: Timing,
+    /// DVR: the adaptive scheme itself (`AdaptivePolicy::Always`, skipping on) at the scene's
+    /// `adaptive_error`, or 1/255 where the scene has none.
+    pub adaptive: Option<Timing>,
+    /// DVR: whether users get that scheme (it can pay) or the lattice.
+    pub adaptive_pays: bool,
 }
 
 impl Row {
@@ -140,8 +148,16 @@ impl Row {
 
     /// The row as the table prints it (columns as [`header`]).
     pub fn line(&self) -> String {
+        let (adapt_ms, adapt_samples, used) = match &self.adaptive {
+            Some(t) => (
+                format!("{:.3}", t.median_ms()),
+                t.samples.to_string(),
+                if self.adaptive_pays { "yes" } else { "no" },
+            ),
+            None => ("-".into(), "-".into(), "-"),
+        };
         format!(
-            "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2}",
+            "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2} {:>10} {:>11} {:>5}",
             self.name,
             self.size,
             self.pass.name(),
@@ -154,7 +170,10 @@ impl Row {
             self.ceiling.samples_per_second() / 1e6,
             self.of_ceiling(),
             self.effective_of_ceiling(),
-            1e3 / self.on.median_ms()
+            1e3 / self.on.median_ms(),
+            adapt_ms,
+            adapt_samples,
+            used
         )
     }
 }
@@ -162,7 +181,7 @@ impl Row {
 /// The table's column names, aligned as [`Row::line`].
 pub fn header() -> String {
     format!(
-        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7}",
+        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7} {:>10} {:>11} {:>5}",
         "scene",
         "size",
         "pass",
@@ -175,7 +194,10 @@ pub fn header() -> String {
         "ceil_Ms/s",
         "of_ceil",
         "eff_ceil",
-        "fps"
+        "fps",
+        "ms_adapt",
+        "samp_adapt",
+        "used"
     )
 }
 
@@ -206,6 +228,19 @@ pub fn measure(
             let ceiling = renderer.time_pass(&scene, Pass::Ceiling, WARMUP, repeats)?;
             scene.render.empty_space_skipping = true;
             let on = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
+            let (adaptive, adaptive_pays) = if pass == Pass::Dvr {
+                let mut s = scene.clone();
+                if s.render.adaptive_error == 0.0 {
+                    s.render.adaptive_error = 1.0 / 255.0;
+                }
+                let pays = renderer.adaptive_pays(&s)?;
+                renderer.set_adaptive_policy(AdaptivePolicy::Always);
+                let timing = renderer.time_pass(&s, pass, WARMUP, repeats);
+                renderer.set_adaptive_policy(AdaptivePolicy::WherePays);
+                (Some(timing?), pays)
+            } else {
+                (None, false)
+            };
             let row = Row {
                 name: name.clone(),
                 size,
@@ -213,6 +248,8 @@ pub fn measure(
                 off,
                 on,
                 ceiling,
+                adaptive,
+                adaptive_pays,
             };
             each(&row);
             rows.push(row);
@@ -226,11 +263,12 @@ pub fn csv(rows: &[Row]) -> String {
     let mut out = String::from(
         "scene,width,height,pass,ms_noskip,ms_noskip_p10,ms_noskip_p90,ms_skip,ms_skip_p10,\
          ms_skip_p90,speedup,samples_noskip,samples_skip,samples_per_s_skip,ceiling_ms,\
-         ceiling_samples,ceiling_samples_per_s,fraction_of_ceiling,effective_fraction_of_ceiling\n",
+         ceiling_samples,ceiling_samples_per_s,fraction_of_ceiling,effective_fraction_of_ceiling,\
+         ms_adaptive,samples_adaptive,adaptive_used\n",
     );
     for r in rows {
         out.push_str(&format!(
-            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4}\n",
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4},{},{},{}\n",
             r.name,
             r.size,
             r.size,
@@ -249,8 +287,68 @@ pub fn csv(rows: &[Row]) -> String {
             r.ceiling.samples,
             r.ceiling.samples_per_second(),
             r.of_ceiling(),
-            r.effective_of_ceiling()
+            r.effective_of_ceiling(),
+            r.adaptive
+                .as_ref()
+                .map_or(String::new(), |t| format!("{:.4}", t.median_ms())),
+            r.adaptive
+                .as_ref()
+                .map_or(String::new(), |t| t.samples.to_string()),
+            if r.adaptive.is_some() {
+                r.adaptive_pays.to_string()
+            } else {
+                String::new()
+            }
         ));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn timing(ms: f64, samples: u64) -> Timing {
+        Timing {
+            ms: vec![ms; 3],
+            samples,
+        }
+    }
+
+    fn row(pass: Pass, adaptive: Option<Timing>) -> Row {
+        Row {
+            name: "scene".into(),
+            size: 512,
+            pass,
+            off: timing(20.0, 1000),
+            on: timing(10.0, 600),
+            ceiling: timing(8.0, 1000),
+            adaptive,
+            adaptive_pays: false,
+        }
+    }
+
+    #[test]
+    fn table_and_csv_rows_have_their_headers_columns() {
+        let rows = [
+            row(Pass::Dvr, Some(timing(12.0, 500))),
+            row(Pass::Mip, None),
+        ];
+        let columns = header().split_whitespace().count();
+        for r in &rows {
+            assert_eq!(r.line().split_whitespace().count(), columns, "{}", r.line());
+        }
+        let text = csv(&rows);
+        let lines: Vec<&str> = text.lines().collect();
+        let fields = lines[0].split(',').count();
+        for l in &lines[1..] {
+            assert_eq!(l.split(',').count(), fields, "{l}");
+        }
+        // The DVR row names the adaptive scheme's time and samples and that users get the
+        // lattice; the MIP row has none.
+        assert!(lines[1].ends_with(",12.0000,500,false"), "{}", lines[1]);
+        assert!(lines[2].ends_with(",,,"), "{}", lines[2]);
+        assert!(rows[0].line().ends_with(" no"));
+        assert!(rows[1].line().ends_with(" -"));
+    }
 }
