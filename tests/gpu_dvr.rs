@@ -6,7 +6,7 @@ use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
 use vkvol::scene::Scene;
-use vkvol::volume::{Volume, Voxels};
+use vkvol::volume::Volume;
 
 /// A banded TF with sharp edges, so classification errors show.
 const BANDED_TF: &str = r#", "transfer_function": {"points": [
@@ -19,16 +19,9 @@ fn check(name: &str, scene: &Scene) -> vkvol::render::Rendered {
     check_volume(name, scene, &volume)
 }
 
-/// The scene's volume requantized to 8 bits: R8 textures take lavapipe's 8-bit-weight path.
+/// The scene's volume requantized to 8 bits.
 fn eight_bit(scene: &Scene) -> Volume {
-    let mut volume = vkvol::load_scene_volume(scene).expect("volume");
-    let n = volume.voxels.len();
-    volume.voxels = Voxels::U8(
-        (0..n)
-            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
-            .collect(),
-    );
-    volume
+    common::eight_bit(&vkvol::load_scene_volume(scene).expect("volume"))
 }
 
 fn check_volume(name: &str, scene: &Scene, volume: &Volume) -> vkvol::render::Rendered {

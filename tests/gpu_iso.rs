@@ -74,18 +74,6 @@ fn volume_of(scene: &Scene) -> Volume {
     vkvol::load_scene_volume(scene).expect("volume")
 }
 
-/// `volume` requantized to 8 bits: R8 textures take lavapipe's 8-bit-weight filtering path.
-fn eight_bit(volume: &Volume) -> Volume {
-    let mut v = volume.clone();
-    let n = v.voxels.len();
-    v.voxels = Voxels::U8(
-        (0..n)
-            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
-            .collect(),
-    );
-    v
-}
-
 /// GPU against the CPU reference with [`ISO`].
 fn check(name: &str, scene: &Scene, volume: &Volume) -> Option<Frame> {
     check_with(name, scene, volume, ISO)
@@ -196,7 +184,7 @@ fn iso_exact_gradient_path_on_8bit() {
         r#", "iso": {"gradient_filter": "exact", "gradient_h": 0.002, "show_normals": true}"#,
         64,
     );
-    let volume = eight_bit(&volume_of(&scene));
+    let volume = common::eight_bit(&volume_of(&scene));
     check_with("iso_exact_8bit_normals", &scene, &volume, ISO_R8);
 }
 
@@ -376,7 +364,7 @@ fn stability_sweep_and_table() {
     let Some(mut r) = renderer() else { return };
     let sphere = sphere_scene(64, "", r#", "iso": {"refine_steps": 4}"#, 48);
     let sphere16 = volume_of(&sphere);
-    let sphere8 = eight_bit(&sphere16);
+    let sphere8 = common::eight_bit(&sphere16);
     let ml = ml_scene(r#""threshold": 0.5, "classification": "gray""#, "", 48);
     let ml16 = volume_of(&ml);
     let filters = [GradientFilter::Hardware, GradientFilter::Exact];

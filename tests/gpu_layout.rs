@@ -71,17 +71,6 @@ fn ml_scenes() -> Vec<(&'static str, Scene)> {
     .collect()
 }
 
-/// `volume` requantized to 8 bits (R8 and RG8 textures).
-fn eight_bit(mut volume: Volume) -> Volume {
-    let n = volume.voxels.len();
-    volume.voxels = Voxels::U8(
-        (0..n)
-            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
-            .collect(),
-    );
-    volume
-}
-
 /// Renders `scene` over `volume` in each layout, each against the reference; returns the
 /// frames in `LAYOUTS` order.
 fn check_both(
@@ -113,7 +102,7 @@ fn both_layouts_match_the_reference_on_every_pass_16_and_8_bit() {
     let scenes = ml_scenes();
     let volume16 = vkvol::load_scene_volume(&scenes[0].1).expect("volume");
     assert!(matches!(volume16.voxels, Voxels::U16(_)), "ML is 16-bit");
-    let volume8 = eight_bit(volume16.clone());
+    let volume8 = common::eight_bit(&volume16);
     let Some(mut r) = renderer() else { return };
     let default = r.volume_layout();
     for (name, scene) in &scenes {

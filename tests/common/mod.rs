@@ -194,6 +194,17 @@ pub fn small_scene(json_extra: &str, width: u32, height: u32) -> Scene {
     Scene::from_json(&text, PathBuf::from(".")).expect("test scene parses")
 }
 
+/// `volume` requantized to 8 bits (R8 and RG8 textures take lavapipe's 8-bit-weight path).
+pub fn eight_bit(volume: &Volume) -> Volume {
+    let mut v = volume.clone();
+    v.voxels = Voxels::U8(
+        (0..volume.voxels.len())
+            .map(|i| (volume.voxels.normalized(i) * 255.0).round() as u8)
+            .collect(),
+    );
+    v
+}
+
 /// A `n`³ volume whose every voxel holds the 16-bit value `q`: trilinear filtering of it gives
 /// `q / 65535` everywhere, so a ray's samples all see one density (the closed-form cases).
 pub fn constant_volume(n: u32, q: u16) -> Volume {
