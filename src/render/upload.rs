@@ -1,8 +1,8 @@
-//! Uploads: the volume texture and its occupancy grid, the transfer-function LUT, the brick
-//! info (binding 7), the precomputed gradient volume. Each image upload and each builder
-//! (`cmd_minmax`, `cmd_build_gradients`) is recorded through [`Cmd`] and submitted and waited
-//! on where it is needed, so staging buffers drop safely; the brick info is written straight
-//! into its host-visible buffer.
+//! Uploads: the volume (a 3D texture or slice pairs, [`VolumeLayout`]) and its occupancy grid,
+//! the transfer-function LUT, the brick info (binding 7, an RGBA32F 3D texture over the grid),
+//! the precomputed gradient volume. Each image upload and each builder (`cmd_minmax`,
+//! `cmd_build_gradients`) is recorded through [`Cmd`] and submitted and waited on where it is
+//! needed, so staging buffers drop safely.
 
 use std::sync::Arc;
 
