@@ -28,7 +28,9 @@ use rayon::prelude::*;
 
 use crate::frame::Frame;
 use crate::render::Pass;
-use crate::render::skipping::{AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey};
+use crate::render::skipping::{
+    AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
+};
 use crate::scene::camera::{View, intersect_unit_box, jitter};
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
@@ -94,7 +96,7 @@ impl<'a> Reference<'a> {
                 let info = grid.brick_info(&key);
                 let budget = r.adaptive_error * BUDGET_PER_ERROR;
                 policy
-                    .runs(&info, budget, key.samples_per_brick())
+                    .runs(adaptive_pays(&info, budget, key.samples_per_brick()))
                     .then_some(adaptive::Bricks { grid, info })
             })
             .flatten();

@@ -133,18 +133,13 @@ impl Renderer {
         format: OutputFormat,
         extra_flags: u32,
     ) -> Result<Prepared> {
-        let layout = self
-            .volume
-            .as_ref()
-            .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?
-            .layout;
+        let layout = self.volume.as_ref().ok_or_else(no_volume)?.layout;
         self.update_lut(scene)?;
         let mask = self.update_mask(scene, pass)?;
         // Where adaptive steps cannot pay, the lattice: the `adaptive_error = 0` image.
         let lattice;
-        let keep_lattice = scene.render.adaptive_error > 0.0
-            && self.adaptive_policy == super::skipping::AdaptivePolicy::WherePays
-            && !mask.adaptive_pays;
+        let keep_lattice =
+            scene.render.adaptive_error > 0.0 && !self.adaptive_policy.runs(mask.adaptive_pays);
         let scene = if keep_lattice {
             lattice = {
                 let mut s = scene.clone();
@@ -160,10 +155,7 @@ impl Renderer {
             // Before the parameters: the builder writes its own into the same buffer.
             self.ensure_gradients()?;
         }
-        let volume = self
-            .volume
-            .as_ref()
-            .ok_or_else(|| Error::scene("volume", "no volume was uploaded to the renderer"))?;
+        let volume = self.volume.as_ref().ok_or_else(no_volume)?;
         let mut params = Params::new(scene, volume.dims, volume.extent);
         params.flags |= extra_flags;
         let empty_fraction = mask.empty_fraction;
@@ -264,6 +256,10 @@ pub enum Finish {
     ReadBack,
     /// Leave the image in TRANSFER_SRC_OPTIMAL for a later blit or copy, in another submission.
     ForTransfer,
+}
+
+fn no_volume() -> Error {
+    Error::scene("volume", "no volume was uploaded to the renderer")
 }
 
 pub(super) fn no_target() -> Error {

@@ -81,12 +81,9 @@ pub enum AdaptivePolicy {
 }
 
 impl AdaptivePolicy {
-    /// Whether adaptive steps run over bricks with `info` (see [`adaptive_pays`]).
-    pub fn runs(self, info: &[[f32; 2]], budget: f64, samples_per_brick: u64) -> bool {
-        match self {
-            AdaptivePolicy::Always => true,
-            AdaptivePolicy::WherePays => adaptive_pays(info, budget, samples_per_brick),
-        }
+    /// Whether adaptive steps run where [`adaptive_pays`] said `pays`.
+    pub fn runs(self, pays: bool) -> bool {
+        self == AdaptivePolicy::Always || pays
     }
 }
 
@@ -435,8 +432,8 @@ mod tests {
         // No brick to sample: nothing to save.
         assert!(!adaptive_pays(&[EMPTY; 3], e, 16));
         // The policy that always runs them.
-        assert!(AdaptivePolicy::Always.runs(&busy, e, 16));
-        assert!(!AdaptivePolicy::WherePays.runs(&busy, e, 16));
+        assert!(AdaptivePolicy::Always.runs(adaptive_pays(&busy, e, 16)));
+        assert!(!AdaptivePolicy::WherePays.runs(adaptive_pays(&busy, e, 16)));
     }
 
     #[test]

@@ -54,8 +54,6 @@ struct Bricks {
     empty_fraction: f64,
     /// The info in `mask`, kept to judge whether adaptive steps pay.
     info: Vec<[f32; 2]>,
-    /// Lattice samples a ray takes in a brick at least, for the key in `key`.
-    samples_per_brick: u64,
 }
 
 impl Renderer {
@@ -219,7 +217,6 @@ impl Renderer {
             key: None,
             empty_fraction: 0.0,
             info: Vec::new(),
-            samples_per_brick: 1,
         })
     }
 
@@ -254,7 +251,6 @@ impl Renderer {
             )?;
             let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
             bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
-            bricks.samples_per_brick = key.samples_per_brick();
             bricks.info = info;
             bricks.key = Some(key);
         }
@@ -266,7 +262,7 @@ impl Renderer {
                 && skipping::adaptive_pays(
                     &bricks.info,
                     e * skipping::BUDGET_PER_ERROR,
-                    bricks.samples_per_brick,
+                    bricks.key.as_ref().map_or(1, MaskKey::samples_per_brick),
                 ),
         })
     }
