@@ -252,15 +252,20 @@ vec4 brick_info(ivec3 b) {
 }
 
 // The brick holding the point at distance t, and its box in U.
+// Per axis, where in U the bricks of index f begin: brick b spans texel x in [b side,
+// (b + 1) side), and the outer bricks reach the box faces (f = 0 at -1, f = the grid's side at 1).
+vec3 brick_faces(ivec3 f) {
+    vec3 inner = 2.0 * (vec3(f) * float(p.brick_grid.w) + 0.5) / p.volume_size.xyz - 1.0;
+    return mix(mix(inner, vec3(-1.0), equal(f, ivec3(0))), vec3(1.0),
+               equal(f, ivec3(p.brick_grid.xyz)));
+}
+
 ivec3 brick_box(Ray ray, float t, out vec3 lo, out vec3 hi) {
-    vec3 n = p.volume_size.xyz;
-    float side = float(p.brick_grid.w);
-    ivec3 last = ivec3(p.brick_grid.xyz) - 1;
-    vec3 x = ((ray.eye_unit + t * ray.dir_unit) * 0.5 + 0.5) * n - 0.5;  // texel space
-    ivec3 b = clamp(ivec3(floor(x / side)), ivec3(0), last);
-    // The brick spans texel x in [b side, (b + 1) side); the outer bricks reach the box faces.
-    lo = mix(2.0 * (vec3(b) * side + 0.5) / n - 1.0, vec3(-1.0), equal(b, ivec3(0)));
-    hi = mix(2.0 * (vec3(b + 1) * side + 0.5) / n - 1.0, vec3(1.0), equal(b, last));
+    vec3 x = ((ray.eye_unit + t * ray.dir_unit) * 0.5 + 0.5) * p.volume_size.xyz - 0.5;  // texel space
+    ivec3 b = clamp(ivec3(floor(x / float(p.brick_grid.w))), ivec3(0),
+                    ivec3(p.brick_grid.xyz) - 1);
+    lo = brick_faces(b);
+    hi = brick_faces(b + 1);
     return b;
 }
 
@@ -379,8 +384,6 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
     bvec3 up = greaterThan(ray.dir_unit, vec3(0.0));
     ivec3 dir_step = ivec3(mix(vec3(-1.0), vec3(1.0), up));
     ivec3 last = ivec3(p.brick_grid.xyz) - 1;
-    vec3 n = p.volume_size.xyz;
-    float side = float(p.brick_grid.w);
     // A ray parallel to a slab never leaves the brick through it (and 0 / 0 must not be NaN).
     bvec3 flat_axis = equal(ray.dir_unit, vec3(0.0));
     vec3 t_next = mix((mix(lo, hi, up) - ray.eye_unit) / ray.dir_unit, vec3(3.0e38), flat_axis);
@@ -421,11 +424,7 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
             // Out of the grid: the rest of the span lies past the box (rounding only).
             break;
         }
-        // The brick spans texel x in [b side, (b + 1) side); the outer ones reach the faces.
-        int face = b[a] + (up[a] ? 1 : 0);
-        float u_face = face == 0 ? -1.0
-            : (face == last[a] + 1 ? 1.0 : 2.0 * (float(face) * side + 0.5) / n[a] - 1.0);
-        t_next[a] = (u_face - ray.eye_unit[a]) / ray.dir_unit[a];
+        t_next[a] = (brick_faces(b + ivec3(up))[a] - ray.eye_unit[a]) / ray.dir_unit[a];
     }
     return max(run_end, min(k + 1u, span.end));
 }
