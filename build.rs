@@ -236,7 +236,8 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
 
     let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::default(),
+        // Immediates: the push constant that indexes the parameter block (glsl/common.glsl).
+        naga::valid::Capabilities::default() | naga::valid::Capabilities::IMMEDIATES,
     )
     .validate(&module)
     .map_err(|e| {
@@ -276,7 +277,102 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
     };
     let words = naga::back::spv::write_vec(&module, &info, &spv_options, Some(&pipeline))
         .map_err(|e| format!("{pass}.comp ({format}): SPIR-V output failed: {e}"))?;
+    let words = specialize_flags(&words).map_err(|e| format!("{pass}.comp ({format}): {e}"))?;
     Ok((words.iter().flat_map(|w| w.to_le_bytes()).collect(), module))
+}
+
+/// The private variable whose reads become a specialization constant ([`specialize_flags`]).
+const FLAGS_VARIABLE: &str = "scene_flags";
+/// Its specialization constant ID (`SPEC_FLAGS` in `src/render/mod.rs`).
+const FLAGS_SPEC_ID: u32 = 0;
+
+// The SPIR-V opcodes and decoration [`specialize_flags`] reads and writes.
+const OP_NAME: u32 = 5;
+const OP_TYPE_INT: u32 = 21;
+const OP_SPEC_CONSTANT: u32 = 50;
+const OP_FUNCTION_CALL: u32 = 57;
+const OP_LOAD: u32 = 61;
+const OP_STORE: u32 = 62;
+const OP_COPY_MEMORY: u32 = 63;
+const OP_ACCESS_CHAIN: u32 = 65;
+const OP_DECORATE: u32 = 71;
+const OP_MEMBER_DECORATE: u32 = 72;
+const OP_COPY_OBJECT: u32 = 83;
+const DECORATION_SPEC_ID: u32 = 1;
+
+/// naga writes no specialization constants (its overrides must be resolved before SPIR-V), so
+/// the one the passes need is made here: every `OpLoad` of the private `uint` named
+/// [`FLAGS_VARIABLE`] becomes an `OpCopyObject` of a new `OpSpecConstant` (default 0, `SpecId`
+/// [`FLAGS_SPEC_ID`]). The variable is never written, so this changes no value a shader can
+/// see unless the pipeline specializes the constant. A module without the variable is returned
+/// as it is; one that uses it other than by loads is an error.
+fn specialize_flags(words: &[u32]) -> Result<Vec<u32>, String> {
+    const HEADER: usize = 5;
+    let instructions = || {
+        let mut at = HEADER;
+        std::iter::from_fn(move || {
+            let count = (*words.get(at)? >> 16) as usize;
+            let ins = words.get(at..at + count.max(1))?;
+            at += count.max(1);
+            Some(ins)
+        })
+    };
+    let opcode = |ins: &[u32]| ins[0] & 0xffff;
+    let name_of = |ins: &[u32]| -> String {
+        let bytes: Vec<u8> = ins[2..].iter().flat_map(|w| w.to_le_bytes()).collect();
+        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+        String::from_utf8_lossy(&bytes[..end]).into_owned()
+    };
+    let Some(var) = instructions()
+        .find(|i| opcode(i) == OP_NAME && name_of(i) == FLAGS_VARIABLE)
+        .map(|i| i[1])
+    else {
+        return Ok(words.to_vec());
+    };
+    let uint = instructions()
+        .find(|i| opcode(i) == OP_TYPE_INT && i.get(2..4) == Some(&[32, 0]))
+        .map(|i| i[1])
+        .ok_or("no 32-bit uint type beside scene_flags")?;
+    let spec = words[3];
+    let mut out = words[..HEADER].to_vec();
+    out[3] = spec + 1; // the id bound
+    let mut decorated = false;
+    for ins in instructions() {
+        let op = opcode(ins);
+        if !decorated && (op == OP_DECORATE || op == OP_MEMBER_DECORATE) {
+            out.extend([
+                4 << 16 | OP_DECORATE,
+                spec,
+                DECORATION_SPEC_ID,
+                FLAGS_SPEC_ID,
+            ]);
+            decorated = true;
+        }
+        if op == OP_LOAD && ins.get(3) == Some(&var) {
+            out.extend([4 << 16 | OP_COPY_OBJECT, ins[1], ins[2], spec]);
+            continue;
+        }
+        // A store, an access chain or a call that takes the variable's address.
+        let written = match op {
+            OP_STORE | OP_COPY_MEMORY => ins.get(1) == Some(&var) || ins.get(2) == Some(&var),
+            OP_ACCESS_CHAIN => ins.get(3) == Some(&var),
+            OP_FUNCTION_CALL => ins.get(4..).is_some_and(|args| args.contains(&var)),
+            _ => false,
+        };
+        if written {
+            return Err(format!(
+                "{FLAGS_VARIABLE} is used other than by loads (opcode {op}): it must only be read"
+            ));
+        }
+        out.extend_from_slice(ins);
+        if op == OP_TYPE_INT && ins[1] == uint {
+            out.extend([4 << 16 | OP_SPEC_CONSTANT, uint, spec, 0]);
+        }
+    }
+    if !decorated {
+        return Err("no decorations to place the SpecId beside".into());
+    }
+    Ok(out)
 }
 
 /// A module's name before its format: the pass and its features, joined by `-`.

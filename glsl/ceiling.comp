@@ -4,6 +4,7 @@
 #include "common.glsl"
 
 void main() {
+    load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;

@@ -51,8 +51,9 @@ layout(set = 0, binding = 6, std430) buffer BrickRanges { vec4 brick_range[]; };
 // is far cheaper than a storage-buffer read at a per-ray index (docs/perf.md §7).
 layout(set = 0, binding = 7) uniform texture3D brick_info_tex;
 
-// Binding 5: per-frame parameters; field for field the Rust struct `Params`.
-layout(set = 0, binding = 5, std140) uniform Params {
+// Binding 5: per-frame parameters; field for field the Rust struct `Params` (its `flags` reach
+// the passes as `scene_flags` below).
+struct Params {
     mat4 unit_from_world;
     vec4 eye_unit;          // xyz
     vec4 cam_forward;       // xyz world, w = tan(fov_y / 2)
@@ -96,7 +97,26 @@ layout(set = 0, binding = 5, std140) uniform Params {
     float gradient_opacity_lo;
     float gradient_opacity_scale;  // 1 / (hi - lo)
     float adaptive_error;   // a ray's error budget: SPEC 3b's E times BUDGET_PER_ERROR (skipping.rs)
-} p;
+};
+
+// Read through an index the host pushes (always 0), not at constant offsets. On lavapipe a
+// uniform read at a constant offset that decides a branch is inlined into the shader, which is
+// then compiled again for every command buffer: 4 ms a frame (docs/perf.md §8). A pushed index
+// keeps the reads scalar (the same for every lane) and the shader as built.
+layout(push_constant) uniform ParamsIndex { uint params_index; } pc;
+layout(set = 0, binding = 5, std140) uniform ParamsBlock { Params params[1]; };
+// The parameters, private to the invocation: load_params() fills them first thing in main().
+Params p;
+
+// The scene's FLAG_* bits (Params.flags): build.rs turns every read of this variable into
+// specialization constant 0, and the host builds a pipeline per flag set. On a SIMD CPU driver
+// both sides of every branch run, masked; a flag known when the pipeline is built removes the
+// code of the features a scene leaves off (Engine DVR: 16% fewer instructions, docs/perf.md §8).
+uint scene_flags;
+
+void load_params() {
+    p = params[pc.params_index];
+}
 
 struct Ray {
     vec3 eye_unit;
@@ -126,7 +146,7 @@ bool setup_ray(uvec2 pix, out Ray ray) {
     ray.t_enter = max(max(max(t_lo.x, t_lo.y), t_lo.z), 0.0);
     ray.t_exit = min(min(t_hi.x, t_hi.y), t_hi.z);
     // Interleaved gradient noise (Jimenez 2014), SPEC 3.
-    ray.jitter = (p.flags & FLAG_JITTER) != 0u
+    ray.jitter = (scene_flags & FLAG_JITTER) != 0u
         ? fract(52.9829189 * fract(0.06711056 * float(pix.x) + 0.00583715 * float(pix.y)))
         : 0.0;
     return ray.t_enter < ray.t_exit;
@@ -134,7 +154,7 @@ bool setup_ray(uvec2 pix, out Ray ray) {
 
 // SPEC 3: the clip plane hides samples on its positive side.
 bool clipped(vec3 u) {
-    return (p.flags & FLAG_CLIP) != 0u && dot(p.clip_plane.xyz, u) + p.clip_plane.w > 0.0;
+    return (scene_flags & FLAG_CLIP) != 0u && dot(p.clip_plane.xyz, u) + p.clip_plane.w > 0.0;
 }
 
 // SPEC 2: the window applied to a normalized (interpolated) value v.
@@ -169,7 +189,7 @@ float density(vec3 u) {
 
 // SPEC 4: (d, d, d, d) or LUT(d), the LUT read at texel coordinate d N - 0.5 by the sampler.
 vec4 classify(float d) {
-    return (p.flags & FLAG_TF) != 0u ? textureLod(sampler1D(lut_tex, linear_clamp), d, 0.0)
+    return (scene_flags & FLAG_TF) != 0u ? textureLod(sampler1D(lut_tex, linear_clamp), d, 0.0)
                                      : vec4(d);
 }
 
@@ -212,7 +232,7 @@ Span visible_span(Ray ray) {
     for (uint i = 0u; i < SPAN_FIXUPS && s.end < p.max_steps && sample_t(ray, s.end) < ray.t_exit; i++) {
         s.end++;
     }
-    if ((p.flags & FLAG_CLIP) == 0u) {
+    if ((scene_flags & FLAG_CLIP) == 0u) {
         return s;
     }
     // Along the ray the plane's value is s0 + t s1; it hides where that is > 0.
@@ -370,10 +390,10 @@ uint adaptive_stride(vec2 info, uint n, float transmittance, inout float spent) 
 uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittance,
               uint max_bricks, inout float spent, out uint stride) {
     stride = 1u;
-    if ((p.flags & FLAG_SKIP) == 0u) {
+    if ((scene_flags & FLAG_SKIP) == 0u) {
         return span.end;  // no skipping, or only at the ends (occupied_span)
     }
-    bool adaptive = (p.flags & FLAG_ADAPTIVE) != 0u;
+    bool adaptive = (scene_flags & FLAG_ADAPTIVE) != 0u;
     uint run_end = k;
     uint run_bricks = 0u;
     // The brick of sample k, by its position; then the bricks the ray crosses, one face at a

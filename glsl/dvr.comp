@@ -40,7 +40,7 @@ vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, out float grad_len) {
     vec3 v = -ray.dir_world;
     vec3 n = world_normal(g, v);
     vec3 l = v;
-    if ((p.flags & FLAG_HEADLIGHT) == 0u) {
+    if ((scene_flags & FLAG_HEADLIGHT) == 0u) {
         vec3 p_world = p.eye_world.xyz + t * ray.dir_world;
         l = normalize_or(p.light_position.xyz - p_world, n);
     }
@@ -77,7 +77,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
 #ifdef SHADED
     float grad_len;
     c.rgb = shade(c.rgb, u, t, ray, grad_len);
-    if ((p.flags & FLAG_GRADIENT_OPACITY) != 0u) {
+    if ((scene_flags & FLAG_GRADIENT_OPACITY) != 0u) {
         c.a *= clamp((grad_len - p.gradient_opacity_lo) * p.gradient_opacity_scale, 0.0, 1.0);
     }
 #endif
@@ -85,7 +85,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
     // The sample stands for `len` lattice steps (the last of a run may be shorter than the
     // stride): alpha' = 1 - (1 - alpha)^(len step / ref); on a lattice step without
     // correction, alpha itself.
-    float a = (p.flags & FLAG_OPACITY_CORRECTION) != 0u || len > 1u
+    float a = (scene_flags & FLAG_OPACITY_CORRECTION) != 0u || len > 1u
         ? 1.0 - pow(max(1.0 - c.a, 0.0), p.opacity_exponent * float(len))
         : c.a;
 #elif defined(OC)
@@ -101,6 +101,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
 #include "march.glsl"
 
 void main() {
+    load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;

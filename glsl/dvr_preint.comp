@@ -39,6 +39,7 @@ vec4 partial_segment(float d_front, float d_back, float fraction) {
 }
 
 void main() {
+    load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;

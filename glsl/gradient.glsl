@@ -38,7 +38,7 @@ float gradient_sample(vec3 u) {
 #elif defined(SHADE)
     return density(u);
 #else
-    return (p.flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
+    return (scene_flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
 #endif
 }
 

@@ -9,6 +9,7 @@
 layout(set = 0, binding = 10, rgba16f) uniform writeonly image3D gradient_out;
 
 void main() {
+    load_params();
     ivec3 i = ivec3(gl_GlobalInvocationID);
     ivec3 n = ivec3(p.volume_size.xyz);
     if (any(greaterThanEqual(i, n))) {

@@ -27,7 +27,7 @@ const uint MAX_REFINE = 32u;
 
 bool accepted_density(float d) {
     return d > p.threshold
-        && ((p.flags & FLAG_TF) == 0u || classify(d).a >= p.min_alpha - ALPHA_SLACK);
+        && ((scene_flags & FLAG_TF) == 0u || classify(d).a >= p.min_alpha - ALPHA_SLACK);
 }
 
 // The first accepted sample, when the march found one.
@@ -59,6 +59,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
 #include "march.glsl"
 
 void main() {
+    load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;
@@ -97,7 +98,7 @@ void main() {
             t_lo = t_mid;
         }
     }
-    if ((p.flags & FLAG_ISO_DEPTH) != 0u) {
+    if ((scene_flags & FLAG_ISO_DEPTH) != 0u) {
         // Debug view for tests (RGBA32F): hit distance and density, unclamped.
         write_pixel(pix, vec4(t_hit, d_hit, 0.0, 1.0), samples);
         return;
@@ -108,13 +109,13 @@ void main() {
     vec3 v = -ray.dir_world;
     vec3 n = length(g) >= MIN_GRADIENT ? world_normal(g, v) : v;
     vec3 rgb;
-    if ((p.flags & FLAG_SHOW_NORMALS) != 0u) {
+    if ((scene_flags & FLAG_SHOW_NORMALS) != 0u) {
         rgb = n * 0.5 + 0.5;
     } else {
         vec3 p_world = p.eye_world.xyz + t_hit * ray.dir_world;
         vec3 l = normalize_or(p.light_position.xyz - p_world, n);
         vec3 r = reflect(-l, n);
-        vec3 base = (p.flags & FLAG_TF) != 0u ? classify(d_hit).rgb : p.color.rgb;
+        vec3 base = (scene_flags & FLAG_TF) != 0u ? classify(d_hit).rgb : p.color.rgb;
         rgb = p.material_ambient.rgb * p.light_ambient.rgb * base
             + p.material_diffuse.rgb * p.light_diffuse.rgb * base * max(dot(n, l), 0.0)
             + p.material_specular.rgb * p.light_specular.rgb

@@ -17,7 +17,7 @@
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
 // the march, k is left at that sample; else at span.end.
 uint march(Ray ray, Span span, inout uint k) {
-    if ((p.flags & FLAG_SKIP_ENTRY) != 0u) {
+    if ((scene_flags & FLAG_SKIP_ENTRY) != 0u) {
         span = occupied_span(ray, span);
         k = max(k, span.first);
     }

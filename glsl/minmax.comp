@@ -7,6 +7,7 @@
 #include "common.glsl"
 
 void main() {
+    load_params();
     uvec3 b = gl_GlobalInvocationID;
     if (any(greaterThanEqual(b, p.brick_grid.xyz))) {
         return;

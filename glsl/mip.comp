@@ -34,6 +34,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
 #include "march.glsl"
 
 void main() {
+    load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;

@@ -194,7 +194,7 @@ impl Renderer {
                 .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
             self.target = Some(target);
         }
-        let pipeline = self.pipeline_index(pass, variant, format)?;
+        let pipeline = self.pipeline_index(pass, variant, format, params.flags)?;
         let [wx, wy, _] = params::WORKGROUP_SIZE;
         Ok(Prepared {
             pipeline,

@@ -295,10 +295,11 @@ pub struct Rendered {
 /// Field order is drop order: resources first, the command pool after them, the device root
 /// last (each wrapper also holds an `Arc` to it).
 pub struct Renderer {
-    /// Built on first use, by module name (lavapipe compiles each in tens of milliseconds).
+    /// Built on first use, by module name and flags (lavapipe compiles each in tens of
+    /// milliseconds when its shader cache has it, under a second when not).
     /// Includes the builders of the occupancy grid (`minmax.comp`) and of the precomputed
     /// gradient volume (`gradients.comp`).
-    pipelines: Vec<(String, ComputePipeline)>,
+    pipelines: Vec<((String, u32), ComputePipeline)>,
     /// The layout volumes are uploaded in where they fit it ([`VolumeLayout::for_device`]).
     layout: VolumeLayout,
     /// Where adaptive steps run.
@@ -428,8 +429,8 @@ impl Renderer {
         &self.device
     }
 
-    /// The index of the pipeline of `pass` specialized as `variant` writing `format`, built on
-    /// first use.
+    /// The index of the pipeline of `pass` specialized as `variant` writing `format`, for the
+    /// parameters' `flags`, built on first use.
     ///
     /// # Errors
     /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
@@ -438,22 +439,29 @@ impl Renderer {
         pass: Pass,
         variant: Variant,
         format: OutputFormat,
+        flags: u32,
     ) -> Result<usize> {
         let name = shaders::module_name(pass, variant, format);
-        self.pipeline_named(name)
+        self.pipeline_named(name, flags)
     }
 
-    /// The index of the pipeline of the module `name` (one of `build.rs`'s), built on first use.
+    /// The index of the pipeline of the module `name` (one of `build.rs`'s) with its flags
+    /// constant set to `flags`, built on first use. The flags are known when the pipeline is
+    /// built, so the code of every feature they leave off is compiled out (see `scene_flags` in
+    /// `glsl/common.glsl`); a scene's flags change only with its features, so a session builds
+    /// a few pipelines per pass.
     ///
     /// # Errors
     /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
-    fn pipeline_named(&mut self, name: String) -> Result<usize> {
-        Ok(match self.pipelines.iter().position(|(n, _)| *n == name) {
+    fn pipeline_named(&mut self, name: String, flags: u32) -> Result<usize> {
+        let key = (name, flags);
+        Ok(match self.pipelines.iter().position(|(k, _)| *k == key) {
             Some(i) => i,
             None => {
-                let spirv = shaders::spirv_named(&name)?;
-                let pipeline = ComputePipeline::new(&self.device, &name, spirv, &self._set_layout)?;
-                self.pipelines.push((name, pipeline));
+                let spirv = shaders::spirv_named(&key.0)?;
+                let pipeline =
+                    ComputePipeline::new(&self.device, &key.0, spirv, &self._set_layout, flags)?;
+                self.pipelines.push((key, pipeline));
                 self.pipelines.len() - 1
             }
         })

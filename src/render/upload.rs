@@ -141,7 +141,7 @@ impl Renderer {
     /// Runs `minmax.comp` over the just-uploaded volume (laid out as `layout`) and reads the
     /// grid back.
     fn build_bricks(&mut self, dims: [u32; 3], layout: VolumeLayout) -> Result<Bricks> {
-        let minmax = self.pipeline_named(shaders::utility_name("minmax", layout))?;
+        let minmax = self.pipeline_named(shaders::utility_name("minmax", layout), 0)?;
         let grid_dims = skipping::grid_dims(dims);
         let bricks = grid_dims.iter().map(|&g| u64::from(g)).product::<u64>();
         let storage = |name: &str, size: u64, location| {
@@ -308,7 +308,7 @@ impl Renderer {
             "the precomputed gradient volume (render.shading.gradients = precomputed)",
         )?;
         let (dims, layout) = (volume.dims, volume.layout);
-        let builder = self.pipeline_named(shaders::utility_name("gradients", layout))?;
+        let builder = self.pipeline_named(shaders::utility_name("gradients", layout), 0)?;
         let image = Image::new(
             &self.device,
             &ImageDesc {

@@ -207,7 +207,8 @@ impl<'a> Cmd<'a> {
         self.raw
     }
 
-    /// Binds `pipeline` and the descriptor set `set` (made from the pipeline's layout) at set 0.
+    /// Binds `pipeline` and the descriptor set `set` (made from the pipeline's layout) at set 0,
+    /// and pushes the parameter block's index (0).
     pub fn bind_compute(self, pipeline: &ComputePipeline, set: &DescriptorSet) {
         // SAFETY: recording; both objects are live (borrowed) and the set matches the layout.
         unsafe {
@@ -220,6 +221,13 @@ impl<'a> Cmd<'a> {
                 0,
                 &[set.raw],
                 &[],
+            );
+            self.dev.cmd_push_constants(
+                self.raw,
+                pipeline.layout,
+                vk::ShaderStageFlags::COMPUTE,
+                0,
+                &0u32.to_ne_bytes(),
             );
         }
     }

@@ -169,17 +169,26 @@ impl Drop for DescriptorSet {
     }
 }
 
+/// The specialization constant ID of the passes' `FLAG_*` bits (`scene_flags` in
+/// `glsl/common.glsl`; `build.rs` makes the constant).
+pub const SPEC_FLAGS: u32 = 0;
+
+/// The push constants every compute pipeline takes: the index of the parameter block the passes
+/// read (always 0: `glsl/common.glsl` says why it is pushed).
+pub const PUSH_CONSTANT_BYTES: u32 = 4;
+
 /// A compute pipeline and its layout.
 pub struct ComputePipeline {
     /// The pipeline.
     pub raw: vk::Pipeline,
-    /// Its layout (one descriptor set, no push constants).
+    /// Its layout: one descriptor set and [`PUSH_CONSTANT_BYTES`] of push constants.
     pub layout: vk::PipelineLayout,
     device: Arc<Device>,
 }
 
 impl ComputePipeline {
-    /// Builds a pipeline from SPIR-V bytes (entry point `main`) over one set layout.
+    /// Builds a pipeline from SPIR-V bytes (entry point `main`) over one set layout, with
+    /// specialization constant [`SPEC_FLAGS`] set to `flags` (a module without it ignores it).
     ///
     /// # Errors
     /// [`Error::Vulkan`]; malformed SPIR-V bytes give an I/O-style [`Error::Vulkan`] with
@@ -189,6 +198,7 @@ impl ComputePipeline {
         name: &str,
         spirv: &[u8],
         set_layout: &SetLayout,
+        flags: u32,
     ) -> Result<ComputePipeline> {
         let code =
             ash::util::read_spv(&mut std::io::Cursor::new(spirv)).map_err(|_| Error::Vulkan {
@@ -196,7 +206,13 @@ impl ComputePipeline {
                 result: vk::Result::ERROR_INVALID_SHADER_NV.into(),
             })?;
         let layouts = [set_layout.raw];
-        let layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&layouts);
+        let push = [vk::PushConstantRange::default()
+            .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            .offset(0)
+            .size(PUSH_CONSTANT_BYTES)];
+        let layout_info = vk::PipelineLayoutCreateInfo::default()
+            .set_layouts(&layouts)
+            .push_constant_ranges(&push);
         // SAFETY: valid create info.
         let layout = unsafe { device.raw.create_pipeline_layout(&layout_info, None) }
             .call("vkCreatePipelineLayout")?;
@@ -211,10 +227,19 @@ impl ComputePipeline {
         // SAFETY: `code` is SPIR-V words produced by build.rs and validated by naga.
         let module = unsafe { device.raw.create_shader_module(&module_info, None) }
             .call("vkCreateShaderModule")?;
+        let entries = [vk::SpecializationMapEntry::default()
+            .constant_id(SPEC_FLAGS)
+            .offset(0)
+            .size(std::mem::size_of::<u32>())];
+        let data = flags.to_ne_bytes();
+        let specialization = vk::SpecializationInfo::default()
+            .map_entries(&entries)
+            .data(&data);
         let stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module)
-            .name(c"main");
+            .name(c"main")
+            .specialization_info(&specialization);
         let pipeline_info = vk::ComputePipelineCreateInfo::default()
             .stage(stage)
             .layout(layout);
