@@ -34,3 +34,59 @@ fn embedded_modules_are_spirv() {
         assert_eq!(words[0], 0x0723_0203, "{name}: SPIR-V magic");
     }
 }
+
+/// The instructions of a module: (opcode, operands).
+fn instructions(words: &[u32]) -> Vec<(u32, &[u32])> {
+    let mut out = Vec::new();
+    let mut at = 5;
+    while at < words.len() {
+        let count = (words[at] >> 16).max(1) as usize;
+        out.push((words[at] & 0xffff, &words[at + 1..(at + count).min(words.len())]));
+        at += count;
+    }
+    out
+}
+
+/// Every pass reads its flags as specialization constant 0 (`build.rs` makes it from the
+/// reads of `scene_flags`): one `OpSpecConstant` decorated `SpecId 0`, and no load of the
+/// variable left. Without it a pipeline would run with every flag off.
+#[test]
+fn every_pass_reads_its_flags_as_a_specialization_constant() {
+    const OP_NAME: u32 = 5;
+    const OP_SPEC_CONSTANT: u32 = 50;
+    const OP_LOAD: u32 = 61;
+    const OP_DECORATE: u32 = 71;
+    const SPEC_ID: u32 = 1;
+    let passes = vkvol::render::shaders::ALL
+        .iter()
+        .filter(|(name, _)| !name.starts_with("minmax") && !name.starts_with("gradients"));
+    let mut checked = 0;
+    for (name, bytes) in passes {
+        let words = ash::util::read_spv(&mut std::io::Cursor::new(bytes)).expect(name);
+        let ins = instructions(&words);
+        let spec_ids: Vec<u32> = ins
+            .iter()
+            .filter(|(op, o)| *op == OP_DECORATE && o.get(1..3) == Some(&[SPEC_ID, 0]))
+            .map(|(_, o)| o[0])
+            .collect();
+        assert_eq!(spec_ids.len(), 1, "{name}: one SpecId 0 decoration");
+        assert!(
+            ins.iter()
+                .any(|(op, o)| *op == OP_SPEC_CONSTANT && o.get(1) == Some(&spec_ids[0])),
+            "{name}: SpecId 0 decorates an OpSpecConstant"
+        );
+        let name_bytes = b"scene_flags\0";
+        let var = ins.iter().find_map(|(op, o)| {
+            let text: Vec<u8> = o.iter().skip(1).flat_map(|w| w.to_le_bytes()).collect();
+            (*op == OP_NAME && text.starts_with(name_bytes)).then(|| o[0])
+        });
+        if let Some(var) = var {
+            assert!(
+                !ins.iter().any(|(op, o)| *op == OP_LOAD && o.get(2) == Some(&var)),
+                "{name}: scene_flags is still loaded at run time"
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked >= 8, "only {checked} pass modules found");
+}
