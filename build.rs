@@ -283,7 +283,8 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
 
 /// The private variable whose reads become a specialization constant ([`specialize_flags`]).
 const FLAGS_VARIABLE: &str = "scene_flags";
-/// Its specialization constant ID (`SPEC_FLAGS` in `src/render/mod.rs`).
+/// Its specialization constant ID (`SPEC_FLAGS` in `src/vk/pipeline.rs`, which builds the
+/// pipelines with it).
 const FLAGS_SPEC_ID: u32 = 0;
 
 // The SPIR-V opcodes and decoration [`specialize_flags`] reads and writes.

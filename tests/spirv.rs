@@ -41,15 +41,19 @@ fn instructions(words: &[u32]) -> Vec<(u32, &[u32])> {
     let mut at = 5;
     while at < words.len() {
         let count = (words[at] >> 16).max(1) as usize;
-        out.push((words[at] & 0xffff, &words[at + 1..(at + count).min(words.len())]));
+        out.push((
+            words[at] & 0xffff,
+            &words[at + 1..(at + count).min(words.len())],
+        ));
         at += count;
     }
     out
 }
 
-/// Every pass reads its flags as specialization constant 0 (`build.rs` makes it from the
-/// reads of `scene_flags`): one `OpSpecConstant` decorated `SpecId 0`, and no load of the
-/// variable left. Without it a pipeline would run with every flag off.
+/// Every pass reads its flags as the specialization constant the renderer sets
+/// (`vk::SPEC_FLAGS`; `build.rs` makes it from the reads of `scene_flags`): one `OpSpecConstant`
+/// with that `SpecId`, and no load of the variable left. Without it a pipeline would run with
+/// every flag off.
 #[test]
 fn every_pass_reads_its_flags_as_a_specialization_constant() {
     const OP_NAME: u32 = 5;
@@ -66,14 +70,20 @@ fn every_pass_reads_its_flags_as_a_specialization_constant() {
         let ins = instructions(&words);
         let spec_ids: Vec<u32> = ins
             .iter()
-            .filter(|(op, o)| *op == OP_DECORATE && o.get(1..3) == Some(&[SPEC_ID, 0]))
+            .filter(|(op, o)| {
+                *op == OP_DECORATE && o.get(1..3) == Some(&[SPEC_ID, vkvol::vk::SPEC_FLAGS])
+            })
             .map(|(_, o)| o[0])
             .collect();
-        assert_eq!(spec_ids.len(), 1, "{name}: one SpecId 0 decoration");
+        assert_eq!(
+            spec_ids.len(),
+            1,
+            "{name}: one SpecId decoration for the flags"
+        );
         assert!(
             ins.iter()
                 .any(|(op, o)| *op == OP_SPEC_CONSTANT && o.get(1) == Some(&spec_ids[0])),
-            "{name}: SpecId 0 decorates an OpSpecConstant"
+            "{name}: the flags SpecId decorates an OpSpecConstant"
         );
         let name_bytes = b"scene_flags\0";
         let var = ins.iter().find_map(|(op, o)| {
@@ -82,7 +92,8 @@ fn every_pass_reads_its_flags_as_a_specialization_constant() {
         });
         if let Some(var) = var {
             assert!(
-                !ins.iter().any(|(op, o)| *op == OP_LOAD && o.get(2) == Some(&var)),
+                !ins.iter()
+                    .any(|(op, o)| *op == OP_LOAD && o.get(2) == Some(&var)),
                 "{name}: scene_flags is still loaded at run time"
             );
         }

@@ -32,7 +32,7 @@ pub use frames::{
     FRAME_TIMESTAMPS, FrameCmd, FrameTimes, Frames, Stamp, cmd_begin_rendering, cmd_end_rendering,
 };
 pub use image::{Image, ImageDesc, ImageKind, Sampler, color_range};
-pub use pipeline::{ComputePipeline, DescriptorSet, SetLayout};
+pub use pipeline::{ComputePipeline, DescriptorSet, SPEC_FLAGS, SetLayout};
 pub use query::TimestampPool;
 pub use swapchain::{Acquired, Presented, Surface, Swapchain, surface_extensions};
 
