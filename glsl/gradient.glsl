@@ -31,7 +31,8 @@ float density_exact(vec3 u) {
 }
 
 // The gradient's density reads: the filter path fixed at compile time where a pass samples
-// gradients in its inner loop (shaded DVR), chosen per ray from the flags elsewhere.
+// gradients in its inner loop (shaded DVR), else by FLAG_EXACT_GRADIENT (a specialization
+// constant: fixed per pipeline too).
 float gradient_sample(vec3 u) {
 #if defined(SHADE_EXACT)
     return density_exact(u);

@@ -36,7 +36,8 @@
 //! pass is built for both (`-pairs` modules read binding 11).
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
-//! inside DVR ([`Variant`]): on a SIMD CPU driver both sides of a branch run.
+//! inside DVR ([`Variant`]), and so do the scene's `FLAG_*` bits (a specialization constant,
+//! one pipeline per flag set): on a SIMD CPU driver both sides of a branch run.
 
 #[cfg(test)]
 mod binding_table;

@@ -45,8 +45,7 @@ struct Bricks {
     grid: BrickGrid,
     /// Owned here; binding 6, written by `minmax.comp`.
     _ranges: Buffer,
-    /// Binding 7, written by the host.
-    /// Binding 7: per brick (info, the brick's largest voxel value), RGBA32F over the grid.
+    /// Binding 7, written by the host: per brick (info, the brick's largest voxel value), RGBA32F over the grid.
     mask: Image,
     /// What the mask in `mask` was built for.
     key: Option<MaskKey>,
@@ -221,7 +220,7 @@ impl Renderer {
     }
 
     /// Rebuilds the brick info when what decides it changed (TF, window, threshold,
-    /// classification, shading, pass). Returns the fraction of empty bricks.
+    /// classification, shading, pass). Returns what it says about the frame ([`MaskStats`]).
     pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<MaskStats> {
         let none = MaskStats {
             empty_fraction: 0.0,
