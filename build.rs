@@ -25,7 +25,7 @@ const PASSES: &[(&str, &[&[&str]])] = &[
         "dvr",
         &[
             &["", "oc", "adaptive"],
-            &["", "shade", "shade_exact", "shade_volume"],
+            &["", "shade", "shade_volume"],
             LAYOUTS,
         ],
     ),

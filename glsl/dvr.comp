@@ -2,12 +2,13 @@
 // Direct volume rendering (SPEC 4): post-classified, premultiplied front-to-back compositing
 // with early ray termination. Specializations (build.rs defines them; each costs only where
 // compiled in): OC corrects opacity for the step, ADAPTIVE takes adaptive steps (SPEC 3b) with
-// opacity corrected for each, SHADE / SHADE_EXACT Phong-light every visible sample (SPEC 4b)
-// with the sampler's or f32 gradient weights; SHADE_VOLUME reads precomputed gradients. The
+// opacity corrected for each, SHADE Phong-lights every visible sample (SPEC 4b) with gradients
+// on the fly (the sampler's or f32 weights by FLAG_EXACT_GRADIENT, a specialization constant);
+// SHADE_VOLUME reads precomputed gradients. The
 // march itself is glsl/march.glsl's; this pass composites what it visits.
 #include "common.glsl"
 
-#if defined(SHADE) || defined(SHADE_EXACT) || defined(SHADE_VOLUME)
+#if defined(SHADE) || defined(SHADE_VOLUME)
 #define SHADED 1
 #include "gradient.glsl"
 

@@ -30,17 +30,10 @@ float density_exact(vec3 u) {
     return window(mix(mix(c00, c10, w.y), mix(c01, c11, w.y), w.z));
 }
 
-// The gradient's density reads: the filter path fixed at compile time where a pass samples
-// gradients in its inner loop (shaded DVR), else by FLAG_EXACT_GRADIENT (a specialization
-// constant: fixed per pipeline too).
+// The gradient's density reads, by the filter path (iso.gradient_filter): FLAG_EXACT_GRADIENT
+// is a specialization constant, so each pipeline holds one path.
 float gradient_sample(vec3 u) {
-#if defined(SHADE_EXACT)
-    return density_exact(u);
-#elif defined(SHADE)
-    return density(u);
-#else
     return (scene_flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
-#endif
 }
 
 // SPEC 6: central differences in U with offset h along U's axes.

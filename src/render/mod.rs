@@ -193,10 +193,9 @@ pub struct Variant {
 /// Where shaded DVR takes its gradients from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ShadePath {
-    /// Six filtered reads with the sampler's weights.
-    Sampler,
-    /// Six trilinear reads from eight fetched texels each, f32 weights.
-    Exact,
+    /// Six central-difference reads on the fly: the sampler's, or eight fetched texels each
+    /// with f32 weights, by `iso.gradient_filter` (`FLAG_EXACT_GRADIENT`, fixed per pipeline).
+    OnTheFly,
     /// One filtered read of the precomputed gradient volume.
     Volume,
 }
@@ -226,10 +225,9 @@ impl Variant {
             shade: r
                 .shading
                 .as_ref()
-                .map(|sh| match (sh.gradients, scene.iso.gradient_filter) {
-                    (crate::scene::GradientSource::Precomputed, _) => ShadePath::Volume,
-                    (_, crate::scene::GradientFilter::Hardware) => ShadePath::Sampler,
-                    (_, crate::scene::GradientFilter::Exact) => ShadePath::Exact,
+                .map(|sh| match sh.gradients {
+                    crate::scene::GradientSource::Precomputed => ShadePath::Volume,
+                    crate::scene::GradientSource::OnTheFly => ShadePath::OnTheFly,
                 }),
         }
     }
@@ -243,8 +241,7 @@ impl Variant {
         };
         let shade = match self.shade {
             None => "",
-            Some(ShadePath::Sampler) => "-shade",
-            Some(ShadePath::Exact) => "-shade_exact",
+            Some(ShadePath::OnTheFly) => "-shade",
             Some(ShadePath::Volume) => "-shade_volume",
         };
         format!("{opacity}{shade}{}", self.layout.suffix())
