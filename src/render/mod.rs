@@ -222,13 +222,10 @@ impl Variant {
         Variant {
             opacity,
             layout,
-            shade: r
-                .shading
-                .as_ref()
-                .map(|sh| match sh.gradients {
-                    crate::scene::GradientSource::Precomputed => ShadePath::Volume,
-                    crate::scene::GradientSource::OnTheFly => ShadePath::OnTheFly,
-                }),
+            shade: r.shading.as_ref().map(|sh| match sh.gradients {
+                crate::scene::GradientSource::Precomputed => ShadePath::Volume,
+                crate::scene::GradientSource::OnTheFly => ShadePath::OnTheFly,
+            }),
         }
     }
 
