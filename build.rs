@@ -278,6 +278,7 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
     let words = naga::back::spv::write_vec(&module, &info, &spv_options, Some(&pipeline))
         .map_err(|e| format!("{pass}.comp ({format}): SPIR-V output failed: {e}"))?;
     let words = specialize_flags(&words).map_err(|e| format!("{pass}.comp ({format}): {e}"))?;
+    let words = subgroup_votes(&words).map_err(|e| format!("{pass}.comp ({format}): {e}"))?;
     Ok((words.iter().flat_map(|w| w.to_le_bytes()).collect(), module))
 }
 
@@ -372,6 +373,81 @@ fn specialize_flags(words: &[u32]) -> Result<Vec<u32>, String> {
     }
     if !decorated {
         return Err("no decorations to place the SpecId beside".into());
+    }
+    Ok(out)
+}
+
+/// The function whose calls become a subgroup vote ([`subgroup_votes`]).
+const VOTE_FUNCTION: &str = "subgroup_all";
+const OP_CAPABILITY: u32 = 17;
+const OP_CONSTANT: u32 = 43;
+const OP_GROUP_NON_UNIFORM_ALL: u32 = 334;
+const CAPABILITY_GROUP_NON_UNIFORM: u32 = 61;
+const CAPABILITY_GROUP_NON_UNIFORM_VOTE: u32 = 62;
+const SCOPE_SUBGROUP: u32 = 3;
+
+/// naga's GLSL front end has no subgroup votes, so a pass that needs `subgroupAll` calls a
+/// function named [`VOTE_FUNCTION`] (`glsl/common.glsl`), and every call of it becomes an
+/// `OpGroupNonUniformAll` over the subgroup, with the capabilities it needs. A module that
+/// calls no such function is returned as it is.
+fn subgroup_votes(words: &[u32]) -> Result<Vec<u32>, String> {
+    const HEADER: usize = 5;
+    let instructions = || {
+        let mut at = HEADER;
+        std::iter::from_fn(move || {
+            let count = (*words.get(at)? >> 16) as usize;
+            let ins = words.get(at..at + count.max(1))?;
+            at += count.max(1);
+            Some(ins)
+        })
+    };
+    let opcode = |ins: &[u32]| ins[0] & 0xffff;
+    let name_of = |ins: &[u32]| -> String {
+        let bytes: Vec<u8> = ins[2..].iter().flat_map(|w| w.to_le_bytes()).collect();
+        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+        String::from_utf8_lossy(&bytes[..end]).into_owned()
+    };
+    let Some(function) = instructions()
+        .find(|i| opcode(i) == OP_NAME && name_of(i) == VOTE_FUNCTION)
+        .map(|i| i[1])
+    else {
+        return Ok(words.to_vec());
+    };
+    if !instructions().any(|i| opcode(i) == OP_FUNCTION_CALL && i.get(3) == Some(&function)) {
+        return Ok(words.to_vec());
+    }
+    let uint = instructions()
+        .find(|i| opcode(i) == OP_TYPE_INT && i.get(2..4) == Some(&[32, 0]))
+        .map(|i| i[1])
+        .ok_or("no 32-bit uint type for the vote's scope")?;
+    let scope = words[3];
+    let mut out = words[..HEADER].to_vec();
+    out[3] = scope + 1;
+    let mut capable = false;
+    for ins in instructions() {
+        let op = opcode(ins);
+        if op == OP_FUNCTION_CALL && ins.get(3) == Some(&function) {
+            let [_, ty, result, _, arg] = ins else {
+                return Err(format!("{VOTE_FUNCTION} must take one argument"));
+            };
+            out.extend([
+                5 << 16 | OP_GROUP_NON_UNIFORM_ALL,
+                *ty,
+                *result,
+                scope,
+                *arg,
+            ]);
+            continue;
+        }
+        out.extend_from_slice(ins);
+        if op == OP_CAPABILITY && !capable {
+            out.extend([2 << 16 | OP_CAPABILITY, CAPABILITY_GROUP_NON_UNIFORM]);
+            out.extend([2 << 16 | OP_CAPABILITY, CAPABILITY_GROUP_NON_UNIFORM_VOTE]);
+            capable = true;
+        }
+        if op == OP_TYPE_INT && ins[1] == uint {
+            out.extend([4 << 16 | OP_CONSTANT, uint, scope, SCOPE_SUBGROUP]);
+        }
     }
     Ok(out)
 }

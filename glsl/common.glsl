@@ -97,6 +97,10 @@ struct Params {
     float gradient_opacity_lo;
     float gradient_opacity_scale;  // 1 / (hi - lo)
     float adaptive_error;   // a ray's error budget: SPEC 3b's E times BUDGET_PER_ERROR (skipping.rs)
+    float clear_below;      // DVR: a sample with d <= this adds nothing (threshold, LUT opacity 0)
+    float pad1;
+    float pad2;
+    float pad3;
 };
 
 // Read through an index the host pushes (always 0), not at constant offsets. On lavapipe a
@@ -113,6 +117,12 @@ Params p;
 // both sides of every branch run, masked; a flag known when the pipeline is built removes the
 // code of the features a scene leaves off (Engine DVR: 16% fewer instructions, docs/perf.md §8).
 uint scene_flags;
+
+// True when `b` holds in every active invocation of the subgroup: build.rs turns every call of
+// this function into subgroupAll (naga's GLSL front end has none).
+bool subgroup_all(bool b) {
+    return b;
+}
 
 void load_params() {
     p = params[pc.params_index];

@@ -99,6 +99,9 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
     return alpha >= p.early_termination;
 }
 
+#ifndef ADAPTIVE
+#define MARCH_CLEAR 1
+#endif
 #include "march.glsl"
 
 void main() {

@@ -38,6 +38,25 @@ uint march(Ray ray, Span span, inout uint k) {
         uint stride;
         uint run_end = next_run(ray, k, span, march_floor(), march_transmittance(), run_bricks,
                                 spent, stride);
+#if defined(MARCH_CLEAR)
+        while (k < run_end) {
+            float t;
+            vec3 u;
+            float d;
+            do {
+                t = sample_t(ray, k);
+                u = ray.eye_unit + t * ray.dir_unit;
+                d = density(u);
+                samples++;
+                k++;
+            } while (k < run_end && subgroup_all(d <= p.clear_below));
+            if (march_visit(k - 1u, t, u, d, 1u)) {
+                k--;
+                ended = true;
+                break;
+            }
+        }
+#else
 #ifdef ADAPTIVE
         for (; k < run_end; k += stride) {
 #else
@@ -53,6 +72,7 @@ uint march(Ray ray, Span span, inout uint k) {
                 break;
             }
         }
+#endif
     }
     return samples;
 }

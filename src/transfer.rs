@@ -266,6 +266,18 @@ impl Lut {
         std::array::from_fn(|c| a[c] + w * (b[c] - a[c]))
     }
 
+    /// The densities at most this get opacity exactly 0 from the GPU's lookup, whatever its
+    /// filter weights: those whose texel coordinate lies a texel or more below the first entry
+    /// with opacity, so both entries it blends have none. -1 when the first entry has opacity,
+    /// 2 when none has.
+    pub fn clear_below(&self) -> f64 {
+        match self.entries.iter().position(|e| e[3] > 0.0) {
+            Some(0) => -1.0,
+            Some(j) => (j - 1) as f64 / self.entries.len() as f64,
+            None => 2.0,
+        }
+    }
+
     /// The entries as f32 RGBA, for upload.
     pub fn to_f32(&self) -> Vec<[f32; 4]> {
         self.entries.iter().map(|e| e.map(|v| v as f32)).collect()
@@ -275,6 +287,66 @@ impl Lut {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clear_below_bounds_the_densities_of_no_opacity() {
+        let tf = |a_at_half: f64| {
+            TransferFunction::Points(vec![
+                Point {
+                    d: 0.0,
+                    rgba: [0.5, 0.5, 0.5, 0.0],
+                },
+                Point {
+                    d: 0.3,
+                    rgba: [0.5, 0.5, 0.5, 0.0],
+                },
+                Point {
+                    d: 0.5,
+                    rgba: [1.0, 1.0, 1.0, a_at_half],
+                },
+                Point {
+                    d: 1.0,
+                    rgba: [1.0, 1.0, 1.0, 1.0],
+                },
+            ])
+        };
+        let lut = tf(0.5).bake();
+        let clear = lut.clear_below();
+        // Entry i is at (i + 0.5) / 256: the first with opacity is the first past 0.3.
+        let first = lut
+            .entries
+            .iter()
+            .position(|e| e[3] > 0.0)
+            .expect("opacity");
+        assert_eq!(clear, (first - 1) as f64 / 256.0);
+        // Every density up to the bound reads opacity 0, whatever the weight between the two
+        // entries it blends (the GPU's are fixed point): both have none.
+        for i in 0..=1000 {
+            let d = clear * i as f64 / 1000.0;
+            let x = (d * 256.0 - 0.5).clamp(0.0, 255.0);
+            let lo = x.floor() as usize;
+            assert_eq!(
+                lut.entries[lo][3] + lut.entries[(lo + 1).min(255)][3],
+                0.0,
+                "d {d}"
+            );
+        }
+        // Two texels further the lookup has opacity: the bound is not far below the truth.
+        assert!(lut.sample(clear + 2.0 / 256.0)[3] > 0.0);
+        // Opacity from the first entry: nothing is clear; none anywhere: everything is.
+        assert_eq!(TransferFunction::default().bake().clear_below(), -1.0);
+        let none = TransferFunction::Points(vec![
+            Point {
+                d: 0.0,
+                rgba: [1.0, 1.0, 1.0, 0.0],
+            },
+            Point {
+                d: 1.0,
+                rgba: [1.0, 1.0, 1.0, 0.0],
+            },
+        ]);
+        assert_eq!(none.bake().clear_below(), 2.0);
+    }
 
     #[test]
     fn points_interpolate_and_lut_matches_at_centres() {

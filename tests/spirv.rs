@@ -101,3 +101,67 @@ fn every_pass_reads_its_flags_as_a_specialization_constant() {
     }
     assert!(checked >= 8, "only {checked} pass modules found");
 }
+
+/// The DVR passes on the lattice vote across the subgroup (`build.rs` makes the vote from the
+/// calls of `subgroup_all`), declaring the capabilities it needs; the other passes do not vote.
+/// `without_votes`, the module for a device without votes, has neither vote nor capability, and
+/// spirv-val accepts it (where spirv-tools is installed, as CI installs it).
+#[test]
+fn the_lattice_dvr_passes_vote_and_the_module_without_votes_is_valid() {
+    const OP_CAPABILITY: u32 = 17;
+    const OP_GROUP_NON_UNIFORM_ALL: u32 = 334;
+    const GROUP_NON_UNIFORM_VOTE: u32 = 62;
+    let votes = |words: &[u32]| {
+        let ins = instructions(words);
+        (
+            ins.iter()
+                .filter(|(op, _)| *op == OP_GROUP_NON_UNIFORM_ALL)
+                .count(),
+            ins.iter()
+                .any(|(op, o)| *op == OP_CAPABILITY && o == &[GROUP_NON_UNIFORM_VOTE]),
+        )
+    };
+    let spirv_val = std::process::Command::new("spirv-val")
+        .arg("--version")
+        .output()
+        .is_ok();
+    if !spirv_val {
+        eprintln!("spirv-val not found (spirv-tools): the stripped modules are not validated here");
+    }
+    let mut voting = 0;
+    for (name, bytes) in vkvol::render::shaders::ALL {
+        let words = ash::util::read_spv(&mut std::io::Cursor::new(bytes)).expect(name);
+        let (calls, capable) = votes(&words);
+        let dvr = name.starts_with("dvr-") || name.starts_with("dvr.");
+        let expected = dvr && !name.contains("adaptive");
+        assert_eq!(calls > 0, expected, "{name}: {calls} votes");
+        assert_eq!(capable, expected, "{name}: the vote capability");
+        if !expected {
+            continue;
+        }
+        voting += 1;
+        let stripped = vkvol::render::shaders::without_votes(bytes);
+        let stripped_words = ash::util::read_spv(&mut std::io::Cursor::new(&stripped)).expect(name);
+        assert_eq!(votes(&stripped_words), (0, false), "{name} without votes");
+        assert_eq!(
+            stripped_words.len(),
+            words.len() - 4,
+            "{name}: two capabilities fewer"
+        );
+        if spirv_val {
+            let path = std::env::temp_dir().join(format!("vkvol-novote-{name}.spv"));
+            std::fs::write(&path, &stripped).expect("write");
+            let out = std::process::Command::new("spirv-val")
+                .args(["--target-env", "vulkan1.2"])
+                .arg(&path)
+                .output()
+                .expect("spirv-val runs");
+            assert!(
+                out.status.success(),
+                "{name} without votes: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    assert!(voting >= 4, "only {voting} voting DVR modules");
+}

@@ -53,6 +53,11 @@ fn device_info(gpu: &GpuArgs) -> Result<()> {
         i.timestamp_valid_bits,
         i.device_local_bytes >> 20
     );
+    println!(
+        "subgroup votes in compute: {} (DVR reads on together through samples that add nothing{})",
+        if i.subgroup_vote { "yes" } else { "no" },
+        if i.subgroup_vote { "" } else { ": off here" }
+    );
     for (format, name) in [
         (Format::R8_UNORM, "R8_UNORM"),
         (Format::R16_UNORM, "R16_UNORM"),

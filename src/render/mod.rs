@@ -294,11 +294,13 @@ pub struct Renderer {
     /// milliseconds when its shader cache has it, under a second when not).
     /// Includes the builders of the occupancy grid (`minmax.comp`) and of the precomputed
     /// gradient volume (`gradients.comp`).
-    pipelines: Vec<((String, u32), ComputePipeline)>,
+    pipelines: Vec<((String, u32, bool), ComputePipeline)>,
     /// The layout volumes are uploaded in where they fit it ([`VolumeLayout::for_device`]).
     layout: VolumeLayout,
     /// Where adaptive steps run.
     adaptive_policy: skipping::AdaptivePolicy,
+    /// Whether pipelines are built with their subgroup votes ([`Renderer::set_subgroup_votes`]).
+    subgroup_votes: bool,
     /// What the binding of the layout not in use points at (0: a 1x1x1 3D texture, 11: a
     /// one-layer 2D array), for the same reason as `gradient_placeholder`.
     volume_placeholders: [Image; 2],
@@ -400,6 +402,7 @@ impl Renderer {
             pipelines,
             layout,
             adaptive_policy: skipping::AdaptivePolicy::WherePays,
+            subgroup_votes: device.info.subgroup_vote,
             volume_placeholders: upload::volume_placeholders(device)?,
             gradient_placeholder,
             set,
@@ -449,17 +452,29 @@ impl Renderer {
     /// # Errors
     /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
     fn pipeline_named(&mut self, name: String, flags: u32) -> Result<usize> {
-        let key = (name, flags);
+        let key = (name, flags, self.subgroup_votes);
         Ok(match self.pipelines.iter().position(|(k, _)| *k == key) {
             Some(i) => i,
             None => {
                 let spirv = shaders::spirv_named(&key.0)?;
+                let spirv = if key.2 {
+                    std::borrow::Cow::Borrowed(spirv)
+                } else {
+                    std::borrow::Cow::Owned(shaders::without_votes(spirv))
+                };
                 let pipeline =
-                    ComputePipeline::new(&self.device, &key.0, spirv, &self._set_layout, flags)?;
+                    ComputePipeline::new(&self.device, &key.0, &spirv, &self._set_layout, flags)?;
                 self.pipelines.push((key, pipeline));
                 self.pipelines.len() - 1
             }
         })
+    }
+
+    /// Whether the DVR passes vote across a subgroup to skip, together, the samples that add
+    /// nothing (`glsl/march.glsl`). On where the device has votes; turned off, the passes take
+    /// the same samples one by one, and the image is the same. For measuring and testing both.
+    pub fn set_subgroup_votes(&mut self, on: bool) {
+        self.subgroup_votes = on && self.device.info.subgroup_vote;
     }
 
     /// Where adaptive steps run from the next frame on (users get

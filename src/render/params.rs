@@ -138,6 +138,15 @@ pub struct Params {
     /// A ray's error budget for adaptive steps: SPEC §3b's `E` times
     /// [`BUDGET_PER_ERROR`](super::skipping::BUDGET_PER_ERROR).
     pub adaptive_error: f32,
+    /// DVR: a sample whose density is at most this adds nothing (`threshold`, and the densities
+    /// whose LUT opacity is exactly 0).
+    pub clear_below: f32,
+    /// Padding: std140 rounds the block up to 16 bytes.
+    pub pad1: f32,
+    /// Padding.
+    pub pad2: f32,
+    /// Padding.
+    pub pad3: f32,
 }
 
 fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
@@ -238,6 +247,17 @@ impl Params {
             gradient_opacity_lo: g_lo as f32,
             gradient_opacity_scale: (1.0 / (g_hi - g_lo)) as f32,
             adaptive_error: (r.adaptive_error * super::skipping::BUDGET_PER_ERROR) as f32,
+            clear_below: {
+                let class = if r.classification == Classification::Tf {
+                    scene.transfer_function.bake().clear_below()
+                } else {
+                    0.0
+                };
+                r.threshold.max(class) as f32
+            },
+            pad1: 0.0,
+            pad2: 0.0,
+            pad3: 0.0,
         }
     }
 }
@@ -303,7 +323,11 @@ mod tests {
             shade_h,
             gradient_opacity_lo,
             gradient_opacity_scale,
-            adaptive_error
+            adaptive_error,
+            clear_below,
+            pad1,
+            pad2,
+            pad3
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);

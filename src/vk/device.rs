@@ -63,6 +63,9 @@ pub struct DeviceInfo {
     pub device_local_bytes: u64,
     /// `maxComputeWorkGroupCount`.
     pub max_work_group_count: [u32; 3],
+    /// Whether compute shaders have subgroup votes (`subgroupAll`); the DVR passes use one
+    /// where there is (`glsl/march.glsl`), and a module without it elsewhere.
+    pub subgroup_vote: bool,
 }
 
 /// Messages the validation layer reported, shared with the debug callback.

@@ -124,9 +124,18 @@ pub(super) fn choose_physical(
         }));
     };
     let mut driver = vk::PhysicalDeviceDriverProperties::default();
-    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver);
-    // SAFETY: valid physical device; Vulkan 1.2 has driver properties in core.
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default()
+        .push_next(&mut driver)
+        .push_next(&mut subgroup);
+    // SAFETY: valid physical device; Vulkan 1.2 has driver and subgroup properties in core.
     unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let subgroup_vote = subgroup
+        .supported_operations
+        .contains(vk::SubgroupFeatureFlags::VOTE)
+        && subgroup
+            .supported_stages
+            .contains(vk::ShaderStageFlags::COMPUTE);
     let driver_name = driver
         .driver_name_as_c_str()
         .map(|s| s.to_string_lossy().into_owned())
@@ -159,6 +168,7 @@ pub(super) fn choose_physical(
         timestamp_valid_bits: families[family as usize].timestamp_valid_bits,
         device_local_bytes,
         max_work_group_count: limits.max_compute_work_group_count,
+        subgroup_vote,
     };
     Ok((pd, family, info))
 }
