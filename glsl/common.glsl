@@ -37,6 +37,7 @@ const uint FLAG_HEADLIGHT = 512u;
 const uint FLAG_ADAPTIVE = 1024u;
 const uint FLAG_GRADIENT_OPACITY = 2048u;
 const uint FLAG_SKIP_ENTRY = 4096u;
+const uint FLAG_CLEAR = 8192u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per

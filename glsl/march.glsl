@@ -49,7 +49,8 @@ uint march(Ray ray, Span span, inout uint k) {
                 d = density(u);
                 samples++;
                 k++;
-            } while (k < run_end && subgroup_all(d <= p.clear_below));
+            } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
+                     && subgroup_all(d <= p.clear_below));
             if (march_visit(k - 1u, t, u, d, 1u)) {
                 k--;
                 ended = true;

@@ -9,6 +9,7 @@ mod common;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
+use vkvol::render::skipping::VotePolicy;
 
 /// Opacity 0 up to 0.35, so many samples add nothing; then bands.
 const BANDED_TF: &str = r#""transfer_function": {"points": [
@@ -78,11 +79,11 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
         let volume8 = common::eight_bit(&volume16);
         for (bits, volume) in [("16", &volume16), ("8", &volume8)] {
             let label = format!("{name}_{bits}bit");
-            r.set_subgroup_votes(true);
+            r.set_vote_policy(VotePolicy::Always);
             let voted = gpu_render(&mut r, &scene, volume);
-            r.set_subgroup_votes(false);
+            r.set_vote_policy(VotePolicy::Off);
             let plain = gpu_render(&mut r, &scene, volume);
-            r.set_subgroup_votes(true);
+            r.set_vote_policy(VotePolicy::WherePays);
             let d = compare(&voted.frame, &plain.frame, 0.0).expect("same size");
             assert!(
                 d.max_abs == 0.0 && d.max_alpha == 0.0,

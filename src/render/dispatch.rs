@@ -37,6 +37,11 @@ fn min_empty(pass: Pass) -> f64 {
     }
 }
 
+/// DVR's lanes vote to read on together through samples that add nothing only where more than
+/// this fraction of the non-empty bricks holds such a density (docs/perf.md §9): elsewhere the
+/// vote would cost each sample more than it saves.
+const MIN_CLEAR: f64 = 0.5;
+
 impl Renderer {
     /// Renders `scene` with the pass its mode selects.
     ///
@@ -170,6 +175,14 @@ impl Renderer {
             } else if pass == Pass::Dvr {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
+        }
+        let vote = match self.vote_policy {
+            super::skipping::VotePolicy::WherePays => mask.clear_fraction > MIN_CLEAR,
+            super::skipping::VotePolicy::Always => true,
+            super::skipping::VotePolicy::Off => false,
+        };
+        if pass == Pass::Dvr && vote {
+            params.flags |= params::FLAG_CLEAR;
         }
         self.params.write(bytemuck::bytes_of(&params))?;
         if pass == Pass::DvrPreint {

@@ -299,8 +299,8 @@ pub struct Renderer {
     layout: VolumeLayout,
     /// Where adaptive steps run.
     adaptive_policy: skipping::AdaptivePolicy,
-    /// Whether pipelines are built with their subgroup votes ([`Renderer::set_subgroup_votes`]).
-    subgroup_votes: bool,
+    /// Where DVR votes ([`Renderer::set_vote_policy`]).
+    vote_policy: skipping::VotePolicy,
     /// What the binding of the layout not in use points at (0: a 1x1x1 3D texture, 11: a
     /// one-layer 2D array), for the same reason as `gradient_placeholder`.
     volume_placeholders: [Image; 2],
@@ -402,7 +402,7 @@ impl Renderer {
             pipelines,
             layout,
             adaptive_policy: skipping::AdaptivePolicy::WherePays,
-            subgroup_votes: device.info.subgroup_vote,
+            vote_policy: skipping::VotePolicy::WherePays,
             volume_placeholders: upload::volume_placeholders(device)?,
             gradient_placeholder,
             set,
@@ -452,7 +452,8 @@ impl Renderer {
     /// # Errors
     /// As [`shaders::spirv`], and Vulkan errors from pipeline creation.
     fn pipeline_named(&mut self, name: String, flags: u32) -> Result<usize> {
-        let key = (name, flags, self.subgroup_votes);
+        let votes = self.vote_policy != skipping::VotePolicy::Off && self.device.info.subgroup_vote;
+        let key = (name, flags, votes);
         Ok(match self.pipelines.iter().position(|(k, _)| *k == key) {
             Some(i) => i,
             None => {
@@ -470,11 +471,11 @@ impl Renderer {
         })
     }
 
-    /// Whether the DVR passes vote across a subgroup to skip, together, the samples that add
-    /// nothing (`glsl/march.glsl`). On where the device has votes; turned off, the passes take
-    /// the same samples one by one, and the image is the same. For measuring and testing both.
-    pub fn set_subgroup_votes(&mut self, on: bool) {
-        self.subgroup_votes = on && self.device.info.subgroup_vote;
+    /// Where the DVR passes vote across a subgroup to read on together through the samples that
+    /// add nothing (`glsl/march.glsl`), from the next frame on; the image is the same under
+    /// each policy. Users get [`skipping::VotePolicy::WherePays`].
+    pub fn set_vote_policy(&mut self, policy: skipping::VotePolicy) {
+        self.vote_policy = policy;
     }
 
     /// Where adaptive steps run from the next frame on (users get

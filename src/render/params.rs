@@ -35,9 +35,12 @@ pub const FLAG_GRADIENT_OPACITY: u32 = 2048;
 /// With `FLAG_SKIP`: skip only the empty bricks before a ray's first non-empty one, then march
 /// the rest of the ray as one run (set by the renderer where few bricks are empty).
 pub const FLAG_SKIP_ENTRY: u32 = 4096;
+/// DVR on the lattice: lanes vote to read on together through samples that add nothing (set by
+/// the renderer where enough of the non-empty bricks hold such densities to pay for the vote).
+pub const FLAG_CLEAR: u32 = 8192;
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 13] = [
+pub const FLAGS: [(&str, u32); 14] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -51,7 +54,19 @@ pub const FLAGS: [(&str, u32); 13] = [
     ("FLAG_ADAPTIVE", FLAG_ADAPTIVE),
     ("FLAG_GRADIENT_OPACITY", FLAG_GRADIENT_OPACITY),
     ("FLAG_SKIP_ENTRY", FLAG_SKIP_ENTRY),
+    ("FLAG_CLEAR", FLAG_CLEAR),
 ];
+
+/// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the
+/// densities the LUT gives opacity exactly 0 ([`Lut::clear_below`](crate::transfer::Lut::clear_below)).
+pub fn clear_below(scene: &Scene, lut: &crate::transfer::Lut) -> f64 {
+    let class = if scene.render.classification == Classification::Tf {
+        lut.clear_below()
+    } else {
+        0.0
+    };
+    scene.render.threshold.max(class)
+}
 
 /// The shader's `Params` block.
 #[repr(C)]
@@ -247,14 +262,7 @@ impl Params {
             gradient_opacity_lo: g_lo as f32,
             gradient_opacity_scale: (1.0 / (g_hi - g_lo)) as f32,
             adaptive_error: (r.adaptive_error * super::skipping::BUDGET_PER_ERROR) as f32,
-            clear_below: {
-                let class = if r.classification == Classification::Tf {
-                    scene.transfer_function.bake().clear_below()
-                } else {
-                    0.0
-                };
-                r.threshold.max(class) as f32
-            },
+            clear_below: clear_below(scene, &scene.transfer_function.bake()) as f32,
             pad1: 0.0,
             pad2: 0.0,
             pad3: 0.0,

@@ -87,6 +87,21 @@ impl AdaptivePolicy {
     }
 }
 
+/// Whether DVR's lanes vote to read on together through the samples that add nothing
+/// (`FLAG_CLEAR`, `glsl/march.glsl`; docs/perf.md §9). The image is the same under each.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum VotePolicy {
+    /// Where enough of the non-empty bricks hold such densities to pay for the vote, on a
+    /// device with subgroup votes: what users get.
+    #[default]
+    WherePays,
+    /// On every lattice DVR frame (where the device has votes), for tests and measurements.
+    Always,
+    /// Never, and the pipelines are built from the modules without votes, as on a device that
+    /// has none.
+    Off,
+}
+
 /// The brick info value of an empty brick.
 pub const EMPTY: [f32; 2] = [-1.0, 0.0];
 /// A slope bound that allows nothing (a step across the threshold, or lighting).

@@ -35,6 +35,8 @@ pub(super) struct GpuVolume {
 pub(super) struct MaskStats {
     /// The fraction of bricks marked empty.
     pub(super) empty_fraction: f64,
+    /// The fraction of the non-empty bricks that hold a density whose samples add nothing.
+    pub(super) clear_fraction: f64,
     /// Whether the scene asks for adaptive steps and they can pay ([`skipping::adaptive_pays`]),
     /// whatever the renderer's policy.
     pub(super) adaptive_pays: bool,
@@ -51,6 +53,8 @@ struct Bricks {
     key: Option<MaskKey>,
     /// The fraction of bricks that info marks empty (with few, skipping could only cost time).
     empty_fraction: f64,
+    /// The fraction of the others whose smallest density adds nothing (`params::clear_below`).
+    clear_fraction: f64,
     /// The info in `mask`, kept to judge whether adaptive steps pay.
     info: Vec<[f32; 2]>,
 }
@@ -215,6 +219,7 @@ impl Renderer {
             mask,
             key: None,
             empty_fraction: 0.0,
+            clear_fraction: 0.0,
             info: Vec::new(),
         })
     }
@@ -224,6 +229,7 @@ impl Renderer {
     pub(super) fn update_mask(&mut self, scene: &Scene, pass: Pass) -> Result<MaskStats> {
         let none = MaskStats {
             empty_fraction: 0.0,
+            clear_fraction: 0.0,
             adaptive_pays: false,
         };
         let Some(lut) = self.lut_baked.as_ref() else {
@@ -250,12 +256,24 @@ impl Renderer {
             )?;
             let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
             bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
+            let clear = super::params::clear_below(scene, lut);
+            let [lo, hi] = scene.volume.window;
+            let clear_bricks = info
+                .iter()
+                .zip(&bricks.grid.ranges)
+                .filter(|&(&v, &[min, _])| {
+                    v != skipping::EMPTY
+                        && ((f64::from(min) - lo) / (hi - lo)).clamp(0.0, 1.0) <= clear
+                })
+                .count();
+            bricks.clear_fraction = clear_bricks as f64 / (info.len() - empty).max(1) as f64;
             bricks.info = info;
             bricks.key = Some(key);
         }
         let e = scene.render.adaptive_error;
         Ok(MaskStats {
             empty_fraction: bricks.empty_fraction,
+            clear_fraction: bricks.clear_fraction,
             adaptive_pays: pass == Pass::Dvr
                 && e > 0.0
                 && skipping::adaptive_pays(
