@@ -302,6 +302,44 @@ const OP_MEMBER_DECORATE: u32 = 72;
 const OP_COPY_OBJECT: u32 = 83;
 const DECORATION_SPEC_ID: u32 = 1;
 
+/// The words of a SPIR-V module's header, before its instructions.
+const SPIRV_HEADER: usize = 5;
+
+/// The instructions of a SPIR-V module, each with its opcode word.
+fn spirv_instructions(words: &[u32]) -> impl Iterator<Item = &[u32]> {
+    let mut at = SPIRV_HEADER;
+    std::iter::from_fn(move || {
+        let count = ((*words.get(at)? >> 16) as usize).max(1);
+        let ins = words.get(at..at + count)?;
+        at += count;
+        Some(ins)
+    })
+}
+
+fn opcode(ins: &[u32]) -> u32 {
+    ins[0] & 0xffff
+}
+
+/// The id that an `OpName` names `name`, if any.
+fn named_id(words: &[u32], name: &str) -> Option<u32> {
+    spirv_instructions(words)
+        .find(|i| {
+            opcode(i) == OP_NAME && i.len() > 2 && {
+                let bytes: Vec<u8> = i[2..].iter().flat_map(|w| w.to_le_bytes()).collect();
+                let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+                bytes[..end] == *name.as_bytes()
+            }
+        })
+        .map(|i| i[1])
+}
+
+/// The id of the module's 32-bit unsigned integer type.
+fn uint_type(words: &[u32]) -> Option<u32> {
+    spirv_instructions(words)
+        .find(|i| opcode(i) == OP_TYPE_INT && i.get(2..4) == Some(&[32, 0]))
+        .map(|i| i[1])
+}
+
 /// naga writes no specialization constants (its overrides must be resolved before SPIR-V), so
 /// the one the passes need is made here: every `OpLoad` of the private `uint` named
 /// [`FLAGS_VARIABLE`] becomes an `OpCopyObject` of a new `OpSpecConstant` (default 0, `SpecId`
@@ -309,37 +347,15 @@ const DECORATION_SPEC_ID: u32 = 1;
 /// see unless the pipeline specializes the constant. A module without the variable is returned
 /// as it is; one that uses it other than by loads is an error.
 fn specialize_flags(words: &[u32]) -> Result<Vec<u32>, String> {
-    const HEADER: usize = 5;
-    let instructions = || {
-        let mut at = HEADER;
-        std::iter::from_fn(move || {
-            let count = (*words.get(at)? >> 16) as usize;
-            let ins = words.get(at..at + count.max(1))?;
-            at += count.max(1);
-            Some(ins)
-        })
-    };
-    let opcode = |ins: &[u32]| ins[0] & 0xffff;
-    let name_of = |ins: &[u32]| -> String {
-        let bytes: Vec<u8> = ins[2..].iter().flat_map(|w| w.to_le_bytes()).collect();
-        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
-        String::from_utf8_lossy(&bytes[..end]).into_owned()
-    };
-    let Some(var) = instructions()
-        .find(|i| opcode(i) == OP_NAME && name_of(i) == FLAGS_VARIABLE)
-        .map(|i| i[1])
-    else {
+    let Some(var) = named_id(words, FLAGS_VARIABLE) else {
         return Ok(words.to_vec());
     };
-    let uint = instructions()
-        .find(|i| opcode(i) == OP_TYPE_INT && i.get(2..4) == Some(&[32, 0]))
-        .map(|i| i[1])
-        .ok_or("no 32-bit uint type beside scene_flags")?;
+    let uint = uint_type(words).ok_or("no 32-bit uint type beside scene_flags")?;
     let spec = words[3];
-    let mut out = words[..HEADER].to_vec();
+    let mut out = words[..SPIRV_HEADER].to_vec();
     out[3] = spec + 1; // the id bound
     let mut decorated = false;
-    for ins in instructions() {
+    for ins in spirv_instructions(words) {
         let op = opcode(ins);
         if !decorated && (op == OP_DECORATE || op == OP_MEMBER_DECORATE) {
             out.extend([
@@ -391,42 +407,21 @@ const SCOPE_SUBGROUP: u32 = 3;
 /// `OpGroupNonUniformAll` over the subgroup, with the capabilities it needs. A module that
 /// calls no such function is returned as it is.
 fn subgroup_votes(words: &[u32]) -> Result<Vec<u32>, String> {
-    const HEADER: usize = 5;
-    let instructions = || {
-        let mut at = HEADER;
-        std::iter::from_fn(move || {
-            let count = (*words.get(at)? >> 16) as usize;
-            let ins = words.get(at..at + count.max(1))?;
-            at += count.max(1);
-            Some(ins)
-        })
-    };
-    let opcode = |ins: &[u32]| ins[0] & 0xffff;
-    let name_of = |ins: &[u32]| -> String {
-        let bytes: Vec<u8> = ins[2..].iter().flat_map(|w| w.to_le_bytes()).collect();
-        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
-        String::from_utf8_lossy(&bytes[..end]).into_owned()
-    };
-    let Some(function) = instructions()
-        .find(|i| opcode(i) == OP_NAME && name_of(i) == VOTE_FUNCTION)
-        .map(|i| i[1])
-    else {
+    let Some(function) = named_id(words, VOTE_FUNCTION) else {
         return Ok(words.to_vec());
     };
-    if !instructions().any(|i| opcode(i) == OP_FUNCTION_CALL && i.get(3) == Some(&function)) {
+    let is_vote = |i: &[u32]| opcode(i) == OP_FUNCTION_CALL && i.get(3) == Some(&function);
+    if !spirv_instructions(words).any(is_vote) {
         return Ok(words.to_vec());
     }
-    let uint = instructions()
-        .find(|i| opcode(i) == OP_TYPE_INT && i.get(2..4) == Some(&[32, 0]))
-        .map(|i| i[1])
-        .ok_or("no 32-bit uint type for the vote's scope")?;
+    let uint = uint_type(words).ok_or("no 32-bit uint type for the vote's scope")?;
     let scope = words[3];
-    let mut out = words[..HEADER].to_vec();
-    out[3] = scope + 1;
+    let mut out = words[..SPIRV_HEADER].to_vec();
+    out[3] = scope + 1; // the id bound
     let mut capable = false;
-    for ins in instructions() {
+    for ins in spirv_instructions(words) {
         let op = opcode(ins);
-        if op == OP_FUNCTION_CALL && ins.get(3) == Some(&function) {
+        if is_vote(ins) {
             let [_, ty, result, _, arg] = ins else {
                 return Err(format!("{VOTE_FUNCTION} must take one argument"));
             };
