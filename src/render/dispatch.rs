@@ -161,7 +161,14 @@ impl Renderer {
             self.ensure_gradients()?;
         }
         let volume = self.volume.as_ref().ok_or_else(no_volume)?;
-        let mut params = Params::new(scene, volume.dims, volume.extent);
+        // update_lut above baked it.
+        let lut = self.lut_baked.as_ref().ok_or_else(|| {
+            Error::scene(
+                "transfer_function",
+                "the LUT was not uploaded to the renderer",
+            )
+        })?;
+        let mut params = Params::new(scene, volume.dims, volume.extent, lut);
         params.flags |= extra_flags;
         let empty_fraction = mask.empty_fraction;
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {

@@ -7,6 +7,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::scene::camera::View;
 use crate::scene::{Classification, GradientFilter, Scene};
+use crate::transfer::Lut;
 
 /// Clip plane on.
 pub const FLAG_CLIP: u32 = 1;
@@ -58,8 +59,8 @@ pub const FLAGS: [(&str, u32); 14] = [
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the
-/// densities the LUT gives opacity exactly 0 ([`Lut::clear_below`](crate::transfer::Lut::clear_below)).
-pub fn clear_below(scene: &Scene, lut: &crate::transfer::Lut) -> f64 {
+/// densities the LUT gives opacity exactly 0 ([`Lut::clear_below`]).
+pub fn clear_below(scene: &Scene, lut: &Lut) -> f64 {
     let class = if scene.render.classification == Classification::Tf {
         lut.clear_below()
     } else {
@@ -169,8 +170,9 @@ fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
 }
 
 impl Params {
-    /// The parameters for `scene` over a volume with `dims` voxels and box half-extent `extent`.
-    pub fn new(scene: &Scene, dims: [u32; 3], extent: [f64; 3]) -> Params {
+    /// The parameters for `scene` over a volume with `dims` voxels and box half-extent `extent`,
+    /// with `lut` its baked transfer function.
+    pub fn new(scene: &Scene, dims: [u32; 3], extent: [f64; 3], lut: &Lut) -> Params {
         let view = View::new(scene, extent);
         let r = &scene.render;
         let mut flags = 0;
@@ -262,7 +264,7 @@ impl Params {
             gradient_opacity_lo: g_lo as f32,
             gradient_opacity_scale: (1.0 / (g_hi - g_lo)) as f32,
             adaptive_error: (r.adaptive_error * super::skipping::BUDGET_PER_ERROR) as f32,
-            clear_below: clear_below(scene, &scene.transfer_function.bake()) as f32,
+            clear_below: clear_below(scene, lut) as f32,
             pad1: 0.0,
             pad2: 0.0,
             pad3: 0.0,

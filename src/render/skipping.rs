@@ -112,6 +112,13 @@ pub fn grid_dims(dims: [u32; 3]) -> [u32; 3] {
     dims.map(|n| n.div_ceil(BRICK_SIDE))
 }
 
+/// The window `[lo, hi]` exactly as the shaders apply it to a normalized value, in f32:
+/// `clamp((v - lo) * scale, 0, 1)`.
+fn window_map([lo, hi]: [f64; 2]) -> impl Fn(f32) -> f64 {
+    let (lo32, scale32) = (lo as f32, (1.0 / (hi - lo)) as f32);
+    move |v| f64::from(((v - lo32) * scale32).clamp(0.0, 1.0))
+}
+
 /// The occupancy grid: (min, max) normalized value of each brick, x fastest.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BrickGrid {
@@ -317,6 +324,21 @@ impl BrickGrid {
         }
     }
 
+    /// The fraction of the bricks `info` leaves non-empty whose smallest density, through
+    /// `window`, is at most `clear_below`: those that hold samples adding nothing, where DVR's
+    /// lanes can read on together (docs/perf.md §9).
+    pub fn clear_fraction(&self, info: &[[f32; 2]], window: [f64; 2], clear_below: f64) -> f64 {
+        let density = window_map(window);
+        let (mut kept, mut clear) = (0usize, 0usize);
+        for (&v, &[min, _]) in info.iter().zip(&self.ranges) {
+            if v != EMPTY {
+                kept += 1;
+                clear += usize::from(density(min) <= clear_below);
+            }
+        }
+        clear as f64 / kept.max(1) as f64
+    }
+
     /// The brick info for `key`: [`EMPTY`] for a brick where no sample can add anything, else
     /// the brick's variation and slope (both >= 0; see the module doc).
     pub fn brick_info(&self, key: &MaskKey) -> Vec<[f32; 2]> {
@@ -326,14 +348,11 @@ impl BrickGrid {
         for e in &key.rgba {
             prefix.push(prefix[prefix.len() - 1] + e[3].max(0.0));
         }
-        // The window exactly as the shaders apply it, in f32: `clamp((v - lo) * scale, 0, 1)`.
         // Every sample interpolates voxels of its brick, so its density lies in the range of
-        // the brick's min and max mapped this way (the map is monotonic).
-        let [lo, hi] = key.window;
-        let (lo32, scale32) = (lo as f32, (1.0 / (hi - lo)) as f32);
-        let density = |v: f32| f64::from(((v - lo32) * scale32).clamp(0.0, 1.0));
+        // the brick's min and max mapped by the window (the map is monotonic).
+        let density = window_map(key.window);
         // A density step of the field per texel of travel, in density units.
-        let density_per_value = f64::from(scale32);
+        let density_per_value = f64::from((1.0 / (key.window[1] - key.window[0])) as f32);
         self.ranges
             .iter()
             .zip(&self.slopes)

@@ -256,17 +256,11 @@ impl Renderer {
             )?;
             let empty = info.iter().filter(|&&v| v == skipping::EMPTY).count();
             bricks.empty_fraction = empty as f64 / info.len().max(1) as f64;
-            let clear = super::params::clear_below(scene, lut);
-            let [lo, hi] = scene.volume.window;
-            let clear_bricks = info
-                .iter()
-                .zip(&bricks.grid.ranges)
-                .filter(|&(&v, &[min, _])| {
-                    v != skipping::EMPTY
-                        && ((f64::from(min) - lo) / (hi - lo)).clamp(0.0, 1.0) <= clear
-                })
-                .count();
-            bricks.clear_fraction = clear_bricks as f64 / (info.len() - empty).max(1) as f64;
+            bricks.clear_fraction = bricks.grid.clear_fraction(
+                &info,
+                scene.volume.window,
+                super::params::clear_below(scene, lut),
+            );
             bricks.info = info;
             bricks.key = Some(key);
         }
