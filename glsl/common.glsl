@@ -20,7 +20,8 @@ layout(set = 0, binding = 1) uniform sampler linear_clamp;
 layout(set = 0, binding = 2) uniform texture1D lut_tex;
 // Binding 3: the output image; its format is fixed per build (OUT_FORMAT: rgba8 or rgba32f).
 layout(set = 0, binding = 3, OUT_FORMAT) uniform writeonly image2D out_image;
-// Binding 4: samples taken per pixel (one uint each), for samples-per-second figures.
+// Binding 4: samples taken per pixel (one uint each), for samples-per-second figures; written
+// only by a frame with FLAG_COUNT (a store per pixel: 6% of a small volume's MIP on lavapipe).
 layout(set = 0, binding = 4, std430) buffer SampleCounts { uint sample_counts[]; };
 
 // Flag bits in Params.flags (src/render/params.rs has the same values).
@@ -38,6 +39,7 @@ const uint FLAG_ADAPTIVE = 1024u;
 const uint FLAG_GRADIENT_OPACITY = 2048u;
 const uint FLAG_SKIP_ENTRY = 4096u;
 const uint FLAG_CLEAR = 8192u;
+const uint FLAG_COUNT = 16384u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
@@ -466,5 +468,7 @@ bool outside_image(uvec2 pix) {
 
 void write_pixel(uvec2 pix, vec4 value, uint samples) {
     imageStore(out_image, ivec2(pix), value);
-    sample_counts[pix.y * p.width + pix.x] = samples;
+    if ((scene_flags & FLAG_COUNT) != 0u) {
+        sample_counts[pix.y * p.width + pix.x] = samples;
+    }
 }

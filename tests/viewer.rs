@@ -180,11 +180,24 @@ fn resize_then_saved_scene_renders_the_same() {
     let (dir, scene) = workdir("resize");
     let saved = dir.join("saved.json");
     let save = format!("save {}", path(&saved));
+    let samples = dir.join("samples.txt");
+    let _ = std::fs::remove_file(&samples);
+    let count = format!("samples {}", path(&samples));
+    // Counted right after a drag (the shown frame stored no counts: drawn again with them)
+    // and once more after frames.
     let (out, shot) = view_after(
         &dir,
         &scene,
         "resized",
-        &["resize 200 150", "frames 2", "drag 80 60 110 70", &save],
+        &[
+            "resize 200 150",
+            "frames 2",
+            "drag 80 60 110 70",
+            &count,
+            "frames 2",
+            &count,
+            &save,
+        ],
     );
     assert!(
         out.status.success(),
@@ -198,11 +211,24 @@ fn resize_then_saved_scene_renders_the_same() {
         "the resize reached the image"
     );
     let rendered = dir.join("saved-render.png");
-    vkvol_ok(&["--validate", "render", path(&saved), "-o", path(&rendered)]);
+    let render = vkvol_ok(&["--validate", "render", path(&saved), "-o", path(&rendered)]);
     assert_eq!(
         v,
         load(&rendered),
         "`vkvol render` of the saved scene differs from the viewer's image"
+    );
+    // `wrote ... (200x150, 1.234 ms on llvmpipe ..., N samples)`
+    let said = String::from_utf8_lossy(&render.stdout);
+    let rendered_samples = said
+        .rsplit(", ")
+        .next()
+        .and_then(|s| s.strip_suffix(" samples)\n"))
+        .unwrap_or_else(|| panic!("no sample count in `{said}`"));
+    let counted = std::fs::read_to_string(&samples).expect("the samples file");
+    assert_eq!(
+        counted.lines().collect::<Vec<_>>(),
+        [rendered_samples, rendered_samples],
+        "the viewer's sample counts differ from `vkvol render`'s"
     );
 }
 

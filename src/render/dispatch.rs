@@ -18,6 +18,8 @@ use crate::vk::{Cmd, access, raw as vk};
 pub struct Prepared {
     /// Index into the renderer's pipelines (which only grow).
     pipeline: usize,
+    /// Whether the frame writes its sample counts (`FLAG_COUNT`).
+    counts: bool,
     groups: [u32; 3],
     /// The format of the target the frame writes.
     pub format: OutputFormat,
@@ -63,7 +65,7 @@ impl Renderer {
         pass: Pass,
         format: OutputFormat,
     ) -> Result<Rendered> {
-        let prepared = self.prepare(scene, pass, format, 0)?;
+        let prepared = self.prepare(scene, pass, format, params::FLAG_COUNT)?;
         let gpu_ms = self.run(&prepared, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
@@ -87,7 +89,9 @@ impl Renderer {
         self.target.as_ref().ok_or_else(no_target)?.frame()
     }
 
-    /// Runs `pass` `warmup + repeats` times and returns the GPU time of the last `repeats`.
+    /// Runs `pass` `warmup + repeats` times and returns the GPU time of the last `repeats`,
+    /// frames as the viewer draws them (no sample counts), and the samples of one more frame
+    /// that counts them, not timed.
     ///
     /// # Errors
     /// As [`Renderer::render`].
@@ -103,15 +107,11 @@ impl Renderer {
         for _ in 0..warmup {
             self.run(&prepared, Finish::Nothing)?;
         }
-        let mut ms = Vec::with_capacity(repeats);
-        for i in 0..repeats {
-            let finish = if i + 1 == repeats {
-                Finish::ReadBack
-            } else {
-                Finish::Nothing
-            };
-            ms.push(self.run(&prepared, finish)?);
-        }
+        let ms = (0..repeats)
+            .map(|_| self.run(&prepared, Finish::Nothing))
+            .collect::<Result<Vec<_>>>()?;
+        let counted = self.prepare(scene, pass, format, params::FLAG_COUNT)?;
+        self.run(&counted, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
         Ok(Timing { ms, samples })
@@ -214,10 +214,15 @@ impl Renderer {
                 .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
             self.target = Some(target);
         }
+        let counts = params.flags & params::FLAG_COUNT != 0;
+        if let Some(target) = self.target.as_mut() {
+            target.counted = counts;
+        }
         let pipeline = self.pipeline_index(pass, variant, format, params.flags)?;
         let [wx, wy, _] = params::WORKGROUP_SIZE;
         Ok(Prepared {
             pipeline,
+            counts,
             groups: [w.div_ceil(wx), h.div_ceil(wy), 1],
             format,
         })
@@ -239,7 +244,7 @@ impl Renderer {
     ) -> Result<()> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
         let pipeline = &self.pipelines[prepared.pipeline].1;
-        cmd_poison(cmd, target);
+        cmd_poison(cmd, target, prepared.counts);
         cmd.bind_compute(pipeline, &self.set);
         stamp(cmd, 0);
         cmd.dispatch(prepared.groups);
@@ -286,9 +291,10 @@ pub(super) fn no_target() -> Error {
     Error::scene("camera", "no output target (render was not prepared)")
 }
 
-/// Fills the output with a value no pass writes (NaN, or magenta with alpha 0.5 in RGBA8) and
-/// the counts with u32::MAX, so a pass that writes nothing fails every comparison.
-fn cmd_poison(cmd: Cmd<'_>, target: &Target) {
+/// Fills the output with a value no pass writes (NaN, or magenta with alpha 0.5 in RGBA8) and,
+/// for a frame that counts, the counts with u32::MAX, so a pass that writes nothing fails every
+/// comparison.
+fn cmd_poison(cmd: Cmd<'_>, target: &Target, counts: bool) {
     // The previous frame's contents are discarded; its reads finished before the fence (or,
     // in the viewer, before `prepare` waited for the frames in flight).
     cmd.image_barrier(
@@ -305,7 +311,9 @@ fn cmd_poison(cmd: Cmd<'_>, target: &Target) {
         OutputFormat::Rgba32f => [f32::NAN; 4],
     };
     cmd.clear_image(target.image.raw, poison);
-    cmd.fill_buffer(&target.counts, u32::MAX);
+    if counts {
+        cmd.fill_buffer(&target.counts, u32::MAX);
+    }
     // The poison must land before the pass writes the image (WAW) and the counts.
     cmd.image_barrier(
         target.image.raw,

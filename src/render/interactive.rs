@@ -7,6 +7,8 @@
 //! it, and before the next frame writes it.
 
 use super::dispatch::{Finish, Prepared, no_target};
+use super::params;
+use super::target::not_counted;
 use super::{OutputFormat, Pass, Renderer};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
@@ -21,9 +23,18 @@ impl Renderer {
     ///
     /// # Errors
     /// As [`Renderer::render`]; the target keeps its last image on a scene error.
-    pub fn prepare_for_target(&mut self, scene: &Scene) -> Result<Prepared> {
+    /// With `count_samples` the frame also writes its per-pixel sample counts (for
+    /// [`Renderer::cmd_copy_samples`] or [`Renderer::read_samples`]); without, it stores none
+    /// and runs faster.
+    pub fn prepare_for_target(&mut self, scene: &Scene, count_samples: bool) -> Result<Prepared> {
         let pass = Pass::for_scene(scene);
-        self.prepare(scene, pass, OutputFormat::Rgba8, 0)
+        let flags = if count_samples { params::FLAG_COUNT } else { 0 };
+        self.prepare(scene, pass, OutputFormat::Rgba8, flags)
+    }
+
+    /// Whether the frame last prepared for the target counts its samples.
+    pub fn counts_samples(&self) -> bool {
+        self.target.as_ref().is_some_and(|t| t.counted)
     }
 
     /// Records the frame `prepared` into `cmd` (the caller submits it) and leaves the image in
@@ -100,9 +111,12 @@ impl Renderer {
     /// visible to it). Once that submission finished, [`Renderer::samples_read_back`] sums them.
     ///
     /// # Errors
-    /// [`Error::Scene`] before any render.
+    /// [`Error::Scene`] before any render, or when that frame did not count its samples.
     pub fn cmd_copy_samples(&self, cmd: Cmd<'_>) -> Result<()> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
+        if !target.counted {
+            return Err(not_counted());
+        }
         cmd.copy_buffer(&target.counts, &target.counts_readback);
         // The copy must finish before the host maps and reads the buffer.
         cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
@@ -113,7 +127,7 @@ impl Renderer {
     /// the caller waited for its submission.
     ///
     /// # Errors
-    /// [`Error::Scene`] before any render.
+    /// [`Error::Scene`] before any render, or when that frame did not count its samples.
     pub fn samples_read_back(&self) -> Result<u64> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
         Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
@@ -123,9 +137,12 @@ impl Renderer {
     /// host and sums them. Submits and waits, so an interactive caller does it rarely.
     ///
     /// # Errors
-    /// [`Error::Scene`] before any render; Vulkan errors.
+    /// [`Error::Scene`] before any render, or when it did not count its samples; Vulkan errors.
     pub fn read_samples(&mut self) -> Result<u64> {
         let target = self.target.as_ref().ok_or_else(no_target)?;
+        if !target.counted {
+            return Err(not_counted());
+        }
         self.commands.submit_and_wait(|cmd| {
             cmd.copy_buffer(&target.counts, &target.counts_readback);
             // The copy must finish before the host maps and reads the buffer.

@@ -39,9 +39,12 @@ pub const FLAG_SKIP_ENTRY: u32 = 4096;
 /// DVR on the lattice: lanes vote to read on together through samples that add nothing (set by
 /// the renderer where enough of the non-empty bricks hold such densities to pay for the vote).
 pub const FLAG_CLEAR: u32 = 8192;
+/// The frame writes each pixel's sample count to binding 4 (set by the renderer only for a
+/// frame whose counts are read: without it the passes store nothing there).
+pub const FLAG_COUNT: u32 = 16384;
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 14] = [
+pub const FLAGS: [(&str, u32); 15] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -56,6 +59,7 @@ pub const FLAGS: [(&str, u32); 14] = [
     ("FLAG_GRADIENT_OPACITY", FLAG_GRADIENT_OPACITY),
     ("FLAG_SKIP_ENTRY", FLAG_SKIP_ENTRY),
     ("FLAG_CLEAR", FLAG_CLEAR),
+    ("FLAG_COUNT", FLAG_COUNT),
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the

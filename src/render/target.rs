@@ -20,6 +20,9 @@ pub(super) struct Target {
     pub width: u32,
     pub height: u32,
     pub format: OutputFormat,
+    /// Whether the frame last prepared for this target writes its sample counts
+    /// (`FLAG_COUNT`): only then do `counts` hold that frame's.
+    pub counted: bool,
 }
 
 fn bytes_per_pixel(format: OutputFormat) -> u64 {
@@ -85,6 +88,7 @@ impl Target {
             width,
             height,
             format,
+            counted: false,
         })
     }
 
@@ -109,13 +113,27 @@ impl Target {
     }
 
     /// The per-pixel sample counts (after the copy was waited on).
+    ///
+    /// # Errors
+    /// [`Error::Scene`] when the last frame prepared did not count its samples.
     pub fn counts(&self) -> Result<Vec<u32>> {
+        if !self.counted {
+            return Err(not_counted());
+        }
         let bytes = self.counts_readback.mapped().ok_or_else(not_mapped)?;
         Ok(bytes
             .chunks_exact(4)
             .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
     }
+}
+
+/// The error for reading counts a frame did not write.
+pub(super) fn not_counted() -> Error {
+    Error::scene(
+        "render",
+        "the last frame did not count its samples (prepare it with counting)",
+    )
 }
 
 fn not_mapped() -> Error {

@@ -12,7 +12,7 @@ use winit::keyboard::Key;
 
 use super::app::App;
 use super::camera;
-use super::script::{Command, DragButton, Stats};
+use super::script::{Command, DragButton, Stats, append_line};
 use super::sources::SourceKind;
 use super::ui::Action;
 use crate::error::{Error, Result};
@@ -300,7 +300,9 @@ impl App {
             Action::ResetCamera => self.scene.camera = self.reset_camera(),
             Action::CountSamples => {
                 if let Some(r) = self.running.as_mut() {
-                    let n = r.gpu.read_samples()?;
+                    let n = r
+                        .gpu
+                        .read_samples(self.shown.as_ref().unwrap_or(&self.scene))?;
                     let (w, h) = self.panel.figures.render_size;
                     self.panel.figures.samples = Some((n, w, h));
                 }
@@ -521,6 +523,16 @@ impl App {
                 move_point(points, index, d, alpha);
                 self.redraw();
                 self.wait = Wait::Frames(1);
+            }
+            Step::Command(Command::Samples(path)) => {
+                let r = self
+                    .running
+                    .as_mut()
+                    .ok_or_else(|| Error::Viewer("no window".into()))?;
+                let n = r
+                    .gpu
+                    .read_samples(self.shown.as_ref().unwrap_or(&self.scene))?;
+                append_line(&path, &n.to_string())?;
             }
             Step::Command(Command::Stats(path, label)) => {
                 let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());

@@ -230,7 +230,7 @@ impl Gpu {
     /// holds their sum once it has finished.
     pub fn render(&mut self, scene: &Scene, count_samples: bool) -> Result<()> {
         self.wait_all()?;
-        match self.renderer.prepare_for_target(scene) {
+        match self.renderer.prepare_for_target(scene, count_samples) {
             Ok(prepared) => {
                 self.pending = Some((prepared, count_samples));
                 Ok(())
@@ -274,12 +274,17 @@ impl Gpu {
         self.renderer.read_target()
     }
 
-    /// Samples the last render took over all pixels (a readback: call rarely).
+    /// Samples the last render took over all pixels (a readback: call rarely). Where that
+    /// frame stored no counts, `scene` (the one it showed) is drawn once more with them.
     ///
     /// # Errors
-    /// As [`Renderer::read_samples`].
-    pub fn read_samples(&mut self) -> Result<u64> {
+    /// As [`Renderer::read_samples`] and [`Gpu::render`].
+    pub fn read_samples(&mut self, scene: &Scene) -> Result<u64> {
         self.flush_pending()?;
+        if !self.renderer.counts_samples() {
+            self.render(scene, true)?;
+            self.flush_pending()?;
+        }
         self.renderer.read_samples()
     }
 

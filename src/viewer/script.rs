@@ -13,6 +13,7 @@
 //! | `minimize` | the window as minimized: asks the window manager to iconify it and feeds the event loop's `Resized(0x0)` path (see below); `frames N` then counts draws that draw nothing |
 //! | `restore` | undoes `minimize`: the window's real size through the same path |
 //! | `tf I D A` | moves point I of a piecewise linear transfer function to density D and opacity A, as the editor's drag does (the ends stay at 0 and 1, inner points between their neighbours) |
+//! | `samples FILE` | appends the samples the shown image took (over all pixels) to FILE as a line, drawing it once more with per-pixel counts when its frame stored none (the viewer's frames count only once the image settles) |
 //! | `stats FILE [LABEL]` | appends a JSON line to FILE: frames so far, RSS, the device memory and the census of live Vulkan objects ([`crate::vk::census`]); after the device is gone at exit, a last line labelled `exit` goes to the last FILE named |
 //!
 //! `minimize` does not wait for the window manager: under Xvfb without one, an iconify request
@@ -80,6 +81,8 @@ pub enum Command {
     },
     /// Append a stats line to this file, with this label.
     Stats(PathBuf, String),
+    /// Append the shown image's sample count to this file.
+    Samples(PathBuf),
 }
 
 /// One `stats` line (JSON): what a soak compares over time.
@@ -124,16 +127,23 @@ impl Stats {
     /// # Errors
     /// [`Error::Io`].
     pub fn append(&self, path: &Path) -> Result<()> {
-        let mut line = serde_json::to_string(self).map_err(|e| Error::Viewer(e.to_string()))?;
-        line.push('\n');
-        let mut file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .map_err(|e| Error::io(path, e))?;
-        file.write_all(line.as_bytes())
-            .map_err(|e| Error::io(path, e))
+        let line = serde_json::to_string(self).map_err(|e| Error::Viewer(e.to_string()))?;
+        append_line(path, &line)
     }
+}
+
+/// Appends `line` and a newline to the file at `path` (created if missing).
+///
+/// # Errors
+/// [`Error::Io`].
+pub fn append_line(path: &Path, line: &str) -> Result<()> {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| Error::io(path, e))?;
+    file.write_all(format!("{line}\n").as_bytes())
+        .map_err(|e| Error::io(path, e))
 }
 
 /// This process's resident set size in bytes: `VmRSS` from `/proc/self/status` (the same
@@ -220,6 +230,7 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
         "screenshot" => Command::Screenshot(path()?),
         "save" => Command::Save(path()?),
         "open" => Command::Open(path()?),
+        "samples" => Command::Samples(path()?),
         "minimize" | "restore" if !args.is_empty() => {
             return Err(bad(line_no, line, "takes no arguments"));
         }
@@ -280,9 +291,9 @@ mod tests {
     fn parses_every_command() {
         let script = "# a test\ndrag 100 100 150 120\ndrag 1 2 3 4 right\nwheel -1.5\nkey I\n\
                       resize 400 300\nframes 5 # trailing comment\nscreenshot a.png\nsave s.json\n\
-                      open v.pvm\n\nminimize\nrestore\ntf 2 0.4 0.25\nstats s.jsonl warm\nstats s.jsonl\n";
+                      open v.pvm\n\nminimize\nrestore\ntf 2 0.4 0.25\nstats s.jsonl warm\nstats s.jsonl\nsamples n.txt\n";
         let c = parse(script).unwrap();
-        assert_eq!(c.len(), 14);
+        assert_eq!(c.len(), 15);
         assert_eq!(
             c[0],
             Command::Drag {
@@ -314,6 +325,7 @@ mod tests {
         );
         assert_eq!(c[12], Command::Stats("s.jsonl".into(), "warm".into()));
         assert_eq!(c[13], Command::Stats("s.jsonl".into(), String::new()));
+        assert_eq!(c[14], Command::Samples("n.txt".into()));
     }
 
     #[test]
