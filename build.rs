@@ -35,9 +35,9 @@ const PASSES: &[(&str, &[&[&str]])] = &[
     ("dvr_preint", &[LAYOUTS]),
 ];
 
-/// The volume's layouts on the device (`VolumeLayout` in `src/render/mod.rs`): a 3D texture, or
-/// slice pairs in an RG 2D array (`PAIRS`).
-const LAYOUTS: &[&str] = &["", "pairs"];
+/// The volume's layouts on the device (`VolumeLayout` in `src/render/mod.rs`): a 3D texture,
+/// slice pairs in an RG 2D array (`PAIRS`), or corner texels (`CORNERS`).
+const LAYOUTS: &[&str] = &["", "pairs", "corners"];
 
 /// Every combination of one choice per axis of `axes`.
 fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {

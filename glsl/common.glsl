@@ -10,6 +10,14 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 // R16G16_UNORM. One bilinear read at layer z gives both slices, so a trilinear sample is one
 // filtered read and a lerp instead of a 3D filtered read (on lavapipe, half the texel fetches).
 layout(set = 0, binding = 11) uniform texture2DArray volume_pairs;
+#elif defined(CORNERS)
+// Binding 13: the volume as corner texels (the CORNERS layout, src/render/upload.rs): texel
+// (x, y, z) of an RGBA16UI (8-bit data) or RGBA32UI (16-bit) 3D texture holds the eight voxels
+// of the cell from voxel (x, y, z), the last ones clamped: r = (x, y, z) and (x + 1, y, z) in
+// the low and high half, g the same at y + 1, b at z + 1, a at y + 1 and z + 1. One fetch and
+// seven f32 lerps give a trilinear sample: on lavapipe, cheaper than a filtered read while the
+// texture stays in the CPU's cache (8 bytes per 8-bit voxel; docs/perf.md §10).
+layout(set = 0, binding = 13) uniform utexture3D volume_corners;
 #else
 // Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1.
 layout(set = 0, binding = 0) uniform texture3D volume_tex;
@@ -77,7 +85,7 @@ struct Params {
     uint width;
     uint height;
     uint flags;
-    uint pad0;
+    uint voxel_bits;        // 8 or 16: the volume's precision (the CORNERS layout decodes by it)
     // Isosurface pass (SPEC 6); the other passes ignore these.
     mat4 normal_from_unit;  // M^-T in the upper 3x3: gradients from U to the world
     vec4 eye_world;         // xyz
@@ -175,10 +183,23 @@ float window(float v) {
     return clamp((v - p.window_lo) * p.window_scale, 0.0, 1.0);
 }
 
+#ifdef CORNERS
+// The corner texel of the cell from voxel i, and the largest voxel value its halves hold.
+uvec4 corners(ivec3 i) {
+    return texelFetch(usampler3D(volume_corners, linear_clamp), i, 0);
+}
+
+uint voxel_max() {
+    return (1u << p.voxel_bits) - 1u;
+}
+#endif
+
 // The normalized voxel at texel i (inside the volume).
 float voxel(ivec3 i) {
 #ifdef PAIRS
     return texelFetch(sampler2DArray(volume_pairs, linear_clamp), i, 0).r;
+#elif defined(CORNERS)
+    return float(corners(i).r & voxel_max()) / float(voxel_max());
 #else
     return texelFetch(sampler3D(volume_tex, linear_clamp), i, 0).r;
 #endif
@@ -195,6 +216,17 @@ float density(vec3 u) {
     float layer = floor(z);
     vec2 v = textureLod(sampler2DArray(volume_pairs, linear_clamp), vec3(uvw.xy, layer), 0.0).rg;
     return window(mix(v.x, v.y, z - layer));
+#elif defined(CORNERS)
+    // Texel coordinates clamped into the volume: then the cell's far corners, clamped where
+    // the texels were packed, are the sampler's clamp to edge.
+    vec3 x = clamp(uvw * p.volume_size.xyz - 0.5, vec3(0.0), p.volume_size.xyz - 1.0);
+    vec3 f = floor(x);
+    vec3 w = x - f;
+    uvec4 c = corners(ivec3(f));
+    uint m = voxel_max();
+    vec4 along_x = mix(vec4(c & m), vec4(c >> p.voxel_bits), w.x);
+    vec2 along_y = mix(along_x.xz, along_x.yw, w.y);
+    return window(mix(along_y.x, along_y.y, w.z) / float(m));
 #else
     return window(textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r);
 #endif

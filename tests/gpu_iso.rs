@@ -12,7 +12,7 @@ use common::{Tolerance, assert_close, assert_validation_silent, gpu_render, rend
 use glam::DVec3;
 use vkvol::frame::Frame;
 use vkvol::reference::{self, Reference};
-use vkvol::render::{OutputFormat, Renderer};
+use vkvol::render::{OutputFormat, Renderer, VolumeLayout};
 use vkvol::scene::camera::View;
 use vkvol::scene::{GradientFilter, Scene};
 use vkvol::volume::{Volume, Voxels};
@@ -362,6 +362,9 @@ const SWEEP_H: [f64; 8] = [1e-4, 3e-4, 1e-3, 3e-3, 0.01, 2.0 / 64.0, 0.1, 0.2];
 #[test]
 fn stability_sweep_and_table() {
     let Some(mut r) = renderer() else { return };
+    // The table in a layout the device filters (corner texels take f32 weights; see the end).
+    let default = r.volume_layout();
+    r.set_volume_layout(Some(VolumeLayout::SlicePairs));
     let sphere = sphere_scene(64, "", r#", "iso": {"refine_steps": 4}"#, 48);
     let sphere16 = volume_of(&sphere);
     let sphere8 = common::eight_bit(&sphere16);
@@ -440,6 +443,20 @@ fn stability_sweep_and_table() {
             "h {h}: exact {ex:?} vs hardware {hw:?}"
         );
     }
+    // Corner texels interpolate with f32 weights: there the sampler's path is as fine as the
+    // exact one at the smallest offset.
+    r.set_volume_layout(Some(VolumeLayout::Corners));
+    let mut s = sphere.clone();
+    s.iso.gradient_h = 1e-4;
+    let [hw, ex] = filters.map(|filter| {
+        s.iso.gradient_filter = filter;
+        normal_errors(&mut r, &s, &sphere8, 0.5)
+    });
+    assert!(
+        hw.mean_deg < 1.1 * ex.mean_deg,
+        "corner texels, h 1e-4: exact {ex:?} vs the sampler's path {hw:?}"
+    );
+    r.set_volume_layout(default);
 }
 
 #[test]

@@ -1,8 +1,9 @@
-//! Both volume layouts (`VolumeLayout`: one 3D texture, or slice pairs in an RG 2D array)
-//! against the CPU reference, on every pass that reads the volume. The other GPU tests run in
-//! the device's own layout (slice pairs on lavapipe, a CPU device); these hold both layouts to
-//! the same tolerance on the same scenes, 16- and 8-bit, including the volume's last slice (where
-//! a pair holds one slice twice), a one-slice volume and a rotated anisotropic model.
+//! Every volume layout (`VolumeLayout`: one 3D texture, slice pairs in an RG 2D array, corner
+//! texels) against the CPU reference, on every pass that reads the volume. The other GPU tests
+//! run in the device's own choice (on lavapipe, a CPU device: corner texels for their small
+//! volumes); these hold each layout to the same tolerance on the same scenes, 16- and 8-bit,
+//! including the volume's last slice (where a pair holds one slice twice and a corner texel its
+//! clamped neighbours), a one-slice volume and a rotated anisotropic model.
 
 mod common;
 
@@ -13,7 +14,11 @@ use vkvol::render::VolumeLayout;
 use vkvol::scene::Scene;
 use vkvol::volume::{Volume, Voxels};
 
-const LAYOUTS: [VolumeLayout; 2] = [VolumeLayout::Texture3D, VolumeLayout::SlicePairs];
+const LAYOUTS: [VolumeLayout; 3] = [
+    VolumeLayout::Texture3D,
+    VolumeLayout::SlicePairs,
+    VolumeLayout::Corners,
+];
 
 /// A banded TF with sharp edges, so classification errors show.
 const BANDED_TF: &str = r#""transfer_function": {"points": [
@@ -73,7 +78,7 @@ fn ml_scenes() -> Vec<(&'static str, Scene)> {
 
 /// Renders `scene` over `volume` in each layout, each against the reference; returns the
 /// frames in `LAYOUTS` order.
-fn check_both(
+fn check_each(
     r: &mut common::Gpu,
     name: &str,
     scene: &Scene,
@@ -83,8 +88,13 @@ fn check_both(
     LAYOUTS
         .iter()
         .map(|&layout| {
-            r.set_volume_layout(layout);
+            r.set_volume_layout(Some(layout));
             let gpu = gpu_render(r, scene, volume);
+            assert_eq!(
+                r.uploaded_layout(),
+                Some(layout),
+                "{name}: the layout taken"
+            );
             assert!(gpu.samples > 0, "{name} ({layout:?}): no samples");
             assert_close(
                 &format!("{name}_{layout:?}"),
@@ -98,7 +108,7 @@ fn check_both(
 }
 
 #[test]
-fn both_layouts_match_the_reference_on_every_pass_16_and_8_bit() {
+fn every_layout_matches_the_reference_on_every_pass_16_and_8_bit() {
     let scenes = ml_scenes();
     let volume16 = vkvol::load_scene_volume(&scenes[0].1).expect("volume");
     assert!(matches!(volume16.voxels, Voxels::U16(_)), "ML is 16-bit");
@@ -107,20 +117,23 @@ fn both_layouts_match_the_reference_on_every_pass_16_and_8_bit() {
     let default = r.volume_layout();
     for (name, scene) in &scenes {
         for (bits, volume) in [("16", &volume16), ("8", &volume8)] {
-            let frames = check_both(&mut r, &format!("{name}_{bits}bit"), scene, volume);
-            // The two layouts differ only in how the device filters along z.
-            let d = compare(&frames[0], &frames[1], 4.0 / 255.0).expect("same size");
-            assert!(
-                d.rmse < TEXTURE_FILTER.rmse,
-                "{name} ({bits}-bit): the layouts differ by {d}"
-            );
+            let frames = check_each(&mut r, &format!("{name}_{bits}bit"), scene, volume);
+            // The layouts differ only in their filter weights: the device's on some axes, f32
+            // on others.
+            for (layout, frame) in LAYOUTS.iter().zip(&frames).skip(1) {
+                let d = compare(&frames[0], frame, 4.0 / 255.0).expect("same size");
+                assert!(
+                    d.rmse < TEXTURE_FILTER.rmse,
+                    "{name} ({bits}-bit): {layout:?} differs from the 3D texture by {d}"
+                );
+            }
         }
     }
     r.set_volume_layout(default);
 }
 
 #[test]
-fn both_layouts_hold_at_the_last_slice_a_single_slice_and_a_rotated_anisotropic_model() {
+fn every_layout_holds_at_the_last_slice_a_single_slice_and_a_rotated_anisotropic_model() {
     let scenes = [
         // Odd sizes, a camera looking along z through the last slice.
         r#"{"volume": {"synthetic": {"kind": "sphere", "n": [40, 28, 21], "spacing": [1, 1, 2]}, "window": [0.1, 0.9]},
@@ -141,7 +154,45 @@ fn both_layouts_hold_at_the_last_slice_a_single_slice_and_a_rotated_anisotropic_
     for (i, text) in scenes.iter().enumerate() {
         let scene = Scene::from_json(text, ".".into()).expect("scene");
         let volume = vkvol::load_scene_volume(&scene).expect("volume");
-        check_both(&mut r, &format!("edge_{i}"), &scene, &volume);
+        check_each(&mut r, &format!("edge_{i}"), &scene, &volume);
     }
     r.set_volume_layout(default);
+}
+
+#[test]
+fn a_cpu_device_takes_corner_texels_only_while_they_stay_small() {
+    let Some(mut r) = renderer() else { return };
+    if !r.device().info.is_cpu {
+        eprintln!("not a CPU device: it takes a 3D texture whatever the size");
+        return;
+    }
+    let default = r.volume_layout();
+    r.set_volume_layout(None);
+    // 8-bit, 8 bytes of corner texels a voxel: 128³ is exactly the budget, one more slice
+    // passes it.
+    let voxels = (vkvol::render::CORNERS_MAX_BYTES / 8) as u32;
+    for (depth, layout) in [
+        (voxels / (128 * 128), VolumeLayout::Corners),
+        (voxels / (128 * 128) + 1, VolumeLayout::SlicePairs),
+    ] {
+        let dims = [128, 128, depth];
+        let n = (dims[0] * dims[1] * dims[2]) as usize;
+        let volume = Volume::new(
+            "layout budget",
+            dims,
+            [1.0; 3],
+            Voxels::U8((0..n).map(|i| (i % 251) as u8).collect()),
+            vkvol::volume::SourceInfo {
+                format: "test".into(),
+                source_type: vkvol::voxel::SourceType::U8,
+                value_range: (0.0, 250.0),
+                credits: vec![],
+            },
+        )
+        .expect("volume");
+        r.upload_volume(&volume).expect("upload");
+        assert_eq!(r.uploaded_layout(), Some(layout), "{dims:?}");
+    }
+    r.set_volume_layout(default);
+    common::assert_validation_silent(r.device());
 }

@@ -168,7 +168,7 @@ impl Renderer {
                 "the LUT was not uploaded to the renderer",
             )
         })?;
-        let mut params = Params::new(scene, volume.dims, volume.extent, lut);
+        let mut params = Params::new(scene, volume.shape(), lut);
         params.flags |= extra_flags;
         let empty_fraction = mask.empty_fraction;
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {

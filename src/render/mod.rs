@@ -13,7 +13,7 @@
 //! gradient builders and the uploads are recording functions too, each submitted and waited on
 //! where the data is first needed.
 //!
-//! Every pass shares one binding table (bindings 0 to 7 and 11 declared in `glsl/common.glsl`, 8
+//! Every pass shares one binding table (bindings 0 to 7, 11 and 13 declared in `glsl/common.glsl`, 8
 //! to 10 by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
 //! the shaders declare):
 //!
@@ -31,9 +31,10 @@
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
 //! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
+//! | 13 | the volume as corner texels, RGBA16UI or RGBA32UI 3D texture ([`VolumeLayout::Corners`]) |
 //!
-//! A volume is uploaded in one layout; the binding of the other names a placeholder, and every
-//! pass is built for both (`-pairs` modules read binding 11).
+//! A volume is uploaded in one layout; the bindings of the others name placeholders, and every
+//! pass is built for each (`-pairs` modules read binding 11, `-corners` binding 13).
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]), and so do the scene's `FLAG_*` bits (a specialization constant,
@@ -58,13 +59,14 @@ use crate::frame::Frame;
 use crate::scene::{Mode, Scene};
 use crate::transfer::Lut;
 use crate::vk::{
-    Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, DeviceInfo, Image,
-    ImageDesc, ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
+    Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
+    ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
 pub use dispatch::{Finish, Prepared};
 use params::Params;
 use target::Target;
 pub use timing::{Timing, percentile};
+pub use upload::CORNERS_MAX_BYTES;
 use upload::GpuVolume;
 
 /// A compute pass.
@@ -123,9 +125,9 @@ pub enum Opacity {
     Adaptive,
 }
 
-/// How the volume's voxels sit on the device. Both hold the data in its own precision; every
+/// How the volume's voxels sit on the device. Each holds the data in its own precision; every
 /// pass is built for each (`build.rs`'s `LAYOUTS`), and a sample is SPEC 2's trilinear value in
-/// both.
+/// each.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum VolumeLayout {
     /// One 3D texture (R8 or R16), read by the sampler's trilinear filter: one voxel's bytes
@@ -134,28 +136,34 @@ pub enum VolumeLayout {
     /// An RG 2D array (RG8 or RG16) whose layer z holds slice z beside slice z + 1: a sample is
     /// one bilinear read and a lerp along z. Twice the memory, half the texel fetches: on
     /// lavapipe, which filters in code, the sampling ceiling rises from 98 to 165 M samples/s
-    /// on VisMale (`docs/perf.md` §7). The layout for CPU devices.
+    /// on VisMale (`docs/perf.md` §7). The layout for CPU devices, of volumes past
+    /// [`CORNERS_MAX_BYTES`] as corner texels.
     SlicePairs,
+    /// An RGBA16UI (8-bit data) or RGBA32UI (16-bit) 3D texture whose texel holds the eight
+    /// voxels of the cell from its voxel: a sample is one fetch and seven f32 lerps, with exact
+    /// weights where lavapipe's filter has 8 fractional bits. Eight times the memory: on
+    /// lavapipe faster than slice pairs while the texture stays in the CPU's cache (Bucky MIP
+    /// 19% fewer instructions, 23% less time), slower past it (`docs/perf.md` §10). The layout
+    /// for CPU devices, of volumes up to [`CORNERS_MAX_BYTES`] of corner texels.
+    Corners,
 }
 
 impl VolumeLayout {
-    /// The layout for `device`: `VKVOL_VOLUME_LAYOUT` (`3d` or `pairs`) when set, else slice
-    /// pairs on a CPU device and a 3D texture elsewhere.
+    /// The layout `VKVOL_VOLUME_LAYOUT` (`3d`, `pairs` or `corners`) fixes, or `None` (unset):
+    /// the device chooses per volume (a 3D texture on a GPU; corner texels or slice pairs by
+    /// size on a CPU device).
     ///
     /// # Errors
     /// [`Error::Environment`] when the variable holds anything else.
-    pub fn for_device(device: &DeviceInfo) -> Result<VolumeLayout> {
+    pub fn from_env() -> Result<Option<VolumeLayout>> {
         match std::env::var("VKVOL_VOLUME_LAYOUT").ok().as_deref() {
-            None | Some("") => Ok(if device.is_cpu {
-                VolumeLayout::SlicePairs
-            } else {
-                VolumeLayout::Texture3D
-            }),
-            Some("3d") => Ok(VolumeLayout::Texture3D),
-            Some("pairs") => Ok(VolumeLayout::SlicePairs),
+            None | Some("") => Ok(None),
+            Some("3d") => Ok(Some(VolumeLayout::Texture3D)),
+            Some("pairs") => Ok(Some(VolumeLayout::SlicePairs)),
+            Some("corners") => Ok(Some(VolumeLayout::Corners)),
             Some(other) => Err(Error::Environment {
                 variable: "VKVOL_VOLUME_LAYOUT".into(),
-                reason: format!("is `{other}`; it must be `3d` or `pairs` (or unset)"),
+                reason: format!("is `{other}`; it must be `3d`, `pairs` or `corners` (or unset)"),
             }),
         }
     }
@@ -165,6 +173,7 @@ impl VolumeLayout {
         match self {
             VolumeLayout::Texture3D => "",
             VolumeLayout::SlicePairs => "-pairs",
+            VolumeLayout::Corners => "-corners",
         }
     }
 
@@ -173,6 +182,7 @@ impl VolumeLayout {
         match self {
             VolumeLayout::Texture3D => 1,
             VolumeLayout::SlicePairs => 2,
+            VolumeLayout::Corners => 8,
         }
     }
 }
@@ -296,14 +306,14 @@ pub struct Renderer {
     /// gradient volume (`gradients.comp`).
     pipelines: Vec<((String, u32, bool), ComputePipeline)>,
     /// The layout volumes are uploaded in where they fit it ([`VolumeLayout::for_device`]).
-    layout: VolumeLayout,
+    layout: Option<VolumeLayout>,
     /// Where adaptive steps run.
     adaptive_policy: skipping::AdaptivePolicy,
     /// Where DVR votes ([`Renderer::set_vote_policy`]).
     vote_policy: skipping::VotePolicy,
     /// What the binding of the layout not in use points at (0: a 1x1x1 3D texture, 11: a
     /// one-layer 2D array), for the same reason as `gradient_placeholder`.
-    volume_placeholders: [Image; 2],
+    volume_placeholders: [Image; 3],
     /// What bindings 9 and 10 point at while no gradient volume exists (a descriptor must not
     /// name a destroyed view, even one no bound pipeline reads: lavapipe reads every binding of
     /// a set it binds). `None` where RGBA16F cannot be a storage image.
@@ -325,7 +335,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 12] = [
+const BINDINGS: [(u32, vk::DescriptorType); 13] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -338,6 +348,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 12] = [
     (9, vk::DescriptorType::SAMPLED_IMAGE),
     (10, vk::DescriptorType::STORAGE_IMAGE),
     (11, vk::DescriptorType::SAMPLED_IMAGE),
+    (13, vk::DescriptorType::SAMPLED_IMAGE),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -367,7 +378,7 @@ impl Renderer {
         }
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
         let pipelines = Vec::new();
-        let layout = VolumeLayout::for_device(&device.info)?;
+        let layout = VolumeLayout::from_env()?;
         let set = DescriptorSet::new(device, &set_layout)?;
         let sampler = Sampler::linear_clamp(device)?;
         let lut = Image::new(
@@ -484,14 +495,21 @@ impl Renderer {
         self.adaptive_policy = policy;
     }
 
-    /// The layout volumes are uploaded in where they fit it.
-    pub fn volume_layout(&self) -> VolumeLayout {
+    /// The layout volumes are uploaded in where they fit it; `None`: the device's choice per
+    /// volume.
+    pub fn volume_layout(&self) -> Option<VolumeLayout> {
         self.layout
     }
 
-    /// Uploads later volumes in `layout` where they fit it (the one already uploaded stays as
-    /// it is until the next upload). For measuring and testing both layouts on one device.
-    pub fn set_volume_layout(&mut self, layout: VolumeLayout) {
+    /// Uploads later volumes in `layout` where they fit it, or (`None`) as the device chooses
+    /// per volume (the one already uploaded stays as it is until the next upload). For
+    /// measuring and testing the layouts on one device.
+    pub fn set_volume_layout(&mut self, layout: Option<VolumeLayout>) {
         self.layout = layout;
+    }
+
+    /// The layout the uploaded volume took, if any.
+    pub fn uploaded_layout(&self) -> Option<VolumeLayout> {
+        self.volume.as_ref().map(|v| v.layout)
     }
 }

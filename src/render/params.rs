@@ -117,8 +117,8 @@ pub struct Params {
     pub height: u32,
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// std140 padding to 16 bytes.
-    pub pad0: u32,
+    /// The volume's precision in bits (8 or 16): the corner-texel layout decodes by it.
+    pub voxel_bits: u32,
     /// `M^-T` (column-major, upper 3x3): gradients from U to the world.
     pub normal_from_unit: [[f32; 4]; 4],
     /// Eye (world, xyz).
@@ -173,10 +173,26 @@ fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
     [v.x as f32, v.y as f32, v.z as f32, w as f32]
 }
 
+/// What the parameters need of the uploaded volume.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VolumeShape {
+    /// Voxel counts.
+    pub dims: [u32; 3],
+    /// The box's half extents in the model frame (`Volume::extent`).
+    pub extent: [f64; 3],
+    /// 8 or 16.
+    pub voxel_bits: u32,
+}
+
 impl Params {
     /// The parameters for `scene` over a volume with `dims` voxels and box half-extent `extent`,
     /// with `lut` its baked transfer function.
-    pub fn new(scene: &Scene, dims: [u32; 3], extent: [f64; 3], lut: &Lut) -> Params {
+    pub fn new(scene: &Scene, volume: VolumeShape, lut: &Lut) -> Params {
+        let VolumeShape {
+            dims,
+            extent,
+            voxel_bits,
+        } = volume;
         let view = View::new(scene, extent);
         let r = &scene.render;
         let mut flags = 0;
@@ -240,7 +256,7 @@ impl Params {
             width: scene.camera.width,
             height: scene.camera.height,
             flags,
-            pad0: 0,
+            voxel_bits,
             normal_from_unit: normal_from_unit.as_mat4().to_cols_array_2d(),
             eye_world: v4(view.eye_world, 1.0),
             light_position: rgb(light.position),
@@ -318,7 +334,7 @@ mod tests {
             width,
             height,
             flags,
-            pad0,
+            voxel_bits,
             normal_from_unit,
             eye_world,
             light_position,

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use crate::vk::raw as vk;
 
-use super::params::Params;
+use super::params::{Params, VolumeShape};
 use super::skipping::{self, BrickGrid, MaskKey};
 use super::{Pass, Renderer, VolumeLayout, shaders};
 use crate::error::{Error, Result};
@@ -26,9 +26,22 @@ pub(super) struct GpuVolume {
     pub(super) layout: VolumeLayout,
     pub(super) dims: [u32; 3],
     pub(super) extent: [f64; 3],
+    /// 8 or 16: the data's precision.
+    pub(super) voxel_bits: u32,
     bricks: Bricks,
     /// The precomputed gradient volume (bindings 9 and 10), built when a scene first asks.
     gradients: Option<Image>,
+}
+
+impl GpuVolume {
+    /// What the parameters need of it.
+    pub(super) fn shape(&self) -> VolumeShape {
+        VolumeShape {
+            dims: self.dims,
+            extent: self.extent,
+            voxel_bits: self.voxel_bits,
+        }
+    }
 }
 
 /// What the current brick info says about a frame.
@@ -68,10 +81,7 @@ impl Renderer {
     /// [`Error::MissingFeature`] when a dimension passes `maxImageDimension3D` or the format
     /// cannot be filtered, [`Error::Allocation`] when it does not fit in memory.
     pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
-        let layout = match self.layout {
-            VolumeLayout::SlicePairs if self.pairs_fit(volume) => VolumeLayout::SlicePairs,
-            _ => VolumeLayout::Texture3D,
-        };
+        let layout = self.layout_for(volume);
         let info = &self.device.info;
         let limit = info.max_image_dimension_3d;
         let bytes_needed = volume.gpu_bytes() * layout.bytes_per_voxel_byte();
@@ -99,14 +109,20 @@ impl Renderer {
         let image = match layout {
             VolumeLayout::Texture3D => upload_3d(&self.device, &mut self.commands, volume)?,
             VolumeLayout::SlicePairs => upload_pairs(&self.device, &mut self.commands, volume)?,
+            VolumeLayout::Corners => upload_corners(&self.device, &mut self.commands, volume)?,
         };
-        // The layout not in use names its placeholder.
-        let [placeholder_3d, placeholder_pairs] = &self.volume_placeholders;
-        let views = match layout {
-            VolumeLayout::Texture3D => [(0, image.view), (11, placeholder_pairs.view)],
-            VolumeLayout::SlicePairs => [(11, image.view), (0, placeholder_3d.view)],
-        };
-        for (b, view) in views {
+        // The layouts not in use name their placeholders.
+        let bindings = [
+            (0, VolumeLayout::Texture3D),
+            (11, VolumeLayout::SlicePairs),
+            (13, VolumeLayout::Corners),
+        ];
+        for (i, (b, l)) in bindings.into_iter().enumerate() {
+            let view = if l == layout {
+                image.view
+            } else {
+                self.volume_placeholders[i].view
+            };
             self.set.write_image(
                 b,
                 vk::DescriptorType::SAMPLED_IMAGE,
@@ -114,16 +130,58 @@ impl Renderer {
                 vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
             );
         }
-        let bricks = self.build_bricks(volume.dims, layout)?;
+        let voxel_bits = voxel_bits(volume);
+        let bricks = self.build_bricks(volume.dims, layout, voxel_bits)?;
         self.volume = Some(GpuVolume {
             _image: image,
             layout,
             dims: volume.dims,
             extent: volume.extent(),
+            voxel_bits,
             bricks,
             gradients: None,
         });
         Ok(())
+    }
+
+    /// The layout `volume` goes up in: the renderer's where set and the volume fits it, else
+    /// the device's own choice. A GPU takes a 3D texture. A CPU device takes corner texels
+    /// while they take at most [`CORNERS_MAX_BYTES`] (they stay in its cache), else slice
+    /// pairs. Either falls back to the next (corners, pairs, 3D) where the volume does not fit.
+    fn layout_for(&self, volume: &Volume) -> VolumeLayout {
+        let wanted = self.layout.unwrap_or_else(|| {
+            let corner_bytes = volume.gpu_bytes() * VolumeLayout::Corners.bytes_per_voxel_byte();
+            if !self.device.info.is_cpu {
+                VolumeLayout::Texture3D
+            } else if corner_bytes <= CORNERS_MAX_BYTES {
+                VolumeLayout::Corners
+            } else {
+                VolumeLayout::SlicePairs
+            }
+        });
+        match wanted {
+            VolumeLayout::Corners if self.corners_fit(volume) => VolumeLayout::Corners,
+            VolumeLayout::Corners | VolumeLayout::SlicePairs if self.pairs_fit(volume) => {
+                VolumeLayout::SlicePairs
+            }
+            _ => VolumeLayout::Texture3D,
+        }
+    }
+
+    /// Whether `volume` fits the corner-texel layout on this device: within
+    /// `maxImageDimension3D`, in memory, and its RGBA integer format sampled.
+    fn corners_fit(&self, volume: &Volume) -> bool {
+        let info = &self.device.info;
+        let bytes = volume.gpu_bytes() * VolumeLayout::Corners.bytes_per_voxel_byte();
+        volume
+            .dims
+            .iter()
+            .all(|&d| d <= info.max_image_dimension_3d)
+            && bytes <= info.device_local_bytes
+            && self
+                .device
+                .require_format(corners_format(volume), CORNERS_FEATURES, "")
+                .is_ok()
     }
 
     /// Whether `volume` fits the slice-pair layout on this device: its slices within
@@ -143,7 +201,12 @@ impl Renderer {
 
     /// Runs `minmax.comp` over the just-uploaded volume (laid out as `layout`) and reads the
     /// grid back.
-    fn build_bricks(&mut self, dims: [u32; 3], layout: VolumeLayout) -> Result<Bricks> {
+    fn build_bricks(
+        &mut self,
+        dims: [u32; 3],
+        layout: VolumeLayout,
+        voxel_bits: u32,
+    ) -> Result<Bricks> {
         let minmax = self.pipeline_named(shaders::utility_name("minmax", layout), 0)?;
         let grid_dims = skipping::grid_dims(dims);
         let bricks = grid_dims.iter().map(|&g| u64::from(g)).product::<u64>();
@@ -187,6 +250,7 @@ impl Renderer {
         );
         let mut params = <Params as bytemuck::Zeroable>::zeroed();
         params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
+        params.voxel_bits = voxel_bits;
         params.brick_grid = [
             grid_dims[0],
             grid_dims[1],
@@ -318,7 +382,7 @@ impl Renderer {
                 | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR,
             "the precomputed gradient volume (render.shading.gradients = precomputed)",
         )?;
-        let (dims, layout) = (volume.dims, volume.layout);
+        let (dims, layout, voxel_bits) = (volume.dims, volume.layout, volume.voxel_bits);
         let builder = self.pipeline_named(shaders::utility_name("gradients", layout), 0)?;
         let image = Image::new(
             &self.device,
@@ -343,6 +407,7 @@ impl Renderer {
         );
         let mut params = <Params as bytemuck::Zeroable>::zeroed();
         params.volume_size = [dims[0] as f32, dims[1] as f32, dims[2] as f32, 0.0];
+        params.voxel_bits = voxel_bits;
         self.params.write(bytemuck::bytes_of(&params))?;
         self.commands.submit_and_wait(|cmd| {
             cmd_build_gradients(cmd, &self.pipelines[builder].1, &self.set, &image, dims);
@@ -375,10 +440,10 @@ impl Renderer {
 /// The gradient volume's format.
 const GRADIENT_FORMAT: vk::Format = vk::Format::R16G16B16A16_SFLOAT;
 
-/// What bindings 0 and 11 name while the other layout is in use: a 1x1x1 R8 3D texture and a
-/// one-layer 1x1 RG8 2D array. Never read (no pipeline of the layout in use declares the other
-/// binding).
-pub(super) fn volume_placeholders(device: &Arc<Device>) -> Result<[Image; 2]> {
+/// What bindings 0, 11 and 13 name while another layout is in use: a 1x1x1 R8 3D texture, a
+/// one-layer 1x1 RG8 2D array and a 1x1x1 RGBA16UI 3D texture. Never read (no pipeline of the
+/// layout in use declares the others' bindings).
+pub(super) fn volume_placeholders(device: &Arc<Device>) -> Result<[Image; 3]> {
     let placeholder = |name, kind, format| {
         Image::new(
             device,
@@ -400,6 +465,11 @@ pub(super) fn volume_placeholders(device: &Arc<Device>) -> Result<[Image; 2]> {
             "volume placeholder (slice pairs)",
             ImageKind::D2Array(1, 1, 1),
             vk::Format::R8G8_UNORM,
+        )?,
+        placeholder(
+            "volume placeholder (corners)",
+            ImageKind::D3(1, 1, 1),
+            vk::Format::R16G16B16A16_UINT,
         )?,
     ])
 }
@@ -508,6 +578,80 @@ fn upload_pairs(
             name: "volume pairs",
             kind: ImageKind::D2Array(nx, ny, nz),
             format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+        },
+    )?;
+    upload_image(device, commands, &image, &bytes)?;
+    Ok(image)
+}
+
+/// The corner-texel layout takes a volume this large at most where the device chooses: on
+/// lavapipe it beat slice pairs while it stayed in the CPU's cache and lost once it did not
+/// (MIP: 1M voxels, 8 MiB, 18% faster; 2M, 16 MiB, 14%; 8.4M, 67 MiB, 20% slower; docs/perf.md
+/// §10).
+pub const CORNERS_MAX_BYTES: u64 = 16 << 20;
+
+/// What the corner texels' format must support: fetched, never filtered.
+const CORNERS_FEATURES: vk::FormatFeatureFlags = vk::FormatFeatureFlags::from_raw(
+    vk::FormatFeatureFlags::SAMPLED_IMAGE.as_raw() | vk::FormatFeatureFlags::TRANSFER_DST.as_raw(),
+);
+
+/// The corner-texel format of `volume`: four channels, each two voxels in its precision.
+fn corners_format(volume: &Volume) -> vk::Format {
+    match volume.voxels {
+        Voxels::U8(_) => vk::Format::R16G16B16A16_UINT,
+        Voxels::U16(_) => vk::Format::R32G32B32A32_UINT,
+    }
+}
+
+/// 8 or 16.
+fn voxel_bits(volume: &Volume) -> u32 {
+    8 * volume.voxels.bytes_per_voxel() as u32
+}
+
+/// Per voxel (x fastest) the four channels of its corner texel: the voxel and its +x neighbour
+/// (low, high half) at (y, z), (y + 1, z), (y, z + 1), (y + 1, z + 1), indices clamped to the
+/// volume as the sampler clamps to edge. `W` holds two `T`s: `wide(a, b) = a | b << bits`.
+fn corner_texels<T: Copy, W>(v: &[T], dims: [u32; 3], wide: impl Fn(T, T) -> W) -> Vec<W> {
+    let [nx, ny, nz] = dims.map(|n| n as usize);
+    let at =
+        |x: usize, y: usize, z: usize| v[(z.min(nz - 1) * ny + y.min(ny - 1)) * nx + x.min(nx - 1)];
+    let mut out = Vec::with_capacity(4 * v.len());
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                for (dy, dz) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    out.push(wide(at(x, y + dy, z + dz), at(x + 1, y + dy, z + dz)));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Uploads `volume` as corner texels (RGBA16UI for 8-bit data, RGBA32UI for 16-bit).
+fn upload_corners(
+    device: &Arc<Device>,
+    commands: &mut CommandPool,
+    volume: &Volume,
+) -> Result<Image> {
+    let [nx, ny, nz] = volume.dims;
+    let bytes: Vec<u8> = match &volume.voxels {
+        Voxels::U8(v) => bytemuck::cast_slice(&corner_texels(v, volume.dims, |a, b| {
+            u16::from(a) | u16::from(b) << 8
+        }))
+        .to_vec(),
+        Voxels::U16(v) => bytemuck::cast_slice(&corner_texels(v, volume.dims, |a, b| {
+            u32::from(a) | u32::from(b) << 16
+        }))
+        .to_vec(),
+    };
+    let image = Image::new(
+        device,
+        &ImageDesc {
+            name: "volume corners",
+            kind: ImageKind::D3(nx, ny, nz),
+            format: corners_format(volume),
             usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
         },
     )?;
