@@ -759,3 +759,27 @@ fn cmd_upload_image(cmd: Cmd<'_>, staging: &Buffer, image: &Image) {
         access::COMPUTE_READ,
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_corner_texel_holds_its_cells_eight_voxels_clamped_at_the_far_faces() {
+        // 3 x 2 x 2 voxels, value = 100 z + 10 y + x.
+        let dims = [3u32, 2, 2];
+        let v: Vec<u16> = (0..12u16).map(|i| 100 * (i / 6) + 10 * (i / 3 % 2) + i % 3).collect();
+        let t = corner_texels(&v, dims, |a, b| (a, b));
+        assert_eq!(t.len(), 4 * 12);
+        // Voxel (0, 0, 0): the whole cell.
+        assert_eq!(&t[..4], &[(0, 1), (10, 11), (100, 101), (110, 111)]);
+        // Voxel (2, 1, 1), the far corner: every neighbour clamped to itself.
+        assert_eq!(&t[44..], &[(112, 112); 4]);
+        // Voxel (1, 1, 0): +x in range, +y clamped, +z in range.
+        let at = 4 * (3 + 1);
+        assert_eq!(
+            &t[at..at + 4],
+            &[(11, 12), (11, 12), (111, 112), (111, 112)]
+        );
+    }
+}
