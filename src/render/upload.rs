@@ -768,7 +768,9 @@ mod tests {
     fn a_corner_texel_holds_its_cells_eight_voxels_clamped_at_the_far_faces() {
         // 3 x 2 x 2 voxels, value = 100 z + 10 y + x.
         let dims = [3u32, 2, 2];
-        let v: Vec<u16> = (0..12u16).map(|i| 100 * (i / 6) + 10 * (i / 3 % 2) + i % 3).collect();
+        let v: Vec<u16> = (0..12u16)
+            .map(|i| 100 * (i / 6) + 10 * (i / 3 % 2) + i % 3)
+            .collect();
         let t = corner_texels(&v, dims, |a, b| (a, b));
         assert_eq!(t.len(), 4 * 12);
         // Voxel (0, 0, 0): the whole cell.
