@@ -612,11 +612,19 @@ fn voxel_bits(volume: &Volume) -> u32 {
 /// Per voxel (x fastest) the four channels of its corner texel: the voxel and its +x neighbour
 /// (low, high half) at (y, z), (y + 1, z), (y, z + 1), (y + 1, z + 1), indices clamped to the
 /// volume as the sampler clamps to edge. `W` holds two `T`s: `wide(a, b) = a | b << bits`.
-fn corner_texels<T: Copy, W>(v: &[T], dims: [u32; 3], wide: impl Fn(T, T) -> W) -> Vec<W> {
+///
+/// # Errors
+/// [`Error::Allocation`] when the host has no room for them (four `W`s a voxel).
+fn corner_texels<T: Copy, W>(v: &[T], dims: [u32; 3], wide: impl Fn(T, T) -> W) -> Result<Vec<W>> {
     let [nx, ny, nz] = dims.map(|n| n as usize);
     let at =
         |x: usize, y: usize, z: usize| v[(z.min(nz - 1) * ny + y.min(ny - 1)) * nx + x.min(nx - 1)];
-    let mut out = Vec::with_capacity(4 * v.len());
+    let mut out = Vec::new();
+    out.try_reserve_exact(4 * v.len())
+        .map_err(|e| Error::Allocation {
+            what: format!("corner texels ({} bytes)", 4 * v.len() * size_of::<W>()),
+            reason: e.to_string(),
+        })?;
     for z in 0..nz {
         for y in 0..ny {
             for x in 0..nx {
@@ -626,7 +634,7 @@ fn corner_texels<T: Copy, W>(v: &[T], dims: [u32; 3], wide: impl Fn(T, T) -> W) 
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Uploads `volume` as corner texels (RGBA16UI for 8-bit data, RGBA32UI for 16-bit).
@@ -636,16 +644,7 @@ fn upload_corners(
     volume: &Volume,
 ) -> Result<Image> {
     let [nx, ny, nz] = volume.dims;
-    let bytes: Vec<u8> = match &volume.voxels {
-        Voxels::U8(v) => bytemuck::cast_slice(&corner_texels(v, volume.dims, |a, b| {
-            u16::from(a) | u16::from(b) << 8
-        }))
-        .to_vec(),
-        Voxels::U16(v) => bytemuck::cast_slice(&corner_texels(v, volume.dims, |a, b| {
-            u32::from(a) | u32::from(b) << 16
-        }))
-        .to_vec(),
-    };
+    // The device's image first: where it has no room, nothing is packed on the host.
     let image = Image::new(
         device,
         &ImageDesc {
@@ -655,7 +654,16 @@ fn upload_corners(
             usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
         },
     )?;
-    upload_image(device, commands, &image, &bytes)?;
+    match &volume.voxels {
+        Voxels::U8(v) => {
+            let texels = corner_texels(v, volume.dims, |a, b| u16::from(a) | u16::from(b) << 8)?;
+            upload_image(device, commands, &image, bytemuck::cast_slice(&texels))?;
+        }
+        Voxels::U16(v) => {
+            let texels = corner_texels(v, volume.dims, |a, b| u32::from(a) | u32::from(b) << 16)?;
+            upload_image(device, commands, &image, bytemuck::cast_slice(&texels))?;
+        }
+    }
     Ok(image)
 }
 
@@ -771,7 +779,7 @@ mod tests {
         let v: Vec<u16> = (0..12u16)
             .map(|i| 100 * (i / 6) + 10 * (i / 3 % 2) + i % 3)
             .collect();
-        let t = corner_texels(&v, dims, |a, b| (a, b));
+        let t = corner_texels(&v, dims, |a, b| (a, b)).expect("room");
         assert_eq!(t.len(), 4 * 12);
         // Voxel (0, 0, 0): the whole cell.
         assert_eq!(&t[..4], &[(0, 1), (10, 11), (100, 101), (110, 111)]);
