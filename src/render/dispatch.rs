@@ -17,7 +17,7 @@ use crate::vk::{Cmd, access, raw as vk};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Prepared {
     /// Index into the renderer's pipelines (which only grow).
-    pipeline: usize,
+    pub(super) pipeline: usize,
     /// Whether the frame writes its sample counts (`FLAG_COUNT`).
     counts: bool,
     groups: [u32; 3],

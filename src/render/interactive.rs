@@ -21,15 +21,22 @@ impl Renderer {
     /// masks (submitting and waiting) and resizes the target. Nothing in flight may still
     /// read the target or those resources.
     ///
-    /// # Errors
-    /// As [`Renderer::render`]; the target keeps its last image on a scene error.
     /// With `count_samples` the frame also writes its per-pixel sample counts (for
     /// [`Renderer::cmd_copy_samples`] or [`Renderer::read_samples`]); without, it stores none
     /// and runs faster.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`]; the target keeps its last image on a scene error.
     pub fn prepare_for_target(&mut self, scene: &Scene, count_samples: bool) -> Result<Prepared> {
         let pass = Pass::for_scene(scene);
         let flags = if count_samples { params::FLAG_COUNT } else { 0 };
-        self.prepare(scene, pass, OutputFormat::Rgba8, flags)
+        let prepared = self.prepare(scene, pass, OutputFormat::Rgba8, flags)?;
+        // A viewer draws a scene both ways, without counts while it moves and with them once it
+        // settles: the other pipeline is built now too, so the first move never waits for a
+        // compile (and which pipelines exist does not depend on when frames were drawn).
+        let (name, flags, _) = self.pipelines[prepared.pipeline].0.clone();
+        self.pipeline_named(name, flags ^ params::FLAG_COUNT)?;
+        Ok(prepared)
     }
 
     /// Whether the frame last prepared for the target counts its samples.
