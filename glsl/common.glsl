@@ -184,11 +184,12 @@ float window(float v) {
 }
 
 #ifdef CORNERS
-// The corner texel of the cell from voxel i, and the largest voxel value its halves hold.
+// The corner texel of the cell from voxel i.
 uvec4 corners(ivec3 i) {
     return texelFetch(usampler3D(volume_corners, linear_clamp), i, 0);
 }
 
+// The largest voxel value a channel's half holds: 255 or 65535.
 uint voxel_max() {
     return (1u << p.voxel_bits) - 1u;
 }
