@@ -68,7 +68,7 @@ impl Renderer {
         let prepared = self.prepare(scene, pass, format, params::FLAG_COUNT)?;
         let gpu_ms = self.run(&prepared, Finish::ReadBack)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
-        let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
+        let samples = target.samples()?;
         Ok(Rendered {
             frame: target.frame()?,
             samples,
@@ -112,8 +112,7 @@ impl Renderer {
             .collect::<Result<Vec<_>>>()?;
         let counted = self.prepare(scene, pass, format, params::FLAG_COUNT)?;
         self.run(&counted, Finish::ReadBack)?;
-        let target = self.target.as_ref().ok_or_else(no_target)?;
-        let samples = target.counts()?.iter().map(|&c| u64::from(c)).sum();
+        let samples = self.target.as_ref().ok_or_else(no_target)?.samples()?;
         Ok(Timing { ms, samples })
     }
 
@@ -183,12 +182,7 @@ impl Renderer {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
         }
-        let vote = match self.vote_policy {
-            super::skipping::VotePolicy::WherePays => mask.clear_fraction > MIN_CLEAR,
-            super::skipping::VotePolicy::Always => true,
-            super::skipping::VotePolicy::Off => false,
-        };
-        if pass == Pass::Dvr && vote {
+        if pass == Pass::Dvr && self.vote_policy.votes(mask.clear_fraction > MIN_CLEAR) {
             params.flags |= params::FLAG_CLEAR;
         }
         self.params.write(bytemuck::bytes_of(&params))?;

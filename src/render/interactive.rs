@@ -136,8 +136,7 @@ impl Renderer {
     /// # Errors
     /// [`Error::Scene`] before any render, or when that frame did not count its samples.
     pub fn samples_read_back(&self) -> Result<u64> {
-        let target = self.target.as_ref().ok_or_else(no_target)?;
-        Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
+        self.target.as_ref().ok_or_else(no_target)?.samples()
     }
 
     /// The samples the last render took, over all pixels: copies the per-pixel counts to the
@@ -146,16 +145,8 @@ impl Renderer {
     /// # Errors
     /// [`Error::Scene`] before any render, or when it did not count its samples; Vulkan errors.
     pub fn read_samples(&mut self) -> Result<u64> {
-        let target = self.target.as_ref().ok_or_else(no_target)?;
-        if !target.counted {
-            return Err(not_counted());
-        }
-        self.commands.submit_and_wait(|cmd| {
-            cmd.copy_buffer(&target.counts, &target.counts_readback);
-            // The copy must finish before the host maps and reads the buffer.
-            cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
-            Ok(())
-        })?;
-        Ok(target.counts()?.iter().map(|&c| u64::from(c)).sum())
+        self.commands
+            .submit_and_wait(|cmd| self.cmd_copy_samples(cmd))?;
+        self.samples_read_back()
     }
 }

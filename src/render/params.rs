@@ -185,8 +185,8 @@ pub struct VolumeShape {
 }
 
 impl Params {
-    /// The parameters for `scene` over a volume with `dims` voxels and box half-extent `extent`,
-    /// with `lut` its baked transfer function.
+    /// The parameters for `scene` over the uploaded `volume`, with `lut` its baked transfer
+    /// function.
     pub fn new(scene: &Scene, volume: VolumeShape, lut: &Lut) -> Params {
         let VolumeShape {
             dims,

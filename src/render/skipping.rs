@@ -102,6 +102,17 @@ pub enum VotePolicy {
     Off,
 }
 
+impl VotePolicy {
+    /// Whether DVR votes where the judgement of what pays said `pays`.
+    pub fn votes(self, pays: bool) -> bool {
+        match self {
+            VotePolicy::WherePays => pays,
+            VotePolicy::Always => true,
+            VotePolicy::Off => false,
+        }
+    }
+}
+
 /// The brick info value of an empty brick.
 pub const EMPTY: [f32; 2] = [-1.0, 0.0];
 /// A slope bound that allows nothing (a step across the threshold, or lighting).

@@ -128,6 +128,16 @@ impl Target {
     }
 }
 
+impl Target {
+    /// The read-back sample counts summed over all pixels.
+    ///
+    /// # Errors
+    /// As [`Target::counts`].
+    pub fn samples(&self) -> Result<u64> {
+        Ok(self.counts()?.iter().map(|&c| u64::from(c)).sum())
+    }
+}
+
 /// The error for reading counts a frame did not write.
 pub(super) fn not_counted() -> Error {
     Error::scene(

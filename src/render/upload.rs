@@ -117,11 +117,11 @@ impl Renderer {
             (11, VolumeLayout::SlicePairs),
             (13, VolumeLayout::Corners),
         ];
-        for (i, (b, l)) in bindings.into_iter().enumerate() {
+        for ((b, l), placeholder) in bindings.into_iter().zip(&self.volume_placeholders) {
             let view = if l == layout {
                 image.view
             } else {
-                self.volume_placeholders[i].view
+                placeholder.view
             };
             self.set.write_image(
                 b,

@@ -299,10 +299,8 @@ impl App {
             }
             Action::ResetCamera => self.scene.camera = self.reset_camera(),
             Action::CountSamples => {
-                if let Some(r) = self.running.as_mut() {
-                    let n = r
-                        .gpu
-                        .read_samples(self.shown.as_ref().unwrap_or(&self.scene))?;
+                if self.running.is_some() {
+                    let n = self.shown_samples()?;
                     let (w, h) = self.panel.figures.render_size;
                     self.panel.figures.samples = Some((n, w, h));
                 }
@@ -344,6 +342,20 @@ impl App {
             .ok_or_else(|| Error::Viewer("no window".into()))?;
         let frame = r.gpu.read_target()?;
         frame.save_png(path, true)
+    }
+
+    /// The samples the shown image took (drawing it once more with counts where its frame
+    /// stored none).
+    ///
+    /// # Errors
+    /// [`Error::Viewer`] without a window; as [`super::present::Gpu::read_samples`].
+    fn shown_samples(&mut self) -> Result<u64> {
+        let r = self
+            .running
+            .as_mut()
+            .ok_or_else(|| Error::Viewer("no window".into()))?;
+        r.gpu
+            .read_samples(self.shown.as_ref().unwrap_or(&self.scene))
     }
 
     /// Whether the script may go on: the first volume is shown (or failed) and nothing loads.
@@ -525,14 +537,7 @@ impl App {
                 self.wait = Wait::Frames(1);
             }
             Step::Command(Command::Samples(path)) => {
-                let r = self
-                    .running
-                    .as_mut()
-                    .ok_or_else(|| Error::Viewer("no window".into()))?;
-                let n = r
-                    .gpu
-                    .read_samples(self.shown.as_ref().unwrap_or(&self.scene))?;
-                append_line(&path, &n.to_string())?;
+                append_line(&path, &self.shown_samples()?.to_string())?;
             }
             Step::Command(Command::Stats(path, label)) => {
                 let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());
