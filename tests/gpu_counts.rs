@@ -40,6 +40,19 @@ fn frames_without_counts_are_the_frames_with_them() {
             .render_pass(&scene, Pass::for_scene(&scene), OutputFormat::Rgba8)
             .expect("render");
         assert!(counted.samples > 0, "{name}: no samples counted");
+        // The poison (u32::MAX a pixel, magenta with alpha 0.5) left anywhere fails here: every
+        // pixel was written and took at most max_steps samples.
+        let pixels = counted.frame.pixels.len() as u64;
+        assert!(
+            counted.samples <= pixels * u64::from(scene.render.max_steps),
+            "{name}: counts left unwritten"
+        );
+        let poisoned =
+            |p: &[f32; 4]| p[..3] == [1.0, 0.0, 1.0] && (p[3] * 255.0 - 127.5).abs() <= 0.5;
+        assert!(
+            !counted.frame.pixels.iter().any(poisoned),
+            "{name}: pixels left unwritten"
+        );
 
         let prepared = r.prepare_for_target(&scene, false).expect("prepare");
         r.render_prepared(&prepared).expect("render without counts");
