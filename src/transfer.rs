@@ -290,27 +290,13 @@ mod tests {
 
     #[test]
     fn clear_below_bounds_the_densities_of_no_opacity() {
-        let tf = |a_at_half: f64| {
-            TransferFunction::Points(vec![
-                Point {
-                    d: 0.0,
-                    rgba: [0.5, 0.5, 0.5, 0.0],
-                },
-                Point {
-                    d: 0.3,
-                    rgba: [0.5, 0.5, 0.5, 0.0],
-                },
-                Point {
-                    d: 0.5,
-                    rgba: [1.0, 1.0, 1.0, a_at_half],
-                },
-                Point {
-                    d: 1.0,
-                    rgba: [1.0, 1.0, 1.0, 1.0],
-                },
-            ])
-        };
-        let lut = tf(0.5).bake();
+        let lut = TransferFunction::Points(vec![
+            point(0.0, [0.5, 0.5, 0.5, 0.0]),
+            point(0.3, [0.5, 0.5, 0.5, 0.0]),
+            point(0.5, [1.0, 1.0, 1.0, 0.5]),
+            point(1.0, [1.0, 1.0, 1.0, 1.0]),
+        ])
+        .bake();
         let clear = lut.clear_below();
         // Entry i is at (i + 0.5) / 256: the first with opacity is the first past 0.3.
         let first = lut
@@ -336,14 +322,8 @@ mod tests {
         // Opacity from the first entry: nothing is clear; none anywhere: everything is.
         assert_eq!(TransferFunction::default().bake().clear_below(), -1.0);
         let none = TransferFunction::Points(vec![
-            Point {
-                d: 0.0,
-                rgba: [1.0, 1.0, 1.0, 0.0],
-            },
-            Point {
-                d: 1.0,
-                rgba: [1.0, 1.0, 1.0, 0.0],
-            },
+            point(0.0, [1.0, 1.0, 1.0, 0.0]),
+            point(1.0, [1.0, 1.0, 1.0, 0.0]),
         ]);
         assert_eq!(none.bake().clear_below(), 2.0);
     }
