@@ -2,8 +2,9 @@
 //! the f64 reference of the same scheme, and the bound it promises: against the lattice image
 //! (`adaptive_error = 0`), RMSE <= 1/255 and the 99th percentile <= 3/255 at
 //! `adaptive_error = 1/255`, on every test scene, never with more samples; a larger bound takes
-//! fewer. And what users get (`WherePays`): the lattice image itself wherever the scheme cannot
-//! save enough to pay for its walk, on the GPU and in the reference alike.
+//! fewer. And what users get (`WherePays`): where the scheme cannot save enough to pay for its
+//! walk, the longest stride whose probes stay within the bound (`render::stride`), else the
+//! lattice image itself, on the GPU and in the reference alike.
 
 mod common;
 
@@ -13,6 +14,7 @@ use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
 use vkvol::render::skipping::AdaptivePolicy;
+use vkvol::render::stride;
 use vkvol::scene::Scene;
 
 /// SPEC §3b's unit: one PNG level.
@@ -141,39 +143,89 @@ fn adaptive_zero_is_the_lattice_and_a_larger_bound_saves_more() {
     );
 }
 
-/// Users' policy on the test scenes at 1/255, where the scheme saves a few percent at most: the
-/// lattice image and sample count exactly, on the GPU and in the reference.
+/// Users' policy on the test scenes at 1/255. The per-brick scheme saves a few percent at
+/// most there, so it does not run; users get the stride whose probes stay within the bound
+/// (`render::stride`), else the lattice. The GPU and the reference take the same stride. Each
+/// frame holds the bound against its lattice image, takes no more samples, and is the lattice
+/// image itself at stride 1. Some scene keeps the lattice and some takes a stride, so the test
+/// decides both ways.
 #[test]
-fn where_adaptive_steps_cannot_pay_the_lattice_is_kept() {
+fn users_get_the_stride_their_probes_accept_else_the_lattice() {
+    let mut strides = Vec::new();
     let mut scheme_saved = false;
     for (name, scene) in scenes() {
         let adaptive = with_error(&scene, LEVEL);
         let volume = vkvol::load_scene_volume(&scene).unwrap();
-        assert_eq!(
-            reference::render(&adaptive, &volume).pixels,
-            reference::render(&scene, &volume).pixels,
-            "{name}: the reference left the lattice"
-        );
+        let cpu_stride = reference::adaptive_stride(&adaptive, &volume);
+        let cpu = reference::render(&adaptive, &volume);
+        let cpu_lattice = reference::render(&scene, &volume);
+        let d = compare(&cpu, &cpu_lattice, 3.0 * LEVEL).unwrap();
+        eprintln!("{name} (reference, stride {cpu_stride} vs lattice): {d}");
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        if cpu_stride == 1.0 {
+            assert_eq!(cpu.pixels, cpu_lattice.pixels, "{name}: not the lattice");
+        }
         let Some(mut r) = renderer() else { continue };
-        r.set_adaptive_policy(AdaptivePolicy::WherePays);
         let lattice = gpu_render(&mut r, &scene, &volume);
-        let kept = gpu_render(&mut r, &adaptive, &volume);
-        assert_eq!(kept.frame.pixels, lattice.frame.pixels, "{name}: image");
-        assert_eq!(kept.samples, lattice.samples, "{name}: samples");
-        // Where the scheme itself leaves the lattice, keeping it was a decision.
+        let stride = r.adaptive_stride(&adaptive).unwrap();
+        assert_eq!(
+            stride, cpu_stride,
+            "{name}: the GPU and the reference differ"
+        );
+        let users = gpu_render(&mut r, &adaptive, &volume);
+        let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+        eprintln!(
+            "{name} (GPU, stride {stride} vs lattice): {d}; samples {} vs {}",
+            users.samples, lattice.samples
+        );
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        assert_close(&format!("users_{name}"), &users.frame, &cpu, TEXTURE_FILTER);
+        if stride == 1.0 {
+            assert_eq!(users.frame.pixels, lattice.frame.pixels, "{name}: image");
+            assert_eq!(users.samples, lattice.samples, "{name}: samples");
+        } else {
+            assert!(users.samples < lattice.samples, "{name}: samples");
+        }
+        strides.push(stride);
+        // Where the per-brick scheme itself leaves the lattice, not running it was a decision.
         r.set_adaptive_policy(AdaptivePolicy::Always);
         let scheme = gpu_render(&mut r, &adaptive, &volume);
         r.set_adaptive_policy(AdaptivePolicy::WherePays);
-        eprintln!(
-            "{name}: the scheme takes {} samples, the lattice {}",
-            scheme.samples, lattice.samples
-        );
         scheme_saved |= scheme.samples < lattice.samples;
     }
-    assert!(
-        scheme_saved || renderer().is_none(),
-        "the scheme saved samples on no scene: the test decides nothing"
+    if renderer().is_some() {
+        assert!(
+            scheme_saved,
+            "the per-brick scheme saved samples on no scene"
+        );
+        assert!(
+            strides.contains(&1.0) && strides.iter().any(|&k| k > 1.0),
+            "strides {strides:?}: the test decides one way only"
+        );
+    }
+}
+
+/// A frame larger than the probe (`PROBE_SIDE`): the probe, at half the resolution here,
+/// stands for the frame, which still holds the bound.
+#[test]
+fn a_probe_smaller_than_the_frame_still_holds_the_bound() {
+    let (_, mut scene) = scenes().remove(2);
+    scene.camera.width = 2 * stride::PROBE_SIDE + 20;
+    scene.camera.height = 2 * stride::PROBE_SIDE;
+    assert_eq!(
+        stride::probe_size(scene.camera.width, scene.camera.height),
+        (stride::PROBE_SIDE + 10, stride::PROBE_SIDE)
     );
+    let volume = vkvol::load_scene_volume(&scene).unwrap();
+    let Some(mut r) = renderer() else { return };
+    let adaptive = with_error(&scene, LEVEL);
+    let lattice = gpu_render(&mut r, &scene, &volume);
+    let k = r.adaptive_stride(&adaptive).unwrap();
+    let users = gpu_render(&mut r, &adaptive, &volume);
+    let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+    eprintln!("stride {k}: {d}");
+    assert!(k > 1.0, "the faint sphere takes a stride");
+    assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{d}");
 }
 
 /// The shared datasets' presets, when the files are here: the scheme's bound on real data.
@@ -200,6 +252,19 @@ fn adaptive_holds_the_bound_on_real_presets() {
         eprintln!(
             "{preset}: {d}; samples {} vs {}",
             fast.samples, lattice.samples
+        );
+        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{preset}: {d}");
+        // What users get, at a size whose probe is a quarter of the frame.
+        scene.camera.width = 4 * stride::PROBE_SIDE;
+        scene.camera.height = 4 * stride::PROBE_SIDE;
+        let lattice = gpu_render(&mut r, &scene, &volume);
+        let adaptive = with_error(&scene, LEVEL);
+        let k = r.adaptive_stride(&adaptive).unwrap();
+        let users = gpu_render(&mut r, &adaptive, &volume);
+        let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+        eprintln!(
+            "{preset}, users (stride {k}): {d}; samples {} vs {}",
+            users.samples, lattice.samples
         );
         assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{preset}: {d}");
         ran += 1;

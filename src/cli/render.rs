@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
-use vkvol::render::{OutputFormat, Pass, Renderer};
+use vkvol::render::{OutputFormat, Pass, Renderer, stride};
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
 
@@ -371,6 +371,20 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device.info.name,
         rendered.samples
     );
+    if stride::applies(&scene) {
+        let how = if renderer.adaptive_pays(&scene)? {
+            "the per-brick scheme".to_string()
+        } else {
+            match renderer.adaptive_stride(&scene)? {
+                k if k > 1.0 => format!("{k}x the step, the longest its probes accept"),
+                _ => "the lattice (no longer step held the bound on the probes)".to_string(),
+            }
+        };
+        println!(
+            "adaptive steps (adaptive_error {}): {how}",
+            scene.render.adaptive_error
+        );
+    }
     if let Some(n) = args.repeat {
         let pass = Pass::for_scene(&scene);
         let timing = renderer.time_pass(&scene, pass, 3, n)?;

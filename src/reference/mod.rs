@@ -27,10 +27,10 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
-use crate::render::Pass;
 use crate::render::skipping::{
     AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
 };
+use crate::render::{Pass, stride};
 use crate::scene::camera::{View, intersect_unit_box, jitter};
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
@@ -317,14 +317,37 @@ impl<'a> Reference<'a> {
 
 /// Renders `scene` over `volume` on the CPU.
 pub fn render(scene: &Scene, volume: &Volume) -> Frame {
-    Reference::new(scene, volume).render()
+    render_with_adaptive_policy(scene, volume, AdaptivePolicy::WherePays)
 }
 
-/// [`render`] with adaptive steps following `policy`.
+/// [`render`] with adaptive steps following `policy`: under users' policy, where the per-brick
+/// scheme does not pay, at the stride [`adaptive_stride`] takes.
 pub fn render_with_adaptive_policy(
     scene: &Scene,
     volume: &Volume,
     policy: AdaptivePolicy,
 ) -> Frame {
-    Reference::with_adaptive_policy(scene, volume, policy).render()
+    let reference = Reference::with_adaptive_policy(scene, volume, policy);
+    if policy == AdaptivePolicy::WherePays && reference.bricks.is_none() {
+        let stride = probed_stride(scene, volume);
+        if stride > 1.0 {
+            return Reference::new(&stride::strided(scene, stride), volume).render();
+        }
+    }
+    reference.render()
+}
+
+/// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this
+/// reference's own probes: 1 for the lattice, and where the per-brick scheme runs.
+pub fn adaptive_stride(scene: &Scene, volume: &Volume) -> f64 {
+    if Reference::new(scene, volume).bricks.is_some() {
+        return 1.0;
+    }
+    probed_stride(scene, volume)
+}
+
+fn probed_stride(scene: &Scene, volume: &Volume) -> f64 {
+    let probe = |s: &Scene| Ok(Reference::new(s, volume).render());
+    // The reference renders without failing.
+    stride::choose(scene, probe).unwrap_or(1.0)
 }

@@ -4,6 +4,8 @@
 //! one frame into its own buffer and submits it once ([`Renderer::run`]).
 
 use super::params::{self, Params};
+use super::skipping::AdaptivePolicy;
+use super::stride;
 use super::target::Target;
 use super::{OutputFormat, Pass, Rendered, Renderer, Timing};
 use crate::error::{Error, Result};
@@ -23,6 +25,13 @@ pub struct Prepared {
     groups: [u32; 3],
     /// The format of the target the frame writes.
     pub format: OutputFormat,
+}
+
+/// Whether `a` and `b` differ in their camera at most.
+fn same_but_camera(a: &Scene, b: &Scene) -> bool {
+    let mut a = a.clone();
+    a.camera = b.camera.clone();
+    a == *b
 }
 
 /// Walking every run of bricks pays once more than this fraction of them is empty (measured on
@@ -126,6 +135,84 @@ impl Renderer {
         Ok(self.update_mask(scene, Pass::Dvr)?.adaptive_pays)
     }
 
+    /// The stride users' adaptive steps take on `scene` ([`stride::choose`], on probes this
+    /// renderer draws): 1 where the lattice is kept, or where the per-brick scheme runs
+    /// ([`Renderer::adaptive_pays`]) or the policy forces it.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn adaptive_stride(&mut self, scene: &Scene) -> Result<f64> {
+        if !stride::applies(scene) || self.adaptive_policy != AdaptivePolicy::WherePays {
+            return Ok(1.0);
+        }
+        Ok(self.users_stride(scene)?.unwrap_or(1.0))
+    }
+
+    /// The lattice scene a frame of `scene` draws where users' adaptive steps are not the
+    /// per-brick scheme: at the stride the probes accept, or the lattice itself. `None`: the
+    /// scene as it is (it asks for no adaptive steps, or the per-brick scheme runs).
+    fn users_lattice(&mut self, scene: &Scene, pass: Pass) -> Result<Option<Scene>> {
+        if scene.render.adaptive_error <= 0.0 {
+            return Ok(None);
+        }
+        if pass != Pass::Dvr {
+            return Ok(Some(stride::strided(scene, 1.0)));
+        }
+        if self.adaptive_policy == AdaptivePolicy::Always {
+            return Ok(None);
+        }
+        Ok(self
+            .users_stride(scene)?
+            .map(|stride| stride::strided(scene, stride)))
+    }
+
+    /// Users' adaptive steps on the DVR scene `scene`: `None` where the per-brick scheme pays,
+    /// else the stride (1: the lattice). Remembered for the last scene asked, so its frames
+    /// probe once; while the view moves, for every camera on that scene.
+    fn users_stride(&mut self, scene: &Scene) -> Result<Option<f64>> {
+        if let Some((last, choice)) = &self.stride_choice
+            && (last == scene || (self.view_moving && same_but_camera(last, scene)))
+        {
+            return Ok(*choice);
+        }
+        self.update_lut(scene)?;
+        let choice = if self.update_mask(scene, Pass::Dvr)?.adaptive_pays {
+            None
+        } else {
+            self.swap_probe_target();
+            let stride = stride::choose(scene, |probe| {
+                let prepared = self.prepare(probe, Pass::Dvr, OutputFormat::Rgba8, 0)?;
+                self.run(&prepared, Finish::ReadBack)?;
+                self.target.as_ref().ok_or_else(no_target)?.frame()
+            });
+            self.swap_probe_target();
+            Some(stride?)
+        };
+        self.stride_choice = Some((scene.clone(), choice));
+        Ok(choice)
+    }
+
+    /// Swaps the frame's target and the probes', and points the output bindings at the one
+    /// now in `target` (`prepare` points them only at a target it makes).
+    fn swap_probe_target(&mut self) {
+        std::mem::swap(&mut self.target, &mut self.probe_target);
+        if let Some(target) = &self.target {
+            self.bind_target(target);
+        }
+    }
+
+    /// Points the output bindings (3, 4) at `target`.
+    fn bind_target(&self, target: &Target) {
+        self.set.write_image(
+            3,
+            vk::DescriptorType::STORAGE_IMAGE,
+            target.image.view,
+            vk::ImageLayout::GENERAL,
+        );
+        self.set
+            .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
+    }
+
     /// Uploads the LUT, the empty-brick mask and the parameters (with `extra_flags` set) for
     /// `pass`, builds its pipeline on first use, and makes sure a target of the right size
     /// exists. Submits and waits for its uploads, and replaces the target: nothing in flight may
@@ -139,21 +226,17 @@ impl Renderer {
     ) -> Result<Prepared> {
         let layout = self.volume.as_ref().ok_or_else(no_volume)?.layout;
         self.update_lut(scene)?;
-        let mask = self.update_mask(scene, pass)?;
-        // Where adaptive steps cannot pay, the lattice: the `adaptive_error = 0` image.
+        // Where the per-brick scheme does not run, the stride its probes accept (SPEC §3b;
+        // `stride.rs`), else the lattice: the `adaptive_error = 0` image.
         let lattice;
-        let keep_lattice =
-            scene.render.adaptive_error > 0.0 && !self.adaptive_policy.runs(mask.adaptive_pays);
-        let scene = if keep_lattice {
-            lattice = {
-                let mut s = scene.clone();
-                s.render.adaptive_error = 0.0;
-                s
-            };
-            &lattice
-        } else {
-            scene
+        let scene = match self.users_lattice(scene, pass)? {
+            Some(s) => {
+                lattice = s;
+                &lattice
+            }
+            None => scene,
         };
+        let mask = self.update_mask(scene, pass)?;
         let variant = super::Variant::for_scene(scene, pass, layout);
         if variant.shade == Some(super::ShadePath::Volume) {
             // Before the parameters: the builder writes its own into the same buffer.
@@ -198,14 +281,7 @@ impl Renderer {
             // The old target goes first: no frame is in flight (every run is waited on).
             self.target = None;
             let target = Target::new(&self.device, w, h, format)?;
-            self.set.write_image(
-                3,
-                vk::DescriptorType::STORAGE_IMAGE,
-                target.image.view,
-                vk::ImageLayout::GENERAL,
-            );
-            self.set
-                .write_buffer(4, vk::DescriptorType::STORAGE_BUFFER, target.counts.raw);
+            self.bind_target(&target);
             self.target = Some(target);
         }
         let counts = params.flags & params::FLAG_COUNT != 0;

@@ -30,7 +30,12 @@ impl Renderer {
     pub fn prepare_for_target(&mut self, scene: &Scene, count_samples: bool) -> Result<Prepared> {
         let pass = Pass::for_scene(scene);
         let flags = if count_samples { params::FLAG_COUNT } else { 0 };
-        let prepared = self.prepare(scene, pass, OutputFormat::Rgba8, flags)?;
+        // A frame while the view moves keeps the adaptive stride probed for the scene it moves
+        // from; the settled frame (which counts) probes its own camera.
+        self.view_moving = !count_samples;
+        let prepared = self.prepare(scene, pass, OutputFormat::Rgba8, flags);
+        self.view_moving = false;
+        let prepared = prepared?;
         // A viewer draws a scene both ways, without counts while it moves and with them once it
         // settles: the other pipeline is built now too, so the first move never waits for a
         // compile (and which pipelines exist does not depend on when frames were drawn).

@@ -48,6 +48,7 @@ pub mod params;
 mod preint;
 pub mod shaders;
 pub mod skipping;
+pub mod stride;
 mod target;
 mod timing;
 mod upload;
@@ -327,6 +328,14 @@ pub struct Renderer {
     preint: preint::PreintTexture,
     params: Buffer,
     target: Option<Target>,
+    /// Where adaptive steps' probes draw ([`Renderer::adaptive_stride`]).
+    probe_target: Option<Target>,
+    /// The last DVR scene users' adaptive steps were decided for, and the decision
+    /// (`None`: the per-brick scheme; else the stride, 1 for the lattice).
+    stride_choice: Option<(Scene, Option<f64>)>,
+    /// Set while the viewer prepares a frame of a moving view ([`Renderer::prepare_for_target`]
+    /// without counts): `stride_choice` then holds for any camera on its scene.
+    view_moving: bool,
     /// Owned here; the descriptor set points at it.
     _sampler: Sampler,
     timestamps: TimestampPool,
@@ -424,6 +433,9 @@ impl Renderer {
             preint,
             params,
             target: None,
+            probe_target: None,
+            stride_choice: None,
+            view_moving: false,
             _sampler: sampler,
             timestamps: TimestampPool::new(device, 2)?,
             commands: CommandPool::new(device, "renderer commands")?,

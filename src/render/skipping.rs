@@ -208,13 +208,22 @@ impl MaskKey {
             }
             _ => (unlit, false),
         };
+        // The step enters only the bricks' error bounds, which only adaptive steps read: the
+        // key of a lattice frame leaves it out, so frames at different steps share one mask
+        // (an adaptive scene's probes, `stride.rs`).
+        let adaptive = r.adaptive_error > 0.0 && pass == Pass::Dvr;
+        let step = if adaptive { r.step } else { 0.0 };
         MaskKey {
             pass,
             classification: r.classification,
             threshold: r.threshold,
             window: scene.volume.window,
             rgba: lut.entries.clone(),
-            opacity_exponent: r.step / r.absorption_reference_step(),
+            opacity_exponent: if adaptive {
+                r.step / r.absorption_reference_step()
+            } else {
+                1.0
+            },
             out_scale: [0, 1, 2].map(|i| r.intensity * r.color[i]),
             lit_by_normals: lit != unlit_bounds(),
             lit,
@@ -222,7 +231,7 @@ impl MaskKey {
             // A world step of length s moves s / (scale e_a) in U along axis a at most, and
             // n_a / 2 texels per unit of U; the L1 length is at most the Euclidean norm of
             // the per-axis rates times s (Cauchy-Schwarz).
-            texels_per_step: r.step
+            texels_per_step: step
                 * (0..3)
                     .map(|a| {
                         let rate = f64::from(dims[a]) / (2.0 * scene.model.scale * extent[a]);

@@ -105,6 +105,7 @@ impl Renderer {
         }
         // The old texture goes first so peak GPU memory is one volume.
         self.volume = None;
+        self.stride_choice = None;
         self.point_gradients_at_placeholder();
         let image = match layout {
             VolumeLayout::Texture3D => upload_3d(&self.device, &mut self.commands, volume)?,

@@ -7,8 +7,9 @@
 //! without empty-space skipping, then the sampling ceiling (a pass that only takes the DVR
 //! rays' trilinear samples), then the pass with skipping: each the median of `repeats` GPU
 //! timestamped dispatches after [`WARMUP`] untimed ones; for DVR, then the adaptive scheme
-//! itself (SPEC 3b, at the scene's bound or 1/255) and whether users get it or the lattice (it
-//! runs only where it can pay). A [`Row`] holds the timings;
+//! itself (SPEC 3b, at the scene's bound or 1/255), then what users get at that bound: the
+//! scheme where it can pay, else the stride its probes accept (`render::stride`), else the
+//! lattice. A [`Row`] holds the timings;
 //! the speedup and the fractions of the ceiling come from them. Volumes load once through the
 //! shared cache. Renders through [`crate::render`]; touches no Vulkan itself.
 
@@ -124,8 +125,29 @@ pub struct Row {
     /// DVR: the adaptive scheme itself (`AdaptivePolicy::Always`, skipping on) at the scene's
     /// `adaptive_error`, or 1/255 where the scene has none.
     pub adaptive: Option<Timing>,
-    /// DVR: whether users get that scheme (it can pay) or the lattice.
-    pub adaptive_pays: bool,
+    /// DVR: what users get at that bound (`AdaptivePolicy::WherePays`, skipping on), and how.
+    pub users: Option<(Timing, UsersGet)>,
+}
+
+/// Which adaptive steps users get on a scene (SPEC 3b).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UsersGet {
+    /// The per-brick scheme: it can pay.
+    Bricks,
+    /// One stride for the frame, accepted by its probes (`render::stride`).
+    Stride(f64),
+    /// The lattice.
+    Lattice,
+}
+
+impl std::fmt::Display for UsersGet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            UsersGet::Bricks => write!(f, "bricks"),
+            UsersGet::Stride(k) => write!(f, "x{k}"),
+            UsersGet::Lattice => write!(f, "lattice"),
+        }
+    }
 }
 
 impl Row {
@@ -148,16 +170,18 @@ impl Row {
 
     /// The row as the table prints it (columns as [`header`]).
     pub fn line(&self) -> String {
-        let (adapt_ms, adapt_samples, used) = match &self.adaptive {
-            Some(t) => (
-                format!("{:.3}", t.median_ms()),
-                t.samples.to_string(),
-                if self.adaptive_pays { "yes" } else { "no" },
-            ),
-            None => ("-".into(), "-".into(), "-"),
+        let timed = |t: Option<&Timing>| match t {
+            Some(t) => (format!("{:.3}", t.median_ms()), t.samples.to_string()),
+            None => ("-".into(), "-".into()),
         };
+        let (adapt_ms, adapt_samples) = timed(self.adaptive.as_ref());
+        let (users_ms, users_samples) = timed(self.users.as_ref().map(|(t, _)| t));
+        let used = self
+            .users
+            .as_ref()
+            .map_or("-".into(), |(_, get)| get.to_string());
         format!(
-            "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2} {:>10} {:>11} {:>5}",
+            "{:<20} {:>5} {:>4} {:>10.3} {:>10.3} {:>7.2} {:>11} {:>11} {:>9.1} {:>9.1} {:>7.2} {:>8.2} {:>7.2} {:>10} {:>11} {:>10} {:>11} {:>7}",
             self.name,
             self.size,
             self.pass.name(),
@@ -173,6 +197,8 @@ impl Row {
             1e3 / self.on.median_ms(),
             adapt_ms,
             adapt_samples,
+            users_ms,
+            users_samples,
             used
         )
     }
@@ -181,7 +207,7 @@ impl Row {
 /// The table's column names, aligned as [`Row::line`].
 pub fn header() -> String {
     format!(
-        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7} {:>10} {:>11} {:>5}",
+        "{:<20} {:>5} {:>4} {:>10} {:>10} {:>7} {:>11} {:>11} {:>9} {:>9} {:>7} {:>8} {:>7} {:>10} {:>11} {:>10} {:>11} {:>7}",
         "scene",
         "size",
         "pass",
@@ -197,7 +223,9 @@ pub fn header() -> String {
         "fps",
         "ms_adapt",
         "samp_adapt",
-        "used"
+        "ms_users",
+        "samp_users",
+        "users"
     )
 }
 
@@ -228,18 +256,28 @@ pub fn measure(
             let ceiling = renderer.time_pass(&scene, Pass::Ceiling, WARMUP, repeats)?;
             scene.render.empty_space_skipping = true;
             let on = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
-            let (adaptive, adaptive_pays) = if pass == Pass::Dvr {
+            let (adaptive, users) = if pass == Pass::Dvr {
                 let mut s = scene.clone();
                 if s.render.adaptive_error == 0.0 {
                     s.render.adaptive_error = 1.0 / 255.0;
                 }
-                let pays = renderer.adaptive_pays(&s)?;
                 renderer.set_adaptive_policy(AdaptivePolicy::Always);
-                let timing = renderer.time_pass(&s, pass, WARMUP, repeats);
+                let scheme = renderer.time_pass(&s, pass, WARMUP, repeats);
                 renderer.set_adaptive_policy(AdaptivePolicy::WherePays);
-                (Some(timing?), pays)
+                let get = if renderer.adaptive_pays(&s)? {
+                    UsersGet::Bricks
+                } else {
+                    let k = renderer.adaptive_stride(&s)?;
+                    if k > 1.0 {
+                        UsersGet::Stride(k)
+                    } else {
+                        UsersGet::Lattice
+                    }
+                };
+                let users = renderer.time_pass(&s, pass, WARMUP, repeats)?;
+                (Some(scheme?), Some((users, get)))
             } else {
-                (None, false)
+                (None, None)
             };
             let row = Row {
                 name: name.clone(),
@@ -249,7 +287,7 @@ pub fn measure(
                 on,
                 ceiling,
                 adaptive,
-                adaptive_pays,
+                users,
             };
             each(&row);
             rows.push(row);
@@ -264,11 +302,11 @@ pub fn csv(rows: &[Row]) -> String {
         "scene,width,height,pass,ms_noskip,ms_noskip_p10,ms_noskip_p90,ms_skip,ms_skip_p10,\
          ms_skip_p90,speedup,samples_noskip,samples_skip,samples_per_s_skip,ceiling_ms,\
          ceiling_samples,ceiling_samples_per_s,fraction_of_ceiling,effective_fraction_of_ceiling,\
-         ms_adaptive,samples_adaptive,adaptive_used\n",
+         ms_adaptive,samples_adaptive,ms_users,samples_users,users_get\n",
     );
     for r in rows {
         out.push_str(&format!(
-            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4},{},{},{}\n",
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{:.0},{:.4},{},{:.0},{:.4},{:.4},{},{},{},{},{}\n",
             r.name,
             r.size,
             r.size,
@@ -294,11 +332,15 @@ pub fn csv(rows: &[Row]) -> String {
             r.adaptive
                 .as_ref()
                 .map_or(String::new(), |t| t.samples.to_string()),
-            if r.adaptive.is_some() {
-                r.adaptive_pays.to_string()
-            } else {
-                String::new()
-            }
+            r.users
+                .as_ref()
+                .map_or(String::new(), |(t, _)| format!("{:.4}", t.median_ms())),
+            r.users
+                .as_ref()
+                .map_or(String::new(), |(t, _)| t.samples.to_string()),
+            r.users
+                .as_ref()
+                .map_or(String::new(), |(_, get)| get.to_string()),
         ));
     }
     out
@@ -316,6 +358,9 @@ mod tests {
     }
 
     fn row(pass: Pass, adaptive: Option<Timing>) -> Row {
+        let users = adaptive
+            .is_some()
+            .then(|| (timing(11.0, 550), UsersGet::Stride(1.5)));
         Row {
             name: "scene".into(),
             size: 512,
@@ -324,7 +369,7 @@ mod tests {
             on: timing(10.0, 600),
             ceiling: timing(8.0, 1000),
             adaptive,
-            adaptive_pays: false,
+            users,
         }
     }
 
@@ -344,11 +389,15 @@ mod tests {
         for l in &lines[1..] {
             assert_eq!(l.split(',').count(), fields, "{l}");
         }
-        // The DVR row names the adaptive scheme's time and samples and that users get the
-        // lattice; the MIP row has none.
-        assert!(lines[1].ends_with(",12.0000,500,false"), "{}", lines[1]);
-        assert!(lines[2].ends_with(",,,"), "{}", lines[2]);
-        assert!(rows[0].line().ends_with(" no"));
+        // The DVR row names the adaptive scheme's time and samples, then what users get and
+        // how; the MIP row has none.
+        assert!(
+            lines[1].ends_with(",12.0000,500,11.0000,550,x1.5"),
+            "{}",
+            lines[1]
+        );
+        assert!(lines[2].ends_with(",,,,,"), "{}", lines[2]);
+        assert!(rows[0].line().ends_with(" x1.5"));
         assert!(rows[1].line().ends_with(" -"));
     }
 }

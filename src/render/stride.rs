@@ -1,0 +1,187 @@
+//! Adaptive steps by one stride for the whole frame (SPEC §3b), where the per-brick bound
+//! cannot pay (`skipping::adaptive_pays`).
+//!
+//! The per-brick bound is a proof, and on real data a loose one: CT and MRI noise gives every
+//! brick a wide range, so it saves a few percent at most (docs/perf.md §5, §11). Yet SPEC §3b
+//! judges the bound on images, by the RMSE and the 99th percentile of the difference to the
+//! lattice image, and a longer uniform step keeps those far inside `E` on many scenes
+//! (VisMale at 2 mm: RMSE 0.4/255, p99 2/255). So the renderer *measures* them: it renders a
+//! probe of the frame (the same camera, at most [`PROBE_SIDE`] pixels on its shorter side) on
+//! the lattice and at each of [`STRIDES`] in turn, each step's opacity corrected for its length
+//! (`1 - (1 - alpha)^(len / ref)`, SPEC §3b), and takes the longest stride whose probe stays
+//! within [`RMSE_SHARE`] and [`P99_SHARE`] of `E`; else the lattice. The shares leave room for
+//! what a probe at a quarter of the resolution misses; where the probe is the frame itself
+//! (frames up to `PROBE_SIDE`), the check is exact.
+//!
+//! The GPU and the f64 reference decide alike ([`choose`], each on its own probe images), so
+//! each can be held to the other at the stride it took.
+
+use crate::error::Result;
+use crate::frame::{Frame, compare};
+use crate::scene::{Mode, OpacityCorrection, Scene};
+
+/// The strides tried, longest first (in lattice steps).
+pub const STRIDES: [f64; 3] = [2.0, 1.5, 1.25];
+
+/// The probe's shorter side at least, in pixels (or the frame's, where it is smaller): the
+/// frame is probed at `1 / f` of its size per axis, `f = floor(shorter side / PROBE_SIDE)`.
+pub const PROBE_SIDE: u32 = 128;
+
+/// A stride is taken where its probe's RMSE against the lattice probe is at most this share
+/// of `E` ...
+pub const RMSE_SHARE: f64 = 0.75;
+
+/// ... and its 99th percentile at most this share (the issue's bound on the frame is `3 E`).
+pub const P99_SHARE: f64 = 2.5;
+
+/// Whether `scene` asks for adaptive steps that a stride could give: DVR with `E > 0` and
+/// without pre-integration (whose table is built for the lattice step).
+pub fn applies(scene: &Scene) -> bool {
+    let r = &scene.render;
+    r.mode == Mode::Dvr && r.adaptive_error > 0.0 && !r.preintegrated
+}
+
+/// The probe's size for a frame of `width x height`.
+pub fn probe_size(width: u32, height: u32) -> (u32, u32) {
+    let f = (width.min(height) / PROBE_SIDE).max(1);
+    (width.div_ceil(f), height.div_ceil(f))
+}
+
+/// `scene` on a lattice `stride` times as long: every step's opacity corrected for its length
+/// against the scene's own reference step, and at most as many lattice steps' length of ray.
+/// A stride of 1 is the lattice (`adaptive_error = 0`).
+pub fn strided(scene: &Scene, stride: f64) -> Scene {
+    let mut s = scene.clone();
+    let r = &mut s.render;
+    r.adaptive_error = 0.0;
+    if stride > 1.0 {
+        let reference_step = r.absorption_reference_step();
+        r.opacity_correction = Some(OpacityCorrection { reference_step });
+        r.step *= stride;
+        r.max_steps = (f64::from(r.max_steps) / stride).ceil() as u32;
+    }
+    s
+}
+
+/// Whether the probe `strided` is close enough to the lattice probe `lattice` for `e`, both
+/// taken as the 8-bit image a frame gives.
+pub fn accepts(strided: &Frame, lattice: &Frame, e: f64) -> bool {
+    let levels = |f: &Frame| Frame::from_rgba8(f.width, f.height, &f.to_rgba8());
+    compare(&levels(strided), &levels(lattice), 0.0)
+        .is_some_and(|d| d.rmse <= RMSE_SHARE * e && d.p99 <= P99_SHARE * e)
+}
+
+/// The stride for `scene` (1 for the lattice), judged on probes that `render` draws.
+///
+/// # Errors
+/// What `render` returns.
+pub fn choose(scene: &Scene, mut render: impl FnMut(&Scene) -> Result<Frame>) -> Result<f64> {
+    if !applies(scene) {
+        return Ok(1.0);
+    }
+    let mut probe = strided(scene, 1.0);
+    let (w, h) = probe_size(scene.camera.width, scene.camera.height);
+    probe.camera.width = w;
+    probe.camera.height = h;
+    let lattice = render(&probe)?;
+    for stride in STRIDES {
+        if accepts(
+            &render(&strided(&probe, stride))?,
+            &lattice,
+            scene.render.adaptive_error,
+        ) {
+            return Ok(stride);
+        }
+    }
+    Ok(1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene() -> Scene {
+        Scene::from_json(
+            r#"{"volume": {"synthetic": {"kind": "sphere", "n": 8}},
+                "render": {"step": 0.01, "max_steps": 1001, "adaptive_error": 0.004}}"#,
+            ".".into(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_stride_corrects_opacity_against_the_scene_own_reference_step() {
+        let s = strided(&scene(), 2.0);
+        assert_eq!(s.render.step, 0.02);
+        // Without correction the TF's opacity is per lattice step: that step is the reference.
+        assert_eq!(s.render.absorption_reference_step(), 0.01);
+        assert_eq!(s.render.max_steps, 501);
+        assert_eq!(s.render.adaptive_error, 0.0);
+        let mut corrected = scene();
+        corrected.render.opacity_correction = Some(OpacityCorrection {
+            reference_step: 0.05,
+        });
+        let s = strided(&corrected, 1.5);
+        assert!((s.render.step - 0.015).abs() < 1e-15);
+        assert_eq!(s.render.absorption_reference_step(), 0.05);
+        let lattice = strided(&scene(), 1.0);
+        assert_eq!(lattice.render.step, 0.01);
+        assert_eq!(lattice.render.opacity_correction, None);
+    }
+
+    #[test]
+    fn the_probe_is_a_quarter_of_a_512_frame_and_the_whole_of_a_small_one() {
+        assert_eq!(probe_size(512, 512), (128, 128));
+        assert_eq!(probe_size(1920, 1080), (240, 135));
+        assert_eq!(probe_size(72, 40), (72, 40));
+        assert_eq!(probe_size(255, 300), (255, 300));
+    }
+
+    #[test]
+    fn the_longest_stride_within_the_shares_is_taken_else_the_lattice() {
+        let grey = 102.0 / 255.0;
+        let flat = Frame::filled(16, 16, [grey, grey, grey, 1.0]);
+        // One level everywhere: RMSE 1/255 > 0.75 E at E = 1/255.
+        let off = |level: f32, pixels: usize| {
+            let mut f = flat.clone();
+            for p in &mut f.pixels[..pixels] {
+                for v in &mut p[..3] {
+                    *v += level / 255.0;
+                }
+            }
+            f
+        };
+        let e = 1.0 / 255.0;
+        assert!(accepts(&flat, &flat, e));
+        assert!(!accepts(&off(1.0, 256), &flat, e));
+        // Two levels on 2 pixels of 256: p99 is 0, RMSE 0.18/255.
+        assert!(accepts(&off(2.0, 2), &flat, e));
+        // Three levels on 3% of them: p99 3/255 > 2.5 E.
+        assert!(!accepts(&off(3.0, 8), &flat, e));
+        let mut tried = Vec::new();
+        let k = choose(&scene(), |s| {
+            tried.push(s.render.step);
+            // Every stride but 1.25 moves the image by a level.
+            Ok(if s.render.step > 0.0126 {
+                off(1.0, 256)
+            } else {
+                flat.clone()
+            })
+        })
+        .unwrap();
+        assert_eq!(k, 1.25);
+        assert_eq!(tried, [0.01, 0.02, 0.015, 0.0125]);
+        let never = choose(&scene(), |s| {
+            Ok(if s.render.step > 0.01 {
+                off(1.0, 256)
+            } else {
+                flat.clone()
+            })
+        })
+        .unwrap();
+        assert_eq!(never, 1.0);
+        let mut lattice = scene();
+        lattice.render.adaptive_error = 0.0;
+        assert_eq!(choose(&lattice, |_| unreachable!()).unwrap(), 1.0);
+    }
+}
