@@ -7,7 +7,7 @@
 //! lattice image, and a longer uniform step keeps those far inside `E` on many scenes
 //! (VisMale at 2 mm: RMSE 0.4/255, p99 2/255). So the renderer *measures* them: it renders a
 //! probe of the frame (the same camera, at most [`PROBE_SIDE`] pixels on its shorter side) on
-//! the lattice and at each of [`STRIDES`] in turn, each step's opacity corrected for its length
+//! the lattice and at [`STRIDES`], each step's opacity corrected for its length
 //! (`1 - (1 - alpha)^(len / ref)`, SPEC §3b), and takes the longest stride whose probe stays
 //! within [`RMSE_SHARE`] and [`P99_SHARE`] of `E`; else the lattice. The shares leave room for
 //! what a probe at a quarter of the resolution misses; where the probe is the frame itself
@@ -20,8 +20,10 @@ use crate::error::Result;
 use crate::frame::{Frame, compare};
 use crate::scene::{Mode, OpacityCorrection, Scene};
 
-/// The strides tried, longest first (in lattice steps).
-pub const STRIDES: [f64; 3] = [2.0, 1.5, 1.25];
+/// The strides a frame may take, in lattice steps, shortest first. [`choose`] searches them by
+/// bisection (a probe's error grows with the stride), so it draws at most three probes beside
+/// the lattice's.
+pub const STRIDES: [f64; 6] = [1.25, 1.5, 1.75, 2.0, 2.5, 3.0];
 
 /// The probe's shorter side at least, in pixels (or the frame's, where it is smaller): the
 /// frame is probed at `1 / f` of its size per axis, `f = floor(shorter side / PROBE_SIDE)`.
@@ -84,16 +86,19 @@ pub fn choose(scene: &Scene, mut render: impl FnMut(&Scene) -> Result<Frame>) ->
     probe.camera.width = w;
     probe.camera.height = h;
     let lattice = render(&probe)?;
-    for stride in STRIDES {
-        if accepts(
-            &render(&strided(&probe, stride))?,
-            &lattice,
-            scene.render.adaptive_error,
-        ) {
-            return Ok(stride);
+    // The longest accepted stride lies in STRIDES[lo..hi], or is 1.
+    let (mut best, mut lo, mut hi) = (1.0, 0, STRIDES.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        let frame = render(&strided(&probe, STRIDES[mid]))?;
+        if accepts(&frame, &lattice, scene.render.adaptive_error) {
+            best = STRIDES[mid];
+            lo = mid + 1;
+        } else {
+            hi = mid;
         }
     }
-    Ok(1.0)
+    Ok(best)
 }
 
 #[cfg(test)]
@@ -158,19 +163,25 @@ mod tests {
         assert!(accepts(&off(2.0, 2), &flat, e));
         // Three levels on 3% of them: p99 3/255 > 2.5 E.
         assert!(!accepts(&off(3.0, 8), &flat, e));
-        let mut tried = Vec::new();
-        let k = choose(&scene(), |s| {
-            tried.push(s.render.step);
-            // Every stride but 1.25 moves the image by a level.
-            Ok(if s.render.step > 0.0126 {
-                off(1.0, 256)
-            } else {
-                flat.clone()
+        // Strides up to `limit` keep the image, longer ones move it by a level.
+        let search = |limit: f64| {
+            let mut tried = Vec::new();
+            let k = choose(&scene(), |s| {
+                let stride = (s.render.step / 0.01 * 100.0).round() / 100.0;
+                tried.push(stride);
+                Ok(if stride > limit {
+                    off(1.0, 256)
+                } else {
+                    flat.clone()
+                })
             })
-        })
-        .unwrap();
-        assert_eq!(k, 1.25);
-        assert_eq!(tried, [0.01, 0.02, 0.015, 0.0125]);
+            .unwrap();
+            (k, tried)
+        };
+        assert_eq!(search(1.25), (1.25, vec![1.0, 2.0, 1.5, 1.25]));
+        assert_eq!(search(1.75), (1.75, vec![1.0, 2.0, 1.5, 1.75]));
+        assert_eq!(search(2.0), (2.0, vec![1.0, 2.0, 3.0, 2.5]));
+        assert_eq!(search(3.0), (3.0, vec![1.0, 2.0, 3.0]));
         let never = choose(&scene(), |s| {
             Ok(if s.render.step > 0.01 {
                 off(1.0, 256)

@@ -251,6 +251,9 @@ pub fn measure(
             let mut scene = scene.clone();
             scene.camera.width = size;
             scene.camera.height = size;
+            // The lattice columns; the adaptive ones take the scene's bound below.
+            let bound = scene.render.adaptive_error;
+            scene.render.adaptive_error = 0.0;
             scene.render.empty_space_skipping = false;
             let off = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
             let ceiling = renderer.time_pass(&scene, Pass::Ceiling, WARMUP, repeats)?;
@@ -258,9 +261,7 @@ pub fn measure(
             let on = renderer.time_pass(&scene, pass, WARMUP, repeats)?;
             let (adaptive, users) = if pass == Pass::Dvr {
                 let mut s = scene.clone();
-                if s.render.adaptive_error == 0.0 {
-                    s.render.adaptive_error = 1.0 / 255.0;
-                }
+                s.render.adaptive_error = if bound > 0.0 { bound } else { 1.0 / 255.0 };
                 renderer.set_adaptive_policy(AdaptivePolicy::Always);
                 let scheme = renderer.time_pass(&s, pass, WARMUP, repeats);
                 renderer.set_adaptive_policy(AdaptivePolicy::WherePays);
