@@ -48,6 +48,7 @@ const uint FLAG_GRADIENT_OPACITY = 2048u;
 const uint FLAG_SKIP_ENTRY = 4096u;
 const uint FLAG_CLEAR = 8192u;
 const uint FLAG_COUNT = 16384u;
+const uint FLAG_CELL_GRADIENT = 32768u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
@@ -193,6 +194,34 @@ uvec4 corners(ivec3 i) {
 uint voxel_max() {
     return (1u << p.voxel_bits) - 1u;
 }
+
+// The trilinear value (before the window) of the cell whose corner texel is c, at weights w.
+float corner_lerp(uvec4 c, vec3 w) {
+    uint m = voxel_max();
+    vec4 along_x = mix(vec4(c & m), vec4(c >> p.voxel_bits), w.x);
+    vec2 along_y = mix(along_x.xz, along_x.yw, w.y);
+    return mix(along_y.x, along_y.y, w.z) / float(m);
+}
+
+// Where a sample at u falls: its texel coordinate before and after clamping into the volume
+// (then the cell's far corners, clamped where the texels were packed, are the sampler's clamp
+// to edge), its cell, the weights in it and the cell's texel.
+struct CornerSample {
+    vec3 x_raw;
+    vec3 cell;
+    vec3 w;
+    uvec4 c;
+};
+
+CornerSample corner_sample(vec3 u) {
+    CornerSample s;
+    s.x_raw = (u * 0.5 + 0.5) * p.volume_size.xyz - 0.5;
+    vec3 x = clamp(s.x_raw, vec3(0.0), p.volume_size.xyz - 1.0);
+    s.cell = floor(x);
+    s.w = x - s.cell;
+    s.c = corners(ivec3(s.cell));
+    return s;
+}
 #endif
 
 // The normalized voxel at texel i (inside the volume).
@@ -218,16 +247,8 @@ float density(vec3 u) {
     vec2 v = textureLod(sampler2DArray(volume_pairs, linear_clamp), vec3(uvw.xy, layer), 0.0).rg;
     return window(mix(v.x, v.y, z - layer));
 #elif defined(CORNERS)
-    // Texel coordinates clamped into the volume: then the cell's far corners, clamped where
-    // the texels were packed, are the sampler's clamp to edge.
-    vec3 x = clamp(uvw * p.volume_size.xyz - 0.5, vec3(0.0), p.volume_size.xyz - 1.0);
-    vec3 f = floor(x);
-    vec3 w = x - f;
-    uvec4 c = corners(ivec3(f));
-    uint m = voxel_max();
-    vec4 along_x = mix(vec4(c & m), vec4(c >> p.voxel_bits), w.x);
-    vec2 along_y = mix(along_x.xz, along_x.yw, w.y);
-    return window(mix(along_y.x, along_y.y, w.z) / float(m));
+    CornerSample s = corner_sample(u);
+    return window(corner_lerp(s.c, s.w));
 #else
     return window(textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r);
 #endif

@@ -24,6 +24,11 @@ vec3 sample_gradient(vec3 u) {
     return textureLod(sampler3D(gradient_tex, linear_clamp), u * 0.5 + 0.5, 0.0).xyz
         * p.window_scale;
 #else
+#ifdef CORNERS
+    if ((scene_flags & FLAG_CELL_GRADIENT) != 0u) {
+        return gradient_cells(u, p.shade_h);
+    }
+#endif
     return gradient_unit(u, p.shade_h);
 #endif
 }

@@ -44,6 +44,36 @@ vec3 gradient_unit(vec3 u, float h) {
         / (2.0 * h);
 }
 
+#ifdef CORNERS
+// One axis (unit vector e) of SPEC 6's central difference, for a sample s and an offset of
+// h_texels along that axis, from corner texels (FLAG_CELL_GRADIENT: h_texels <= 1/2). Each tap
+// is clamped into the volume as density() clamps it; at most one of the two leaves the
+// sample's cell, by one cell, so one more texel serves both: the neighbour's, or the cell's own.
+float cell_difference(CornerSample s, vec3 e, float h_texels) {
+    vec3 last = p.volume_size.xyz - 1.0;
+    vec3 x_plus = clamp(s.x_raw + e * h_texels, vec3(0.0), last);
+    vec3 x_minus = clamp(s.x_raw - e * h_texels, vec3(0.0), last);
+    vec3 cell_plus = floor(x_plus);
+    vec3 cell_minus = floor(x_minus);
+    bool plus_leaves = any(notEqual(cell_plus, s.cell));
+    uvec4 other = corners(ivec3(plus_leaves ? cell_plus : cell_minus));
+    float plus = corner_lerp(plus_leaves ? other : s.c, x_plus - cell_plus);
+    float minus = corner_lerp(plus_leaves ? s.c : other, x_minus - cell_minus);
+    return window(plus) - window(minus);
+}
+
+// SPEC 6's central differences at u with offset h (in U) from the sample's corner texel and
+// one neighbour's per axis: four fetches where gradient_unit takes six, the same taps.
+vec3 gradient_cells(vec3 u, float h) {
+    CornerSample s = corner_sample(u);
+    vec3 h_texels = 0.5 * h * p.volume_size.xyz;
+    return vec3(cell_difference(s, vec3(1.0, 0.0, 0.0), h_texels.x),
+                cell_difference(s, vec3(0.0, 1.0, 0.0), h_texels.y),
+                cell_difference(s, vec3(0.0, 0.0, 1.0), h_texels.z))
+        / (2.0 * h);
+}
+#endif
+
 vec3 normalize_or(vec3 v, vec3 fallback) {
     float len = length(v);
     return len > MIN_LENGTH ? v / len : fallback;

@@ -32,6 +32,7 @@ fn check_volume(name: &str, scene: &Scene, volume: &Volume) -> vkvol::render::Re
             frame: cpu,
             samples: 0,
             gpu_ms: 0.0,
+            flags: 0,
         };
     };
     let gpu = gpu_render(&mut r, scene, &volume);

@@ -11,7 +11,8 @@ use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
 use vkvol::render::VolumeLayout;
-use vkvol::scene::Scene;
+use vkvol::render::params::{FLAG_CELL_GRADIENT, cell_gradient_fits};
+use vkvol::scene::{GradientSource, Scene};
 use vkvol::volume::{Volume, Voxels};
 
 const LAYOUTS: [VolumeLayout; 3] = [
@@ -57,6 +58,23 @@ fn ml_scenes() -> Vec<(&'static str, Scene)> {
             format!(r#", {BANDED_TF}, "render": {{"step": 0.02, {SHADING}}}"#),
         ),
         (
+            // Offsets within half a texel: over corner texels, the cell gradient; the other
+            // layouts take f32 weights (the sampler's 8-bit ones are blocky at such offsets:
+            // the iso stability sweep).
+            "shaded_cell",
+            format!(
+                r#", {BANDED_TF}, {clip}, "render": {{"step": 0.02, "shading": {{"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradient_h": 0.02}}}}, "iso": {{"gradient_filter": "exact"}}"#
+            ),
+        ),
+        (
+            // Just inside the bound, 0.49 texels (41 texels over U's 2).
+            "shaded_cell_edge",
+            format!(
+                r#", {BANDED_TF}, "render": {{"step": 0.02, "shading": {{"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradient_h": {}}}}}, "light": {{"headlight": true}}, "iso": {{"gradient_filter": "exact"}}"#,
+                0.98 / 41.0
+            ),
+        ),
+        (
             "shaded_precomputed",
             format!(
                 r#", {BANDED_TF}, "render": {{"step": 0.02, "shading": {{"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0, "gradients": "precomputed"}}}}"#
@@ -96,6 +114,21 @@ fn check_each(
                 "{name}: the layout taken"
             );
             assert!(gpu.samples > 0, "{name} ({layout:?}): no samples");
+            // Corner texels take the shaded gradient from the sample's cell where the offset
+            // fits half a texel; every other layout and offset takes six taps.
+            let cells = layout == VolumeLayout::Corners
+                && scene.render.shading.as_ref().is_some_and(|sh| {
+                    sh.gradients == GradientSource::OnTheFly
+                        && cell_gradient_fits(
+                            sh.gradient_h.unwrap_or(scene.iso.gradient_h),
+                            volume.dims,
+                        )
+                });
+            assert_eq!(
+                gpu.flags & FLAG_CELL_GRADIENT != 0,
+                cells,
+                "{name} ({layout:?}): the cell gradient"
+            );
             assert_close(
                 &format!("{name}_{layout:?}"),
                 &gpu.frame,

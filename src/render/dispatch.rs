@@ -82,6 +82,7 @@ impl Renderer {
             frame: target.frame()?,
             samples,
             gpu_ms,
+            flags: self.pipelines[prepared.pipeline].0.1,
         })
     }
 
@@ -264,6 +265,19 @@ impl Renderer {
             } else if pass == Pass::Dvr {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
+        }
+        let cells_fit = |sh: &crate::scene::Shading| {
+            sh.gradients == crate::scene::GradientSource::OnTheFly
+                && params::cell_gradient_fits(
+                    sh.gradient_h.unwrap_or(scene.iso.gradient_h),
+                    volume.dims,
+                )
+        };
+        if pass == Pass::Dvr
+            && layout == super::VolumeLayout::Corners
+            && scene.render.shading.as_ref().is_some_and(cells_fit)
+        {
+            params.flags |= params::FLAG_CELL_GRADIENT;
         }
         if pass == Pass::Dvr && self.vote_policy.votes(mask.clear_fraction > MIN_CLEAR) {
             params.flags |= params::FLAG_CLEAR;

@@ -294,6 +294,8 @@ pub struct Rendered {
     pub samples: u64,
     /// GPU time of the pass, milliseconds (from timestamp queries).
     pub gpu_ms: f64,
+    /// The flags the pass ran with (`params::FLAG_*`): which specializations drew it.
+    pub flags: u32,
 }
 
 /// The headless renderer: pipelines, the volume, the LUT, the output target.

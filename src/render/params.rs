@@ -42,9 +42,21 @@ pub const FLAG_CLEAR: u32 = 8192;
 /// The frame writes each pixel's sample count to binding 4 (set by the renderer only for a
 /// frame whose counts are read: without it the passes store nothing there).
 pub const FLAG_COUNT: u32 = 16384;
+/// Shaded DVR over corner texels takes its central differences from the sample's cell and one
+/// neighbour per axis (`gradient_cells` in `glsl/gradient.glsl`): set by the renderer where the
+/// offset is at most half a texel on every axis ([`cell_gradient_fits`]).
+pub const FLAG_CELL_GRADIENT: u32 = 32768;
+
+/// Whether central differences at offset `h` (in U) over a volume of `dims` voxels stay within
+/// half a texel on every axis: then at most one tap of each pair leaves the sample's cell, by
+/// one cell (U spans 2 over `n` texels, so `h` is `h n / 2` texels). The shader computes the
+/// offset in f32, so the bound keeps a margin of 1/100 texel.
+pub fn cell_gradient_fits(h: f64, dims: [u32; 3]) -> bool {
+    dims.iter().all(|&n| h * f64::from(n) / 2.0 <= 0.49)
+}
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 15] = [
+pub const FLAGS: [(&str, u32); 16] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -60,6 +72,7 @@ pub const FLAGS: [(&str, u32); 15] = [
     ("FLAG_SKIP_ENTRY", FLAG_SKIP_ENTRY),
     ("FLAG_CLEAR", FLAG_CLEAR),
     ("FLAG_COUNT", FLAG_COUNT),
+    ("FLAG_CELL_GRADIENT", FLAG_CELL_GRADIENT),
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the
