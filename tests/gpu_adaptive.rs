@@ -228,6 +228,41 @@ fn a_probe_smaller_than_the_frame_still_holds_the_bound() {
     assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{d}");
 }
 
+/// The viewer's frames: one that moves (uncounted) keeps the stride probed for the scene it
+/// moves from, where only the camera differs; a settled frame, or any other change, probes.
+#[test]
+fn a_moving_view_keeps_the_stride_of_the_scene_it_moves_from() {
+    let (_, scene) = scenes().remove(2);
+    let adaptive = with_error(&scene, LEVEL);
+    let volume = vkvol::load_scene_volume(&scene).unwrap();
+    let Some(mut r) = renderer() else { return };
+    r.upload_volume(&volume).unwrap();
+    let probed = |r: &common::Gpu| r.last_adaptive_steps().map(|(s, steps)| (s.clone(), steps));
+    r.prepare_for_target(&adaptive, true).unwrap();
+    let (first, steps) = probed(&r).unwrap();
+    assert_eq!(first, adaptive);
+    assert!(matches!(steps, stride::Steps::Stride(_)), "{steps:?}");
+    let mut moved = adaptive.clone();
+    moved.camera.eye[0] += 0.3;
+    r.prepare_for_target(&moved, false).unwrap();
+    assert_eq!(probed(&r).unwrap().0, adaptive, "a moving frame probed");
+    r.prepare_for_target(&moved, true).unwrap();
+    assert_eq!(
+        probed(&r).unwrap().0,
+        moved,
+        "the settled frame kept the old probe"
+    );
+    let mut other = moved.clone();
+    other.render.threshold = 0.05;
+    r.prepare_for_target(&other, false).unwrap();
+    assert_eq!(
+        probed(&r).unwrap().0,
+        other,
+        "a new TF or threshold kept the old probe"
+    );
+    common::assert_validation_silent(r.device());
+}
+
 /// The shared datasets' presets, when the files are here: the scheme's bound on real data.
 #[test]
 fn adaptive_holds_the_bound_on_real_presets() {

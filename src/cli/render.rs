@@ -372,12 +372,11 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         rendered.samples
     );
     if stride::applies(&scene) {
-        let how = if renderer.adaptive_pays(&scene)? {
-            "the per-brick scheme".to_string()
-        } else {
-            match renderer.adaptive_stride(&scene)? {
-                k if k > 1.0 => format!("{k}x the step, the longest its probes accept"),
-                _ => "the lattice (no longer step held the bound on the probes)".to_string(),
+        let how = match renderer.adaptive_steps(&scene)? {
+            stride::Steps::Bricks => "the per-brick scheme".to_string(),
+            stride::Steps::Stride(k) => format!("{k}x the step, the longest its probes accept"),
+            stride::Steps::Lattice => {
+                "the lattice (no longer step held the bound on the probes)".to_string()
             }
         };
         println!(

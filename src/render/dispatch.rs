@@ -27,6 +27,15 @@ pub struct Prepared {
     pub format: OutputFormat,
 }
 
+/// The steps a users' decision (`Renderer::stride_choice`) stands for.
+fn steps_of(choice: Option<f64>) -> stride::Steps {
+    match choice {
+        None => stride::Steps::Bricks,
+        Some(k) if k > 1.0 => stride::Steps::Stride(k),
+        Some(_) => stride::Steps::Lattice,
+    }
+}
+
 /// Whether `a` and `b` differ in their camera at most.
 fn same_but_camera(a: &Scene, b: &Scene) -> bool {
     let mut a = a.clone();
@@ -143,10 +152,30 @@ impl Renderer {
     /// # Errors
     /// As [`Renderer::render`].
     pub fn adaptive_stride(&mut self, scene: &Scene) -> Result<f64> {
+        Ok(match self.adaptive_steps(scene)? {
+            stride::Steps::Stride(k) => k,
+            _ => 1.0,
+        })
+    }
+
+    /// Which adaptive steps users get on `scene` under users' policy (probing it if no frame
+    /// did): the lattice where it asks for none.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn adaptive_steps(&mut self, scene: &Scene) -> Result<stride::Steps> {
         if !stride::applies(scene) || self.adaptive_policy != AdaptivePolicy::WherePays {
-            return Ok(1.0);
+            return Ok(stride::Steps::Lattice);
         }
-        Ok(self.users_stride(scene)?.unwrap_or(1.0))
+        Ok(steps_of(self.users_stride(scene)?))
+    }
+
+    /// The adaptive steps decided last, for the scene they were probed on (a viewer's moving
+    /// frames take them for any camera on it), without probing: `None` before any.
+    pub fn last_adaptive_steps(&self) -> Option<(&Scene, stride::Steps)> {
+        self.stride_choice
+            .as_ref()
+            .map(|(scene, choice)| (scene, steps_of(*choice)))
     }
 
     /// The lattice scene a frame of `scene` draws where users' adaptive steps are not the

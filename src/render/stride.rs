@@ -20,6 +20,27 @@ use crate::error::Result;
 use crate::frame::{Frame, compare};
 use crate::scene::{Mode, OpacityCorrection, Scene};
 
+/// Which adaptive steps users get on a scene (SPEC §3b).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Steps {
+    /// The per-brick scheme: it can pay (`skipping::adaptive_pays`).
+    Bricks,
+    /// One stride for the frame, in lattice steps, that its probes accepted.
+    Stride(f64),
+    /// The lattice: the `adaptive_error = 0` image.
+    Lattice,
+}
+
+impl std::fmt::Display for Steps {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Steps::Bricks => write!(f, "bricks"),
+            Steps::Stride(k) => write!(f, "x{k}"),
+            Steps::Lattice => write!(f, "lattice"),
+        }
+    }
+}
+
 /// The strides a frame may take, in lattice steps, shortest first. [`choose`] searches them by
 /// bisection (a probe's error grows with the stride), so it draws at most three probes beside
 /// the lattice's.

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::render::skipping::AdaptivePolicy;
+use crate::render::stride::Steps;
 use crate::render::{Pass, Renderer, Timing, percentile};
 use crate::scene::{OneOrThree, Scene, SyntheticDesc};
 use crate::transfer::{Point, TransferFunction};
@@ -126,28 +127,7 @@ pub struct Row {
     /// `adaptive_error`, or 1/255 where the scene has none.
     pub adaptive: Option<Timing>,
     /// DVR: what users get at that bound (`AdaptivePolicy::WherePays`, skipping on), and how.
-    pub users: Option<(Timing, UsersGet)>,
-}
-
-/// Which adaptive steps users get on a scene (SPEC 3b).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum UsersGet {
-    /// The per-brick scheme: it can pay.
-    Bricks,
-    /// One stride for the frame, accepted by its probes (`render::stride`).
-    Stride(f64),
-    /// The lattice.
-    Lattice,
-}
-
-impl std::fmt::Display for UsersGet {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            UsersGet::Bricks => write!(f, "bricks"),
-            UsersGet::Stride(k) => write!(f, "x{k}"),
-            UsersGet::Lattice => write!(f, "lattice"),
-        }
-    }
+    pub users: Option<(Timing, Steps)>,
 }
 
 impl Row {
@@ -265,16 +245,7 @@ pub fn measure(
                 renderer.set_adaptive_policy(AdaptivePolicy::Always);
                 let scheme = renderer.time_pass(&s, pass, WARMUP, repeats);
                 renderer.set_adaptive_policy(AdaptivePolicy::WherePays);
-                let get = if renderer.adaptive_pays(&s)? {
-                    UsersGet::Bricks
-                } else {
-                    let k = renderer.adaptive_stride(&s)?;
-                    if k > 1.0 {
-                        UsersGet::Stride(k)
-                    } else {
-                        UsersGet::Lattice
-                    }
-                };
+                let get = renderer.adaptive_steps(&s)?;
                 let users = renderer.time_pass(&s, pass, WARMUP, repeats)?;
                 (Some(scheme?), Some((users, get)))
             } else {
@@ -361,7 +332,7 @@ mod tests {
     fn row(pass: Pass, adaptive: Option<Timing>) -> Row {
         let users = adaptive
             .is_some()
-            .then(|| (timing(11.0, 550), UsersGet::Stride(1.5)));
+            .then(|| (timing(11.0, 550), Steps::Stride(1.5)));
         Row {
             name: "scene".into(),
             size: 512,

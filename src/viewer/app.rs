@@ -23,6 +23,7 @@ use super::script::Command;
 use super::ui::{self, Panel};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
+use crate::render::stride;
 use crate::scene::Scene;
 use crate::vk::DeviceDesc;
 
@@ -306,6 +307,10 @@ impl App {
                 self.panel.error = None;
                 self.failed = None;
                 self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                // A frame that asks for adaptive steps decided them while it was prepared.
+                self.panel.figures.adaptive = stride::applies(&wanted)
+                    .then(|| r.gpu.adaptive_steps().map(|(_, steps)| steps))
+                    .flatten();
                 if count {
                     r.gpu.samples = None;
                 }

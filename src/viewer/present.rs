@@ -26,6 +26,7 @@ use raw_window_handle::{HasDisplayHandle, HasWindowHandle};
 use super::overlay::Overlay;
 use crate::error::{Error, Result};
 use crate::frame::Frame;
+use crate::render::stride::Steps;
 use crate::render::{OutputFormat, Prepared, Renderer};
 use crate::scene::Scene;
 use crate::vk::{
@@ -217,6 +218,11 @@ impl Gpu {
     /// As [`Renderer::upload_volume`].
     pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
         self.renderer.upload_volume(volume)
+    }
+
+    /// The adaptive steps the renderer last decided (SPEC 3b), for the scene it probed.
+    pub fn adaptive_steps(&self) -> Option<(&Scene, Steps)> {
+        self.renderer.last_adaptive_steps()
     }
 
     /// Prepares a render of `scene` into the target, after the frames in flight (which blit

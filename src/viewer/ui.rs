@@ -8,6 +8,7 @@ use egui::{Color32, RichText, Slider, Ui};
 
 use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
+use crate::render::stride::Steps;
 use crate::scene::{
     Classification, GradientFilter, GradientSource, Mode, OpacityCorrection, Scene, Shading,
 };
@@ -42,6 +43,8 @@ pub struct Figures {
     pub samples: Option<(u64, u32, u32)>,
     /// Size of the last rendered image (smaller than the window while interacting).
     pub render_size: (u32, u32),
+    /// The adaptive steps the last render took, where its scene asked for them (SPEC 3b).
+    pub adaptive: Option<Steps>,
 }
 
 /// The panel's own state (what is not in the scene).
@@ -224,6 +227,19 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
              full-quality render), not every frame",
         );
     }
+    if let Some(steps) = f.adaptive {
+        let how = match steps {
+            Steps::Bricks => "the per-brick scheme".to_string(),
+            Steps::Stride(k) => format!("{k}x the step"),
+            Steps::Lattice => "the lattice".to_string(),
+        };
+        ui.label(format!("adaptive steps: {how}")).on_hover_text(
+            "What the adaptive bound bought this view: the longest step whose probe (the frame \
+             at a quarter of its size) stays within the bound of the lattice image, the per-brick \
+             scheme where it pays, or the lattice where no longer step held the bound. While the \
+             view moves it keeps the last probed scene's steps",
+        );
+    }
     if let Some(l) = &panel.loading {
         ui.label(RichText::new(format!("loading {l} ...")).color(Color32::YELLOW));
     }
@@ -366,9 +382,10 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
             egui::Checkbox::new(&mut adaptive, "adaptive steps"),
         )
         .on_hover_text(
-            "Longer steps where the classified signal provably cannot move a pixel by more than \
-             the bound (SPEC 3b), 1/255 by default; where they could not save half the samples \
-             the renderer keeps the lattice (they would cost more than they save)",
+            "Fewer samples where they cannot move the image by more than the bound (SPEC 3b), \
+             1/255 by default: the longest step (up to 3 lattice steps) whose probe of the view \
+             stays within the bound of the lattice image, or longer steps inside bricks where a \
+             worst-case bound pays; else the lattice. The figures say which this view took",
         )
         .changed()
     {
