@@ -13,6 +13,7 @@ use std::path::Path;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
+use vkvol::render::Rendered;
 use vkvol::render::skipping::AdaptivePolicy;
 use vkvol::render::stride;
 use vkvol::scene::Scene;
@@ -73,6 +74,17 @@ fn with_error(scene: &Scene, e: f64) -> Scene {
     s
 }
 
+/// Holds the GPU frame `fast` to the bound against the lattice frame `lattice` (RMSE <= 1/255,
+/// p99 <= 3/255), saying how far it is and the samples each took.
+fn assert_within_bound(what: &str, fast: &Rendered, lattice: &Rendered) {
+    let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
+    eprintln!(
+        "{what}: {d}; samples {} vs {}",
+        fast.samples, lattice.samples
+    );
+    assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{what}: {d}");
+}
+
 #[test]
 fn adaptive_gpu_matches_its_reference() {
     for (name, scene) in scenes() {
@@ -112,12 +124,7 @@ fn adaptive_holds_the_bound_and_never_takes_more_samples() {
         r.set_adaptive_policy(AdaptivePolicy::Always);
         let fast = gpu_render(&mut r, &adaptive, &volume);
         r.set_adaptive_policy(AdaptivePolicy::WherePays);
-        let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
-        eprintln!(
-            "{name} (GPU, adaptive vs lattice): {d}; samples {} vs {}",
-            fast.samples, lattice.samples
-        );
-        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        assert_within_bound(&format!("{name} (GPU, adaptive)"), &fast, &lattice);
         assert!(fast.samples <= lattice.samples, "{name}: more samples");
     }
 }
@@ -173,12 +180,7 @@ fn users_get_the_stride_their_probes_accept_else_the_lattice() {
             "{name}: the GPU and the reference differ"
         );
         let users = gpu_render(&mut r, &adaptive, &volume);
-        let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
-        eprintln!(
-            "{name} (GPU, stride {stride} vs lattice): {d}; samples {} vs {}",
-            users.samples, lattice.samples
-        );
-        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{name}: {d}");
+        assert_within_bound(&format!("{name} (GPU, stride {stride})"), &users, &lattice);
         assert_close(&format!("users_{name}"), &users.frame, &cpu, TEXTURE_FILTER);
         if stride == 1.0 {
             assert_eq!(users.frame.pixels, lattice.frame.pixels, "{name}: image");
@@ -222,10 +224,8 @@ fn a_probe_smaller_than_the_frame_still_holds_the_bound() {
     let lattice = gpu_render(&mut r, &scene, &volume);
     let k = r.adaptive_stride(&adaptive).unwrap();
     let users = gpu_render(&mut r, &adaptive, &volume);
-    let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
-    eprintln!("stride {k}: {d}");
     assert!(k > 1.0, "the faint sphere takes a stride");
-    assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{d}");
+    assert_within_bound(&format!("stride {k}"), &users, &lattice);
 }
 
 /// The viewer's frames: one that moves (uncounted) keeps the stride probed for the scene it
@@ -283,12 +283,7 @@ fn adaptive_holds_the_bound_on_real_presets() {
         r.set_adaptive_policy(AdaptivePolicy::Always);
         let fast = gpu_render(&mut r, &with_error(&scene, LEVEL), &volume);
         r.set_adaptive_policy(AdaptivePolicy::WherePays);
-        let d = compare(&fast.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
-        eprintln!(
-            "{preset}: {d}; samples {} vs {}",
-            fast.samples, lattice.samples
-        );
-        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{preset}: {d}");
+        assert_within_bound(preset, &fast, &lattice);
         // What users get, at a size whose probe is a quarter of the frame.
         scene.camera.width = 4 * stride::PROBE_SIDE;
         scene.camera.height = 4 * stride::PROBE_SIDE;
@@ -296,12 +291,7 @@ fn adaptive_holds_the_bound_on_real_presets() {
         let adaptive = with_error(&scene, LEVEL);
         let k = r.adaptive_stride(&adaptive).unwrap();
         let users = gpu_render(&mut r, &adaptive, &volume);
-        let d = compare(&users.frame, &lattice.frame, 3.0 * LEVEL).unwrap();
-        eprintln!(
-            "{preset}, users (stride {k}): {d}; samples {} vs {}",
-            users.samples, lattice.samples
-        );
-        assert!(d.rmse <= LEVEL && d.p99 <= 3.0 * LEVEL, "{preset}: {d}");
+        assert_within_bound(&format!("{preset}, users (stride {k})"), &users, &lattice);
         ran += 1;
     }
     eprintln!("real presets checked: {ran}");
