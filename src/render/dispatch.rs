@@ -205,8 +205,16 @@ impl Renderer {
         {
             return Ok(*choice);
         }
-        self.update_lut(scene)?;
-        let choice = if self.update_mask(scene, Pass::Dvr)?.adaptive_pays {
+        // Whether the per-brick scheme pays does not depend on the camera (its bricks' bounds
+        // do not): a new view of the last scene skips rebuilding them to ask.
+        let pays = match &self.stride_choice {
+            Some((last, choice)) if same_but_camera(last, scene) => choice.is_none(),
+            _ => {
+                self.update_lut(scene)?;
+                self.update_mask(scene, Pass::Dvr)?.adaptive_pays
+            }
+        };
+        let choice = if pays {
             None
         } else {
             self.swap_probe_target();
