@@ -6,12 +6,15 @@
 //! judges the bound on images, by the RMSE and the 99th percentile of the difference to the
 //! lattice image, and a longer uniform step keeps those far inside `E` on many scenes
 //! (VisMale at 2 mm: RMSE 0.4/255, p99 2/255). So the renderer *measures* them: it renders a
-//! probe of the frame (the same camera, at most [`PROBE_SIDE`] pixels on its shorter side) on
-//! the lattice and at [`STRIDES`], each step's opacity corrected for its length
+//! probe of the frame (the same camera, scaled down by a whole factor to between
+//! [`PROBE_SIDE`] and twice that on its shorter side, or the frame itself where it is smaller)
+//! on the lattice and at [`STRIDES`], each step's opacity corrected for its length
 //! (`1 - (1 - alpha)^(len / ref)`, SPEC §3b), and takes the longest stride whose probe stays
 //! within [`RMSE_SHARE`] and [`P99_SHARE`] of `E`; else the lattice. The shares leave room for
-//! what a probe at a quarter of the resolution misses; where the probe is the frame itself
-//! (frames up to `PROBE_SIDE`), the check is exact.
+//! what a probe smaller than the frame misses (a quarter of a 512² frame's pixels per axis);
+//! where the probe is the frame itself, the check is exact. It is a measurement, not a proof:
+//! SPEC §3b's "wherever it can bound the change" read as "judged on images", as SPEC says the
+//! bound is.
 //!
 //! The GPU and the f64 reference decide alike ([`choose`], each on its own probe images), so
 //! each can be held to the other at the stride it took.
@@ -42,8 +45,8 @@ impl std::fmt::Display for Steps {
 }
 
 /// The strides a frame may take, in lattice steps, shortest first. [`choose`] searches them by
-/// bisection (a probe's error grows with the stride), so it draws at most three probes beside
-/// the lattice's.
+/// bisection, taking a probe's error to grow with the stride (it did on every scene measured,
+/// docs/perf.md §11), so it draws at most three probes beside the lattice's.
 pub const STRIDES: [f64; 6] = [1.25, 1.5, 1.75, 2.0, 2.5, 3.0];
 
 /// The probe's shorter side at least, in pixels (or the frame's, where it is smaller): the
