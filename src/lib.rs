@@ -2,7 +2,7 @@
 //!
 //! The core is a compute shader that ray-marches a 3D texture into a storage image. The math it
 //! follows is fixed by the render contract (`SPEC.md`): [`scene`] holds the scene file and the
-//! camera and model math, [`volume`] the data, [`transfer`] the transfer function, [`reference`] a
+//! camera and model math, [`volume`] the data, [`transfer`] the transfer function, [`reference`](mod@reference) a
 //! CPU renderer in f64 that is the oracle for every GPU pass, [`vk`] the only code that calls
 //! Vulkan, [`render`] the passes and the headless renderer, and [`viewer`] the interactive
 //! window (the only code that touches winit and egui). [`voxel`] holds the words a volume is
