@@ -135,6 +135,9 @@ impl Method {
         }
         let mut s = scene.clone();
         s.render.step = step;
+        // A study measures each method at the step it names: no adaptive steps (SPEC 3b), which
+        // would take longer ones (the presets turn them on).
+        s.render.adaptive_error = 0.0;
         let reference_step = scene
             .render
             .opacity_correction
@@ -201,6 +204,7 @@ pub fn ground_truth_scene(scene: &Scene, min_step: f64, divisor: f64) -> Result<
     s.render.step = min_step / divisor;
     s.render.jitter = false;
     s.render.preintegrated = false;
+    s.render.adaptive_error = 0.0;
     // The fine step must not run out of samples on the longest ray (a diagonal of the box).
     s.render.max_steps = s.render.max_steps.max((4.0 / s.render.step).ceil() as u32);
     match s.render.mode {
@@ -253,5 +257,20 @@ mod tests {
         assert!(s.render.opacity_correction.is_none());
         let e = Method::IsoR4.apply(&scene, 0.02).unwrap_err().to_string();
         assert!(e.contains("iso-r4"), "{e}");
+    }
+
+    /// A preset with adaptive steps on is studied at the steps the study names: every method
+    /// and the ground truth leave adaptive steps off (and pre-integration, which cannot take
+    /// them, validates).
+    #[test]
+    fn a_study_measures_the_lattice_even_where_the_scene_asks_for_adaptive_steps() {
+        let mut scene = Scene::builtin_default();
+        scene.render.adaptive_error = 0.004;
+        for m in Method::ALL.into_iter().filter(|m| m.mode() == Mode::Dvr) {
+            let s = m.apply(&scene, 0.02).unwrap();
+            assert_eq!(s.render.adaptive_error, 0.0, "{}", m.name());
+        }
+        let truth = ground_truth_scene(&scene, 0.01, 4.0).unwrap();
+        assert_eq!(truth.render.adaptive_error, 0.0);
     }
 }
