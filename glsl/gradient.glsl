@@ -33,7 +33,12 @@ float density_exact(vec3 u) {
 // The gradient's density reads, by the filter path (iso.gradient_filter): FLAG_EXACT_GRADIENT
 // is a specialization constant, so each pipeline holds one path.
 float gradient_sample(vec3 u) {
+#ifdef CORNERS
+    // A corner-texel sample already takes f32 weights: one fetch, where density_exact takes 8.
+    return density(u);
+#else
     return (scene_flags & FLAG_EXACT_GRADIENT) != 0u ? density_exact(u) : density(u);
+#endif
 }
 
 // SPEC 6: central differences in U with offset h along U's axes.
