@@ -372,16 +372,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         rendered.samples
     );
     if stride::applies(&scene) {
-        let how = match renderer.adaptive_steps(&scene)? {
-            stride::Steps::Bricks => "the per-brick scheme".to_string(),
-            stride::Steps::Stride(k) => format!("{k}x the step, the longest its probes accept"),
-            stride::Steps::Lattice => {
-                "the lattice (no longer step held the bound on the probes)".to_string()
-            }
-        };
         println!(
-            "adaptive steps (adaptive_error {}): {how}",
-            scene.render.adaptive_error
+            "adaptive steps (adaptive_error {}): {}",
+            scene.render.adaptive_error,
+            renderer.adaptive_steps(&scene)?.describe()
         );
     }
     if let Some(n) = args.repeat {

@@ -308,14 +308,15 @@ pub struct Renderer {
     /// Includes the builders of the occupancy grid (`minmax.comp`) and of the precomputed
     /// gradient volume (`gradients.comp`).
     pipelines: Vec<((String, u32, bool), ComputePipeline)>,
-    /// The layout volumes are uploaded in where they fit it ([`VolumeLayout::for_device`]).
+    /// The layout volumes are uploaded in where they fit it (`VKVOL_VOLUME_LAYOUT`,
+    /// [`Renderer::set_volume_layout`]); `None`: the device chooses per volume.
     layout: Option<VolumeLayout>,
     /// Where adaptive steps run.
     adaptive_policy: skipping::AdaptivePolicy,
     /// Where DVR votes ([`Renderer::set_vote_policy`]).
     vote_policy: skipping::VotePolicy,
-    /// What the binding of the layout not in use points at (0: a 1x1x1 3D texture, 11: a
-    /// one-layer 2D array), for the same reason as `gradient_placeholder`.
+    /// What the bindings of the layouts not in use point at (0 and 13: 1x1x1 3D textures, 11:
+    /// a one-layer 2D array), for the same reason as `gradient_placeholder`.
     volume_placeholders: [Image; 3],
     /// What bindings 9 and 10 point at while no gradient volume exists (a descriptor must not
     /// name a destroyed view, even one no bound pipeline reads: lavapipe reads every binding of

@@ -34,6 +34,19 @@ pub enum Steps {
     Lattice,
 }
 
+impl Steps {
+    /// The steps in words, for people (the `Display` form is the bench table's column).
+    pub fn describe(self) -> String {
+        match self {
+            Steps::Bricks => "the per-brick scheme".to_string(),
+            Steps::Stride(k) => format!("{k}x the step, the longest its probes accept"),
+            Steps::Lattice => {
+                "the lattice (no longer step held the bound on the probes)".to_string()
+            }
+        }
+    }
+}
+
 impl std::fmt::Display for Steps {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -126,9 +126,7 @@ impl Target {
             .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
     }
-}
 
-impl Target {
     /// The read-back sample counts summed over all pixels.
     ///
     /// # Errors

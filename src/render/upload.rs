@@ -504,6 +504,25 @@ const VOLUME_FEATURES: vk::FormatFeatureFlags = vk::FormatFeatureFlags::from_raw
         | vk::FormatFeatureFlags::TRANSFER_DST.as_raw(),
 );
 
+/// A 3D image of `dims` texels that shaders sample and uploads fill.
+fn volume_image(
+    device: &Arc<Device>,
+    name: &str,
+    dims: [u32; 3],
+    format: vk::Format,
+) -> Result<Image> {
+    let [nx, ny, nz] = dims;
+    Image::new(
+        device,
+        &ImageDesc {
+            name,
+            kind: ImageKind::D3(nx, ny, nz),
+            format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+        },
+    )
+}
+
 /// Uploads `volume` as a 3D texture (R8 or R16).
 fn upload_3d(device: &Arc<Device>, commands: &mut CommandPool, volume: &Volume) -> Result<Image> {
     let format = match volume.voxels {
@@ -515,16 +534,7 @@ fn upload_3d(device: &Arc<Device>, commands: &mut CommandPool, volume: &Volume) 
         VOLUME_FEATURES,
         "the volume texture with linear filtering",
     )?;
-    let [nx, ny, nz] = volume.dims;
-    let image = Image::new(
-        device,
-        &ImageDesc {
-            name: "volume",
-            kind: ImageKind::D3(nx, ny, nz),
-            format,
-            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
-        },
-    )?;
+    let image = volume_image(device, "volume", volume.dims, format)?;
     let bytes: &[u8] = match &volume.voxels {
         Voxels::U8(v) => v,
         // Vulkan reads buffer data in host byte order; u16 in memory is what R16 expects.
@@ -644,16 +654,12 @@ fn upload_corners(
     commands: &mut CommandPool,
     volume: &Volume,
 ) -> Result<Image> {
-    let [nx, ny, nz] = volume.dims;
     // The device's image first: where it has no room, nothing is packed on the host.
-    let image = Image::new(
+    let image = volume_image(
         device,
-        &ImageDesc {
-            name: "volume corners",
-            kind: ImageKind::D3(nx, ny, nz),
-            format: corners_format(volume),
-            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
-        },
+        "volume corners",
+        volume.dims,
+        corners_format(volume),
     )?;
     match &volume.voxels {
         Voxels::U8(v) => {

@@ -228,17 +228,13 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
         );
     }
     if let Some(steps) = f.adaptive {
-        let how = match steps {
-            Steps::Bricks => "the per-brick scheme".to_string(),
-            Steps::Stride(k) => format!("{k}x the step"),
-            Steps::Lattice => "the lattice".to_string(),
-        };
-        ui.label(format!("adaptive steps: {how}")).on_hover_text(
-            "What the adaptive bound bought this view: the longest step whose probe (the frame \
+        ui.label(format!("adaptive steps: {}", steps.describe()))
+            .on_hover_text(
+                "What the adaptive bound bought this view: the longest step whose probe (the frame \
              at a quarter of its size) stays within the bound of the lattice image, the per-brick \
              scheme where it pays, or the lattice where no longer step held the bound. While the \
              view moves it keeps the last probed scene's steps",
-        );
+            );
     }
     if let Some(l) = &panel.loading {
         ui.label(RichText::new(format!("loading {l} ...")).color(Color32::YELLOW));
