@@ -49,6 +49,7 @@ const uint FLAG_SKIP_ENTRY = 4096u;
 const uint FLAG_CLEAR = 8192u;
 const uint FLAG_COUNT = 16384u;
 const uint FLAG_CELL_GRADIENT = 32768u;
+const uint FLAG_GRADIENT_DENSITY = 65536u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
@@ -235,8 +236,9 @@ float voxel(ivec3 i) {
 #endif
 }
 
-// SPEC 2: trilinear sample at u in U (uvw = (u + 1) / 2), through the window.
-float density(vec3 u) {
+// SPEC 2: the trilinear sample at u in U (uvw = (u + 1) / 2) of the normalized values, before
+// the window.
+float trilinear(vec3 u) {
     vec3 uvw = u * 0.5 + 0.5;
 #ifdef PAIRS
     // Clamp to edge along z as the sampler does along x and y: texel z in [0, n - 1], where the
@@ -245,13 +247,18 @@ float density(vec3 u) {
     float z = clamp(uvw.z * n - 0.5, 0.0, n - 1.0);
     float layer = floor(z);
     vec2 v = textureLod(sampler2DArray(volume_pairs, linear_clamp), vec3(uvw.xy, layer), 0.0).rg;
-    return window(mix(v.x, v.y, z - layer));
+    return mix(v.x, v.y, z - layer);
 #elif defined(CORNERS)
     CornerSample s = corner_sample(u);
-    return window(corner_lerp(s.c, s.w));
+    return corner_lerp(s.c, s.w);
 #else
-    return window(textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r);
+    return textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r;
 #endif
+}
+
+// SPEC 2: the density at u, the trilinear sample through the window.
+float density(vec3 u) {
+    return window(trilinear(u));
 }
 
 // SPEC 4: (d, d, d, d) or LUT(d), the LUT read at texel coordinate d N - 0.5 by the sampler.

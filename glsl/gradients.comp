@@ -1,8 +1,10 @@
 #version 450
 // The precomputed gradient volume for shaded DVR (`render.shading.gradients = precomputed`):
 // per voxel, central differences of the normalized values with a one-voxel offset (one-sided at
-// the faces), in value units per unit of U; the window is applied by the reader. One invocation
-// per voxel.
+// the faces), in value units per unit of U, and the normalized value itself (the fourth
+// channel: with FLAG_GRADIENT_DENSITY the reader samples densities there, so one filtered read
+// gives a sample's density and its gradient); the window is applied by the reader. One
+// invocation per voxel.
 #include "common.glsl"
 
 // Binding 10: the gradient volume (RGBA16F), read back through binding 9 by dvr.comp.
@@ -25,5 +27,5 @@ void main() {
         float span = float(hi[a] - lo[a]) * 2.0 / float(n[a]);
         g[a] = span > 0.0 ? (voxel(hi) - voxel(lo)) / span : 0.0;
     }
-    imageStore(gradient_out, i, vec4(g, 0.0));
+    imageStore(gradient_out, i, vec4(g, voxel(i)));
 }

@@ -12,7 +12,13 @@
 //                                standing for `len` lattice steps (1 but with ADAPTIVE); true
 //                                ends the march there
 //
-// The pass keeps its own state in globals the hooks share (private to an invocation).
+// The pass keeps its own state in globals the hooks share (private to an invocation). A pass
+// may define MARCH_DENSITY, before the include, as the function that reads a sample's density
+// (SPEC 2's trilinear density; density() where it does not).
+
+#ifndef MARCH_DENSITY
+#define MARCH_DENSITY density
+#endif
 
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
 // the march, k is left at that sample; else at span.end.
@@ -46,7 +52,7 @@ uint march(Ray ray, Span span, inout uint k) {
             do {
                 t = sample_t(ray, k);
                 u = ray.eye_unit + t * ray.dir_unit;
-                d = density(u);
+                d = MARCH_DENSITY(u);
                 samples++;
                 k++;
             } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
@@ -65,7 +71,7 @@ uint march(Ray ray, Span span, inout uint k) {
 #endif
             float t = sample_t(ray, k);
             vec3 u = ray.eye_unit + t * ray.dir_unit;
-            float d = density(u);
+            float d = MARCH_DENSITY(u);
             samples++;
             // The last sample of a run may stand for fewer steps than the stride.
             if (march_visit(k, t, u, d, min(stride, run_end - k))) {

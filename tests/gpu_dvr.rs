@@ -141,6 +141,23 @@ fn mip_gray_and_tf() {
     );
     let extra = format!(r#"{BANDED_TF}, "render": {{"mode": "mip", "threshold": 0.4}}"#);
     check("mip_tf", &small_scene(&extra, 80, 80));
+    // The pass takes the running maximum before the window and applies the window and the
+    // threshold once: a window that clamps both ends and a threshold inside it must give SPEC
+    // 5's image (the largest windowed density over the threshold).
+    let windowed = Scene::from_json(
+        r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 41}, "window": [0.3, 0.6]},
+            "camera": {"eye": [1.6, 1.9, 2.6], "width": 80, "height": 80},
+            "render": {"mode": "mip", "classification": "gray", "threshold": 0.5}}"#,
+        ".".into(),
+    )
+    .expect("scene");
+    let frame = check("mip_windowed", &windowed).frame;
+    // Both kinds of pixel occur: background (no density over the threshold) and lit.
+    let alpha = |keep: fn(f32) -> bool| frame.pixels.iter().any(|p| keep(p[3]));
+    assert!(
+        alpha(|a| a == 0.0) && alpha(|a| a > 0.5),
+        "mip_windowed: background and lit pixels"
+    );
 }
 
 #[test]

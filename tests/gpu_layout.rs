@@ -11,7 +11,9 @@ use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
 use vkvol::render::VolumeLayout;
-use vkvol::render::params::{FLAG_CELL_GRADIENT, cell_gradient_fits};
+use vkvol::render::params::{
+    FLAG_CELL_GRADIENT, FLAG_GRADIENT_DENSITY, cell_gradient_fits, density_in_gradients,
+};
 use vkvol::scene::{GradientSource, Scene};
 use vkvol::volume::{Volume, Voxels};
 
@@ -128,6 +130,23 @@ fn check_each(
                 gpu.flags & FLAG_CELL_GRADIENT != 0,
                 cells,
                 "{name} ({layout:?}): the cell gradient"
+            );
+            // Precomputed gradients of 8-bit data carry the densities too; 16-bit data keeps
+            // its own precision in the volume texture.
+            let bits = match volume.voxels {
+                Voxels::U8(_) => 8,
+                Voxels::U16(_) => 16,
+            };
+            let from_gradients = scene
+                .render
+                .shading
+                .as_ref()
+                .is_some_and(|sh| sh.gradients == GradientSource::Precomputed)
+                && density_in_gradients(bits);
+            assert_eq!(
+                gpu.flags & FLAG_GRADIENT_DENSITY != 0,
+                from_gradients,
+                "{name} ({layout:?}): densities from the gradient volume"
             );
             assert_close(
                 &format!("{name}_{layout:?}"),

@@ -316,6 +316,11 @@ impl Renderer {
         {
             params.flags |= params::FLAG_CELL_GRADIENT;
         }
+        if variant.shade == Some(super::ShadePath::Volume)
+            && params::density_in_gradients(volume.voxel_bits)
+        {
+            params.flags |= params::FLAG_GRADIENT_DENSITY;
+        }
         if pass == Pass::Dvr && self.vote_policy.votes(mask.clear_fraction > MIN_CLEAR) {
             params.flags |= params::FLAG_CLEAR;
         }

@@ -46,6 +46,18 @@ pub const FLAG_COUNT: u32 = 16384;
 /// neighbour per axis (`gradient_cells` in `glsl/gradient.glsl`): set by the renderer where the
 /// offset is at most half a texel on every axis ([`cell_gradient_fits`]).
 pub const FLAG_CELL_GRADIENT: u32 = 32768;
+/// Shaded DVR with precomputed gradients of 8-bit data reads each sample's density from the
+/// gradient volume's fourth channel, in the one filtered read that also gives its gradient
+/// (`march_density` in `glsl/dvr.comp`): set by the renderer where that channel holds the data
+/// to within a sixteenth of an 8-bit step ([`density_in_gradients`]).
+pub const FLAG_GRADIENT_DENSITY: u32 = 65536;
+
+/// Whether the gradient volume's fourth channel (f16, `gradients.comp`) carries `voxel_bits`
+/// data closely enough to sample densities from: an 8-bit value k / 255 is within 2^-12 of its
+/// nearest f16 (a sixteenth of a step). 16-bit data would lose up to 4 of its bits there.
+pub fn density_in_gradients(voxel_bits: u32) -> bool {
+    voxel_bits == 8
+}
 
 /// Whether central differences at offset `h` (in U) over a volume of `dims` voxels stay within
 /// half a texel on every axis: then at most one tap of each pair leaves the sample's cell, by
@@ -56,7 +68,7 @@ pub fn cell_gradient_fits(h: f64, dims: [u32; 3]) -> bool {
 }
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 16] = [
+pub const FLAGS: [(&str, u32); 17] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -73,6 +85,7 @@ pub const FLAGS: [(&str, u32); 16] = [
     ("FLAG_CLEAR", FLAG_CLEAR),
     ("FLAG_COUNT", FLAG_COUNT),
     ("FLAG_CELL_GRADIENT", FLAG_CELL_GRADIENT),
+    ("FLAG_GRADIENT_DENSITY", FLAG_GRADIENT_DENSITY),
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the
