@@ -37,6 +37,10 @@ float march_density(vec3 u) {
     return density(u);
 }
 #define MARCH_DENSITY march_density
+// Clear samples take the volume's own read: the gradient volume's costs about twice as much,
+// and only a sample some lane composites needs it (aneurism's preset: 89 -> 104 ms reading
+// every sample there, VisMale's pair scene 167 -> 140 ms).
+#define MARCH_VISIBLE ((scene_flags & FLAG_GRADIENT_DENSITY) != 0u)
 #endif
 
 // SPEC 4b's gradient at u: central differences of the trilinear density, or the precomputed

@@ -13,11 +13,21 @@
 //                                ends the march there
 //
 // The pass keeps its own state in globals the hooks share (private to an invocation). A pass
-// may define MARCH_DENSITY, before the include, as the function that reads a sample's density
-// (SPEC 2's trilinear density; density() where it does not).
+// may define, before the include:
+//
+//   MARCH_DENSITY                the function that reads a sample's density (SPEC 2's
+//                                trilinear density; density() where it does not)
+//   MARCH_VISIBLE                with MARCH_CLEAR, a bool: where true, lanes read on through
+//                                clear samples with density() and re-read the samples some
+//                                lane composites, and those after it while some lane's add
+//                                something, with MARCH_DENSITY (a dearer read that gives more:
+//                                shaded DVR's densities with their gradients)
 
 #ifndef MARCH_DENSITY
 #define MARCH_DENSITY density
+#endif
+#ifndef MARCH_VISIBLE
+#define MARCH_VISIBLE false
 #endif
 
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
@@ -52,11 +62,34 @@ uint march(Ray ray, Span span, inout uint k) {
             do {
                 t = sample_t(ray, k);
                 u = ray.eye_unit + t * ray.dir_unit;
-                d = MARCH_DENSITY(u);
+                d = MARCH_VISIBLE ? density(u) : MARCH_DENSITY(u);
                 samples++;
                 k++;
             } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
                      && subgroup_all(d <= p.clear_below));
+            if (MARCH_VISIBLE) {
+                // From the sample the lanes stopped at (read again: not counted again), the
+                // dearer read, for as long as some lane's sample adds something.
+                k--;
+                bool again = true;
+                do {
+                    t = sample_t(ray, k);
+                    u = ray.eye_unit + t * ray.dir_unit;
+                    d = MARCH_DENSITY(u);
+                    samples += again ? 0u : 1u;
+                    again = false;
+                    if (march_visit(k, t, u, d, 1u)) {
+                        ended = true;
+                        break;
+                    }
+                    k++;
+                } while (k < run_end && ((scene_flags & FLAG_CLEAR) == 0u
+                                         || !subgroup_all(d <= p.clear_below)));
+                if (ended) {
+                    break;
+                }
+                continue;
+            }
             if (march_visit(k - 1u, t, u, d, 1u)) {
                 k--;
                 ended = true;

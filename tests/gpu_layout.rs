@@ -148,6 +148,9 @@ fn check_each(
                 from_gradients,
                 "{name} ({layout:?}): densities from the gradient volume"
             );
+            if name == "shaded_precomputed_8bit" {
+                assert!(from_gradients, "{name} ({layout:?}) covers that path");
+            }
             assert_close(
                 &format!("{name}_{layout:?}"),
                 &gpu.frame,

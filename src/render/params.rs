@@ -46,10 +46,12 @@ pub const FLAG_COUNT: u32 = 16384;
 /// neighbour per axis (`gradient_cells` in `glsl/gradient.glsl`): set by the renderer where the
 /// offset is at most half a texel on every axis ([`cell_gradient_fits`]).
 pub const FLAG_CELL_GRADIENT: u32 = 32768;
-/// Shaded DVR with precomputed gradients of 8-bit data reads each sample's density from the
-/// gradient volume's fourth channel, in the one filtered read that also gives its gradient
-/// (`march_density` in `glsl/dvr.comp`): set by the renderer where that channel holds the data
-/// to within a sixteenth of an 8-bit step ([`density_in_gradients`]).
+/// Shaded DVR with precomputed gradients of 8-bit data reads the density of each sample it
+/// composites from the gradient volume's fourth channel, in the one filtered read that also
+/// gives its gradient (`march_density` in `glsl/dvr.comp`; samples that add nothing in every
+/// lane keep the volume's cheaper read, `MARCH_VISIBLE` in `glsl/march.glsl`): set by the
+/// renderer where that channel holds the data to within a sixteenth of an 8-bit step
+/// ([`density_in_gradients`]).
 pub const FLAG_GRADIENT_DENSITY: u32 = 65536;
 
 /// Whether the gradient volume's fourth channel (f16, `gradients.comp`) carries `voxel_bits`
