@@ -7,6 +7,7 @@ mod common;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
+use vkvol::render::VolumeLayout;
 use vkvol::scene::{GradientFilter, Scene};
 use vkvol::volume::{Volume, Voxels};
 
@@ -211,9 +212,11 @@ fn shaded_skipping_is_bit_identical_and_flat_fields_stay_finite() {
 const SWEEP_H: [f64; 7] = [1e-4, 1e-3, 3e-3, 0.01, 0.03, 0.1, 0.2];
 
 /// The stability sweep (issue 12): gradient offsets from 1e-4 to 0.2 on both filter paths, 16-
-/// and 8-bit data, a flat field and noise. Never a NaN on either side; on the exact path (f32
-/// weights) the GPU stays within the DVR tolerance of the reference at every h; the table shows
-/// where the sampler's 8-bit weights take over.
+/// and 8-bit data, a flat field and noise, in slice pairs (where the sampler path reads through
+/// the device's filter weights) and corner texels (f32 weights on both paths, and the sample's
+/// cell at offsets under half a texel). Never a NaN on either side; on the exact path the GPU
+/// stays within the DVR tolerance of the reference at every h; the table shows where the
+/// sampler's 8-bit weights take over.
 #[test]
 fn stability_sweep_and_table() {
     let sphere_text = format!(
@@ -243,38 +246,53 @@ fn stability_sweep_and_table() {
     // Flat: the window maps every voxel of the sphere field's corner region to 0 or 1.
     let mut flat = sphere.clone();
     flat.volume.window = [0.0, 1e-6];
-    println!("| field | h | filter | bits | RMSE vs reference | max | NaN |");
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    println!("| layout | field | h | filter | bits | RMSE vs reference | max | NaN |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     let Some(mut r) = renderer() else { return };
+    let default = r.volume_layout();
     let cases: [(&str, &Scene, &Volume, u32); 4] = [
         ("sphere", &sphere, &sphere16, 16),
         ("sphere", &sphere, &sphere8, 8),
         ("noise", &sphere, &noise, 16),
         ("flat", &flat, &sphere16, 16),
     ];
-    for (field, scene, volume, bits) in cases {
-        for filter in [GradientFilter::Hardware, GradientFilter::Exact] {
-            for h in SWEEP_H {
-                let mut s = scene.clone();
-                s.iso.gradient_filter = filter;
-                if let Some(sh) = s.render.shading.as_mut() {
-                    sh.gradient_h = Some(h);
-                }
-                let cpu = reference::render(&s, volume);
-                let gpu = gpu_render(&mut r, &s, volume).frame;
-                let nan = cpu.non_finite_count() + gpu.non_finite_count();
-                let d = compare(&gpu, &cpu, 4.0 / 255.0).unwrap();
-                println!(
-                    "| {field} | {h} | {filter:?} | {bits} | {:.5} | {:.4} | {nan} |",
-                    d.rmse, d.max_abs
-                );
-                assert_eq!(nan, 0, "{field} h {h} {filter:?} {bits}-bit: NaN");
-                if filter == GradientFilter::Exact && field != "noise" {
-                    assert!(
-                        d.rmse <= TEXTURE_FILTER.rmse,
-                        "{field} h {h} exact {bits}-bit: {d}"
-                    );
-                }
+    for layout in [VolumeLayout::SlicePairs, VolumeLayout::Corners] {
+        r.set_volume_layout(Some(layout));
+        for (field, scene, volume, bits) in cases {
+            sweep(&mut r, layout, field, scene, volume, bits);
+        }
+    }
+    r.set_volume_layout(default);
+}
+
+/// One case of the stability sweep: every offset on both filter paths, one table row each.
+fn sweep(
+    r: &mut common::Gpu,
+    layout: VolumeLayout,
+    field: &str,
+    scene: &Scene,
+    volume: &Volume,
+    bits: u32,
+) {
+    for filter in [GradientFilter::Hardware, GradientFilter::Exact] {
+        for h in SWEEP_H {
+            let mut s = scene.clone();
+            s.iso.gradient_filter = filter;
+            if let Some(sh) = s.render.shading.as_mut() {
+                sh.gradient_h = Some(h);
+            }
+            let cpu = reference::render(&s, volume);
+            let gpu = gpu_render(r, &s, volume).frame;
+            let nan = cpu.non_finite_count() + gpu.non_finite_count();
+            let d = compare(&gpu, &cpu, 4.0 / 255.0).unwrap();
+            println!(
+                "| {layout:?} | {field} | {h} | {filter:?} | {bits} | {:.5} | {:.4} | {nan} |",
+                d.rmse, d.max_abs
+            );
+            let case = format!("{layout:?} {field} h {h} {filter:?} {bits}-bit");
+            assert_eq!(nan, 0, "{case}: NaN");
+            if filter == GradientFilter::Exact && field != "noise" {
+                assert!(d.rmse <= TEXTURE_FILTER.rmse, "{case}: {d}");
             }
         }
     }
