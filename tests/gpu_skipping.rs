@@ -233,3 +233,64 @@ fn few_empty_bricks_are_skipped_at_the_rays_ends_only() {
         );
     }
 }
+
+/// An `n`³ 8-bit volume of 200 inside the box `[lo, hi)³` but for a cavity `[lo + t, hi - t)³`
+/// (none where `t` is 0), 0 elsewhere.
+fn box_shell(n: u32, lo: u32, hi: u32, t: u32) -> Volume {
+    let inside = |v: u32, a: u32, b: u32| v >= a && v < b;
+    let mut data = Vec::with_capacity((n * n * n) as usize);
+    for z in 0..n {
+        for y in 0..n {
+            for x in 0..n {
+                let in_box = [x, y, z].iter().all(|&v| inside(v, lo, hi));
+                let in_cavity = t > 0 && [x, y, z].iter().all(|&v| inside(v, lo + t, hi - t));
+                data.push(if in_box && !in_cavity { 200 } else { 0 });
+            }
+        }
+    }
+    Volume::new(
+        "box shell",
+        [n; 3],
+        [1.0; 3],
+        Voxels::U8(data),
+        SourceInfo {
+            format: "test".into(),
+            source_type: SourceType::U8,
+            value_range: (0.0, 255.0),
+            credits: vec![],
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn mip_walks_its_runs_only_where_cavities_make_it_pay() {
+    use vkvol::render::params::{FLAG_SKIP, FLAG_SKIP_ENTRY};
+    let side = vkvol::render::skipping::BRICK_SIDE;
+    let s = scene(
+        r#"{"volume": {"synthetic": {"kind": "sphere", "n": 4}},
+            "camera": {"eye": [1.4, 1.1, 2.7], "width": 48, "height": 48},
+            "render": {"mode": "mip", "classification": "gray", "threshold": 0.1}}"#,
+    );
+    // A hollow box whose cavity holds whole bricks (8 of 216), and the same box solid; the
+    // bricks around the box are empty.
+    for (name, thickness, walk) in [("hollow", 2, true), ("solid", 0, false)] {
+        let volume = box_shell(6 * side, side + 2, 5 * side - 2, thickness);
+        let Some((off, on)) = same_with_and_without(&format!("mip_{name}"), &s, &volume) else {
+            return;
+        };
+        assert!(
+            on < off,
+            "mip_{name}: skipping saved nothing ({off} -> {on})"
+        );
+        let Some(mut r) = renderer() else { return };
+        r.upload_volume(&volume).expect("upload");
+        let flags = render(&mut r, &s, true).flags;
+        let expected = if walk { FLAG_SKIP } else { FLAG_SKIP_ENTRY };
+        assert_eq!(
+            flags & (FLAG_SKIP | FLAG_SKIP_ENTRY),
+            expected,
+            "mip_{name}: flags {flags:#x}"
+        );
+    }
+}

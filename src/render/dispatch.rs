@@ -57,6 +57,22 @@ fn min_empty(pass: Pass) -> f64 {
     }
 }
 
+/// MIP walks its runs (judging each brick against the running maximum) only where more than
+/// this fraction of the bricks are empty cavities, which skipping at a ray's ends cannot remove
+/// (docs/perf.md §12: the teapot's 3.5% walks 4% faster; Lobster, Engine, brain, Daisy and
+/// aneurism, none or 0.15%, run 2-14% faster skipping at the ends only).
+const MIN_ENCLOSED_MIP: f64 = 0.01;
+
+/// Whether `pass` walks every run through the brick grid (`FLAG_SKIP`) rather than skipping
+/// the empty bricks at a ray's two ends only (`FLAG_SKIP_ENTRY`, DVR and MIP): DVR past
+/// [`min_empty`] empty bricks, MIP where cavities make the walk pay, the others always.
+fn walks(pass: Pass, mask: &super::upload::MaskStats) -> bool {
+    match pass {
+        Pass::Mip => mask.enclosed_fraction > MIN_ENCLOSED_MIP,
+        _ => mask.empty_fraction > min_empty(pass),
+    }
+}
+
 /// DVR's lanes vote to read on together through samples that add nothing only where more than
 /// this fraction of the non-empty bricks holds such a density (docs/perf.md §9): elsewhere the
 /// vote would cost each sample more than it saves.
@@ -295,11 +311,11 @@ impl Renderer {
             // Adaptive steps walk every brick, skipping or not: the walk reads their variation.
             params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
         } else if scene.render.empty_space_skipping && pass.skips() && empty_fraction > 0.0 {
-            // Walking every run pays only past min_empty; below it DVR skips the empty bricks
-            // at a ray's two ends only (one walk each, no runs).
-            if empty_fraction > min_empty(pass) {
+            // Walking every run pays only where `walks` says; elsewhere DVR and MIP skip the
+            // empty bricks at a ray's two ends only (one walk each, no runs).
+            if walks(pass, &mask) {
                 params.flags |= params::FLAG_SKIP;
-            } else if pass == Pass::Dvr {
+            } else if matches!(pass, Pass::Dvr | Pass::Mip) {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
         }

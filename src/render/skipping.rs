@@ -359,6 +359,51 @@ impl BrickGrid {
         clear as f64 / kept.max(1) as f64
     }
 
+    /// The fraction of the bricks that `info` marks empty and that no path of empty bricks
+    /// (through faces) joins to the grid's boundary: cavities, which a ray can meet only between
+    /// non-empty bricks. Skipping at a ray's two ends (`FLAG_SKIP_ENTRY`) removes every other
+    /// empty brick it crosses before its first non-empty one and after its last, though not the
+    /// gaps between two parts.
+    pub fn enclosed_fraction(&self, info: &[[f32; 2]]) -> f64 {
+        let [nx, ny, nz] = self.dims.map(|n| n as usize);
+        let index = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+        let empty = |i: usize| info.get(i) == Some(&EMPTY);
+        let mut reached = vec![false; info.len()];
+        let mut queue = Vec::new();
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let boundary =
+                        x == 0 || y == 0 || z == 0 || x + 1 == nx || y + 1 == ny || z + 1 == nz;
+                    let i = index(x, y, z);
+                    if boundary && empty(i) {
+                        reached[i] = true;
+                        queue.push([x, y, z]);
+                    }
+                }
+            }
+        }
+        while let Some([x, y, z]) = queue.pop() {
+            let neighbours = [
+                (x > 0).then(|| [x - 1, y, z]),
+                (x + 1 < nx).then(|| [x + 1, y, z]),
+                (y > 0).then(|| [x, y - 1, z]),
+                (y + 1 < ny).then(|| [x, y + 1, z]),
+                (z > 0).then(|| [x, y, z - 1]),
+                (z + 1 < nz).then(|| [x, y, z + 1]),
+            ];
+            for [a, b, c] in neighbours.into_iter().flatten() {
+                let i = index(a, b, c);
+                if empty(i) && !reached[i] {
+                    reached[i] = true;
+                    queue.push([a, b, c]);
+                }
+            }
+        }
+        let enclosed = (0..info.len()).filter(|&i| empty(i) && !reached[i]).count();
+        enclosed as f64 / info.len().max(1) as f64
+    }
+
     /// The brick info for `key`: [`EMPTY`] for a brick where no sample can add anything, else
     /// the brick's variation and slope (both >= 0; see the module doc).
     pub fn brick_info(&self, key: &MaskKey) -> Vec<[f32; 2]> {
@@ -460,6 +505,41 @@ mod tests {
             [64; 3],
             [1.0; 3],
         )
+    }
+
+    #[test]
+    fn enclosed_bricks_are_the_empty_ones_no_empty_path_joins_to_the_boundary() {
+        let grid = BrickGrid {
+            dims: [5, 5, 5],
+            ranges: vec![[0.0, 1.0]; 125],
+            slopes: vec![0.0; 125],
+        };
+        let index = |x: usize, y: usize, z: usize| x + 5 * (y + 5 * z);
+        let full = [0.1, 0.0];
+        // A hollow 3^3 shell around the centre brick, everything else empty.
+        let mut info = vec![EMPTY; 125];
+        for z in 1..4 {
+            for y in 1..4 {
+                for x in 1..4 {
+                    info[index(x, y, z)] = full;
+                }
+            }
+        }
+        assert_eq!(grid.enclosed_fraction(&info), 0.0, "a solid block");
+        info[index(2, 2, 2)] = EMPTY;
+        assert_eq!(
+            grid.enclosed_fraction(&info),
+            1.0 / 125.0,
+            "its hollow centre"
+        );
+        // A hole in the shell joins the centre to the outside.
+        info[index(2, 2, 1)] = EMPTY;
+        assert_eq!(grid.enclosed_fraction(&info), 0.0, "a shell with a hole");
+        // Diagonal neighbours do not join: only faces.
+        let mut info = vec![full; 125];
+        info[index(1, 1, 1)] = EMPTY;
+        info[index(0, 0, 0)] = EMPTY;
+        assert_eq!(grid.enclosed_fraction(&info), 1.0 / 125.0, "a corner away");
     }
 
     /// 1 for an empty brick, else 0.

@@ -50,6 +50,8 @@ pub(super) struct MaskStats {
     pub(super) empty_fraction: f64,
     /// The fraction of the non-empty bricks that hold a density whose samples add nothing.
     pub(super) clear_fraction: f64,
+    /// The fraction of the bricks that are empty cavities ([`BrickGrid::enclosed_fraction`]).
+    pub(super) enclosed_fraction: f64,
     /// Whether the scene asks for adaptive steps and they can pay ([`skipping::adaptive_pays`]),
     /// whatever the renderer's policy.
     pub(super) adaptive_pays: bool,
@@ -68,6 +70,8 @@ struct Bricks {
     empty_fraction: f64,
     /// The fraction of the others whose smallest density adds nothing (`params::clear_below`).
     clear_fraction: f64,
+    /// The fraction of all bricks that are empty and enclosed by non-empty ones.
+    enclosed_fraction: f64,
     /// The info in `mask`, kept to judge whether adaptive steps pay.
     info: Vec<[f32; 2]>,
 }
@@ -285,6 +289,7 @@ impl Renderer {
             key: None,
             empty_fraction: 0.0,
             clear_fraction: 0.0,
+            enclosed_fraction: 0.0,
             info: Vec::new(),
         })
     }
@@ -295,6 +300,7 @@ impl Renderer {
         let none = MaskStats {
             empty_fraction: 0.0,
             clear_fraction: 0.0,
+            enclosed_fraction: 0.0,
             adaptive_pays: false,
         };
         let Some(lut) = self.lut_baked.as_ref() else {
@@ -326,6 +332,7 @@ impl Renderer {
                 scene.volume.window,
                 super::params::clear_below(scene, lut),
             );
+            bricks.enclosed_fraction = bricks.grid.enclosed_fraction(&info);
             bricks.info = info;
             bricks.key = Some(key);
         }
@@ -333,6 +340,7 @@ impl Renderer {
         Ok(MaskStats {
             empty_fraction: bricks.empty_fraction,
             clear_fraction: bricks.clear_fraction,
+            enclosed_fraction: bricks.enclosed_fraction,
             adaptive_pays: pass == Pass::Dvr
                 && e > 0.0
                 && skipping::adaptive_pays(
