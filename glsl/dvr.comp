@@ -41,6 +41,10 @@ float march_density(vec3 u) {
 // and only a sample some lane composites needs it (aneurism's preset: 89 -> 104 ms reading
 // every sample there, VisMale's pair scene 167 -> 140 ms).
 #define MARCH_VISIBLE ((scene_flags & FLAG_GRADIENT_DENSITY) != 0u)
+// The two reads of a normalized value differ by the volume read's filter weights (8 bits on
+// lavapipe: under 3/512 over three lerps), its 8-bit result (1/510) and the f16 channel
+// (2^-12): under 1/64, through the window's scale.
+#define MARCH_CLEAR_MARGIN (p.window_scale / 64.0)
 #endif
 
 // SPEC 4b's gradient at u: central differences of the trilinear density, or the precomputed

@@ -22,12 +22,20 @@
 //                                lane composites, and those after it while some lane's add
 //                                something, with MARCH_DENSITY (a dearer read that gives more:
 //                                shaded DVR's densities with their gradients)
+//   MARCH_CLEAR_MARGIN           with MARCH_VISIBLE, how far density() can be from
+//                                MARCH_DENSITY: a sample is read on through only where its
+//                                density() is that far under clear_below, so every sample the
+//                                dearer read would composite is composited from it, however
+//                                the runs fall (the image does not depend on skipping)
 
 #ifndef MARCH_DENSITY
 #define MARCH_DENSITY density
 #endif
 #ifndef MARCH_VISIBLE
 #define MARCH_VISIBLE false
+#endif
+#ifndef MARCH_CLEAR_MARGIN
+#define MARCH_CLEAR_MARGIN 0.0
 #endif
 
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
@@ -66,7 +74,8 @@ uint march(Ray ray, Span span, inout uint k) {
                 samples++;
                 k++;
             } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
-                     && subgroup_all(d <= p.clear_below));
+                     && subgroup_all(d <= p.clear_below
+                                     - (MARCH_VISIBLE ? MARCH_CLEAR_MARGIN : 0.0)));
             if (MARCH_VISIBLE) {
                 // From the sample the lanes stopped at (read again: not counted again), the
                 // dearer read, for as long as some lane's sample adds something.

@@ -294,3 +294,34 @@ fn mip_walks_its_runs_only_where_cavities_make_it_pay() {
         );
     }
 }
+
+/// Shaded DVR with precomputed gradients of 8-bit data composites from the gradient volume's
+/// read and reads on through clear samples with the volume's own (`MARCH_VISIBLE`): where the
+/// runs fall must not change which samples are composited, so skipping still changes nothing.
+#[test]
+fn shaded_precomputed_8_bit_is_the_same_with_and_without_skipping() {
+    use vkvol::render::params::FLAG_GRADIENT_DENSITY;
+    let s = scene(&format!(
+        r#"{{{SPHERE}, {CORE_TF}, "render": {{"threshold": 0.45,
+            "shading": {{"ambient": 0.2, "diffuse": 0.7, "specular": 0.3, "shininess": 10.0,
+                         "gradients": "precomputed"}}}}}}"#
+    ));
+    let sphere = vkvol::load_scene_volume(&s).unwrap();
+    let mut volume = sphere.clone();
+    volume.voxels = Voxels::U8(
+        (0..sphere.voxels.len())
+            .map(|i| (sphere.voxels.normalized(i) * 255.0).round() as u8)
+            .collect(),
+    );
+    let Some((off, on)) = same_with_and_without("shaded_precomputed_8bit", &s, &volume) else {
+        return;
+    };
+    assert!(on < off, "skipping saved nothing ({off} -> {on})");
+    let Some(mut r) = renderer() else { return };
+    r.upload_volume(&volume).expect("upload");
+    let flags = render(&mut r, &s, true).flags;
+    assert!(
+        flags & FLAG_GRADIENT_DENSITY != 0,
+        "the scene takes densities from the gradient volume: flags {flags:#x}"
+    );
+}

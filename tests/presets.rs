@@ -1,5 +1,6 @@
 //! The presets in `scenes/`: every file parses and validates; each one whose volume file is here
-//! renders on the GPU (64x64, validation on) to something other than its background. Also the
+//! renders on the GPU (64x64, validation on) to something other than its background, and to the
+//! same image without empty-space skipping. Also the
 //! scene's `volume.load` block and `vkvol info`'s SHA-256 on a generated file.
 
 mod common;
@@ -75,6 +76,23 @@ fn presets_with_their_volume_render_more_than_background() {
             "{}: {:.1}% of pixels differ from the background",
             path.display(),
             100.0 * fraction
+        );
+        // Skipping leaves out only samples that add nothing, whatever each preset's path.
+        let mut plain = scene.clone();
+        plain.render.empty_space_skipping = false;
+        let unskipped = common::gpu_render(&mut renderer, &plain, &volume);
+        let changed = out
+            .frame
+            .pixels
+            .iter()
+            .zip(&unskipped.frame.pixels)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(
+            changed,
+            0,
+            "{}: {changed} pixels change without skipping",
+            path.display()
         );
         if fraction < 0.02 {
             let failed = common::artefact_dir().join(format!(

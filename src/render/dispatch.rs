@@ -43,20 +43,6 @@ fn same_but_camera(a: &Scene, b: &Scene) -> bool {
     a == *b
 }
 
-/// Walking every run of bricks pays once more than this fraction of them is empty (measured on
-/// lavapipe, docs/perf.md §6). DVR: VisMale under the pair TF with 28%, 36%, 54% and 79% of
-/// its bricks empty ran 0.96x, 1.01x, 1.20x and 2.7x as fast with run skipping as without: it
-/// breaks even near a third; under it DVR skips only the empty bricks at a ray's two ends
-/// (`occupied_span` in `glsl/common.glsl`: VisMale 1.12x). MIP and iso walk wherever any brick
-/// is empty: MIP also skips the bricks that cannot beat a ray's running maximum, iso stops at
-/// its first hit.
-fn min_empty(pass: Pass) -> f64 {
-    match pass {
-        Pass::Dvr => 0.33,
-        _ => 0.0,
-    }
-}
-
 /// MIP walks its runs (judging each brick against the running maximum) only where more than
 /// this fraction of the bricks are empty cavities, which skipping at a ray's ends cannot remove
 /// (docs/perf.md §12: the teapot's 3.5% walks 4% faster; Lobster, Engine, brain, Daisy and
@@ -64,12 +50,18 @@ fn min_empty(pass: Pass) -> f64 {
 const MIN_ENCLOSED_MIP: f64 = 0.01;
 
 /// Whether `pass` walks every run through the brick grid (`FLAG_SKIP`) rather than skipping
-/// the empty bricks at a ray's two ends only (`FLAG_SKIP_ENTRY`, DVR and MIP): DVR past
-/// [`min_empty`] empty bricks, MIP where cavities make the walk pay, the others always.
+/// the empty bricks at a ray's two ends only (`FLAG_SKIP_ENTRY`, `occupied_span` in
+/// `glsl/common.glsl`). DVR never walks on the lattice: since its lanes read on together
+/// through samples that add nothing (the vote, docs/perf.md §9), a walk costs more than the
+/// samples it leaves out, on every scene measured (docs/perf.md §12: Engine, Daisy, Lobster,
+/// aneurism, brain, dti-b0 and the teapot 4-13% faster at the ends only, the rest even). MIP
+/// walks where cavities make it pay; iso walks wherever a brick is empty (it stops at its first
+/// hit).
 fn walks(pass: Pass, mask: &super::upload::MaskStats) -> bool {
     match pass {
+        Pass::Dvr => false,
         Pass::Mip => mask.enclosed_fraction > MIN_ENCLOSED_MIP,
-        _ => mask.empty_fraction > min_empty(pass),
+        _ => true,
     }
 }
 
