@@ -6,7 +6,7 @@ mod common;
 use common::{assert_validation_silent, renderer};
 use vkvol::render::{OutputFormat, Rendered, Renderer};
 use vkvol::scene::Scene;
-use vkvol::volume::{SourceInfo, SourceType, Volume, Voxels};
+use vkvol::volume::{Volume, Voxels};
 
 fn render(r: &mut Renderer, scene: &Scene, skip: bool) -> Rendered {
     let mut scene = scene.clone();
@@ -23,13 +23,7 @@ fn same_with_and_without(name: &str, scene: &Scene, volume: &Volume) -> Option<(
     r.upload_volume(volume).expect("upload");
     let off = render(&mut r, scene, false);
     let on = render(&mut r, scene, true);
-    let differing = off
-        .frame
-        .pixels
-        .iter()
-        .zip(&on.frame.pixels)
-        .filter(|(a, b)| a != b)
-        .count();
+    let differing = common::changed_pixels(&off.frame, &on.frame);
     assert_eq!(
         differing, 0,
         "{name}: {differing} pixels change with skipping"
@@ -116,20 +110,7 @@ fn plane_at_brick_border() -> Volume {
 /// An `n`³ 8-bit volume whose voxels depend on x only: `value(x)`.
 fn varying_along_x(name: &str, n: u32, value: impl Fn(u32) -> u8) -> Volume {
     let row: Vec<u8> = (0..n).map(value).collect();
-    let data = row.repeat((n * n) as usize);
-    Volume::new(
-        name,
-        [n; 3],
-        [1.0; 3],
-        Voxels::U8(data),
-        SourceInfo {
-            format: "test".into(),
-            source_type: SourceType::U8,
-            value_range: (0.0, 255.0),
-            credits: vec![],
-        },
-    )
-    .unwrap()
+    common::u8_volume(name, [n; 3], row.repeat((n * n) as usize))
 }
 
 #[test]
@@ -248,19 +229,7 @@ fn box_shell(n: u32, lo: u32, hi: u32, t: u32) -> Volume {
             }
         }
     }
-    Volume::new(
-        "box shell",
-        [n; 3],
-        [1.0; 3],
-        Voxels::U8(data),
-        SourceInfo {
-            format: "test".into(),
-            source_type: SourceType::U8,
-            value_range: (0.0, 255.0),
-            credits: vec![],
-        },
-    )
-    .unwrap()
+    common::u8_volume("box shell", [n; 3], data)
 }
 
 #[test]

@@ -81,13 +81,7 @@ fn presets_with_their_volume_render_more_than_background() {
         let mut plain = scene.clone();
         plain.render.empty_space_skipping = false;
         let unskipped = common::gpu_render(&mut renderer, &plain, &volume);
-        let changed = out
-            .frame
-            .pixels
-            .iter()
-            .zip(&unskipped.frame.pixels)
-            .filter(|(a, b)| a != b)
-            .count();
+        let changed = common::changed_pixels(&out.frame, &unskipped.frame);
         assert_eq!(
             changed,
             0,

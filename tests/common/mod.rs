@@ -205,6 +205,33 @@ pub fn eight_bit(volume: &Volume) -> Volume {
     v
 }
 
+/// How many pixels of `a` and `b` (the same size) differ at all.
+pub fn changed_pixels(a: &Frame, b: &Frame) -> usize {
+    a.pixels
+        .iter()
+        .zip(&b.pixels)
+        .filter(|(p, q)| p != q)
+        .count()
+}
+
+/// A `dims` 8-bit volume of `data` (x fastest), unit spacing.
+pub fn u8_volume(name: &str, dims: [u32; 3], data: Vec<u8>) -> Volume {
+    use vkvol::volume::{SourceInfo, SourceType};
+    Volume::new(
+        name,
+        dims,
+        [1.0; 3],
+        Voxels::U8(data),
+        SourceInfo {
+            format: "test".into(),
+            source_type: SourceType::U8,
+            value_range: (0.0, 255.0),
+            credits: vec![],
+        },
+    )
+    .expect("test volume")
+}
+
 /// A `n`³ volume whose every voxel holds the 16-bit value `q`: trilinear filtering of it gives
 /// `q / 65535` everywhere, so a ray's samples all see one density (the closed-form cases).
 pub fn constant_volume(n: u32, q: u16) -> Volume {
