@@ -37,6 +37,9 @@ bool march_visit(uint k, float t, vec3 u, float v, uint len) {
 // The march hands march_visit the values before the window.
 #define MARCH_DENSITY trilinear
 
+// Short runs where MIP walks (volumes with cavities): a brick is judged against the running
+// maximum where a run starts, so runs of 4 bricks skip more than runs to the next empty brick
+// (Engine: 7.2 M samples against 9.9 M).
 #define PASS_RUN_BRICKS 4u
 #include "march.glsl"
 

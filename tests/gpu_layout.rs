@@ -133,10 +133,7 @@ fn check_each(
             );
             // Precomputed gradients of 8-bit data carry the densities too; 16-bit data keeps
             // its own precision in the volume texture.
-            let bits = match volume.voxels {
-                Voxels::U8(_) => 8,
-                Voxels::U16(_) => 16,
-            };
+            let bits = 8 * volume.voxels.bytes_per_voxel() as u32;
             let from_gradients = scene
                 .render
                 .shading

@@ -32,6 +32,11 @@ fn same_with_and_without(name: &str, scene: &Scene, volume: &Volume) -> Option<(
         on.samples <= off.samples,
         "{name}: skipping took more samples"
     );
+    // Two images the GPU never wrote would also agree.
+    assert!(
+        on.frame.pixels.iter().any(|p| p[3] > 0.0),
+        "{name}: the GPU drew nothing"
+    );
     eprintln!("{name}: samples {} -> {}", off.samples, on.samples);
     Some((off.samples, on.samples))
 }
