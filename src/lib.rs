@@ -15,6 +15,7 @@ pub mod error;
 pub mod frame;
 pub mod open;
 pub mod output;
+pub mod policy;
 pub mod reference;
 pub mod render;
 pub mod scene;

@@ -305,6 +305,54 @@ pub struct RenderSettings {
     pub adaptive_error: f64,
     /// SPEC §4b: Phong lighting of every visible DVR sample; `null` leaves samples unlit.
     pub shading: Option<Shading>,
+    /// SPEC §3c: the bound `E` (output units) on the image's error against the exact integral;
+    /// `0` leaves the steps to `step` and `adaptive_error`.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub integral_error: f64,
+    /// SPEC §8: the level every sample reads (`0`, the volume itself; an integer) or `"auto"`.
+    #[serde(skip_serializing_if = "LodSetting::is_zero")]
+    pub lod: LodSetting,
+    /// SPEC §8: added to `"auto"`'s level (an integer).
+    #[serde(skip_serializing_if = "is_zero_i32")]
+    pub lod_bias: i32,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_zero_i32(v: &i32) -> bool {
+    *v == 0
+}
+
+/// `render.lod` (SPEC §8) as the file spells it: a level number or the word `"auto"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum LodSetting {
+    /// Level `min(l, last)` everywhere.
+    Level(u32),
+    /// The distance rule.
+    Named(LodWord),
+}
+
+/// The one word `render.lod` takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LodWord {
+    /// `"auto"`.
+    Auto,
+}
+
+impl Default for LodSetting {
+    fn default() -> Self {
+        LodSetting::Level(0)
+    }
+}
+
+impl LodSetting {
+    fn is_zero(&self) -> bool {
+        *self == LodSetting::Level(0)
+    }
 }
 
 /// `render.shading` (SPEC §4b): the Phong coefficients for shaded DVR.
@@ -540,11 +588,24 @@ impl Default for RenderSettings {
             empty_space_skipping: true,
             adaptive_error: 0.0,
             shading: None,
+            integral_error: 0.0,
+            lod: LodSetting::Level(0),
+            lod_bias: 0,
         }
     }
 }
 
 impl RenderSettings {
+    /// The level choice `render.lod` and `render.lod_bias` make (SPEC §8).
+    pub fn lod_policy(&self) -> crate::policy::lod::Lod {
+        match self.lod {
+            LodSetting::Level(l) => crate::policy::lod::Lod::Fixed(l),
+            LodSetting::Named(LodWord::Auto) => crate::policy::lod::Lod::Auto {
+                bias: self.lod_bias,
+            },
+        }
+    }
+
     /// The step the TF's opacity is meant for: `opacity_correction.reference_step`, or the step
     /// itself without opacity correction (then TF opacity is per sample, as the lab had it).
     pub fn absorption_reference_step(&self) -> f64 {

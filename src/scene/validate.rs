@@ -287,6 +287,46 @@ fn render(s: &Scene) -> Result<()> {
             ));
         }
     }
+    in_range(
+        "render.integral_error",
+        r.integral_error,
+        0.0,
+        1.0,
+        "[0, 1] (output units: 1/255 is one PNG level)",
+    )?;
+    if r.integral_error > 0.0 && r.adaptive_error > 0.0 {
+        return Err(Error::scene(
+            "render.integral_error",
+            "`render.adaptive_error` and `render.integral_error` are not both set (SPEC 3c): \
+             set one of them to 0",
+        ));
+    }
+    if r.integral_error > 0.0 {
+        return Err(Error::scene(
+            "render.integral_error",
+            "not supported yet (SPEC 3c): set it to 0",
+        ));
+    }
+    if let super::LodSetting::Level(l) = r.lod
+        && l > 64
+    {
+        return Err(Error::scene(
+            "render.lod",
+            format!("{l} is outside [0, 64] (or \"auto\")"),
+        ));
+    }
+    if !(-64..=64).contains(&r.lod_bias) {
+        return Err(Error::scene(
+            "render.lod_bias",
+            format!("{} is outside [-64, 64]", r.lod_bias),
+        ));
+    }
+    if r.lod != super::LodSetting::Level(0) {
+        return Err(Error::scene(
+            "render.lod",
+            "levels other than 0 are not supported yet (SPEC 8): set it to 0",
+        ));
+    }
     if r.adaptive_error > 0.0 && r.preintegrated {
         return Err(Error::scene(
             "render.adaptive_error",

@@ -6,6 +6,7 @@
 //! SPEC §2 says. File formats live in [`formats`], analytic fields in [`synthetic`], histograms and
 //! hashes in [`stats`], the shared LRU cache in [`cache`]. No Vulkan.
 
+pub mod bricks;
 pub mod cache;
 pub mod formats;
 pub mod stats;
