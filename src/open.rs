@@ -43,6 +43,8 @@ impl LoadDesc {
             atlas_channel: self.atlas_channel,
             downsample: checked.downsample,
             series: self.series.clone(),
+            t: self.t,
+            c: self.c,
         })
     }
 }

@@ -92,6 +92,12 @@ pub struct LoadArgs {
     /// DICOM folders with several series: which one (SeriesInstanceUID or 1-based number).
     #[arg(long, value_name = "UID|N")]
     pub series: Option<String>,
+    /// OME-Zarr: the time point (`t` axis) to read (default 0).
+    #[arg(long = "t", value_name = "T")]
+    pub t: Option<u32>,
+    /// OME-Zarr: the channel (`c` axis) to read (default 0).
+    #[arg(long = "c", value_name = "C")]
+    pub c: Option<u32>,
 }
 
 impl LoadArgs {
@@ -108,6 +114,8 @@ impl LoadArgs {
             atlas_channel: self.atlas_channel,
             downsample: self.downsample,
             series: self.series.clone(),
+            t: self.t,
+            c: self.c,
         }
     }
 

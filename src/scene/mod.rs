@@ -104,6 +104,13 @@ pub struct LoadDesc {
     /// DICOM folders with several series: the SeriesInstanceUID or its 1-based number.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub series: Option<String>,
+    /// OME-Zarr images with a `t` axis: the time point (0 by default; checked against the file
+    /// when it is opened).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t: Option<u32>,
+    /// OME-Zarr images with a `c` axis: the channel (0 by default; checked against the file).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub c: Option<u32>,
 }
 
 /// The largest `volume.load.downsample` factor.

@@ -11,6 +11,7 @@ pub mod cache;
 pub mod formats;
 pub mod stats;
 pub mod synthetic;
+pub mod zarr;
 
 pub use crate::voxel::SourceType;
 

@@ -55,6 +55,10 @@ pub struct LoadOptions {
     /// DICOM folders with several series: the SeriesInstanceUID or the 1-based number in
     /// [`dicom::list_series`]'s order.
     pub series: Option<String>,
+    /// OME-Zarr images with a `t` axis: the time point (default 0).
+    pub t: Option<u32>,
+    /// OME-Zarr images with a `c` axis: the channel (default 0).
+    pub c: Option<u32>,
 }
 
 /// Loads the volume at `path`, choosing the format by its content and name.
@@ -72,6 +76,15 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
         Format::QvisDat => raw::load_dat(path, options)?,
         Format::Raw => raw::load(path, options)?,
         Format::Dicom => dicom::load(path, options)?,
+        Format::Zarr => crate::volume::zarr::load(
+            &path.display().to_string(),
+            &crate::volume::zarr::Pick {
+                series: options.series.clone(),
+                t: options.t,
+                c: options.c,
+                array: None,
+            },
+        )?,
     };
     let mut patient = volume.patient.take();
     if let Some(spacing) = options.spacing {
@@ -168,6 +181,8 @@ pub enum Format {
     Raw,
     /// A DICOM series: a folder, or one file of it.
     Dicom,
+    /// OME-Zarr: a folder with `zarr.json` or `.zattrs` (or one array of one), or a URL.
+    Zarr,
 }
 
 impl Format {
@@ -182,6 +197,7 @@ impl Format {
             Format::QvisDat => "QVis .dat + raw",
             Format::Raw => "raw",
             Format::Dicom => "DICOM series",
+            Format::Zarr => "OME-Zarr",
         }
     }
 }
@@ -189,6 +205,10 @@ impl Format {
 /// Which reader [`load`] will use for `path`: magic bytes first, then the extension, raw when
 /// nothing matches (also when the file cannot be read: [`load`] then reports the I/O error).
 pub fn sniff_format(path: &Path) -> Format {
+    if crate::volume::zarr::is_url(&path.to_string_lossy()) || crate::volume::zarr::looks_like(path)
+    {
+        return Format::Zarr;
+    }
     if path.is_dir() {
         return Format::Dicom;
     }
