@@ -1,15 +1,21 @@
 //! `vkvol convert IN OUT`: reads any supported volume (with the same load options as `info`)
 //! and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
-//! OUT's extension.
+//! OUT's extension, or OME-Zarr (`.zarr`, `.ome.zarr`: [`vkvol::volume::zarr::writer`]).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use vkvol::volume::formats::{self, Endian};
-use vkvol::volume::{Volume, Voxels, stats};
+use std::sync::Arc;
+use std::time::Instant;
 
-use super::LoadArgs;
+use vkvol::volume::bricks::{BrickSource, MemorySource};
+use vkvol::volume::formats::{self, Endian};
+use vkvol::volume::zarr::metadata::Compressor;
+use vkvol::volume::zarr::{raw_slabs, writer};
+use vkvol::volume::{SourceType, Volume, Voxels, stats};
+
+use super::{LoadArgs, progress};
 
 /// Arguments of `vkvol convert`.
 #[derive(clap::Args, Debug)]
@@ -27,6 +33,127 @@ pub struct Args {
     /// Overwrite OUT (and its companion file) when they exist.
     #[arg(long)]
     force: bool,
+    /// OME-Zarr output: the chunk side (default 64).
+    #[arg(long, value_name = "N")]
+    chunks: Option<u32>,
+    /// OME-Zarr output: the shard side, 0 for none (default 256; Zarr v2 has none).
+    #[arg(long, value_name = "N")]
+    shard: Option<u32>,
+    /// OME-Zarr output: `zstd` (default), `zstd:LEVEL`, `gzip`, `zlib` (v2 only) or `none`.
+    #[arg(long, value_name = "NAME")]
+    codec: Option<String>,
+    /// OME-Zarr output: at most N levels (default: down to SPEC §8's coarsest).
+    #[arg(long, value_name = "N")]
+    levels: Option<usize>,
+    /// OME-Zarr output: 3 (OME-Zarr 0.5, default) or 2 (0.4).
+    #[arg(long, value_name = "2|3", default_value_t = 3)]
+    zarr: u8,
+}
+
+fn is_zarr(out: &Path) -> bool {
+    let name = out.to_string_lossy().to_lowercase();
+    name.trim_end_matches('/').ends_with(".zarr")
+}
+
+/// The writer options the flags ask for.
+fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
+    let codec = match args.codec.as_deref().unwrap_or("zstd") {
+        "none" => None,
+        c => {
+            let (name, level) = c.split_once(':').unwrap_or((c, ""));
+            let level: Option<i32> = if level.is_empty() {
+                None
+            } else {
+                Some(
+                    level
+                        .parse()
+                        .with_context(|| format!("--codec {c}: bad level"))?,
+                )
+            };
+            Some(match name {
+                "zstd" => Compressor::Zstd(level.unwrap_or(3)),
+                "gzip" => Compressor::Gzip(level.unwrap_or(5).clamp(0, 9) as u32),
+                "zlib" => Compressor::Zlib(level.unwrap_or(5).clamp(0, 9) as u32),
+                _ => bail!("--codec {c}: use zstd, gzip, zlib or none"),
+            })
+        }
+    };
+    let shard = match (args.shard, args.zarr) {
+        (Some(0), _) | (None, 2) => None,
+        (Some(s), _) => Some(s),
+        (None, _) => Some(256),
+    };
+    let chunk = args.chunks.unwrap_or(64);
+    Ok(writer::WriteOptions {
+        zarr: args.zarr,
+        chunk,
+        shard: shard.map(|s| s.max(chunk)),
+        codec,
+        levels: args.levels,
+    })
+}
+
+/// `vkvol convert IN out.ome.zarr`: a raw u8/u16 file streams by slabs, every other input is
+/// loaded whole and written from memory.
+fn convert_to_zarr(args: &Args) -> Result<()> {
+    let options = args.load.to_options()?;
+    let zopts = zarr_options(args)?;
+    zopts.check(&args.output)?;
+    if args.output.exists() {
+        if !args.force {
+            bail!(
+                "{} already exists: pass --force to overwrite",
+                args.output.display()
+            );
+        }
+    } else {
+        vkvol::output::check_writable(&args.output)?;
+    }
+    let streamed = match (formats::sniff_format(&args.input), options.dims) {
+        (formats::Format::Raw, Some(dims)) if options.downsample <= 1 => {
+            raw_slabs::raw_slab_source(
+                &args.input,
+                dims,
+                options.source_type.unwrap_or(SourceType::U8),
+                options.endian.unwrap_or_default(),
+                options.header_skip,
+                options.spacing.unwrap_or([1.0; 3]),
+            )?
+        }
+        _ => None,
+    };
+    let source: Box<dyn BrickSource> = match streamed {
+        Some(s) => Box::new(s),
+        None => {
+            let volume = formats::load(&args.input, &options)?;
+            Box::new(MemorySource::new(
+                args.input.display().to_string(),
+                Arc::new(volume),
+            ))
+        }
+    };
+    let mut bar = progress(Instant::now());
+    let what = format!("writing {}", args.output.display());
+    writer::write(source.as_ref(), &args.output, &zopts, &mut |f| {
+        bar((f * 1000.0).round() as usize, 1000, &what)
+    })?;
+    let [nx, ny, nz] = source.levels()[0];
+    println!(
+        "wrote {}: OME-Zarr {} ({}), {nx}x{ny}x{nz} {}-bit voxels (from {} {}), spacing {} {} {}",
+        args.output.display(),
+        if zopts.zarr == 3 { "0.5" } else { "0.4" },
+        match zopts.shard {
+            Some(s) => format!("{0}³ chunks in {s}³ shards", zopts.chunk),
+            None => format!("{}³ chunks", zopts.chunk),
+        },
+        source.precision().bytes() * 8,
+        source.info().format,
+        source.info().source_type.name(),
+        source.spacing()[0],
+        source.spacing()[1],
+        source.spacing()[2]
+    );
+    Ok(())
 }
 
 /// Runs `vkvol convert`.
@@ -34,6 +161,9 @@ pub fn run(args: Args) -> Result<()> {
     let options = args.load.to_options()?;
     if !args.input.exists() {
         bail!("{}: no such file", args.input.display());
+    }
+    if is_zarr(&args.output) {
+        return convert_to_zarr(&args);
     }
     // Before the (possibly long) load: a known format, a folder that takes files, and no
     // file overwritten unasked (a `.raw` target can be another volume's data file).
@@ -96,7 +226,7 @@ fn check_format(out: &Path) -> Result<()> {
     let known = [".nrrd", ".nhdr", ".raw", ".nii", ".nii.gz", ".mha", ".mhd"];
     if !known.iter().any(|e| name.ends_with(e)) {
         bail!(
-            "{}: unknown output format: use .nrrd, .nhdr, .raw, .nii, .nii.gz, .mha or .mhd",
+            "{}: unknown output format: use .nrrd, .nhdr, .raw, .nii, .nii.gz, .mha, .mhd or .ome.zarr",
             out.display()
         );
     }

@@ -71,9 +71,13 @@ fn device_info(gpu: &GpuArgs) -> Result<()> {
 }
 
 fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) -> Result<()> {
-    let file_bytes = std::fs::metadata(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .len();
+    let zarr = vkvol::volume::zarr::describe(path, options)?;
+    let file_bytes = match zarr.is_empty() {
+        true => std::fs::metadata(path)
+            .with_context(|| format!("reading {}", path.display()))?
+            .len(),
+        false => 0,
+    };
     let dicom = formats::sniff_format(path) == formats::Format::Dicom;
     if dicom {
         let series = formats::dicom::list_series(path)?;
@@ -96,6 +100,9 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
         println!("file:      {} ({file_bytes} bytes)", path.display());
     }
     println!("format:    {}", volume.info.format);
+    for line in &zarr {
+        println!("{line}");
+    }
     println!("dims:      {nx}x{ny}x{nz} ({} voxels)", volume.voxels.len());
     println!("spacing:   {sx} {sy} {sz}");
     println!("extent:    {ex:.4} {ey:.4} {ez:.4} (half-lengths in the unit cube's frame)");

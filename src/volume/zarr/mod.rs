@@ -11,6 +11,7 @@ mod chunks;
 pub mod codecs;
 pub mod http;
 pub mod metadata;
+pub mod raw_slabs;
 pub mod sharding;
 pub mod source;
 pub mod store;
@@ -96,6 +97,28 @@ pub fn load(location: &str, pick: &Pick) -> Result<Volume> {
     }
     Volume::new(location, dims, source.spacing(), voxels, info)
         .map_err(|e| Error::volume(location, e.to_string()))
+}
+
+/// The OME-Zarr lines of `vkvol info` for the image at `location`: empty when it is not
+/// OME-Zarr.
+///
+/// # Errors
+/// As [`open`].
+pub fn describe(
+    location: &Path,
+    options: &crate::volume::formats::LoadOptions,
+) -> Result<Vec<String>> {
+    let text = location.display().to_string();
+    if !is_url(&text) && !looks_like(location) {
+        return Ok(vec![]);
+    }
+    let pick = Pick {
+        series: options.series.clone(),
+        t: options.t,
+        c: options.c,
+        array: None,
+    };
+    Ok(info_lines(&open(&text, &pick)?))
 }
 
 /// The OME-Zarr lines of `vkvol info`: version, axes, dtype, levels with dims and spacing,

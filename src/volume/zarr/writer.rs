@@ -163,10 +163,25 @@ pub fn write(
         let _ = std::fs::remove_dir_all(&tmp);
         return Err(e);
     }
-    std::fs::rename(&tmp, out).map_err(|e| {
+    // An existing output (the caller checked --force) is moved aside, then removed.
+    let old = dir.join(format!(".{name}.vkvol-old-{}", std::process::id()));
+    let replaced = out.exists();
+    if replaced {
+        std::fs::rename(out, &old).map_err(|e| Error::io(out, e))?;
+    }
+    let renamed = std::fs::rename(&tmp, out);
+    if let Err(e) = renamed {
         let _ = std::fs::remove_dir_all(&tmp);
-        Error::io(out, e)
-    })
+        if replaced {
+            let _ = std::fs::rename(&old, out);
+        }
+        return Err(Error::io(out, e));
+    }
+    if replaced {
+        let removed = std::fs::remove_dir_all(&old).or_else(|_| std::fs::remove_file(&old));
+        removed.map_err(|e| Error::io(&old, e))?;
+    }
+    Ok(())
 }
 
 fn mkdir(p: &Path) -> Result<()> {
