@@ -71,7 +71,13 @@ fn device_info(gpu: &GpuArgs) -> Result<()> {
 }
 
 fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) -> Result<()> {
-    let zarr = vkvol::volume::zarr::describe(path, options)?;
+    let pick = vkvol::volume::zarr::Pick {
+        series: options.series.clone(),
+        t: options.t,
+        c: options.c,
+        array: None,
+    };
+    let zarr = vkvol::volume::zarr::describe(path, &pick)?;
     let file_bytes = match zarr.is_empty() {
         true => std::fs::metadata(path)
             .with_context(|| format!("reading {}", path.display()))?

@@ -184,12 +184,12 @@ pub fn key_error(file: &str, key: &str, reason: impl std::fmt::Display) -> Error
     Error::volume(file, format!("key `{key}`: {reason}"))
 }
 
-fn get<'a>(v: &'a Value, file: &str, key: &str, name: &str) -> Result<&'a Value> {
+pub(super) fn get<'a>(v: &'a Value, file: &str, key: &str, name: &str) -> Result<&'a Value> {
     v.get(name)
         .ok_or_else(|| key_error(file, &join(key, name), "missing"))
 }
 
-fn join(key: &str, name: &str) -> String {
+pub(super) fn join(key: &str, name: &str) -> String {
     if key.is_empty() {
         name.to_string()
     } else {
@@ -197,18 +197,18 @@ fn join(key: &str, name: &str) -> String {
     }
 }
 
-fn as_str<'a>(v: &'a Value, file: &str, key: &str) -> Result<&'a str> {
+pub(super) fn as_str<'a>(v: &'a Value, file: &str, key: &str) -> Result<&'a str> {
     v.as_str()
         .ok_or_else(|| key_error(file, key, format!("expected a string, found {v}")))
 }
 
-fn as_array<'a>(v: &'a Value, file: &str, key: &str) -> Result<&'a Vec<Value>> {
+pub(super) fn as_array<'a>(v: &'a Value, file: &str, key: &str) -> Result<&'a Vec<Value>> {
     v.as_array()
         .ok_or_else(|| key_error(file, key, "expected a list"))
 }
 
 /// A list of positive integers, each at most `max`, 1 to 5 entries.
-fn dims(v: &Value, file: &str, key: &str, max: u64) -> Result<Vec<u64>> {
+pub(super) fn dims(v: &Value, file: &str, key: &str, max: u64) -> Result<Vec<u64>> {
     let list = as_array(v, file, key)?;
     if list.is_empty() || list.len() > 5 {
         return Err(key_error(
@@ -231,7 +231,7 @@ fn dims(v: &Value, file: &str, key: &str, max: u64) -> Result<Vec<u64>> {
         .collect()
 }
 
-fn number(v: &Value, file: &str, key: &str) -> Result<f64> {
+pub(super) fn number(v: &Value, file: &str, key: &str) -> Result<f64> {
     match v {
         Value::Number(n) => n
             .as_f64()
@@ -256,7 +256,7 @@ fn v2_dtype(s: &str, file: &str) -> Result<(SourceType, Endian)> {
     Ok((dtype_word(ty, file, "dtype", s)?, endian))
 }
 
-fn dtype_word(word: &str, file: &str, key: &str, whole: &str) -> Result<SourceType> {
+pub(super) fn dtype_word(word: &str, file: &str, key: &str, whole: &str) -> Result<SourceType> {
     Ok(match word {
         "u1" | "uint8" => SourceType::U8,
         "i1" | "int8" => SourceType::I8,
@@ -279,7 +279,7 @@ fn dtype_word(word: &str, file: &str, key: &str, whole: &str) -> Result<SourceTy
     })
 }
 
-fn level(v: &Value, name: &str) -> i64 {
+pub(super) fn level(v: &Value, name: &str) -> i64 {
     v.get(name).and_then(Value::as_i64).unwrap_or(0)
 }
 
@@ -376,7 +376,7 @@ pub fn parse_v2_array(v: &Value, file: &str) -> Result<ArrayMeta> {
     })
 }
 
-fn check_chunks(shape: &[u64], chunks: &[u64], file: &str, key: &str) -> Result<()> {
+pub(super) fn check_chunks(shape: &[u64], chunks: &[u64], file: &str, key: &str) -> Result<()> {
     if shape.len() != chunks.len() {
         return Err(key_error(
             file,
@@ -393,253 +393,6 @@ fn check_chunks(shape: &[u64], chunks: &[u64], file: &str, key: &str) -> Result<
         ));
     }
     Ok(())
-}
-
-/// Parses a v3 `codecs` list for chunks of `shape`.
-fn v3_chain(list: &Value, file: &str, key: &str, shape: &[u64], depth: u32) -> Result<Chain> {
-    let list = as_array(list, file, key)?;
-    let mut chain = Chain {
-        order: (0..shape.len()).collect(),
-        endian: Endian::Little,
-        compressors: vec![],
-        shard: None,
-    };
-    let mut seen_bytes = false;
-    for (i, codec) in list.iter().enumerate() {
-        let k = format!("{key}[{i}]");
-        let name = as_str(get(codec, file, &k, "name")?, file, &format!("{k}.name"))?;
-        let config = codec.get("configuration").cloned().unwrap_or(Value::Null);
-        let ck = format!("{k}.configuration");
-        match name {
-            "transpose" if !seen_bytes => {
-                let order = as_array(get(&config, file, &ck, "order")?, file, &ck)?;
-                let order: Option<Vec<usize>> = order
-                    .iter()
-                    .map(|v| v.as_u64().map(|n| n as usize))
-                    .collect();
-                let mut sorted = order.clone().unwrap_or_default();
-                sorted.sort_unstable();
-                if sorted != (0..shape.len()).collect::<Vec<_>>() {
-                    return Err(key_error(file, &format!("{ck}.order"), "not a permutation"));
-                }
-                let order = order.unwrap_or_default();
-                chain.order = order;
-            }
-            "bytes" if !seen_bytes => {
-                seen_bytes = true;
-                chain.endian = match config.get("endian").and_then(Value::as_str) {
-                    None | Some("little") => Endian::Little,
-                    Some("big") => Endian::Big,
-                    Some(e) => {
-                        return Err(key_error(
-                            file,
-                            &format!("{ck}.endian"),
-                            format!("`{e}` is not little or big"),
-                        ));
-                    }
-                };
-            }
-            "sharding_indexed" if !seen_bytes && depth == 0 => {
-                seen_bytes = true;
-                chain.shard = Some(Box::new(v3_shard(&config, file, &ck, shape)?));
-            }
-            "blosc" if seen_bytes => chain.compressors.push(Compressor::Blosc),
-            "zstd" if seen_bytes => chain
-                .compressors
-                .push(Compressor::Zstd(level(&config, "level") as i32)),
-            "gzip" if seen_bytes => chain
-                .compressors
-                .push(Compressor::Gzip(level(&config, "level").clamp(0, 9) as u32)),
-            "crc32c" if seen_bytes => chain.compressors.push(Compressor::Crc32c),
-            other => {
-                let why = match other {
-                    "transpose" | "bytes" | "sharding_indexed" | "blosc" | "zstd" | "gzip"
-                    | "crc32c" => "in a place the codec chain does not allow",
-                    _ => "unknown codec",
-                };
-                return Err(key_error(
-                    file,
-                    &format!("{k}.name"),
-                    format!(
-                        "{why} `{other}`: transpose, bytes, sharding_indexed, blosc, zstd, \
-                         gzip and crc32c are supported"
-                    ),
-                ));
-            }
-        }
-    }
-    if !seen_bytes {
-        return Err(key_error(
-            file,
-            key,
-            "no `bytes` or `sharding_indexed` codec",
-        ));
-    }
-    Ok(chain)
-}
-
-fn v3_shard(config: &Value, file: &str, key: &str, shard: &[u64]) -> Result<Shard> {
-    let ik = format!("{key}.chunk_shape");
-    let inner = dims(
-        get(config, file, key, "chunk_shape")?,
-        file,
-        &ik,
-        u64::from(u32::MAX),
-    )?;
-    check_chunks(shard, &inner, file, &ik)?;
-    let mut count = 1u64;
-    for (s, c) in shard.iter().zip(&inner) {
-        if s % c != 0 {
-            return Err(key_error(
-                file,
-                &ik,
-                format!("{inner:?} does not divide the shard shape {shard:?}"),
-            ));
-        }
-        count = count.saturating_mul(s / c);
-    }
-    if count > MAX_SHARD_CHUNKS {
-        return Err(key_error(
-            file,
-            &ik,
-            format!("{count} inner chunks per shard, more than {MAX_SHARD_CHUNKS}"),
-        ));
-    }
-    let codecs = get(config, file, key, "codecs")?;
-    let chain = v3_chain(codecs, file, &format!("{key}.codecs"), &inner, 1)?;
-    let index_key = format!("{key}.index_codecs");
-    let index_crc = match config.get("index_codecs") {
-        None => false,
-        Some(list) => {
-            let c = v3_chain(list, file, &index_key, &[count, 2], 1)?;
-            match c.compressors.as_slice() {
-                [] => false,
-                [Compressor::Crc32c] => true,
-                _ => {
-                    return Err(key_error(
-                        file,
-                        &index_key,
-                        "only `bytes` (little) and `crc32c` are supported for shard indexes",
-                    ));
-                }
-            }
-        }
-    };
-    let index_at_end = match config.get("index_location").and_then(Value::as_str) {
-        None | Some("end") => true,
-        Some("start") => false,
-        Some(s) => {
-            return Err(key_error(
-                file,
-                &format!("{key}.index_location"),
-                format!("`{s}` is not start or end"),
-            ));
-        }
-    };
-    Ok(Shard {
-        inner,
-        chain,
-        index_crc,
-        index_at_end,
-    })
-}
-
-/// Parses a v3 array `zarr.json`.
-///
-/// # Errors
-/// [`Error::Volume`] naming `file` and the key.
-pub fn parse_v3_array(v: &Value, file: &str) -> Result<ArrayMeta> {
-    let shape = dims(
-        get(v, file, "", "shape")?,
-        file,
-        "shape",
-        u64::from(u32::MAX),
-    )?;
-    let dtype = as_str(get(v, file, "", "data_type")?, file, "data_type")?;
-    let dtype = dtype_word(dtype, file, "data_type", dtype)?;
-    let grid = get(v, file, "", "chunk_grid")?;
-    let name = as_str(
-        get(grid, file, "chunk_grid", "name")?,
-        file,
-        "chunk_grid.name",
-    )?;
-    if name != "regular" {
-        return Err(key_error(
-            file,
-            "chunk_grid.name",
-            format!("`{name}`: only the regular grid is supported"),
-        ));
-    }
-    let ck = "chunk_grid.configuration.chunk_shape";
-    let chunk_value = grid
-        .get("configuration")
-        .and_then(|c| c.get("chunk_shape"))
-        .ok_or_else(|| key_error(file, ck, "missing"))?;
-    let chunks = dims(chunk_value, file, ck, u64::from(u32::MAX))?;
-    let chain = v3_chain(get(v, file, "", "codecs")?, file, "codecs", &chunks, 0)?;
-    if chain.shard.is_none() {
-        check_chunks(&shape, &chunks, file, ck)?;
-    } else if shape.len() != chunks.len() {
-        check_chunks(&shape, &chunks, file, ck)?;
-    }
-    let fill = match v.get("fill_value") {
-        None | Some(Value::Null) => 0.0,
-        Some(Value::String(s)) if s.starts_with("0x") => {
-            let bits = u64::from_str_radix(&s[2..], 16)
-                .map_err(|_| key_error(file, "fill_value", format!("`{s}` is not hex")))?;
-            match dtype {
-                SourceType::F32 => f64::from(f32::from_bits(bits as u32)),
-                SourceType::F64 => f64::from_bits(bits),
-                _ => bits as f64,
-            }
-        }
-        Some(f) => number(f, file, "fill_value")?,
-    };
-    let (separator, key_prefix) = match v.get("chunk_key_encoding") {
-        None => ('/', true),
-        Some(e) => {
-            let name = e.get("name").and_then(Value::as_str).unwrap_or("default");
-            let sep = e
-                .get("configuration")
-                .and_then(|c| c.get("separator"))
-                .and_then(Value::as_str);
-            let prefix = match name {
-                "default" => true,
-                "v2" => false,
-                n => {
-                    return Err(key_error(
-                        file,
-                        "chunk_key_encoding.name",
-                        format!("`{n}` is not default or v2"),
-                    ));
-                }
-            };
-            let sep = match sep {
-                None if prefix => '/',
-                None => '.',
-                Some("/") => '/',
-                Some(".") => '.',
-                Some(s) => {
-                    return Err(key_error(
-                        file,
-                        "chunk_key_encoding.configuration.separator",
-                        format!("`{s}` is not . or /"),
-                    ));
-                }
-            };
-            (sep, prefix)
-        }
-    };
-    Ok(ArrayMeta {
-        zarr_format: 3,
-        shape,
-        chunks,
-        dtype,
-        fill,
-        chain,
-        separator,
-        key_prefix,
-    })
 }
 
 /// What the attributes of a group say: an image, a bioformats2raw root, or neither. `attrs`
@@ -806,6 +559,7 @@ pub fn series_list(ome_attrs: &Value) -> Option<Vec<String>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::volume::zarr::metadata_v3::parse_v3_array;
     use serde_json::json;
 
     #[test]

@@ -9,8 +9,10 @@
 mod blosc;
 mod chunks;
 pub mod codecs;
+mod hierarchy;
 pub mod http;
 pub mod metadata;
+pub mod metadata_v3;
 pub mod raw_slabs;
 pub mod sharding;
 pub mod source;
@@ -20,7 +22,8 @@ pub mod writer;
 use std::path::Path;
 use std::sync::Arc;
 
-pub use source::{Pick, ZarrSource};
+pub use hierarchy::Pick;
+pub use source::ZarrSource;
 
 use crate::error::{Error, Result};
 use crate::volume::bricks::{BrickSource, Region};
@@ -104,21 +107,12 @@ pub fn load(location: &str, pick: &Pick) -> Result<Volume> {
 ///
 /// # Errors
 /// As [`open`].
-pub fn describe(
-    location: &Path,
-    options: &crate::volume::formats::LoadOptions,
-) -> Result<Vec<String>> {
+pub fn describe(location: &Path, pick: &Pick) -> Result<Vec<String>> {
     let text = location.display().to_string();
     if !is_url(&text) && !looks_like(location) {
         return Ok(vec![]);
     }
-    let pick = Pick {
-        series: options.series.clone(),
-        t: options.t,
-        c: options.c,
-        array: None,
-    };
-    Ok(info_lines(&open(&text, &pick)?))
+    Ok(info_lines(&open(&text, pick)?))
 }
 
 /// The OME-Zarr lines of `vkvol info`: version, axes, dtype, levels with dims and spacing,

@@ -56,7 +56,7 @@ impl WriteOptions {
     /// multiple of it, sharding with Zarr v2, or blosc.
     pub fn check(&self, out: &Path) -> Result<()> {
         let bad = |why: String| Err(Error::volume(out, why));
-        if self.chunk < 2 || self.chunk % 2 != 0 || self.chunk > 1024 {
+        if self.chunk < 2 || !self.chunk.is_multiple_of(2) || self.chunk > 1024 {
             return bad(format!(
                 "--chunks {}: an even side in [2, 1024]",
                 self.chunk
