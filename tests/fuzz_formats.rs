@@ -203,3 +203,91 @@ fn mutated_inputs_never_panic() {
     assert!(failures.is_empty(), "{failures:#?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The OME-Zarr metadata parser (group and array documents, v2 and v3) and the chunk path
+/// under mutation: opening and reading a small box may fail, never panic. Reads are small
+/// boxes, so a mutated shape cannot make the test allocate a whole claimed volume.
+#[test]
+fn mutated_zarr_metadata_never_panics() {
+    use std::sync::Arc;
+    use vkvol::volume::bricks::{BrickSource, MemorySource, Region};
+    use vkvol::volume::zarr::{self, Pick, metadata::Compressor, writer};
+
+    const ZARR_CASES: usize = 300;
+    let dir = std::env::temp_dir().join(format!("vkvol-fuzz-zarr-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let volume = Arc::new(small_volume(true));
+    let source = MemorySource::new("fuzz", volume);
+    let mut rng = Rng(0x51_7cc1_b727_220a);
+    let mut failures = Vec::new();
+    let cases = [
+        (
+            "v3.ome.zarr",
+            3,
+            Some(4),
+            vec!["zarr.json", "0/zarr.json", "0/c/0/0/0"],
+        ),
+        (
+            "v2.ome.zarr",
+            2,
+            None,
+            vec![".zattrs", "0/.zarray", "0/0/0/0"],
+        ),
+    ];
+    for (name, zarr_format, shard, files) in cases {
+        let out = dir.join(name);
+        let options = writer::WriteOptions {
+            zarr: zarr_format,
+            chunk: 2,
+            shard,
+            codec: Some(Compressor::Zstd(1)),
+            levels: None,
+        };
+        writer::write(&source, &out, &options, &mut |_| {}).unwrap();
+        let location = out.display().to_string();
+        assert!(
+            zarr::open(&location, &Pick::default()).is_ok(),
+            "{name} seed opens"
+        );
+        for file in files {
+            let path = out.join(file);
+            let seed = std::fs::read(&path).unwrap();
+            let (mut ok, mut err) = (0, 0);
+            for case in 0..ZARR_CASES {
+                let input = mutate(&mut rng, &seed);
+                std::fs::write(&path, &input).unwrap();
+                let run = || -> vkvol::error::Result<()> {
+                    let s = zarr::open(&location, &Pick::default())?;
+                    let mut voxels = s.precision().buffer(0);
+                    for level in [0, s.levels().len() as u32 - 1] {
+                        let region = Region {
+                            level,
+                            origin: [-1, 0, 0],
+                            size: [4, 3, 5],
+                        };
+                        s.read_region(&region, &mut voxels)?;
+                    }
+                    Ok(())
+                };
+                match catch_unwind(AssertUnwindSafe(run)) {
+                    Ok(Ok(())) => ok += 1,
+                    Ok(Err(_)) => err += 1,
+                    Err(_) => {
+                        let keep =
+                            dir.join(format!("panic-{name}-{}-{case}", file.replace('/', "_")));
+                        let _ = std::fs::write(&keep, &input);
+                        failures.push(format!(
+                            "{name} {file} case {case}: panic (kept at {})",
+                            keep.display()
+                        ));
+                    }
+                }
+            }
+            std::fs::write(&path, &seed).unwrap();
+            println!("fuzz zarr {name} {file}: {ZARR_CASES} inputs, {ok} read, {err} errors");
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -213,11 +213,32 @@ pub fn values(
     g: [u64; 3],
     indexes: &IndexCache,
 ) -> Result<([usize; 3], Vec<f64>)> {
+    let meta = &level.meta;
+    match present_values(store, level, axes, g, indexes)? {
+        Some(v) => Ok(v),
+        None => {
+            let (dims, _, _) = layout(level, axes, g);
+            Ok((dims, vec![meta.fill; dims.iter().product()]))
+        }
+    }
+}
+
+/// As [`values`], `None` for a chunk the store lacks.
+///
+/// # Errors
+/// As [`values`].
+pub fn present_values(
+    store: &dyn Store,
+    level: &Level,
+    axes: &Axes,
+    g: [u64; 3],
+    indexes: &IndexCache,
+) -> Result<Option<([usize; 3], Vec<f64>)>> {
     let (dims, first, strides) = layout(level, axes, g);
     let count = dims.iter().product();
     let meta = &level.meta;
     let Some(bytes) = decoded(store, level, &grid_index(level, axes, g), indexes)? else {
-        return Ok((dims, vec![meta.fill; count]));
+        return Ok(None);
     };
     let (ty, endian) = (
         meta.dtype,
@@ -235,7 +256,7 @@ pub fn values(
             }
         }
     }
-    Ok((dims, out))
+    Ok(Some((dims, out)))
 }
 
 /// The spatial extent of chunk `g` inside the level, the element offset of its first voxel

@@ -11,8 +11,8 @@ use crate::error::{Error, Result};
 use crate::volume::SourceType;
 use crate::voxel::Endian;
 
-/// The most voxels one chunk (or one shard's inner chunk) may hold: 2^28 (1 GiB of f32).
-pub const MAX_CHUNK_ELEMENTS: u64 = 1 << 28;
+/// The most voxels one chunk (or one shard's inner chunk) may hold: 2^26 (256 MiB of f32).
+pub const MAX_CHUNK_ELEMENTS: u64 = 1 << 26;
 /// The most inner chunks one shard may index (a 16 MiB index).
 pub const MAX_SHARD_CHUNKS: u64 = 1 << 20;
 

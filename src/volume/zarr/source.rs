@@ -22,6 +22,8 @@ pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
 /// Levels up to this many voxels are scanned whole for a float or signed value range; larger
 /// ones take the range of the coarsest level the file holds.
 pub const SCAN_VOXELS: u64 = 1 << 27;
+/// The most chunks a value-range scan visits.
+pub const MAX_SCAN_CHUNKS: u64 = 1 << 20;
 
 /// An OME-Zarr image's levels, read through a store.
 pub struct ZarrSource {
@@ -242,8 +244,16 @@ impl ZarrSource {
         if let Some(n) = &source.image.name {
             source.info.credits.push(format!("name: {n}"));
         }
+        // u8 and u16 map as they are: no scan (a whole load reports the voxels' own range).
         let (lo, hi) = if matches!(dtype, SourceType::U8 | SourceType::U16) {
-            source.scan_level(source.levels.len() - 1)?
+            (
+                0.0,
+                if dtype == SourceType::U8 {
+                    255.0
+                } else {
+                    65535.0
+                },
+            )
         } else {
             source.scan_range()?
         };
@@ -292,6 +302,15 @@ impl ZarrSource {
     /// The min and max file value of `level`; a non-finite value is an error.
     fn scan_level(&self, level: usize) -> Result<(f64, f64)> {
         let grid = self.grid(level as u32);
+        if grid.iter().product::<u64>() > MAX_SCAN_CHUNKS {
+            return Err(Error::volume(
+                self.store.name_of(&self.levels[level].key),
+                format!(
+                    "{grid:?} chunks to scan for the value range of a {} level: more than                      {MAX_SCAN_CHUNKS}",
+                    self.levels[level].meta.dtype.name()
+                ),
+            ));
+        }
         let all: Vec<[u64; 3]> = (0..grid[2])
             .flat_map(|z| (0..grid[1]).flat_map(move |y| (0..grid[0]).map(move |x| [x, y, z])))
             .collect();
@@ -299,7 +318,12 @@ impl ZarrSource {
         let ranges: Vec<(f64, f64)> = all
             .par_iter()
             .map(|g| {
-                let (_, v) = chunks::values(self.store(), l, &self.axes, *g, &self.indexes)?;
+                // A chunk the store lacks holds the fill value only.
+                let v =
+                    match chunks::present_values(self.store(), l, &self.axes, *g, &self.indexes)? {
+                        Some((_, v)) => v,
+                        None => vec![l.meta.fill],
+                    };
                 let mut r = (f64::INFINITY, f64::NEG_INFINITY);
                 for x in v {
                     if !x.is_finite() {
