@@ -440,7 +440,11 @@ fn bad_files_name_the_file_and_the_key() {
             ("0/0.0.0", vec![1; 7]),
         ],
     );
-    let e = open_error(&short, &Pick::default());
+    // u8 opens without a scan; the read finds the chunk.
+    let e = zarr::load(&short.display().to_string(), &Pick::default())
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         e.contains("0/0.0.0") && e.contains("chunk of the wrong size"),
         "{e}"
