@@ -212,8 +212,13 @@ pub fn find_preset(volume: &Path, scenes_dir: &Path) -> Option<(PathBuf, Scene)>
 /// [`Error::Io`] / [`Error::Volume`] when the file cannot be read (only loaded without a
 /// preset), [`Error::Volume`] for a plain PNG image.
 pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) -> Result<Opened> {
-    let absolute = std::path::absolute(path).map_err(|e| Error::io(path, e))?;
-    if !absolute.exists() {
+    let url = crate::volume::zarr::is_url(&path.to_string_lossy());
+    let absolute = if url {
+        path.to_path_buf()
+    } else {
+        std::path::absolute(path).map_err(|e| Error::io(path, e))?
+    };
+    if !url && !absolute.exists() {
         return Err(Error::io(
             path,
             std::io::Error::from(std::io::ErrorKind::NotFound),

@@ -100,7 +100,9 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
         Voxels::U16(_) => "16-bit (R16_UNORM)",
     };
     let (lo, hi) = volume.info.value_range;
-    if path.is_dir() {
+    if vkvol::volume::zarr::is_url(&path.to_string_lossy()) {
+        println!("file:      {} (on a server)", path.display());
+    } else if path.is_dir() {
         println!("file:      {} (folder)", path.display());
     } else {
         println!("file:      {} ({file_bytes} bytes)", path.display());

@@ -140,10 +140,11 @@ fn open_input(args: &Args) -> Result<(Scene, Option<vkvol::volume::Volume>)> {
     let Some(path) = &args.scene else {
         return Ok((Scene::builtin_default(), None));
     };
-    if !path.exists() {
+    let url = vkvol::volume::zarr::is_url(&path.to_string_lossy());
+    if !url && !path.exists() {
         bail!("{}: no such file", path.display());
     }
-    if vkvol::open::is_scene_file(path) {
+    if !url && vkvol::open::is_scene_file(path) {
         return Ok((load_scene(path)?, None));
     }
     let opened = vkvol::open::scene_for_volume(path, None, &vkvol::open::scenes_dir())?;

@@ -738,7 +738,9 @@ impl Scene {
     /// The volume file path resolved against the scene's folder.
     pub fn volume_path(&self) -> Option<PathBuf> {
         self.volume.path.as_ref().map(|p| {
-            if p.is_absolute() {
+            // An `http(s)://` URL (an OME-Zarr on a server) is not a file under base_dir.
+            let text = p.to_string_lossy().to_ascii_lowercase();
+            if p.is_absolute() || text.starts_with("http://") || text.starts_with("https://") {
                 p.clone()
             } else {
                 self.base_dir.join(p)
