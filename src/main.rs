@@ -27,6 +27,8 @@ enum Command {
     Bench(cli::bench::Args),
     /// Convert a volume to NRRD, raw (+ .dat), NIfTI-1 or MetaImage by OUT's extension.
     Convert(cli::convert::Args),
+    /// OME-Zarr read throughput (MB/s decoded, bricks/s) from a folder and a loopback server.
+    ZarrBench(cli::zarr_bench::Args),
     /// Open a window on a scene or volume, with controls (needs a display; headless under
     /// `xvfb-run`).
     View(cli::view::Args),
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
         Command::Info(args) => cli::info::run(&cli.gpu, args),
         Command::Bench(args) => cli::bench::run(&cli.gpu, args),
         Command::Convert(args) => cli::convert::run(args),
+        Command::ZarrBench(args) => cli::zarr_bench::run(args),
         Command::View(args) => cli::view::run(&cli.gpu, args),
         Command::Study(args) => cli::study::run(&cli.gpu, args),
     };

@@ -4,6 +4,8 @@
 //! connection mid-chunk, stalls past the timeout or serves a truncated shard gives a one-line
 //! error naming the URL, within a bounded time and a bounded number of requests.
 
+mod common;
+
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
@@ -290,4 +292,27 @@ fn a_failing_server_gives_an_error_naming_the_url_and_never_hangs() {
         }
         println!("{fault:?}: {e} ({requests} data requests, {took:?})");
     }
+}
+
+#[test]
+fn a_render_over_http_equals_the_render_from_the_folder() {
+    let folder = fixture(true);
+    let server = serve(folder.clone(), Fault::None);
+    let from_disk = vkvol::volume::formats::load(&folder, &Default::default()).unwrap();
+    let from_web =
+        vkvol::volume::formats::load(Path::new(&server.url), &Default::default()).unwrap();
+    assert_eq!(from_web.voxels, from_disk.voxels);
+    let Some(mut r) = common::renderer() else {
+        return;
+    };
+    let scene = common::small_scene("", 64, 64);
+    let disk = common::gpu_render(&mut r, &scene, &from_disk).frame;
+    let web = common::gpu_render(&mut r, &scene, &from_web).frame;
+    assert_eq!(common::changed_pixels(&disk, &web), 0, "renders differ");
+    // The GPU drew the volume: an empty volume of the same size renders differently.
+    let mut empty = from_disk.clone();
+    empty.voxels = Voxels::U16(vec![0; from_disk.voxels.len()]);
+    let blank = common::gpu_render(&mut r, &scene, &empty).frame;
+    let drawn = common::changed_pixels(&disk, &blank);
+    assert!(drawn > 64 * 64 / 10, "only {drawn} pixels show the volume");
 }

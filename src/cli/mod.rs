@@ -7,6 +7,7 @@ pub mod info;
 pub mod render;
 pub mod study;
 pub mod view;
+pub mod zarr_bench;
 
 use std::io::{IsTerminal, Write as _};
 use std::path::Path;

@@ -474,18 +474,31 @@ impl BrickSource for ZarrSource {
             .par_iter()
             .map(|g| self.block(region.level, *g))
             .collect::<Result<_>>()?;
+        // Runs along x inside one chunk with consecutive offsets copy as slices; a clamped
+        // edge repeats its voxel as runs of one.
+        let mut runs: Vec<(u64, usize, usize)> = Vec::new();
+        for &(cx, wx) in &px {
+            match runs.last_mut() {
+                Some((c, start, len)) if *c == cx && *start + *len == wx => *len += 1,
+                _ => runs.push((cx, wx, 1)),
+            }
+        }
         let mut buf = self.precision.buffer(region.count());
         for &(cz, wz) in &pz {
             for &(cy, wy) in &py {
                 let base = ((cz - sz.0) * n[1] + (cy - sy.0)) * n[0];
-                for &(cx, wx) in &px {
+                for &(cx, wx, len) in &runs {
                     let b = &blocks[(base + cx - sx.0) as usize];
                     let i = wx + b.dims[0] * (wy + b.dims[1] * wz);
                     match (&mut buf, &b.voxels) {
-                        (Voxels::U8(o), Voxels::U8(v)) => o.push(v[i]),
-                        (Voxels::U16(o), Voxels::U16(v)) => o.push(v[i]),
-                        (Voxels::U16(o), Voxels::U8(v)) => o.push(u16::from(v[i])),
-                        (Voxels::U8(o), Voxels::U16(v)) => o.push(v[i] as u8),
+                        (Voxels::U8(o), Voxels::U8(v)) => o.extend_from_slice(&v[i..i + len]),
+                        (Voxels::U16(o), Voxels::U16(v)) => o.extend_from_slice(&v[i..i + len]),
+                        (Voxels::U16(o), Voxels::U8(v)) => {
+                            o.extend(v[i..i + len].iter().map(|&x| u16::from(x)));
+                        }
+                        (Voxels::U8(o), Voxels::U16(v)) => {
+                            o.extend(v[i..i + len].iter().map(|&x| x as u8));
+                        }
                     }
                 }
             }
