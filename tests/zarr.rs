@@ -584,3 +584,54 @@ fn a_raw_file_converts_with_bounded_slabs_and_levels_cap() {
     let source = zarr::open(&out.display().to_string(), &Pick::default()).unwrap();
     assert_eq!(source.levels(), &[[40, 36, 100], [20, 18, 50]]);
 }
+
+#[test]
+fn convert_and_info_on_the_command_line() {
+    let exe = env!("CARGO_BIN_EXE_vkvol");
+    let dir = temp_dir("cli");
+    let volume = test_volume([33, 20, 70]);
+    let raw = dir.join("v_33x20x70_uint16.raw");
+    std::fs::write(&raw, volume.voxels.to_le_bytes()).unwrap();
+    let out = dir.join("v.ome.zarr");
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(exe).args(args).output().unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stdout).to_string(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let (r, o) = (raw.to_str().unwrap(), out.to_str().unwrap());
+    let flags = [
+        "--dims", "33,20,70", "--type", "uint16", "--chunks", "16", "--shard", "32",
+    ];
+    let (ok, stdout, stderr) = run(&[&["convert", r, o][..], &flags].concat());
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("OME-Zarr 0.5 (16³ chunks in 32³ shards)"),
+        "{stdout}"
+    );
+    let (ok, _, stderr) = run(&[&["convert", r, o][..], &flags].concat());
+    assert!(
+        !ok && stderr.contains("already exists: pass --force"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = run(&[
+        "convert", r, o, "--dims", "33,20,70", "--type", "uint16", "--zarr", "2", "--force",
+    ]);
+    assert!(ok, "{stderr}");
+    let (ok, stdout, stderr) = run(&["info", "--no-gpu", o]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("zarr:      OME-Zarr 0.4 (Zarr v2)"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("level 1:   17x10x35"), "{stdout}");
+    let sha = stats::hex(&stats::sha256(&volume.voxels));
+    assert!(stdout.contains(&format!("sha256:    {sha}")), "{stdout}");
+    let (ok, _, stderr) = run(&[
+        "convert", r, o, "--dims", "33,20,70", "--type", "uint16", "--zarr", "2", "--shard", "64",
+        "--force",
+    ]);
+    assert!(!ok && stderr.contains("--shard: Zarr v2"), "{stderr}");
+}
