@@ -176,10 +176,26 @@ fn every_fixture_reads_voxel_for_voxel() {
 }
 
 #[test]
-fn a_path_to_one_array_opens_its_levels_from_there() {
+fn omero_channels_and_a_path_to_one_array() {
     let Some((dir, _)) = fixtures() else {
         return;
     };
+    let image = dir.join("v04_blosc_lz4_czyx.ome.zarr");
+    let source = zarr::open(&image.display().to_string(), &Pick::default()).unwrap();
+    let c = &source.image.channels[0];
+    assert_eq!(
+        (c.label.as_deref(), c.color.as_deref(), c.window),
+        (Some("dapi"), Some("0000FF"), Some((100.0, 2000.0)))
+    );
+    let lines = zarr::info_lines(&source).join("\n");
+    assert!(
+        lines.contains("channel 0: dapi colour 0000FF window 100 .. 2000"),
+        "{lines}"
+    );
+    let v5 = dir.join("v05_zstd_tczyx.ome.zarr");
+    let source = zarr::open(&v5.display().to_string(), &Pick::default()).unwrap();
+    assert_eq!(source.image.channels.len(), 3);
+    assert_eq!(source.image.channels[2].window, Some((2.0, 202.0)));
     let array = dir.join("v04_blosc_lz4_czyx.ome.zarr/s1");
     let source = zarr::open(&array.display().to_string(), &Pick::default()).unwrap();
     assert_eq!(source.levels(), &[[15, 12, 10], [8, 6, 5]]);

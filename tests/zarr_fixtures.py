@@ -74,12 +74,19 @@ def dump(outdir, name, levels, names, t, c):
     return files
 
 
-def image(outdir, name, shape, names, dtype, fmt, options, nlevels, t=0, c=0, seed=1):
+def image(outdir, name, shape, names, dtype, fmt, options, nlevels, t=0, c=0, seed=1, omero=None):
     a = field(shape, dtype, seed)
     levels = pyramid(a, nlevels)
     path = os.path.join(outdir, name + ".ome.zarr")
     root = zarr.open_group(path, mode="w", zarr_format=fmt.zarr_format)
     write_multiscale(levels, root, fmt=fmt, axes=axes_for(names), storage_options=options)
+    if omero is not None:
+        if fmt.zarr_format == 3:
+            attrs = dict(root.attrs["ome"])
+            attrs["omero"] = omero
+            root.attrs["ome"] = attrs
+        else:
+            root.attrs["omero"] = omero
     return {"name": name, "path": name + ".ome.zarr", "t": t, "c": c,
             "levels": dump(outdir, name, levels, names, t, c)}
 
@@ -109,9 +116,13 @@ def make(outdir):
     v4, v5 = FormatV04(), FormatV05()
     fixtures = [
         image(outdir, "v04_blosc_lz4_czyx", (1, 20, 24, 30), "czyx", np.uint16, v4,
-              {"chunks": (1, 8, 8, 8), "compressor": Blosc(cname="lz4", clevel=5, shuffle=Blosc.SHUFFLE)}, 3),
+              {"chunks": (1, 8, 8, 8), "compressor": Blosc(cname="lz4", clevel=5, shuffle=Blosc.SHUFFLE)}, 3,
+              omero={"channels": [{"label": "dapi", "color": "0000FF",
+                                   "window": {"start": 100, "end": 2000, "min": 0, "max": 65535}}]}),
         image(outdir, "v05_zstd_tczyx", (2, 3, 16, 18, 20), "tczyx", np.uint8, v5,
-              {"chunks": (1, 1, 8, 8, 8), "compressors": [ZstdCodec(level=3)]}, 2, t=1, c=2),
+              {"chunks": (1, 1, 8, 8, 8), "compressors": [ZstdCodec(level=3)]}, 2, t=1, c=2,
+              omero={"channels": [{"label": f"ch{i}", "color": "FF0000",
+                                   "window": {"start": i, "end": 200 + i}} for i in range(3)]}),
         image(outdir, "v05_sharded_blosc_i16", (24, 20, 36), "zyx", np.int16, v5,
               {"chunks": (8, 8, 8), "shards": (16, 16, 16),
                "compressors": [BloscCodec(cname="zstd", clevel=3, shuffle="bitshuffle")]}, 3),
