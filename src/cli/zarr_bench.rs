@@ -5,7 +5,7 @@
 //! requests, one thread per connection, stopped when the run ends). The figures are printed
 //! side by side from one run.
 
-use std::io::{Read, Write};
+use std::io::{Read, Seek, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -206,7 +206,10 @@ fn connection(mut stream: TcpStream, root: &Path) {
                     };
                     let extra = format!("Content-Range: bytes {a}-{}/{n}\r\n", b.max(a + 1) - 1);
                     let mut bytes = vec![0u8; b - a];
-                    let ok = std::os::unix::fs::FileExt::read_exact_at(&f, &mut bytes, a as u64);
+                    let mut f = f;
+                    let ok = f
+                        .seek(std::io::SeekFrom::Start(a as u64))
+                        .and_then(|_| f.read_exact(&mut bytes));
                     if ok.is_err() {
                         return;
                     }
