@@ -420,8 +420,9 @@ fn bad_files_name_the_file_and_the_key() {
         "halving",
         &[
             (".zattrs", attrs(ZYX, &["0", "1"])),
+            // x: 9 halves to 5 (ceil) or 4 (floor, as bioformats2raw writes), never 3.
             ("0/.zarray", zarray(&[8, 8, 9], &[4, 4, 4], "<u2", "null")),
-            ("1/.zarray", zarray(&[4, 4, 4], &[4, 4, 4], "<u2", "null")),
+            ("1/.zarray", zarray(&[4, 4, 3], &[4, 4, 4], "<u2", "null")),
         ],
     );
     let e = open_error(&halving, &Pick::default());

@@ -173,7 +173,9 @@ pub(super) fn map_axes(image: &Image, file: &str, pick: &Pick) -> Result<Axes> {
     Ok(axes)
 }
 
-/// Every level halves the one before (`ceil(n / 2)`, SPEC §8), and t and c are in range.
+/// Every level halves the one before, and t and c are in range. SPEC §8 builds levels by
+/// `ceil(n / 2)`; a file's own levels are used as they are, and writers that round odd sides
+/// down (bioformats2raw: `floor(n / 2)`, never under 1) are accepted too.
 pub(super) fn check_levels(levels: &[Level], axes: &Axes, file: &str) -> Result<()> {
     let shape = &levels[0].meta.shape;
     for (slot, at, key) in [(axes.t, axes.t_at, "t"), (axes.c, axes.c_at, "c")] {
@@ -191,12 +193,13 @@ pub(super) fn check_levels(levels: &[Level], axes: &Axes, file: &str) -> Result<
     for (i, pair) in levels.windows(2).enumerate() {
         let (a, b) = (pair[0].dims, pair[1].dims);
         let want = a.map(|n| n.div_ceil(2));
-        if b != want {
+        let halves = (0..3).all(|k| b[k] == want[k] || (b[k] == a[k] / 2 && b[k] >= 1));
+        if !halves {
             return Err(key_error(
                 file,
                 &format!("multiscales[0].datasets[{}]", i + 1),
                 format!(
-                    "level {} is {}x{}x{}, but levels must halve (ceil(n / 2) per axis) from \
+                    "level {} is {}x{}x{}, but levels must halve (ceil(n / 2) or floor(n / 2) per axis) from \
                      {}x{}x{} to {}x{}x{}",
                     i + 1,
                     b[0],
