@@ -22,6 +22,7 @@ use crate::scene::{LoadDesc, OpacityCorrection, Scene};
 use crate::transfer::auto;
 use crate::volume::cache::{Cache, VolumeKey};
 use crate::volume::formats::LoadOptions;
+use crate::volume::sources;
 use crate::volume::{Volume, Voxels};
 
 impl LoadDesc {
@@ -101,6 +102,16 @@ impl Cache {
     pub fn load_scene(&self, scene: &Scene) -> Result<Arc<Volume>> {
         self.get_or_load(&volume_key(scene)?)
     }
+}
+
+/// Opens the volume `scene` names as a paged brick source, reading headers only (and, for
+/// signed or float files, one streamed min/max scan whose reads `host_budget` bounds): no voxel
+/// is held whole, so this is where a paged scene's size checks happen.
+///
+/// # Errors
+/// As [`volume_key`] and [`sources::open`].
+pub fn open_paged_source(scene: &Scene, host_budget: u64) -> Result<sources::Opened> {
+    sources::open(&volume_key(scene)?, host_budget)
 }
 
 /// Takes a volume's own defaults into `scene`: a volume placed in the patient (DICOM) stands as

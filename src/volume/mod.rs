@@ -9,6 +9,7 @@
 pub mod bricks;
 pub mod cache;
 pub mod formats;
+pub mod sources;
 pub mod stats;
 pub mod synthetic;
 
@@ -267,6 +268,26 @@ pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
         ));
     };
     Ok(count)
+}
+
+/// `nx * ny * nz` for a paged volume: like [`checked_voxel_count`] but without
+/// [`MAX_VOXELS`] (a paged volume is never held whole), only u64 overflow.
+///
+/// # Errors
+/// [`Error::Volume`] naming `name` for a zero dimension or an overflow.
+pub fn paged_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
+    if dims.contains(&0) {
+        return Err(Error::volume(
+            name,
+            format!(
+                "dimensions {}x{}x{} contain a zero",
+                dims[0], dims[1], dims[2]
+            ),
+        ));
+    }
+    dims.iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)))
+        .ok_or_else(|| Error::volume(name, "voxel count overflows 64 bits"))
 }
 
 #[cfg(test)]

@@ -86,22 +86,26 @@ pub(crate) fn voxels_from_bytes(
             let span = hi - lo;
             let data: Vec<u16> = raw
                 .chunks_exact(ty.size())
-                .map(|c| {
-                    let v = value(c);
-                    if span > 0.0 && !v.is_nan() {
-                        (65535.0 * ((v - lo) / span)).round().clamp(0.0, 65535.0) as u16
-                    } else {
-                        0
-                    }
-                })
+                .map(|c| map_to_u16(value(c), lo, span))
                 .collect();
             Ok((Voxels::U16(data), (lo, hi)))
         }
     }
 }
 
+/// SPEC §2's mapping of a signed or float sample `v` (in scaled file units) into 16 bits by the
+/// scanned `lo` and `span = hi - lo`: `round(65535 (v - lo) / span)` clamped; NaN and a
+/// constant volume give 0. The one copy the loaders and the paged sources share.
+pub(crate) fn map_to_u16(v: f64, lo: f64, span: f64) -> u16 {
+    if span > 0.0 && !v.is_nan() {
+        (65535.0 * ((v - lo) / span)).round().clamp(0.0, 65535.0) as u16
+    } else {
+        0
+    }
+}
+
 /// A function reading one sample of `ty` in `endian` order as f64.
-fn sample_reader(ty: SourceType, endian: Endian) -> fn(&[u8]) -> f64 {
+pub(crate) fn sample_reader(ty: SourceType, endian: Endian) -> fn(&[u8]) -> f64 {
     macro_rules! reader {
         ($t:ty, $n:expr) => {
             match endian {

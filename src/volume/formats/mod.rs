@@ -22,7 +22,7 @@ mod raw;
 
 pub use atlas::{KNOWN_ATLASES, PLAIN_PNG};
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 pub use crate::voxel::{Endian, parse_type};
@@ -91,6 +91,95 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
     let mut volume = downsample(volume, k).map_err(|e| convert::rename(e, path))?;
     volume.patient = patient;
     Ok(volume)
+}
+
+/// Where a file's voxels lie on disk, read from its header alone: what a paged source needs to
+/// read any box by positioned reads. Uncompressed raw, NRRD (raw encoding) and NIfTI-1 `.nii`
+/// have one; compressed and slice-based formats do not.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DataLayout {
+    /// The file holding the voxels (a detached NRRD's data file, a `.dat`'s raw file).
+    pub data_path: PathBuf,
+    /// The byte offset of voxel (0, 0, 0).
+    pub offset: u64,
+    /// Voxel counts.
+    pub dims: [u32; 3],
+    /// The sample type in the file.
+    pub source_type: SourceType,
+    /// The samples' byte order.
+    pub endian: Endian,
+    /// NIfTI's `(scl_slope, scl_inter)` when not the identity.
+    pub scale: Option<(f64, f64)>,
+    /// Voxel spacing (the options' when they give one).
+    pub spacing: [f64; 3],
+    /// The format's name for `vkvol info`.
+    pub format: String,
+}
+
+/// The [`DataLayout`] of the volume file at `path`, reading only its header (and the length of
+/// its data file): no voxel is read, so this is where every size check of a paged file
+/// happens.
+///
+/// # Errors
+/// [`Error::Volume`] naming the file for a format that cannot be read in bricks (PVM, atlases,
+/// MetaImage, DICOM, anything gzipped), for `--downsample`, and for a malformed header;
+/// [`Error::Io`] when the file cannot be read.
+pub fn data_layout(path: &Path, options: &LoadOptions) -> Result<DataLayout> {
+    let format = sniff_format(path);
+    let mut layout = match format {
+        Format::Nrrd => nrrd::layout(path)?,
+        Format::Nifti => nifti::layout(path)?,
+        Format::Raw => raw::layout(path, options, false)?,
+        Format::QvisDat => raw::layout(path, options, true)?,
+        other => {
+            return Err(Error::volume(
+                path,
+                format!(
+                    "{} files cannot be read in bricks: convert to .nrrd, .raw or .nii \
+                     (vkvol convert) to page it",
+                    other.name()
+                ),
+            ));
+        }
+    };
+    if options.downsample > 1 {
+        return Err(Error::volume(
+            path,
+            "--downsample and paging do not combine: the pyramid's levels already halve it",
+        ));
+    }
+    if let Some(spacing) = options.spacing {
+        layout.spacing = spacing;
+    }
+    Ok(layout)
+}
+
+/// The bytes `dims` samples of `ty` take, checked for overflow only (paged volumes have no
+/// voxel limit: they are never held whole).
+pub(crate) fn paged_data_bytes(path: &Path, dims: [u32; 3], ty: SourceType) -> Result<u64> {
+    crate::volume::paged_voxel_count(&path.display().to_string(), dims)?
+        .checked_mul(ty.size() as u64)
+        .ok_or_else(|| Error::volume(path, "voxel byte count overflows"))
+}
+
+/// Reads one sample of `ty` in `endian` order as f64 (the loaders' own reader).
+pub fn sample_reader(ty: SourceType, endian: Endian) -> fn(&[u8]) -> f64 {
+    convert::sample_reader(ty, endian)
+}
+
+/// SPEC §2's 16-bit mapping of a signed or float sample by the scanned min `lo` and `span`
+/// (the loaders' own rule, so a paged file maps its voxels exactly as a loaded one).
+pub fn map_to_u16(v: f64, lo: f64, span: f64) -> u16 {
+    convert::map_to_u16(v, lo, span)
+}
+
+/// Up to `limit` bytes from the start of `path` (fewer when the file is shorter).
+pub(crate) fn read_head(path: &Path, limit: usize) -> Result<Vec<u8>> {
+    let mut file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut head = vec![0u8; limit];
+    let n = read_up_to(&mut file, &mut head).map_err(|e| Error::io(path, e))?;
+    head.truncate(n);
+    Ok(head)
 }
 
 /// Voxel (0, 0, 0) after a box filter by `k` is the centre of the first block: half a block

@@ -18,8 +18,8 @@ use std::path::Path;
 use crate::error::{Error, Result};
 use crate::volume::{SourceInfo, SourceType, Volume};
 
-use super::Endian;
 use super::convert::{data_bytes, is_gzip, rename, voxel_bytes, voxels_from_bytes};
+use super::{DataLayout, Endian, read_head};
 
 /// The header size, and the value of its first field.
 const HEADER: usize = 348;
@@ -161,6 +161,32 @@ fn parse_header(path: &Path, h: &[u8]) -> Result<Header> {
         spacing,
         offset: vox_offset as u64,
         scale,
+    })
+}
+
+/// Where an uncompressed `.nii`'s voxels lie (its first 3D volume), from the 348-byte header
+/// alone: for paged reads.
+///
+/// # Errors
+/// As [`load`] for the header; [`Error::Volume`] for a gzipped file.
+pub fn layout(path: &Path) -> Result<DataLayout> {
+    let head = read_head(path, HEADER)?;
+    if is_gzip(&head) {
+        return Err(Error::volume(
+            path,
+            "a gzipped NIfTI cannot be read in bricks: gunzip it to a .nii first",
+        ));
+    }
+    let header = parse_header(path, &head)?;
+    Ok(DataLayout {
+        data_path: path.to_path_buf(),
+        offset: header.offset,
+        dims: header.dims,
+        source_type: header.ty,
+        endian: header.endian,
+        scale: header.scale,
+        spacing: header.spacing,
+        format: "NIfTI-1".into(),
     })
 }
 

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::volume::{SourceInfo, SourceType, Volume};
 
 use super::convert::{data_bytes, inflate, rename, voxel_bytes, voxels_from_bytes};
-use super::{Endian, parse_type};
+use super::{DataLayout, Endian, paged_data_bytes, parse_type, read_head};
 
 /// The longest header we read before deciding it is not a header.
 const MAX_HEADER: usize = 1 << 20;
@@ -30,51 +30,21 @@ pub fn load(path: &Path) -> Result<Volume> {
         return Err(Error::volume(path, "not a NRRD file (no `NRRD` magic)"));
     }
     let (fields, data_start) = header_fields(path, &file)?;
+    let Header {
+        dims,
+        ty,
+        endian,
+        gzip,
+        spacing,
+        byte_skip,
+        line_skip,
+    } = parse(path, &fields)?;
     let get = |k: &str| {
         fields
             .iter()
             .find(|(key, _)| key == k)
             .map(|(_, v)| v.as_str())
     };
-    let dimension = get("dimension").ok_or_else(|| Error::volume(path, "no `dimension` field"))?;
-    let dimension: usize = match dimension.parse() {
-        Ok(n @ (2 | 3)) => n,
-        _ => {
-            return Err(Error::volume(
-                path,
-                format!("dimension `{dimension}` is not supported (only 2 and 3)"),
-            ));
-        }
-    };
-    let type_name = get("type").ok_or_else(|| Error::volume(path, "no `type` field"))?;
-    let ty = parse_type(type_name)
-        .ok_or_else(|| Error::volume(path, format!("type `{type_name}` is not supported")))?;
-    let sizes = get("sizes").ok_or_else(|| Error::volume(path, "no `sizes` field"))?;
-    let sizes: Vec<u32> = numbers(path, "sizes", sizes, dimension)?;
-    let dims = [sizes[0], sizes[1], sizes.get(2).copied().unwrap_or(1)];
-    let endian = match get("endian") {
-        None | Some("little") => Endian::Little,
-        Some("big") => Endian::Big,
-        Some(other) => {
-            return Err(Error::volume(
-                path,
-                format!("endian `{other}` is not little or big"),
-            ));
-        }
-    };
-    let gzip = match get("encoding").unwrap_or("raw") {
-        "raw" => false,
-        "gzip" | "gz" => true,
-        other => {
-            return Err(Error::volume(
-                path,
-                format!("encoding `{other}` is not supported (only raw and gzip)"),
-            ));
-        }
-    };
-    let spacing = spacing(path, get("spacings"), get("space directions"), dimension)?;
-    let byte_skip: i64 = parse_field(path, "byte skip", get("byte skip").unwrap_or("0"))?;
-    let line_skip: u64 = parse_field(path, "line skip", get("line skip").unwrap_or("0"))?;
     let needed = data_bytes(path, dims, ty)?;
 
     let data_file = get("data file").or(get("datafile"));
@@ -132,6 +102,147 @@ pub fn load(path: &Path) -> Result<Volume> {
     };
     Volume::new(&path.display().to_string(), dims, spacing, voxels, info)
         .map_err(|e| rename(e, path))
+}
+
+/// Where an uncompressed (`raw` encoding) NRRD's voxels lie, from its header alone (at most
+/// 1 MiB of it is read): for paged reads.
+///
+/// # Errors
+/// As [`load`] for the header; [`Error::Volume`] for gzip encoding, `line skip` (the data's
+/// start would need a scan) or a data file shorter than the header declares.
+pub fn layout(path: &Path) -> Result<DataLayout> {
+    let head = read_head(path, MAX_HEADER + 1)?;
+    if !head.starts_with(b"NRRD") {
+        return Err(Error::volume(path, "not a NRRD file (no `NRRD` magic)"));
+    }
+    let (fields, data_start) = header_fields(path, &head)?;
+    let h = parse(path, &fields)?;
+    if h.gzip {
+        return Err(Error::volume(
+            path,
+            "gzip encoding cannot be read in bricks: convert it to raw encoding (vkvol convert)",
+        ));
+    }
+    if h.line_skip > 0 {
+        return Err(Error::volume(
+            path,
+            "`line skip` cannot be read in bricks: rewrite the file without it",
+        ));
+    }
+    let data_file = fields
+        .iter()
+        .find(|(k, _)| k == "data file" || k == "datafile")
+        .map(|(_, v)| v.as_str());
+    let (data_path, start) = match data_file {
+        Some(name) if name.starts_with("LIST") || name.contains('%') => {
+            return Err(Error::volume(
+                path,
+                format!("data file `{name}`: lists and patterns are not supported"),
+            ));
+        }
+        Some(name) => (resolve(path, name), 0u64),
+        None => {
+            let start = data_start.ok_or_else(|| {
+                Error::volume(path, "truncated: header has no blank line and no data file")
+            })?;
+            (path.to_path_buf(), start as u64)
+        }
+    };
+    let needed = paged_data_bytes(path, h.dims, h.ty)?;
+    let offset = if h.byte_skip == -1 {
+        let len = std::fs::metadata(&data_path)
+            .map_err(|e| Error::io(&data_path, e))?
+            .len();
+        len.checked_sub(needed).ok_or_else(|| {
+            Error::volume(
+                &data_path,
+                format!("truncated: needs {needed} bytes of data, file has {len}"),
+            )
+        })?
+    } else {
+        let skip = u64::try_from(h.byte_skip)
+            .map_err(|_| Error::volume(path, format!("byte skip {} is negative", h.byte_skip)))?;
+        start.saturating_add(skip)
+    };
+    Ok(DataLayout {
+        data_path,
+        offset,
+        dims: h.dims,
+        source_type: h.ty,
+        endian: h.endian,
+        scale: None,
+        spacing: h.spacing,
+        format: "NRRD (raw)".into(),
+    })
+}
+
+/// What the header's fields say about the voxels.
+struct Header {
+    dims: [u32; 3],
+    ty: SourceType,
+    endian: Endian,
+    gzip: bool,
+    spacing: [f64; 3],
+    byte_skip: i64,
+    line_skip: u64,
+}
+
+/// Reads the fields every NRRD needs (dimension, type, sizes, endian, encoding, spacing, skips).
+fn parse(path: &Path, fields: &Fields) -> Result<Header> {
+    let get = |k: &str| {
+        fields
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.as_str())
+    };
+    let dimension = get("dimension").ok_or_else(|| Error::volume(path, "no `dimension` field"))?;
+    let dimension: usize = match dimension.parse() {
+        Ok(n @ (2 | 3)) => n,
+        _ => {
+            return Err(Error::volume(
+                path,
+                format!("dimension `{dimension}` is not supported (only 2 and 3)"),
+            ));
+        }
+    };
+    let type_name = get("type").ok_or_else(|| Error::volume(path, "no `type` field"))?;
+    let ty = parse_type(type_name)
+        .ok_or_else(|| Error::volume(path, format!("type `{type_name}` is not supported")))?;
+    let sizes = get("sizes").ok_or_else(|| Error::volume(path, "no `sizes` field"))?;
+    let sizes: Vec<u32> = numbers(path, "sizes", sizes, dimension)?;
+    let dims = [sizes[0], sizes[1], sizes.get(2).copied().unwrap_or(1)];
+    let endian = match get("endian") {
+        None | Some("little") => Endian::Little,
+        Some("big") => Endian::Big,
+        Some(other) => {
+            return Err(Error::volume(
+                path,
+                format!("endian `{other}` is not little or big"),
+            ));
+        }
+    };
+    let gzip = match get("encoding").unwrap_or("raw") {
+        "raw" => false,
+        "gzip" | "gz" => true,
+        other => {
+            return Err(Error::volume(
+                path,
+                format!("encoding `{other}` is not supported (only raw and gzip)"),
+            ));
+        }
+    };
+    let spacing = spacing(path, get("spacings"), get("space directions"), dimension)?;
+    let byte_skip: i64 = parse_field(path, "byte skip", get("byte skip").unwrap_or("0"))?;
+    let line_skip: u64 = parse_field(path, "line skip", get("line skip").unwrap_or("0"))?;
+    Ok(Header {
+        dims,
+        ty,
+        endian,
+        gzip,
+        spacing,
+        byte_skip,
+        line_skip,
+    })
 }
 
 /// Header fields in file order: (lowercase name, value).

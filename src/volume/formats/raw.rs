@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::volume::{SourceInfo, SourceType, Volume, checked_voxel_count};
 
 use super::convert::{data_bytes, inflate, is_gzip, rename, voxel_bytes, voxels_from_bytes};
-use super::{Endian, LoadOptions, parse_type};
+use super::{DataLayout, Endian, LoadOptions, parse_type, read_head};
 
 /// What a header (or the name) says about a raw file.
 #[derive(Clone, Debug, Default)]
@@ -51,6 +51,62 @@ pub fn load(path: &Path, options: &LoadOptions) -> Result<Volume> {
 pub fn load_dat(path: &Path, options: &LoadOptions) -> Result<Volume> {
     let (data, spec) = parse_dat(path)?;
     load_with(&data, options, spec)
+}
+
+/// Where an uncompressed raw file's voxels lie, from the options, a `.dat` beside it, its
+/// name or the cube rule on its size, without reading any voxel: for paged reads. `.dat`
+/// files give the raw file they name.
+///
+/// # Errors
+/// As [`load`] for the dimensions; [`Error::Volume`] for a gzipped file.
+pub fn layout(path: &Path, options: &LoadOptions, dat: bool) -> Result<DataLayout> {
+    let (path, spec) = if dat {
+        let (data, spec) = parse_dat(path)?;
+        (data, spec)
+    } else {
+        let spec = match dat_beside(path) {
+            Some(dat) if options.dims.is_none() => parse_dat(&dat)?.1,
+            _ => spec_from_name(path),
+        };
+        (path.to_path_buf(), spec)
+    };
+    let path = path.as_path();
+    if is_gzip(&read_head(path, 2)?) {
+        return Err(Error::volume(
+            path,
+            "a gzipped raw file cannot be read in bricks: gunzip it first",
+        ));
+    }
+    let ty = options
+        .source_type
+        .or(spec.source_type)
+        .unwrap_or(SourceType::U8);
+    let skip = options.header_skip;
+    let dims = match options.dims.or(spec.dims) {
+        Some(d) => d,
+        None => {
+            let len = std::fs::metadata(path)
+                .map_err(|e| Error::io(path, e))?
+                .len();
+            let body = len.checked_sub(skip).ok_or_else(|| {
+                Error::volume(
+                    path,
+                    format!("header skip {skip} is past the end ({len} bytes)"),
+                )
+            })?;
+            cube_of(path, body, ty, false)?
+        }
+    };
+    Ok(DataLayout {
+        data_path: path.to_path_buf(),
+        offset: skip,
+        dims,
+        source_type: ty,
+        endian: options.endian.unwrap_or_default(),
+        scale: None,
+        spacing: spec.spacing.unwrap_or([1.0; 3]),
+        format: "raw".into(),
+    })
 }
 
 /// The `.dat` with the same stem as `path`, if one exists.
@@ -238,6 +294,11 @@ fn gzip_isize(file: &[u8]) -> Option<u64> {
 
 /// The cube rule: `body` bytes are `n^3` samples of `ty`.
 fn cube(path: &Path, body: u64, ty: SourceType) -> Result<[u32; 3]> {
+    cube_of(path, body, ty, true)
+}
+
+/// The cube rule, with the unpaged voxel limit when `unpaged`.
+fn cube_of(path: &Path, body: u64, ty: SourceType, unpaged: bool) -> Result<[u32; 3]> {
     let size = ty.size() as u64;
     let fail = || {
         Error::volume(
@@ -258,7 +319,9 @@ fn cube(path: &Path, body: u64, ty: SourceType) -> Result<[u32; 3]> {
         .find(|&n| n.checked_pow(3) == Some(count))
         .ok_or_else(fail)?;
     let n = u32::try_from(n).map_err(|_| fail())?;
-    checked_voxel_count(&path.display().to_string(), [n; 3]).map_err(|e| rename(e, path))?;
+    if unpaged {
+        checked_voxel_count(&path.display().to_string(), [n; 3]).map_err(|e| rename(e, path))?;
+    }
     Ok([n; 3])
 }
 

@@ -1,0 +1,198 @@
+//! Paged brick sources (SPEC §8): the [`BrickSource`]s that read a volume one box at a time
+//! without ever holding it whole, and [`open`], which opens the one a [`VolumeKey`] names.
+//!
+//! - [`FieldSource`]: an analytic field at any `n`, every level evaluated at its own voxel
+//!   centres (so it holds all its levels itself);
+//! - [`FileSource`]: uncompressed raw, NRRD (raw encoding) and NIfTI-1 `.nii`, read by
+//!   positioned reads at the [`DataLayout`] the header gives; signed and float data map to
+//!   16 bits by a min/max found in one streamed scan at open.
+//!
+//! Opening reads headers and file lengths only (plus that one scan for mapped data), so every
+//! size check happens before a voxel is generated or read. The pyramid
+//! ([`crate::volume::pyramid`]) builds the levels a source lacks. No Vulkan, no scene file.
+
+mod field;
+mod file;
+
+pub use field::FieldSource;
+pub use file::FileSource;
+
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+use crate::volume::Voxels;
+use crate::volume::bricks::{BrickSource, Precision, Region};
+use crate::volume::cache::VolumeKey;
+use crate::volume::formats::DataLayout;
+
+/// A source opened for paging, with the identity its pyramid's disk cache is keyed by.
+pub struct Opened {
+    /// The source.
+    pub source: Arc<dyn BrickSource>,
+    /// What makes its voxels these voxels: the canonical path with the file's length, mtime
+    /// and layout, or the field's kind and size. Two opens with the same identity read the
+    /// same voxels.
+    pub identity: String,
+}
+
+/// Opens the paged source `key` names: a [`FieldSource`] for a field, a [`FileSource`] for a
+/// file. `host_budget` bounds the memory of the one scan mapped data need.
+///
+/// # Errors
+/// As [`FieldSource::new`] and [`FileSource::open`].
+pub fn open(key: &VolumeKey, host_budget: u64) -> Result<Opened> {
+    match key {
+        VolumeKey::Synthetic { kind, n, spacing } => {
+            let source = FieldSource::new(*kind, *n, *spacing)?;
+            Ok(Opened {
+                identity: source.identity(),
+                source: Arc::new(source),
+            })
+        }
+        VolumeKey::File { path, options } => {
+            let source = FileSource::open(path, options, host_budget)?;
+            Ok(Opened {
+                identity: source.identity().to_string(),
+                source: Arc::new(source),
+            })
+        }
+    }
+}
+
+/// A grid of voxels stored x fastest at a byte offset of an open file, `sample` bytes each:
+/// the shape of a raw file's data and of the pyramid's cached levels.
+pub(crate) struct Grid<'a> {
+    /// The open file.
+    pub file: &'a File,
+    /// What errors call it.
+    pub name: &'a str,
+    /// The byte offset of voxel (0, 0, 0).
+    pub offset: u64,
+    /// Voxel counts.
+    pub dims: [u32; 3],
+    /// Bytes per sample in the file.
+    pub sample: usize,
+}
+
+impl Grid<'_> {
+    /// Reads `region` (clamped to the edge per voxel) into `out` in `precision`, each sample's
+    /// bytes turned into a stored value by `convert`. Whole rows that follow each other are
+    /// read at once; else one positioned read per row of the box.
+    ///
+    /// # Errors
+    /// [`Error::Volume`] naming the file when a read fails or comes up short (a file
+    /// truncated while open).
+    pub fn read(
+        &self,
+        region: &Region,
+        precision: Precision,
+        convert: impl Fn(&[u8]) -> u16,
+        out: &mut Voxels,
+    ) -> Result<()> {
+        let clamp = |v: i64, n: u32| v.clamp(0, i64::from(n) - 1) as u64;
+        let [nx, ny, _] = self.dims.map(u64::from);
+        let span = |a: usize| {
+            let lo = clamp(region.origin[a], self.dims[a]);
+            let hi = clamp(
+                region.origin[a] + i64::from(region.size[a]) - 1,
+                self.dims[a],
+            );
+            (lo, hi)
+        };
+        let (xa, xb) = span(0);
+        let (ya, yb) = span(1);
+        let row_len = (xb - xa + 1) as usize;
+        // Full rows are contiguous across y: one read per z-plane of the box.
+        let whole_rows = xa == 0 && xb == nx - 1;
+        let rows_per_read = if whole_rows {
+            (yb - ya + 1) as usize
+        } else {
+            1
+        };
+        let mut bytes = vec![0u8; row_len * rows_per_read * self.sample];
+        let mut values = vec![0u16; row_len * rows_per_read];
+        let mut buf = precision.buffer(region.count());
+        let mut read_at = |vz: u64, vy: u64, values: &mut Vec<u16>| -> Result<()> {
+            let pos = self.offset + ((vz * ny + vy) * nx + xa) * self.sample as u64;
+            self.file.read_exact_at(&mut bytes, pos).map_err(|e| {
+                let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
+                    "the file ends early: was it truncated while open?".to_string()
+                } else {
+                    crate::error::io_reason(&e)
+                };
+                Error::volume(
+                    self.name,
+                    format!("reading {} bytes at byte {pos}: {why}", bytes.len()),
+                )
+            })?;
+            for (v, c) in values.iter_mut().zip(bytes.chunks_exact(self.sample)) {
+                *v = convert(c);
+            }
+            Ok(())
+        };
+        let mut loaded = (u64::MAX, u64::MAX);
+        for z in 0..i64::from(region.size[2]) {
+            let vz = clamp(region.origin[2] + z, self.dims[2]);
+            for y in 0..i64::from(region.size[1]) {
+                let vy = clamp(region.origin[1] + y, self.dims[1]);
+                let first = if whole_rows { ya } else { vy };
+                if loaded != (vz, first) {
+                    read_at(vz, first, &mut values)?;
+                    loaded = (vz, first);
+                }
+                let row = &values[(vy - first) as usize * row_len..][..row_len];
+                for x in 0..i64::from(region.size[0]) {
+                    let v = row[(clamp(region.origin[0] + x, self.dims[0]) - xa) as usize];
+                    match &mut buf {
+                        Voxels::U8(b) => b.push(v as u8),
+                        Voxels::U16(b) => b.push(v),
+                    }
+                }
+            }
+        }
+        *out = buf;
+        Ok(())
+    }
+}
+
+/// The level a region names, checked against the levels a source holds.
+///
+/// # Errors
+/// [`Error::Volume`] naming `name` for a level past `levels` or an empty region.
+pub(crate) fn level_of(name: &str, levels: &[[u32; 3]], region: &Region) -> Result<[u32; 3]> {
+    match levels.get(region.level as usize) {
+        Some(&dims) if region.count() > 0 => Ok(dims),
+        _ => Err(Error::volume(
+            name,
+            format!(
+                "region {:?} at level {} is not one this source holds ({} level(s))",
+                region.size,
+                region.level,
+                levels.len()
+            ),
+        )),
+    }
+}
+
+/// What a data layout's identity is made of: the file (canonical), its length and mtime, and
+/// where and how the voxels lie in it.
+pub(crate) fn file_identity(layout: &DataLayout, meta: &std::fs::Metadata) -> String {
+    let mtime = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    let path = std::fs::canonicalize(&layout.data_path).unwrap_or(layout.data_path.clone());
+    format!(
+        "file {} len {} mtime {mtime} offset {} dims {:?} type {} endian {:?} scale {:?}",
+        path.display(),
+        meta.len(),
+        layout.offset,
+        layout.dims,
+        layout.source_type.name(),
+        layout.endian,
+        layout.scale
+    )
+}
