@@ -9,6 +9,7 @@
 pub mod bricks;
 pub mod cache;
 pub mod formats;
+pub mod pyramid;
 pub mod sources;
 pub mod stats;
 pub mod synthetic;
