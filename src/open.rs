@@ -22,6 +22,7 @@ use crate::scene::{LoadDesc, OpacityCorrection, Scene};
 use crate::transfer::auto;
 use crate::volume::cache::{Cache, VolumeKey};
 use crate::volume::formats::LoadOptions;
+use crate::volume::pyramid::PyramidDesc;
 use crate::volume::sources;
 use crate::volume::{Volume, Voxels};
 
@@ -112,6 +113,15 @@ impl Cache {
 /// As [`volume_key`] and [`sources::open`].
 pub fn open_paged_source(scene: &Scene, host_budget: u64) -> Result<sources::Opened> {
     sources::open(&volume_key(scene)?, host_budget)
+}
+
+/// The level pyramid of the volume `scene` names, from headers alone (no voxel generated or
+/// read): what [`crate::volume::budget::would_page`] decides from, before anything loads.
+///
+/// # Errors
+/// As [`volume_key`] and [`PyramidDesc::of_key`].
+pub fn paged_desc(scene: &Scene) -> Result<PyramidDesc> {
+    PyramidDesc::of_key(&volume_key(scene)?)
 }
 
 /// Takes a volume's own defaults into `scene`: a volume placed in the patient (DICOM) stands as

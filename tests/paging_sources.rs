@@ -284,3 +284,56 @@ fn compressed_and_slice_formats_say_they_cannot_be_paged() {
         .to_string();
     assert!(e.contains("cannot be read in bricks"), "{e}");
 }
+
+#[test]
+fn size_checks_need_no_voxel() {
+    use vkvol::volume::budget::{Budgets, would_page};
+    let budgets = Budgets {
+        gpu_bytes: 512 << 20,
+        host_bytes: 1 << 30,
+    };
+    // marschner_lobb at n = 2048 (16 GiB): decided at once, nothing generated.
+    let start = std::time::Instant::now();
+    let text = r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 2048}}}"#;
+    let scene = vkvol::scene::Scene::from_json(text, PathBuf::from(".")).unwrap();
+    let desc = vkvol::open::paged_desc(&scene).unwrap();
+    let paging = would_page(&desc, 2048, &budgets).unwrap();
+    assert!(start.elapsed().as_secs_f64() < 1.0, "{:?}", start.elapsed());
+    assert!(paging.paged());
+    assert!(
+        paging
+            .reasons
+            .iter()
+            .any(|r| r.contains("16.0 GiB are over the GPU budget")),
+        "{:?}",
+        paging.reasons
+    );
+    assert_eq!(desc.levels.len(), 7);
+    // A file whose header promises 64 GiB of float voxels: its layout alone decides.
+    let dir = temp_dir("header");
+    let path = dir.join("huge.nrrd");
+    std::fs::write(
+        &path,
+        "NRRD0004\ntype: float\ndimension: 3\nsizes: 4096 4096 1024\nencoding: raw\n\n",
+    )
+    .unwrap();
+    let key = vkvol::volume::cache::VolumeKey::file(&path, LoadOptions::default()).unwrap();
+    let desc = vkvol::volume::pyramid::PyramidDesc::of_key(&key).unwrap();
+    assert_eq!(
+        desc.levels[0].bytes,
+        4096 * 4096 * 1024 * 2,
+        "mapped to 16 bits"
+    );
+    let paging = would_page(&desc, 16384, &budgets).unwrap();
+    assert!(
+        paging.reasons.iter().any(|r| r.contains("host budget")),
+        "{:?}",
+        paging.reasons
+    );
+    // Opening it for reads then says it is truncated, before any read.
+    let e = FileSource::open(&path, &LoadOptions::default(), BUDGET)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("truncated"), "{e}");
+}

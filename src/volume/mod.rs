@@ -7,6 +7,7 @@
 //! hashes in [`stats`], the shared LRU cache in [`cache`]. No Vulkan.
 
 pub mod bricks;
+pub mod budget;
 pub mod cache;
 pub mod formats;
 pub mod pyramid;

@@ -23,9 +23,13 @@ use std::sync::{Arc, Mutex};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::volume::bricks::{BrickSource, COARSEST_SIDE, Precision, Region, halve};
+use crate::volume::bricks::{BrickSource, COARSEST_SIDE, Precision, Region, halve, level_dims};
+use crate::volume::cache::VolumeKey;
+use crate::volume::formats;
 use crate::volume::sources::Grid;
-use crate::volume::{SourceInfo, Volume, Voxels, checked_voxel_count};
+use crate::volume::{
+    SourceInfo, SourceType, Volume, Voxels, checked_voxel_count, paged_voxel_count,
+};
 
 /// A cached level file's first bytes.
 const MAGIC: &[u8; 8] = b"VKVOLPYR";
@@ -72,14 +76,18 @@ impl PyramidDesc {
     /// The levels a pyramid over `source` has: the source's own, then SPEC §8's halvings of the
     /// last of them until the longest side is at most [`COARSEST_SIDE`]. Reads no voxel.
     pub fn of(source: &dyn BrickSource) -> PyramidDesc {
-        let precision = source.precision();
+        PyramidDesc::from_levels(source.name(), source.precision(), source.levels())
+    }
+
+    /// The levels of a pyramid over a source named `name` of `precision` that holds `held`
+    /// (level 0 first, at least one): those, then SPEC §8's halvings of the last of them.
+    pub fn from_levels(name: &str, precision: Precision, held: &[[u32; 3]]) -> PyramidDesc {
         let level = |dims: [u32; 3], origin| LevelDesc {
             dims,
             bytes: dims.iter().map(|&n| u64::from(n)).product::<u64>() * precision.bytes() as u64,
             origin,
         };
-        let mut levels: Vec<LevelDesc> = source
-            .levels()
+        let mut levels: Vec<LevelDesc> = held
             .iter()
             .map(|&d| level(d, LevelOrigin::Source))
             .collect();
@@ -88,10 +96,45 @@ impl PyramidDesc {
         {
             levels.push(level(last.map(|n| n.div_ceil(2)), LevelOrigin::Built));
         }
+        if levels.is_empty() {
+            levels.push(level([1; 3], LevelOrigin::Source));
+        }
         PyramidDesc {
-            name: source.name().to_string(),
+            name: name.to_string(),
             precision,
             levels,
+        }
+    }
+
+    /// The pyramid of the volume `key` names, from its header alone (a file's
+    /// [`formats::data_layout`], a field's size): no voxel is generated, read or scanned, so
+    /// this is what every size check starts from.
+    ///
+    /// # Errors
+    /// As [`formats::data_layout`]; [`Error::Volume`] for a field of zero size or more voxels
+    /// than 64 bits count.
+    pub fn of_key(key: &VolumeKey) -> Result<PyramidDesc> {
+        match key {
+            VolumeKey::Synthetic { kind, n, .. } => {
+                let name = format!("synthetic {}", kind.name());
+                paged_voxel_count(&name, *n)?;
+                Ok(PyramidDesc::from_levels(
+                    &name,
+                    Precision::U16,
+                    &level_dims(*n),
+                ))
+            }
+            VolumeKey::File { path, options } => {
+                let layout = formats::data_layout(path, options)?;
+                let name = layout.data_path.display().to_string();
+                paged_voxel_count(&name, layout.dims)?;
+                let precision = if layout.source_type == SourceType::U8 {
+                    Precision::U8
+                } else {
+                    Precision::U16
+                };
+                Ok(PyramidDesc::from_levels(&name, precision, &[layout.dims]))
+            }
         }
     }
 
