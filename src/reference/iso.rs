@@ -55,7 +55,7 @@ impl Reference<'_> {
         if self.clipped(u) {
             return None;
         }
-        let d = self.field.density(u);
+        let d = self.field_at(t).density(u);
         self.accepted(d).then_some(d)
     }
 
@@ -85,7 +85,8 @@ impl Reference<'_> {
             }
         }
         let u = ray.eye_unit + t_hit * ray.dir_unit;
-        let g = self.gradient(u);
+        // SPEC §8: the gradient taps read the hit's level.
+        let g = self.gradient_in(&self.field_at(t_hit), u, self.scene.iso.gradient_h);
         let toward_eye = -ray.dir_world;
         let normal = if g.length() < MIN_GRADIENT {
             toward_eye

@@ -14,12 +14,14 @@
 mod adaptive;
 mod exact;
 mod iso;
+mod levels;
 mod preint;
 mod sampling;
 mod shade;
 
 pub use exact::{Exact, ExactDesc, render_exact, render_exact_with};
 pub use iso::Hit;
+pub use levels::render_levels;
 pub use preint::{SegmentModel, render_preintegrated};
 pub use sampling::Field;
 
@@ -51,6 +53,9 @@ pub struct Reference<'a> {
     voxel_gradients: Option<Vec<DVec3>>,
     dims: [u32; 3],
     view: View,
+    /// The levels and the level choice, when the scene samples levels other than level 0
+    /// everywhere (SPEC §8; [`levels`]).
+    lod: Option<levels::LevelChoice<'a>>,
 }
 
 /// One ray through the unit cube: `u(t) = eye_unit + t dir_unit`, `t` in world units.
@@ -114,6 +119,7 @@ impl<'a> Reference<'a> {
             voxel_gradients,
             dims: volume.dims,
             view: View::new(scene, volume.extent()),
+            lod: None,
         }
     }
 
@@ -248,7 +254,7 @@ impl<'a> Reference<'a> {
             if self.clipped(u) {
                 continue;
             }
-            let d = self.field.density(u);
+            let d = self.field_at(t).density(u);
             if d <= r.threshold {
                 continue;
             }

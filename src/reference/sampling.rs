@@ -7,6 +7,7 @@ use crate::volume::Volume;
 use crate::volume::synthetic::FieldKind;
 
 /// A volume seen as a continuous density field over U.
+#[derive(Clone, Copy)]
 pub struct Field<'a> {
     volume: &'a Volume,
     window: [f64; 2],

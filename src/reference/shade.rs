@@ -41,7 +41,13 @@ const MIN_GRADIENT: f64 = 1e-6;
 impl Reference<'_> {
     /// Central differences of the trilinear density in U with offset `h`.
     pub fn gradient_with(&self, u: DVec3, h: f64) -> DVec3 {
-        let f = |v: DVec3| self.field.density(v);
+        self.gradient_in(&self.field, u, h)
+    }
+
+    /// Central differences of `field`'s density in U with offset `h` (a level's field: SPEC §8
+    /// has a sample's gradient taps read the sample's level).
+    pub(super) fn gradient_in(&self, field: &super::Field<'_>, u: DVec3, h: f64) -> DVec3 {
+        let f = |v: DVec3| field.density(v);
         let diff = |e: DVec3| f(u + h * e) - f(u - h * e);
         DVec3::new(diff(DVec3::X), diff(DVec3::Y), diff(DVec3::Z)) / (2.0 * h)
     }
@@ -81,7 +87,11 @@ impl Reference<'_> {
         };
         let g = match &self.voxel_gradients {
             Some(grads) => self.interpolated_gradient(grads, u),
-            None => self.gradient_with(u, sh.gradient_h.unwrap_or(s.iso.gradient_h)),
+            None => self.gradient_in(
+                &self.field_at(t),
+                u,
+                sh.gradient_h.unwrap_or(s.iso.gradient_h),
+            ),
         };
         let g_len = g.length();
         let mut out = c;

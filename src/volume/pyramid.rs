@@ -18,6 +18,7 @@ use std::collections::HashMap;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
@@ -339,7 +340,11 @@ impl Pyramid {
         let (from, dims) = (self.dims[l - 1], self.dims[l]);
         let bpv = self.desc.precision.bytes() as u64;
         let bytes = dims.iter().map(|&n| u64::from(n)).product::<u64>() * bpv;
-        let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+        // Unique per process and build: two opens of one entry at once each write their own
+        // file, and the renames (atomic) leave one whole level.
+        static BUILDS: AtomicU64 = AtomicU64::new(0);
+        let n = BUILDS.fetch_add(1, Ordering::Relaxed);
+        let tmp = path.with_extension(format!("tmp-{}-{n}", std::process::id()));
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
