@@ -2,15 +2,20 @@
 //! about the volume (format, size, type, range, histogram, credits, SHA-256, GPU fit).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
 
 use vkvol::vk::raw::Format;
+use vkvol::volume::bricks::MemorySource;
+use vkvol::volume::budget::{self, Budgets, Paging};
+use vkvol::volume::cache::VolumeKey;
 use vkvol::volume::formats::{self, LoadOptions};
+use vkvol::volume::pyramid::{LevelOrigin, PyramidDesc};
 use vkvol::volume::stats::{self, Histogram};
 use vkvol::volume::{PatientFrame, Volume, Voxels};
 
-use super::{GpuArgs, LoadArgs, check_validation};
+use super::{GpuArgs, LoadArgs, PagingArgs, check_validation};
 
 /// Histogram bins (one text column each).
 const BINS: usize = 32;
@@ -27,12 +32,20 @@ pub struct Args {
     /// With a volume: do not open a GPU to check whether it fits.
     #[arg(long)]
     no_gpu: bool,
+    #[command(flatten)]
+    paging: PagingArgs,
 }
 
 /// Runs `vkvol info`.
 pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     match &args.volume {
-        Some(path) => volume_info(gpu, path, &args.load.to_options()?, args.no_gpu),
+        Some(path) => volume_info(
+            gpu,
+            path,
+            &args.load.to_options()?,
+            args.no_gpu,
+            &args.paging,
+        ),
         None => device_info(gpu),
     }
 }
@@ -70,10 +83,38 @@ fn device_info(gpu: &GpuArgs) -> Result<()> {
     check_validation(device)
 }
 
-fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) -> Result<()> {
+fn volume_info(
+    gpu: &GpuArgs,
+    path: &Path,
+    options: &LoadOptions,
+    no_gpu: bool,
+    paging: &PagingArgs,
+) -> Result<()> {
     let file_bytes = std::fs::metadata(path)
         .with_context(|| format!("reading {}", path.display()))?
         .len();
+    // The size checks first, from the header alone: a volume that must be paged is not loaded.
+    let device = DeviceFacts::probe(gpu, no_gpu);
+    let budgets = paging.budgets(device.gpu_default)?;
+    let key = VolumeKey::file(path, options.clone())?;
+    let pageable = PyramidDesc::of_key(&key);
+    if let Ok(desc) = &pageable {
+        let decision = budget::would_page(desc, device.max_side, &budgets)?;
+        if decision.paged() {
+            // The length check paging makes before any read.
+            formats::data_layout(path, options)?.check_length()?;
+            println!("file:      {} ({file_bytes} bytes)", path.display());
+            let [nx, ny, nz] = desc.levels[0].dims;
+            println!("dims:      {nx}x{ny}x{nz} (not loaded: it would be paged)");
+            print_pyramid(desc, &decision, &budgets, &device);
+            let options = paging.pyramid_options(&budgets)?;
+            println!(
+                "cache:     levels past the file's are built in {} the first time it is paged",
+                options.cache_dir.join("pyramid").display()
+            );
+            return Ok(());
+        }
+    }
     let dicom = formats::sniff_format(path) == formats::Format::Dicom;
     if dicom {
         let series = formats::dicom::list_series(path)?;
@@ -130,7 +171,95 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
     }
     println!("sha256:    {}", stats::hex(&stats::sha256(&volume.voxels)));
     gpu_fit(gpu, &volume, no_gpu);
+    let (desc, pageable) = match pageable {
+        Ok(desc) => (desc, true),
+        Err(e) => {
+            println!("paging:    this file cannot be paged ({e})");
+            let memory = MemorySource::new(path.display().to_string(), Arc::new(volume));
+            (PyramidDesc::of(&memory), false)
+        }
+    };
+    let decision = budget::would_page(&desc, device.max_side, &budgets)?;
+    print_pyramid(&desc, &decision, &budgets, &device);
+    if decision.paged() && !pageable {
+        println!("           (it would have to be paged: convert it to .nrrd, .raw or .nii first)");
+    }
     Ok(())
+}
+
+/// What the paging decision needs of the device: its 3D texture limit and the GPU budget's
+/// default, from the device when one opens, else stated defaults.
+struct DeviceFacts {
+    max_side: u32,
+    gpu_default: u64,
+    /// Where the two came from, for the printout.
+    source: String,
+}
+
+/// The GPU budget's default as a share of device-local memory (the pager's default; the
+/// budget is one flag away).
+const GPU_SHARE: u64 = 2;
+/// Without a device: no texture limit to check, and a 1 GiB GPU budget.
+const NO_DEVICE: (u32, u64) = (u32::MAX, 1 << 30);
+
+impl DeviceFacts {
+    fn probe(gpu: &GpuArgs, no_gpu: bool) -> DeviceFacts {
+        let none = |why: String| DeviceFacts {
+            max_side: NO_DEVICE.0,
+            gpu_default: NO_DEVICE.1,
+            source: format!("{why}: texture limit not checked, GPU budget default 1 GiB"),
+        };
+        if no_gpu {
+            return none("no device (--no-gpu)".into());
+        }
+        match gpu.open() {
+            Ok(device) => {
+                let i = &device.info;
+                DeviceFacts {
+                    max_side: i.max_image_dimension_3d,
+                    gpu_default: i.device_local_bytes / GPU_SHARE,
+                    source: format!(
+                        "{}: 3D side up to {}, GPU budget default half of {}",
+                        i.name,
+                        i.max_image_dimension_3d,
+                        budget::size(i.device_local_bytes)
+                    ),
+                }
+            }
+            Err(e) => none(format!("no device ({e:#})")),
+        }
+    }
+}
+
+/// The pyramid's levels and the paging decision under the budgets.
+fn print_pyramid(desc: &PyramidDesc, decision: &Paging, budgets: &Budgets, device: &DeviceFacts) {
+    println!(
+        "pyramid:   {} levels, {}-bit bricks (SPEC 8: halve to 32 voxels a side)",
+        desc.levels.len(),
+        desc.precision.bytes() * 8
+    );
+    for (l, level) in desc.levels.iter().enumerate() {
+        let origin = match level.origin {
+            LevelOrigin::Source => "in the source",
+            LevelOrigin::Built => "built and cached",
+        };
+        println!(
+            "  level {l}: {:>14} {:>10}  {origin}",
+            budget::dims_text(level.dims),
+            budget::size(level.bytes)
+        );
+    }
+    println!(
+        "budgets:   GPU {}, host {} ({})",
+        budget::size(budgets.gpu_bytes),
+        budget::size(budgets.host_bytes),
+        device.source
+    );
+    if decision.paged() {
+        println!("paged:     yes: {}", decision.reasons.join("; "));
+    } else {
+        println!("paged:     no (fits one texture and both budgets)");
+    }
 }
 
 /// Orientation, value mapping and window of a volume placed in the patient (DICOM).

@@ -18,7 +18,9 @@ use anyhow::{Result, anyhow, bail};
 use vkvol::Error;
 use vkvol::scene::{LoadDesc, Scene};
 use vkvol::vk::{Device, DeviceDesc};
+use vkvol::volume::budget::Budgets;
 use vkvol::volume::formats::LoadOptions;
+use vkvol::volume::pyramid::{PyramidOptions, default_cache_dir};
 
 /// Options every GPU subcommand shares.
 #[derive(clap::Args, Clone, Debug)]
@@ -124,6 +126,49 @@ impl LoadArgs {
                 anyhow!("{flag}: {reason}")
             }
             other => other.into(),
+        })
+    }
+}
+
+/// Memory budgets and the level cache of paged volumes: the flags every command that may page
+/// a volume shares (`info` today; `render`, `view` and `bench` take the same struct), so they
+/// are spelled and checked in one place. SPEC §8: budgets are the machine's, never the scene's.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct PagingArgs {
+    /// GPU memory a paged volume may use, in MiB (also VKVOL_GPU_BUDGET_MIB).
+    #[arg(long, value_name = "MiB")]
+    pub gpu_budget: Option<u64>,
+    /// Host memory a paged volume may use, in MiB (also VKVOL_HOST_BUDGET_MIB; default half of
+    /// RAM).
+    #[arg(long, value_name = "MiB")]
+    pub host_budget: Option<u64>,
+    /// Folder for the pyramid levels built from files (default $XDG_CACHE_HOME/vkvol, else
+    /// ~/.cache/vkvol).
+    #[arg(long, value_name = "DIR")]
+    pub cache_dir: Option<std::path::PathBuf>,
+}
+
+impl PagingArgs {
+    /// The budgets: the flags, else the environment, else `gpu_default` bytes for the GPU and
+    /// half of RAM for the host.
+    pub fn budgets(&self, gpu_default: u64) -> Result<Budgets> {
+        Budgets::resolve(self.gpu_budget, self.host_budget, gpu_default).map_err(|e| match e {
+            Error::Scene { key, reason } => anyhow!("{key}: {reason}"),
+            other => other.into(),
+        })
+    }
+
+    /// How pyramids build and cache their levels under `budgets`.
+    pub fn pyramid_options(&self, budgets: &Budgets) -> Result<PyramidOptions> {
+        let cache_dir = match &self.cache_dir {
+            Some(dir) => dir.clone(),
+            None => default_cache_dir().ok_or_else(|| {
+                anyhow!("no cache folder: neither XDG_CACHE_HOME nor HOME is set; give --cache-dir")
+            })?,
+        };
+        Ok(PyramidOptions {
+            cache_dir,
+            host_budget: budgets.host_bytes,
         })
     }
 }

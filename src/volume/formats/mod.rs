@@ -116,6 +116,37 @@ pub struct DataLayout {
     pub format: String,
 }
 
+impl DataLayout {
+    /// Checks the data file holds what the header says (exactly, for raw files, whose size is
+    /// all they have); gives the voxel bytes. Reads the file's length only.
+    ///
+    /// # Errors
+    /// [`Error::Volume`] naming the data file when it is shorter (or, raw, of another length);
+    /// [`Error::Io`] when its length cannot be read.
+    pub fn check_length(&self) -> Result<u64> {
+        let name = self.data_path.display().to_string();
+        let len = std::fs::metadata(&self.data_path)
+            .map_err(|e| Error::io(&self.data_path, e))?
+            .len();
+        let needed = paged_data_bytes(&self.data_path, self.dims, self.source_type)?;
+        let end = self.offset.saturating_add(needed);
+        let [nx, ny, nz] = self.dims;
+        if len < end || (self.format == "raw" && len != end) {
+            let what = if len < end { "truncated: " } else { "" };
+            return Err(Error::volume(
+                &name,
+                format!(
+                    "{what}the header says {nx}x{ny}x{nz} {} ({needed} bytes from byte {}), \
+                     the file has {len} bytes",
+                    self.source_type.name(),
+                    self.offset,
+                ),
+            ));
+        }
+        Ok(needed)
+    }
+}
+
 /// The [`DataLayout`] of the volume file at `path`, reading only its header (and the length of
 /// its data file): no voxel is read, so this is where every size check of a paged file
 /// happens.

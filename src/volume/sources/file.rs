@@ -65,8 +65,8 @@ impl FileSource {
     /// of at most `host_budget / 8` bytes, 16 MiB at most) for the min and max they map by.
     ///
     /// # Errors
-    /// As [`formats::data_layout`]; [`Error::Volume`] when the file is shorter than its header
-    /// says (or, for raw files, of another length); [`Error::Io`] when it cannot be opened.
+    /// As [`formats::data_layout`] and [`DataLayout::check_length`]; [`Error::Io`] when the
+    /// file cannot be opened.
     pub fn open(path: &Path, options: &LoadOptions, host_budget: u64) -> Result<FileSource> {
         let layout = formats::data_layout(path, options)?;
         let data = &layout.data_path;
@@ -74,25 +74,8 @@ impl FileSource {
         let file = File::open(data).map_err(|e| Error::io(data, e))?;
         let meta = file.metadata().map_err(|e| Error::io(data, e))?;
         let ty = layout.source_type;
-        let needed = crate::volume::paged_voxel_count(&name, layout.dims)?
-            .checked_mul(ty.size() as u64)
-            .ok_or_else(|| Error::volume(&name, "voxel byte count overflows"))?;
-        let end = layout.offset.saturating_add(needed);
-        let [nx, ny, nz] = layout.dims;
-        let exact = layout.format == "raw";
-        if meta.len() < end || (exact && meta.len() != end) {
-            let what = if meta.len() < end { "truncated: " } else { "" };
-            return Err(Error::volume(
-                &name,
-                format!(
-                    "{what}the header says {nx}x{ny}x{nz} {} ({needed} bytes from byte {}), \
-                     the file has {} bytes",
-                    ty.name(),
-                    layout.offset,
-                    meta.len()
-                ),
-            ));
-        }
+        // The length before any read: a file shorter than its header is refused here.
+        let needed = layout.check_length()?;
         let (slope, inter) = layout.scale.unwrap_or((1.0, 0.0));
         let scaled = |lo: f64, hi: f64| {
             let (a, b) = (lo * slope + inter, hi * slope + inter);
