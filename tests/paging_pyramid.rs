@@ -200,11 +200,16 @@ fn ranges_cover_each_brick_and_its_apron() {
                     }
                     let i = (bx + g[0] * (by + g[1] * bz)) as usize;
                     assert_eq!(ranges[i], [lo, hi], "level {level} side {side} brick {b:?}");
+                    assert_eq!(p.brick_range(level, side, b).unwrap(), [lo, hi]);
                 }
             }
         }
     }
     assert!(p.ranges(9, 16).is_err());
+    assert!(
+        p.brick_range(0, 16, [4, 0, 0]).is_err(),
+        "brick past the level"
+    );
 }
 
 #[test]

@@ -23,6 +23,10 @@ use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
 
+mod store;
+
+use store::{HEADER, Header, cached, hash_bytes, hash_file};
+
 use crate::error::{Error, Result};
 use crate::volume::bricks::{BrickSource, COARSEST_SIDE, Precision, Region, halve, level_dims};
 use crate::volume::cache::VolumeKey;
@@ -31,15 +35,6 @@ use crate::volume::sources::Grid;
 use crate::volume::{
     SourceInfo, SourceType, Volume, Voxels, checked_voxel_count, paged_voxel_count,
 };
-
-/// A cached level file's first bytes.
-const MAGIC: &[u8; 8] = b"VKVOLPYR";
-/// The cache format's version: bump it when the layout or the mean rule changes.
-const VERSION: u32 = 1;
-/// Header bytes before the voxels.
-const HEADER: u64 = 64;
-/// Bytes per read when a cached level's hash is checked.
-const HASH_CHUNK: usize = 4 << 20;
 
 /// Where a level's voxels come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -425,27 +420,51 @@ impl Pyramid {
             .collect();
         let ranges = bricks
             .par_iter()
-            .map(|&b| -> Result<[u16; 2]> {
-                let first = b.map(|v| (i64::from(v) * i64::from(side) - 1).max(0));
-                let last = [0, 1, 2].map(|a| {
-                    ((i64::from(b[a]) + 1) * i64::from(side) + 1).min(i64::from(dims[a]) - 1)
-                });
-                let region = Region {
-                    level,
-                    origin: first,
-                    size: [0, 1, 2].map(|a| (last[a] - first[a] + 1) as u32),
-                };
-                let mut v = Voxels::U8(Vec::new());
-                self.read_region(&region, &mut v)?;
-                Ok(match &v {
-                    Voxels::U8(d) => minmax(d.iter().map(|&x| u16::from(x))),
-                    Voxels::U16(d) => minmax(d.iter().copied()),
-                })
-            })
+            .map(|&b| self.brick_range(level, side, b))
             .collect::<Result<Vec<_>>>()?;
         let ranges = Arc::new(ranges);
         self.lock_ranges().insert((level, side), ranges.clone());
         Ok(ranges)
+    }
+
+    /// One brick's entry of [`Pyramid::ranges`]: the stored `[min, max]` of brick `brick` (in
+    /// bricks of `side`³) of `level` and its one-voxel apron, read now and not kept (for a
+    /// pager that learns ranges brick by brick on levels too large to scan whole).
+    ///
+    /// # Errors
+    /// [`Error::Volume`] for a level past the last, a zero side, a brick past the level, or a
+    /// failed read.
+    pub fn brick_range(&self, level: u32, side: u32, brick: [u32; 3]) -> Result<[u16; 2]> {
+        let dims = *self
+            .dims
+            .get(level as usize)
+            .filter(|_| side > 0)
+            .ok_or_else(|| {
+                Error::volume(
+                    self.name(),
+                    format!("no level {level} or brick side {side}"),
+                )
+            })?;
+        if (0..3).any(|a| u64::from(brick[a]) * u64::from(side) >= u64::from(dims[a])) {
+            return Err(Error::volume(
+                self.name(),
+                format!("brick {brick:?} of side {side} is past level {level}"),
+            ));
+        }
+        let first = brick.map(|v| (i64::from(v) * i64::from(side) - 1).max(0));
+        let last = [0, 1, 2]
+            .map(|a| ((i64::from(brick[a]) + 1) * i64::from(side) + 1).min(i64::from(dims[a]) - 1));
+        let region = Region {
+            level,
+            origin: first,
+            size: [0, 1, 2].map(|a| (last[a] - first[a] + 1) as u32),
+        };
+        let mut v = Voxels::U8(Vec::new());
+        self.read_region(&region, &mut v)?;
+        Ok(match &v {
+            Voxels::U8(d) => minmax(d.iter().map(|&x| u16::from(x))),
+            Voxels::U16(d) => minmax(d.iter().copied()),
+        })
     }
 
     fn lock_ranges(&self) -> std::sync::MutexGuard<'_, HashMap<(u32, u32), Ranges>> {
@@ -549,92 +568,4 @@ impl BrickSource for Pyramid {
             ),
         }
     }
-}
-
-/// A cached level's header.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Header {
-    level: u32,
-    dims: [u32; 3],
-    precision: Precision,
-    /// The hash of the source's identity.
-    key: u64,
-    /// The hash of the voxels' bytes.
-    hash: u64,
-}
-
-impl Header {
-    fn to_bytes(self) -> [u8; HEADER as usize] {
-        let mut b = [0u8; HEADER as usize];
-        b[..8].copy_from_slice(MAGIC);
-        let words = [
-            VERSION,
-            self.level,
-            self.dims[0],
-            self.dims[1],
-            self.dims[2],
-        ];
-        for (i, w) in words.iter().enumerate() {
-            b[8 + 4 * i..12 + 4 * i].copy_from_slice(&w.to_le_bytes());
-        }
-        b[28..32].copy_from_slice(&(self.precision.bytes() as u32).to_le_bytes());
-        b[32..40].copy_from_slice(&self.key.to_le_bytes());
-        b[40..48].copy_from_slice(&self.hash.to_le_bytes());
-        b
-    }
-}
-
-/// The cached level at `path` when it is whole and is `expected` (all but the voxel hash,
-/// which is checked against the voxels); `Err(None)` when there is none, `Err(Some(why))` when
-/// there is one that cannot be trusted.
-fn cached(path: &Path, expected: &Header) -> std::result::Result<File, Option<String>> {
-    let Ok(file) = File::open(path) else {
-        return Err(None);
-    };
-    let bytes = expected.dims.iter().map(|&n| u64::from(n)).product::<u64>()
-        * expected.precision.bytes() as u64;
-    let len = file.metadata().map(|m| m.len()).unwrap_or(0);
-    if len != HEADER + bytes {
-        return Err(Some(format!("has {len} bytes, not {}", HEADER + bytes)));
-    }
-    let mut head = [0u8; HEADER as usize];
-    file.read_exact_at(&mut head, 0)
-        .map_err(|e| Some(format!("cannot be read ({e})")))?;
-    let hash = u64::from_le_bytes(head[40..48].try_into().unwrap_or_default());
-    if head != (Header { hash, ..*expected }).to_bytes() {
-        return Err(Some(
-            "has another header (version, level, size or source)".into(),
-        ));
-    }
-    match hash_file(&file, bytes) {
-        Ok(h) if h == hash => Ok(file),
-        Ok(_) => Err(Some("does not match its hash (corrupt)".into())),
-        Err(e) => Err(Some(format!("cannot be read ({e})"))),
-    }
-}
-
-/// The hash of the `bytes` voxel bytes after the header, read in chunks.
-fn hash_file(file: &File, bytes: u64) -> std::io::Result<u64> {
-    let mut buf = vec![0u8; HASH_CHUNK.min(bytes as usize)];
-    let (mut h, mut done) = (0u64, 0u64);
-    while done < bytes {
-        let n = (bytes - done).min(buf.len() as u64) as usize;
-        file.read_exact_at(&mut buf[..n], HEADER + done)?;
-        h = hash_bytes(h, &buf[..n]);
-        done += n as u64;
-    }
-    Ok(h)
-}
-
-/// A 64-bit running hash of `bytes` from `h` (8 bytes a step, multiply-rotate: for telling a
-/// corrupt or truncated cache entry, not for security). Chunks must be multiples of 8 but for
-/// the last, so that the chunking does not change the hash.
-fn hash_bytes(mut h: u64, bytes: &[u8]) -> u64 {
-    const K: u64 = 0x9E37_79B9_7F4A_7C15;
-    for c in bytes.chunks(8) {
-        let mut w = [0u8; 8];
-        w[..c.len()].copy_from_slice(c);
-        h = (h.rotate_left(23) ^ u64::from_le_bytes(w)).wrapping_mul(K) ^ c.len() as u64;
-    }
-    h
 }
