@@ -166,6 +166,29 @@ fn raw_nrrd_and_nifti_read_as_they_load() {
         assert_eq!(paged.spacing(), loaded.spacing, "{file}");
         assert_same_regions(&paged, loaded, file);
     }
+    // The QVis header opened itself, and a raw file read with options.
+    let dat = dir.join("f.dat");
+    let loaded = formats::load(&dat, &LoadOptions::default()).unwrap();
+    let paged = FileSource::open(&dat, &LoadOptions::default(), BUDGET).unwrap();
+    assert_same_regions(&paged, loaded, "f.dat");
+    let bare = dir.join("bare.bin");
+    std::fs::write(
+        &bare,
+        [
+            vec![0u8; 7],
+            (0..23 * 17 * 9).map(|i| (i % 253) as u8).collect(),
+        ]
+        .concat(),
+    )
+    .unwrap();
+    let options = LoadOptions {
+        dims: Some(dims),
+        header_skip: 7,
+        ..LoadOptions::default()
+    };
+    let loaded = formats::load(&bare, &options).unwrap();
+    let paged = FileSource::open(&bare, &options, BUDGET).unwrap();
+    assert_same_regions(&paged, loaded, "bare.bin with options");
 }
 
 /// A NRRD of `values` as `ty` (float or short), attached, in `endian` order.
