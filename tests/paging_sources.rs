@@ -360,3 +360,38 @@ fn size_checks_need_no_voxel() {
         .to_string();
     assert!(e.contains("truncated"), "{e}");
 }
+
+#[test]
+fn wide_levels_read_row_by_row_as_they_load() {
+    // 9000 voxels a row: a narrow box's plane spans far more bytes than it needs, so rows are
+    // read one by one; a wide box still reads its planes whole.
+    let dir = temp_dir("wide");
+    let path = dir.join("wide_9000x12x3_uint8.raw");
+    let data: Vec<u8> = (0..9000 * 12 * 3).map(|i| ((i * 31) % 251) as u8).collect();
+    std::fs::write(&path, &data).unwrap();
+    let loaded = formats::load(&path, &LoadOptions::default()).unwrap();
+    let paged = FileSource::open(&path, &LoadOptions::default(), BUDGET).unwrap();
+    let memory = MemorySource::new("wide", Arc::new(loaded));
+    for r in [
+        Region {
+            level: 0,
+            origin: [4000, -2, -1],
+            size: [3, 16, 5],
+        },
+        Region {
+            level: 0,
+            origin: [8990, 3, 1],
+            size: [20, 4, 1],
+        },
+        Region {
+            level: 0,
+            origin: [-5, -1, 0],
+            size: [9010, 14, 3],
+        },
+    ] {
+        let (mut a, mut b) = (Voxels::U8(vec![]), Voxels::U8(vec![]));
+        paged.read_region(&r, &mut a).unwrap();
+        memory.read_region(&r, &mut b).unwrap();
+        assert!(a == b, "region {r:?} differs from the loaded volume");
+    }
+}

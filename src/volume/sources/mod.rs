@@ -78,8 +78,10 @@ pub(crate) struct Grid<'a> {
 
 impl Grid<'_> {
     /// Reads `region` (clamped to the edge per voxel) into `out` in `precision`, each sample's
-    /// bytes turned into a stored value by `convert`. Whole rows that follow each other are
-    /// read at once; else one positioned read per row of the box.
+    /// bytes turned into a stored value by `convert`. Per z-plane of the box, one positioned
+    /// read spanning all its rows when that reads at most [`SPAN_SLACK`] times the bytes needed
+    /// (plus 64 KiB), else one read per row: few system calls for narrow levels, few wasted
+    /// bytes for wide ones.
     ///
     /// # Errors
     /// [`Error::Volume`] naming the file when a read fails or comes up short (a file
@@ -103,20 +105,24 @@ impl Grid<'_> {
         };
         let (xa, xb) = span(0);
         let (ya, yb) = span(1);
+        let sample = self.sample;
         let row_len = (xb - xa + 1) as usize;
-        // Full rows are contiguous across y: one read per z-plane of the box.
-        let whole_rows = xa == 0 && xb == nx - 1;
-        let rows_per_read = if whole_rows {
-            (yb - ya + 1) as usize
-        } else {
-            1
-        };
-        let mut bytes = vec![0u8; row_len * rows_per_read * self.sample];
-        let mut values = vec![0u16; row_len * rows_per_read];
-        let mut buf = precision.buffer(region.count());
-        let mut read_at = |vz: u64, vy: u64, values: &mut Vec<u16>| -> Result<()> {
-            let pos = self.offset + ((vz * ny + vy) * nx + xa) * self.sample as u64;
-            self.file.read_exact_at(&mut bytes, pos).map_err(|e| {
+        let rows = (yb - ya + 1) as usize;
+        let needed = rows * row_len * sample;
+        let plane_bytes = ((yb - ya) * nx) as usize * sample + row_len * sample;
+        let one_read = plane_bytes <= SPAN_SLACK * needed + (64 << 10);
+        let mut bytes = vec![
+            0u8;
+            if one_read {
+                plane_bytes
+            } else {
+                row_len * sample
+            }
+        ];
+        let mut values = vec![0u16; rows * row_len];
+        let read_at = |bytes: &mut [u8], vz: u64, vy: u64| -> Result<()> {
+            let pos = self.offset + ((vz * ny + vy) * nx + xa) * sample as u64;
+            self.file.read_exact_at(bytes, pos).map_err(|e| {
                 let why = if e.kind() == std::io::ErrorKind::UnexpectedEof {
                     "the file ends early: was it truncated while open?".to_string()
                 } else {
@@ -126,23 +132,36 @@ impl Grid<'_> {
                     self.name,
                     format!("reading {} bytes at byte {pos}: {why}", bytes.len()),
                 )
-            })?;
-            for (v, c) in values.iter_mut().zip(bytes.chunks_exact(self.sample)) {
-                *v = convert(c);
+            })
+        };
+        let mut load_plane = |vz: u64, values: &mut [u16]| -> Result<()> {
+            for (r, row) in values.chunks_exact_mut(row_len).enumerate() {
+                let src = if one_read {
+                    if r == 0 {
+                        read_at(&mut bytes, vz, ya)?;
+                    }
+                    &bytes[r * nx as usize * sample..][..row_len * sample]
+                } else {
+                    read_at(&mut bytes, vz, ya + r as u64)?;
+                    &bytes[..]
+                };
+                for (v, c) in row.iter_mut().zip(src.chunks_exact(sample)) {
+                    *v = convert(c);
+                }
             }
             Ok(())
         };
-        let mut loaded = (u64::MAX, u64::MAX);
+        let mut buf = precision.buffer(region.count());
+        let mut loaded = None;
         for z in 0..i64::from(region.size[2]) {
             let vz = clamp(region.origin[2] + z, self.dims[2]);
+            if loaded != Some(vz) {
+                load_plane(vz, &mut values)?;
+                loaded = Some(vz);
+            }
             for y in 0..i64::from(region.size[1]) {
                 let vy = clamp(region.origin[1] + y, self.dims[1]);
-                let first = if whole_rows { ya } else { vy };
-                if loaded != (vz, first) {
-                    read_at(vz, first, &mut values)?;
-                    loaded = (vz, first);
-                }
-                let row = &values[(vy - first) as usize * row_len..][..row_len];
+                let row = &values[(vy - ya) as usize * row_len..][..row_len];
                 for x in 0..i64::from(region.size[0]) {
                     let v = row[(clamp(region.origin[0] + x, self.dims[0]) - xa) as usize];
                     match &mut buf {
@@ -156,6 +175,10 @@ impl Grid<'_> {
         Ok(())
     }
 }
+
+/// A plane of a box is read in one call when that reads at most this many times the bytes the
+/// box needs (plus 64 KiB): past it, one read per row wastes less.
+const SPAN_SLACK: usize = 8;
 
 /// The level a region names, checked against the levels a source holds.
 ///
