@@ -111,8 +111,11 @@ fn volume_info(
     let pageable = if zarr.is_empty() {
         VolumeKey::file(path, options.clone()).and_then(|key| PyramidDesc::of_key(&key))
     } else {
-        vkvol::volume::zarr::open(&path.to_string_lossy(), &pick)
-            .map(|source| PyramidDesc::of(&source))
+        // A URL has no canonical path: its key keeps the spelling.
+        PyramidDesc::of_key(&VolumeKey::File {
+            path: path.to_path_buf(),
+            options: options.clone(),
+        })
     };
     if let Ok(desc) = &pageable {
         let decision = budget::would_page(desc, device.max_side, &budgets)?;

@@ -120,6 +120,12 @@ impl PyramidDesc {
                     &level_dims(*n),
                 ))
             }
+            VolumeKey::File { path, options } if crate::volume::sources::is_zarr(path) => {
+                // Metadata only: an OME-Zarr image holds its own levels.
+                let pick = crate::volume::sources::zarr_pick(options);
+                let source = crate::volume::zarr::open(&path.to_string_lossy(), &pick)?;
+                Ok(PyramidDesc::of(&source))
+            }
             VolumeKey::File { path, options } => {
                 let layout = formats::data_layout(path, options)?;
                 let name = layout.data_path.display().to_string();

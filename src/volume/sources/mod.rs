@@ -51,6 +51,15 @@ pub fn open(key: &VolumeKey, host_budget: u64) -> Result<Opened> {
                 source: Arc::new(source),
             })
         }
+        VolumeKey::File { path, options } if is_zarr(path) => {
+            let pick = zarr_pick(options);
+            let location = path.to_string_lossy();
+            let source = crate::volume::zarr::open(&location, &pick)?;
+            Ok(Opened {
+                identity: zarr_identity(path, &pick),
+                source: Arc::new(source),
+            })
+        }
         VolumeKey::File { path, options } => {
             let source = FileSource::open(path, options, host_budget)?;
             Ok(Opened {
@@ -59,6 +68,40 @@ pub fn open(key: &VolumeKey, host_budget: u64) -> Result<Opened> {
             })
         }
     }
+}
+
+/// True for an OME-Zarr folder, array or URL: a source that holds its own levels.
+pub fn is_zarr(path: &std::path::Path) -> bool {
+    crate::volume::zarr::is_url(&path.to_string_lossy()) || crate::volume::zarr::looks_like(path)
+}
+
+/// The series, time point and channel `volume.load` picks from an OME-Zarr image.
+pub fn zarr_pick(options: &crate::volume::formats::LoadOptions) -> crate::volume::zarr::Pick {
+    crate::volume::zarr::Pick {
+        series: options.series.clone(),
+        t: options.t,
+        c: options.c,
+        array: None,
+    }
+}
+
+/// What makes an OME-Zarr image's voxels these voxels for the pyramid's cache: its location,
+/// the pick, and for a folder the modification time of its top metadata file (a server's
+/// image is taken as fixed: its URL names it).
+fn zarr_identity(path: &std::path::Path, pick: &crate::volume::zarr::Pick) -> String {
+    let stamp = ["zarr.json", ".zattrs"]
+        .iter()
+        .find_map(|m| std::fs::metadata(path.join(m)).ok())
+        .and_then(|m| m.modified().ok())
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos());
+    format!(
+        "ome-zarr {} series {:?} t {:?} c {:?} mtime {stamp}",
+        path.display(),
+        pick.series,
+        pick.t,
+        pick.c
+    )
 }
 
 /// A grid of voxels stored x fastest at a byte offset of an open file, `sample` bytes each:
