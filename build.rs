@@ -26,11 +26,11 @@ const PASSES: &[(&str, &[&[&str]])] = &[
         &[
             &["", "oc", "adaptive"],
             &["", "shade", "shade_volume"],
-            LAYOUTS,
+            MARCH_LAYOUTS,
         ],
     ),
-    ("mip", &[LAYOUTS]),
-    ("iso", &[LAYOUTS]),
+    ("mip", &[MARCH_LAYOUTS]),
+    ("iso", &[MARCH_LAYOUTS]),
     ("ceiling", &[LAYOUTS]),
     ("dvr_preint", &[LAYOUTS]),
 ];
@@ -38,6 +38,20 @@ const PASSES: &[(&str, &[&[&str]])] = &[
 /// The volume's layouts on the device (`VolumeLayout` in `src/render/mod.rs`): a 3D texture,
 /// slice pairs in an RG 2D array (`PAIRS`), or corner texels (`CORNERS`).
 const LAYOUTS: &[&str] = &["", "pairs", "corners"];
+
+/// The layouts of the marching passes (DVR, MIP, iso): [`LAYOUTS`] and the paged volume
+/// (`PAGED`: a brick pool in a plain 3D texture, `glsl/paging.glsl`), one paged path beside the
+/// unpaged ones.
+const MARCH_LAYOUTS: &[&str] = &["", "pairs", "corners", "paged"];
+
+/// Features the paged path is not built with: adaptive steps and the precomputed gradient
+/// volume read level 0's whole-volume tables, which a paged volume does not have.
+const NOT_PAGED: &[&str] = &["adaptive", "shade_volume"];
+
+/// Whether a combination is built ([`NOT_PAGED`]).
+fn built(features: &[&str]) -> bool {
+    !(features.contains(&"paged") && features.iter().any(|f| NOT_PAGED.contains(f)))
+}
 
 /// Every combination of one choice per axis of `axes`.
 fn combinations(axes: &[&[&'static str]]) -> Vec<Vec<&'static str>> {
@@ -464,7 +478,7 @@ fn main() {
     let mut bindings = String::new();
     let mut builds = Vec::new();
     for (pass, axes) in PASSES {
-        for features in combinations(axes) {
+        for features in combinations(axes).into_iter().filter(|f| built(f)) {
             let stem = stem(pass, &features);
             for format in FORMATS {
                 builds.push((

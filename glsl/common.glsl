@@ -19,7 +19,8 @@ layout(set = 0, binding = 11) uniform texture2DArray volume_pairs;
 // texture stays in the CPU's cache (8 bytes per 8-bit voxel; docs/perf.md §10).
 layout(set = 0, binding = 13) uniform utexture3D volume_corners;
 #else
-// Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1.
+// Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1 (PAGED: the brick pool,
+// glsl/paging.glsl).
 layout(set = 0, binding = 0) uniform texture3D volume_tex;
 #endif
 // Binding 1: linear filtering, clamp to edge: SPEC 2's trilinear rule.
@@ -225,9 +226,15 @@ CornerSample corner_sample(vec3 u) {
 }
 #endif
 
+#ifdef PAGED
+#include "paging.glsl"
+#endif
+
 // The normalized voxel at texel i (inside the volume).
 float voxel(ivec3 i) {
-#ifdef PAIRS
+#ifdef PAGED
+    return paged_voxel(i);
+#elif defined(PAIRS)
     return texelFetch(sampler2DArray(volume_pairs, linear_clamp), i, 0).r;
 #elif defined(CORNERS)
     return float(corners(i).r & voxel_max()) / float(voxel_max());
@@ -239,8 +246,10 @@ float voxel(ivec3 i) {
 // SPEC 2: the trilinear sample at u in U (uvw = (u + 1) / 2) of the normalized values, before
 // the window.
 float trilinear(vec3 u) {
+#ifdef PAGED
+    return paged_trilinear(u);
+#elif defined(PAIRS)
     vec3 uvw = u * 0.5 + 0.5;
-#ifdef PAIRS
     // Clamp to edge along z as the sampler does along x and y: texel z in [0, n - 1], where the
     // last layer pairs the last slice with itself.
     float n = p.volume_size.z;
@@ -252,7 +261,7 @@ float trilinear(vec3 u) {
     CornerSample s = corner_sample(u);
     return corner_lerp(s.c, s.w);
 #else
-    return textureLod(sampler3D(volume_tex, linear_clamp), uvw, 0.0).r;
+    return textureLod(sampler3D(volume_tex, linear_clamp), u * 0.5 + 0.5, 0.0).r;
 #endif
 }
 

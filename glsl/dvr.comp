@@ -114,6 +114,11 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
 #ifdef SHADED
     float grad_len;
     c.rgb = shade(c.rgb, u, t, ray, grad_len);
+#ifdef PAGED
+    if (paged_stop()) {
+        return true;  // a gradient tap missed: composite this sample in a later pass
+    }
+#endif
     if ((scene_flags & FLAG_GRADIENT_OPACITY) != 0u) {
         c.a *= clamp((grad_len - p.gradient_opacity_lo) * p.gradient_opacity_scale, 0.0, 1.0);
     }
@@ -135,7 +140,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
     return alpha >= p.early_termination;
 }
 
-#ifndef ADAPTIVE
+#if !defined(ADAPTIVE) && !defined(PAGED)
 #define MARCH_CLEAR 1
 #endif
 #include "march.glsl"
@@ -152,6 +157,26 @@ void main() {
     }
     Span span = visible_span(ray);
     uint k = span.first;
+#ifdef PAGED
+    RayState state;
+    if (!paged_begin(pix, state)) {
+        return;
+    }
+    uint before = 0u;
+    if (state.status == RAY_RUNNING) {
+        k = state.k;
+        acc = state.acc.rgb;
+        alpha = state.acc.a;
+        before = state.samples;
+    }
+    uint samples = before + march(ray, span, k);
+    if (paged_stop()) {
+        paged_suspend(pix, k, vec4(acc, alpha), samples);
+        return;
+    }
+    paged_complete(pix);
+#else
     uint samples = march(ray, span, k);
+#endif
     write_pixel(pix, output_color(acc, alpha), samples);
 }

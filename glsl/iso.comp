@@ -71,8 +71,30 @@ void main() {
     }
     Span span = visible_span(ray);
     uint k = span.first;
+#ifdef PAGED
+    RayState state;
+    if (!paged_begin(pix, state)) {
+        return;
+    }
+    uint before = 0u;
+    if (state.status == RAY_RUNNING) {
+        k = state.k;
+        before = state.samples;
+    }
+    uint samples = before + march(ray, span, k);
+    if (paged_stop()) {
+        paged_suspend(pix, k, vec4(0.0), samples);
+        return;
+    }
+    // The hit's refinement and gradient read on from here; a miss there resumes at the hit.
+    uint k_hit = k;
+#else
     uint samples = march(ray, span, k);
+#endif
     if (!hit) {
+#ifdef PAGED
+        paged_complete(pix);
+#endif
         write_pixel(pix, vec4(p.background.rgb, 0.0), samples);
         return;
     }
@@ -86,6 +108,9 @@ void main() {
         vec3 u = ray.eye_unit + t_mid * ray.dir_unit;
         bool ok = false;
         float d = 0.0;
+#ifdef PAGED
+        paged_at(t_mid);
+#endif
         if (!clipped(u)) {
             d = density(u);
             samples++;
@@ -98,14 +123,33 @@ void main() {
             t_lo = t_mid;
         }
     }
+#ifdef PAGED
+    if (paged_stop()) {
+        paged_suspend(pix, k_hit, vec4(0.0), before);
+        return;
+    }
+#endif
     if ((scene_flags & FLAG_ISO_DEPTH) != 0u) {
         // Debug view for tests (RGBA32F): hit distance and density, unclamped.
+#ifdef PAGED
+        paged_complete(pix);
+#endif
         write_pixel(pix, vec4(t_hit, d_hit, 0.0, 1.0), samples);
         return;
     }
     vec3 u_hit = ray.eye_unit + t_hit * ray.dir_unit;
+#ifdef PAGED
+    paged_at(t_hit);
+#endif
     vec3 g = gradient_unit(u_hit, p.gradient_h);
     samples += 6u;
+#ifdef PAGED
+    if (paged_stop()) {
+        paged_suspend(pix, k_hit, vec4(0.0), before);
+        return;
+    }
+    paged_complete(pix);
+#endif
     vec3 v = -ray.dir_world;
     vec3 n = length(g) >= MIN_GRADIENT ? world_normal(g, v) : v;
     vec3 rgb;

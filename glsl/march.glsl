@@ -27,6 +27,9 @@
 //                                density() is that far under clear_below, so every sample the
 //                                dearer read would composite is composited from it, however
 //                                the runs fall (the image does not depend on skipping)
+//
+// PAGED builds march without MARCH_CLEAR, ADAPTIVE and skipping flags (a ray stops at a sample
+// and resumes there, glsl/paging.glsl); a visit that misses ends the march with k at its sample.
 
 #ifndef MARCH_DENSITY
 #define MARCH_DENSITY density
@@ -113,7 +116,19 @@ uint march(Ray ray, Span span, inout uint k) {
 #endif
             float t = sample_t(ray, k);
             vec3 u = ray.eye_unit + t * ray.dir_unit;
+#ifdef PAGED
+            // The sample's level (its gradient taps read it too); a miss stops the ray at k
+            // with PAGED_EXACT (nothing visited: the next pass reads the sample again).
+            paged_at(t);
+            paged_new_sample();
             float d = MARCH_DENSITY(u);
+            if (paged_stop()) {
+                ended = true;
+                break;
+            }
+#else
+            float d = MARCH_DENSITY(u);
+#endif
             samples++;
             // The last sample of a run may stand for fewer steps than the stride.
             if (march_visit(k, t, u, d, min(stride, run_end - k))) {

@@ -56,7 +56,26 @@ void main() {
     }
     Span span = visible_span(ray);
     uint k = span.first;
+#ifdef PAGED
+    RayState state;
+    if (!paged_begin(pix, state)) {
+        return;
+    }
+    uint before = 0u;
+    if (state.status == RAY_RUNNING) {
+        k = state.k;
+        max_v = state.acc.x;
+        before = state.samples;
+    }
+    uint samples = before + march(ray, span, k);
+    if (paged_stop()) {
+        paged_suspend(pix, k, vec4(max_v, 0.0, 0.0, 0.0), samples);
+        return;
+    }
+    paged_complete(pix);
+#else
     uint samples = march(ray, span, k);
+#endif
     float d = max_density();
     if (d <= p.threshold) {
         write_pixel(pix, vec4(p.background.rgb, 0.0), samples);

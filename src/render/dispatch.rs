@@ -248,7 +248,7 @@ impl Renderer {
     }
 
     /// Points the output bindings (3, 4) at `target`.
-    fn bind_target(&self, target: &Target) {
+    pub(super) fn bind_target(&self, target: &Target) {
         self.set.write_image(
             3,
             vk::DescriptorType::STORAGE_IMAGE,
@@ -428,7 +428,7 @@ pub(super) fn no_target() -> Error {
 /// Fills the output with a value no pass writes (NaN, or magenta with alpha 0.5 in RGBA8) and,
 /// for a frame that counts, the counts with u32::MAX, so a pass that writes nothing fails every
 /// comparison.
-fn cmd_poison(cmd: Cmd<'_>, target: &Target, counts: bool) {
+pub(super) fn cmd_poison(cmd: Cmd<'_>, target: &Target, counts: bool) {
     // The previous frame's contents are discarded; its reads finished before the fence (or,
     // in the viewer, before `prepare` waited for the frames in flight).
     cmd.image_barrier(
@@ -462,7 +462,7 @@ fn cmd_poison(cmd: Cmd<'_>, target: &Target, counts: bool) {
 }
 
 /// Copies the output image and counts to their host-visible buffers.
-fn cmd_read_back(cmd: Cmd<'_>, target: &Target) {
+pub(super) fn cmd_read_back(cmd: Cmd<'_>, target: &Target) {
     // The pass's writes must finish before the copies read them.
     target.cmd_ready_for_transfer(cmd);
     cmd.copy_image_to_buffer(

@@ -32,9 +32,16 @@
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
 //! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
 //! | 13 | the volume as corner texels, RGBA16UI or RGBA32UI 3D texture ([`VolumeLayout::Corners`]) |
+//! | 14 | paging parameters (uniform buffer, `-paged` modules; `paged.rs`) |
+//! | 15 | page tables: per brick of every level, missing / empty / its slot (storage buffer) |
+//! | 16 | per ray, the bricks it asked for this pass (storage buffer, read by the host) |
+//! | 17 | per pool slot, the last pass that read it (storage buffer, the host's LRU) |
+//! | 18 | per ray, its state between passes (storage buffer) |
 //!
 //! A volume is uploaded in one layout; the bindings of the others name placeholders, and every
-//! pass is built for each (`-pairs` modules read binding 11, `-corners` binding 13).
+//! pass is built for each (`-pairs` modules read binding 11, `-corners` binding 13). A paged
+//! volume (`-paged` modules of DVR, MIP and iso) puts its brick pool at binding 0 and its tables
+//! at 14 to 18.
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]), and so do the scene's `FLAG_*` bits (a specialization constant,
@@ -44,7 +51,10 @@
 mod binding_table;
 mod dispatch;
 mod interactive;
+mod paged;
+mod paged_frame;
 pub mod params;
+pub mod pool;
 mod preint;
 pub mod shaders;
 pub mod skipping;
@@ -64,6 +74,8 @@ use crate::vk::{
     ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
 pub use dispatch::{Finish, Prepared};
+pub use paged::{MIN_FREE_SLOTS, PagedStats, PoolBudget, pool_slots};
+pub use paged_frame::{PagedMode, PagedRendered};
 use params::Params;
 use target::Target;
 pub use timing::{Timing, percentile};
@@ -147,6 +159,10 @@ pub enum VolumeLayout {
     /// 19% fewer instructions, 23% less time), slower past it (`docs/perf.md` §10). The layout
     /// for CPU devices, of volumes up to [`CORNERS_MAX_BYTES`] of corner texels.
     Corners,
+    /// Bricks of a level pyramid in a pool (a plain 3D texture of R8 or R16 slots with aprons)
+    /// behind page tables (SPEC §8, `glsl/paging.glsl`): for volumes larger than the device, or
+    /// on request. Never chosen for a whole volume: [`Renderer::upload_paged`] makes it.
+    Paged,
 }
 
 impl VolumeLayout {
@@ -175,6 +191,7 @@ impl VolumeLayout {
             VolumeLayout::Texture3D => "",
             VolumeLayout::SlicePairs => "-pairs",
             VolumeLayout::Corners => "-corners",
+            VolumeLayout::Paged => "-paged",
         }
     }
 
@@ -184,6 +201,7 @@ impl VolumeLayout {
             VolumeLayout::Texture3D => 1,
             VolumeLayout::SlicePairs => 2,
             VolumeLayout::Corners => 8,
+            VolumeLayout::Paged => 1,
         }
     }
 }
@@ -326,6 +344,10 @@ pub struct Renderer {
     /// Owned here; the set and the pipelines were made from it.
     _set_layout: SetLayout,
     volume: Option<GpuVolume>,
+    /// A paged volume, where one is uploaded instead of `volume` ([`Renderer::upload_paged`]).
+    paged: Option<paged::PagedVolume>,
+    /// What bindings 14 to 18 name without a paged volume.
+    paging_placeholders: paged::PagingPlaceholders,
     lut: Image,
     lut_baked: Option<Lut>,
     preint: preint::PreintTexture,
@@ -347,7 +369,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 13] = [
+const BINDINGS: [(u32, vk::DescriptorType); 18] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -361,6 +383,11 @@ const BINDINGS: [(u32, vk::DescriptorType); 13] = [
     (10, vk::DescriptorType::STORAGE_IMAGE),
     (11, vk::DescriptorType::SAMPLED_IMAGE),
     (13, vk::DescriptorType::SAMPLED_IMAGE),
+    (14, vk::DescriptorType::UNIFORM_BUFFER),
+    (15, vk::DescriptorType::STORAGE_BUFFER),
+    (16, vk::DescriptorType::STORAGE_BUFFER),
+    (17, vk::DescriptorType::STORAGE_BUFFER),
+    (18, vk::DescriptorType::STORAGE_BUFFER),
 ];
 
 const LUT_FORMAT: vk::Format = vk::Format::R32G32B32A32_SFLOAT;
@@ -421,6 +448,8 @@ impl Renderer {
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
         let preint = preint::PreintTexture::new(device, &set)?;
         let gradient_placeholder = upload::gradient_placeholder(device)?;
+        let paging_placeholders = paged::PagingPlaceholders::new(device)?;
+        paging_placeholders.bind(&set);
         let renderer = Renderer {
             pipelines,
             layout,
@@ -431,6 +460,8 @@ impl Renderer {
             set,
             _set_layout: set_layout,
             volume: None,
+            paged: None,
+            paging_placeholders,
             lut,
             lut_baked: None,
             preint,

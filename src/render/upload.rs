@@ -109,10 +109,15 @@ impl Renderer {
         }
         // The old texture goes first so peak GPU memory is one volume.
         self.volume = None;
+        self.paged = None;
+        self.paging_placeholders.bind(&self.set);
         self.stride_choice = None;
         self.point_gradients_at_placeholder();
         let image = match layout {
-            VolumeLayout::Texture3D => upload_3d(&self.device, &mut self.commands, volume)?,
+            // layout_for never gives Paged (upload_paged holds bricks instead).
+            VolumeLayout::Texture3D | VolumeLayout::Paged => {
+                upload_3d(&self.device, &mut self.commands, volume)?
+            }
             VolumeLayout::SlicePairs => upload_pairs(&self.device, &mut self.commands, volume)?,
             VolumeLayout::Corners => upload_corners(&self.device, &mut self.commands, volume)?,
         };

@@ -321,12 +321,6 @@ fn render(s: &Scene) -> Result<()> {
             format!("{} is outside [-64, 64]", r.lod_bias),
         ));
     }
-    if r.lod != super::LodSetting::Level(0) {
-        return Err(Error::scene(
-            "render.lod",
-            "levels other than 0 are not supported yet (SPEC 8): set it to 0",
-        ));
-    }
     if r.adaptive_error > 0.0 && r.preintegrated {
         return Err(Error::scene(
             "render.adaptive_error",

@@ -392,6 +392,49 @@ impl<'a> Cmd<'a> {
         };
     }
 
+    /// Records copies of boxes of `buffer` into `image` (TRANSFER_DST_OPTIMAL, one layer): each
+    /// `(offset, origin, size)` copies the texels tightly packed at byte `offset` of the buffer
+    /// into the box of `size` texels from `origin`. The caller keeps every box inside both.
+    pub fn copy_buffer_to_image_boxes(
+        self,
+        buffer: &Buffer,
+        image: &Image,
+        boxes: &[(u64, [u32; 3], [u32; 3])],
+    ) {
+        let regions: Vec<vk::BufferImageCopy> = boxes
+            .iter()
+            .map(|&(offset, [x, y, z], [w, h, d])| {
+                vk::BufferImageCopy::default()
+                    .buffer_offset(offset)
+                    .image_subresource(color_layers())
+                    .image_offset(vk::Offset3D {
+                        x: x as i32,
+                        y: y as i32,
+                        z: z as i32,
+                    })
+                    .image_extent(vk::Extent3D {
+                        width: w,
+                        height: h,
+                        depth: d,
+                    })
+            })
+            .collect();
+        if regions.is_empty() {
+            return;
+        }
+        // SAFETY: recording; both objects are live and every box lies inside both (the
+        // caller's contract).
+        unsafe {
+            self.dev.cmd_copy_buffer_to_image(
+                self.raw,
+                buffer.raw,
+                image.raw,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                &regions,
+            )
+        };
+    }
+
     /// Records a blit of the whole of `src` (in TRANSFER_SRC_OPTIMAL) onto the rectangle of
     /// `dst` (in TRANSFER_DST_OPTIMAL) from `dst_offset` to its `dst_extent` corner, scaling
     /// with `filter` and converting formats (e.g. RGBA to BGRA).

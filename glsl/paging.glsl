@@ -1,0 +1,251 @@
+// Paged volumes (SPEC 8): level choice and address translation, shared by every paged pass
+// (the `-paged` modules, `#define PAGED`). Included by common.glsl; src/render/paged.rs and
+// src/render/pool.rs hold the host side of every table read here.
+//
+// The volume is a pyramid of levels cut into bricks of BRICK^3 voxels. A resident brick sits in
+// a slot of the pool, binding 0's 3D texture (the atlas, in the data's precision): SLOT^3 texels
+// holding the brick's voxels from 32 b - 1 to 32 b + 32 per axis (a one-voxel apron, clamped at
+// the level's edge). A sample's eight taps lie inside its brick's slot, so the sampler's trilinear
+// filter in the slot is the unpaged filter. A page-table entry per brick (binding 15, all levels
+// one after another) says: not resident, empty (no sample in it can add anything: nothing to
+// fetch) or the slot it is in.
+//
+// A sample whose brick is not resident asks for it (up to PAGED_WORDS per ray a pass, binding
+// 16: naga's GLSL front end has no atomics, so each ray writes its own words and the host
+// deduplicates them) and reads the finest coarser level that is resident (the coarsest always
+// is): no holes. With PAGED_EXACT (vkvol render) the ray stops there instead and keeps its state
+// (binding 18), and the next pass resumes it once the host has uploaded what was asked; its
+// words then also name the resident bricks its stopped sample read (PAGED_RESIDENT), which the
+// host keeps while it loads the others, so a sample that needs several bricks at once (gradient
+// taps across a border) gets them all.
+
+const uint BRICK = 32u;
+const uint SLOT = 34u;
+const uint MAX_LEVELS = 16u;
+// Page-table entries: 0 not resident, 1 empty, else the slot + PAGE_FIRST_SLOT.
+const uint PAGE_MISSING = 0u;
+const uint PAGE_EMPTY = 1u;
+const uint PAGE_FIRST_SLOT = 2u;
+// Paging.mode.x bits.
+const uint PAGED_EXACT = 1u;
+// Words a ray records a pass at most: page-table index + 1, with PAGED_RESIDENT for a brick it
+// read (PAGED_EXACT), without for one it asked for. A sample and its gradient taps read 7
+// bricks at most; iso's refinement adds a few.
+const uint PAGED_WORDS = 12u;
+const uint PAGED_RESIDENT = 0x80000000u;
+// RayState.status.
+const uint RAY_FRESH = 0u;
+const uint RAY_RUNNING = 1u;
+const uint RAY_DONE = 2u;
+
+struct Paging {
+    uvec4 slots;       // xyz slots per axis of the atlas, w the number of levels
+    vec4 atlas_size;   // xyz texels per axis
+    vec4 lod;          // x = 2 tan(fov_y / 2) / height, y = v0, z = lod_bias, w = fixed level or -1 (auto)
+    uvec4 mode;        // x PAGED_* bits, y the pass number (slot use stamps), zw unused
+    uvec4 level_dims[MAX_LEVELS];  // xyz voxels of level l, w its first page-table entry
+    uvec4 level_grid[MAX_LEVELS];  // xyz bricks per axis of level l
+};
+
+// Binding 14: the paging parameters, read through the pushed index as binding 5 is.
+layout(set = 0, binding = 14, std140) uniform PagingBlock { Paging pagings[1]; };
+// Binding 15: the page tables.
+layout(set = 0, binding = 15, std430) buffer PageTable { uint page_table[]; };
+// Binding 16: per pixel, PAGED_WORDS words: the bricks its ray asked for (and read) this pass;
+// 0: none.
+layout(set = 0, binding = 16, std430) buffer RayRequests { uint ray_words[]; };
+// Binding 17: per slot, the last pass that read it (the host's LRU).
+layout(set = 0, binding = 17, std430) buffer SlotUse { uint slot_used[]; };
+
+// A ray's progress between passes (PAGED_EXACT): the lattice index it resumes at and what it
+// has gathered (DVR: premultiplied colour and opacity; MIP: the running maximum in x).
+struct RayState {
+    vec4 acc;
+    uint k;
+    uint samples;
+    uint status;
+    uint pad;
+};
+// Binding 18: per pixel, its ray's state.
+layout(set = 0, binding = 18, std430) buffer RayStates { RayState ray_state[]; };
+
+Paging pg;
+// The level the current sample reads (paged_at), and whether any read missed this pass.
+uint paged_level = 0u;
+bool paged_missed = false;
+uint paged_words[PAGED_WORDS];
+uint paged_word_count = 0u;
+// The last page-table entry looked up: a ray looks up each brick it enters once.
+uint paged_cached_index = 0xffffffffu;
+uint paged_cached_entry = 0u;
+
+void load_paging() {
+    pg = pagings[pc.params_index];
+}
+
+// SPEC 8's level for a sample at world distance t: fixed, or the distance rule in f32
+// (policy::lod::LodFrame::level in f64).
+void paged_at(float t) {
+    uint last = pg.slots.w - 1u;
+    if (pg.lod.w >= 0.0) {
+        paged_level = min(uint(pg.lod.w), last);
+        return;
+    }
+    float l = floor(log2(t * pg.lod.x / pg.lod.y)) + pg.lod.z;
+    // A sample at the eye: log2(0) = -inf, level 0 (NaN fails the comparison too).
+    paged_level = l > 0.0 ? min(uint(l), last) : 0u;
+}
+
+// Whether the ray must stop here: a read missed and the render completes exactly.
+bool paged_stop() {
+    return paged_missed && (pg.mode.x & PAGED_EXACT) != 0u;
+}
+
+// Notes a word (once) for the host.
+void paged_note(uint word) {
+    for (uint i = 0u; i < paged_word_count; i++) {
+        if (paged_words[i] == word) {
+            return;
+        }
+    }
+    if (paged_word_count < PAGED_WORDS) {
+        paged_words[paged_word_count] = word;
+        paged_word_count++;
+    }
+}
+
+void paged_request(uint index) {
+    paged_note(index + 1u);
+}
+
+// A new lattice sample (PAGED_EXACT): what the ray notes from here is what its next stop needs.
+void paged_new_sample() {
+    if ((pg.mode.x & PAGED_EXACT) != 0u) {
+        paged_word_count = 0u;
+    }
+}
+
+// The page-table entry at `index`, looked up once per brick a ray enters; a resident brick's
+// slot is stamped with the pass that read it.
+uint paged_entry(uint index) {
+    if (index != paged_cached_index) {
+        paged_cached_index = index;
+        paged_cached_entry = page_table[index];
+        if (paged_cached_entry >= PAGE_FIRST_SLOT) {
+            slot_used[paged_cached_entry - PAGE_FIRST_SLOT] = pg.mode.y;
+        }
+    }
+    return paged_cached_entry;
+}
+
+// The first texel of slot s in the atlas.
+vec3 paged_slot_origin(uint s) {
+    uvec3 n = pg.slots.xyz;
+    return vec3(uvec3(s % n.x, (s / n.x) % n.y, s / (n.x * n.y)) * SLOT);
+}
+
+// The page-table index of brick b of level l.
+uint paged_index(uint l, uvec3 b) {
+    uvec3 g = pg.level_grid[l].xyz;
+    return pg.level_dims[l].w + b.x + g.x * (b.y + g.y * b.z);
+}
+
+// SPEC 2's trilinear value at u (before the window) at the current sample's level, or the
+// finest coarser resident one where its brick is missing (asking for it). -1 in an empty brick:
+// below every value, it adds nothing in any pass (DVR: density 0 there adds nothing either).
+float paged_trilinear(vec3 u) {
+    vec3 uvw = u * 0.5 + 0.5;
+    uint levels = pg.slots.w;
+    for (uint l = paged_level; l < levels; l++) {
+        vec3 n = vec3(pg.level_dims[l].xyz);
+        // The sampler's texel coordinate, clamped as clamp to edge reads: then the eight taps
+        // are those of the unpaged filter and lie in the brick's slot.
+        vec3 x = clamp(uvw * n - 0.5, vec3(0.0), n - 1.0);
+        uvec3 b = min(uvec3(x) / BRICK, pg.level_grid[l].xyz - 1u);
+        uint index = paged_index(l, b);
+        uint e = paged_entry(index);
+        if (e >= PAGE_FIRST_SLOT) {
+            if ((pg.mode.x & PAGED_EXACT) != 0u) {
+                paged_note((index + 1u) | PAGED_RESIDENT);
+            }
+            // Texel x of the level is texel x - 32 b + 1 of the slot (an integer offset).
+            vec3 offset = paged_slot_origin(e - PAGE_FIRST_SLOT) + 1.0 - vec3(b * BRICK);
+            vec3 s = x + offset;
+            return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz,
+                              0.0).r;
+        }
+        if (e == PAGE_EMPTY) {
+            return -1.0;
+        }
+        paged_missed = true;
+        paged_request(index);
+    }
+    return -1.0;  // unreachable: the coarsest level is pinned
+}
+
+// The normalized voxel at texel i of the current sample's level (SPEC 2's texel), or of the
+// finest coarser resident level's texel under it where its brick is missing.
+float paged_voxel(ivec3 i) {
+    uint levels = pg.slots.w;
+    uvec3 t = uvec3(max(i, ivec3(0)));
+    for (uint l = paged_level; l < levels; l++) {
+        uvec3 n = pg.level_dims[l].xyz;
+        uvec3 x = min(t, n - 1u);
+        uvec3 b = min(x / BRICK, pg.level_grid[l].xyz - 1u);
+        uint index = paged_index(l, b);
+        uint e = paged_entry(index);
+        if (e >= PAGE_FIRST_SLOT) {
+            if ((pg.mode.x & PAGED_EXACT) != 0u) {
+                paged_note((index + 1u) | PAGED_RESIDENT);
+            }
+            ivec3 s = ivec3(paged_slot_origin(e - PAGE_FIRST_SLOT)) + 1 + ivec3(x - b * BRICK);
+            return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
+        }
+        if (e == PAGE_EMPTY) {
+            return 0.0;
+        }
+        paged_missed = true;
+        paged_request(index);
+        t = t / 2u;
+    }
+    return 0.0;
+}
+
+// What a paged pass does first with its pixel: true when its ray is still to be (or being)
+// marched; false when an earlier pass completed it (nothing to write).
+bool paged_begin(uvec2 pix, out RayState s) {
+    load_paging();
+    s = ray_state[pix.y * p.width + pix.x];
+    if ((pg.mode.x & PAGED_EXACT) == 0u) {
+        s.status = RAY_FRESH;
+    }
+    return s.status != RAY_DONE;
+}
+
+// Writes the ray's words for the host (the pass's fill cleared them): only those it asked for,
+// with `stopped` also those its stop read.
+void paged_write_words(uint i, bool stopped) {
+    for (uint w = 0u; w < paged_word_count; w++) {
+        uint word = paged_words[w];
+        if (stopped || (word & PAGED_RESIDENT) == 0u) {
+            ray_words[i * PAGED_WORDS + w] = word;
+        }
+    }
+}
+
+// Keeps a stopped ray's state for the next pass, with the bricks it asked for.
+void paged_suspend(uvec2 pix, uint k, vec4 acc, uint samples) {
+    uint i = pix.y * p.width + pix.x;
+    ray_state[i] = RayState(acc, k, samples, RAY_RUNNING, 0u);
+    paged_write_words(i, true);
+}
+
+// Marks a ray complete (its pixel is written by the pass), with the bricks it asked for (where
+// it read coarser levels in their place, without PAGED_EXACT).
+void paged_complete(uvec2 pix) {
+    uint i = pix.y * p.width + pix.x;
+    if ((pg.mode.x & PAGED_EXACT) != 0u) {
+        ray_state[i].status = RAY_DONE;
+    }
+    paged_write_words(i, false);
+}

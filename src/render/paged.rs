@@ -1,0 +1,721 @@
+//! Paged volumes on the GPU (SPEC §8): the brick pool (one 3D texture atlas in the data's own
+//! precision, [`pool::SLOT`]³ texels a slot: a brick and its one-voxel apron), the page tables
+//! (one storage buffer, every level's bricks one after another, [`pool::PageLayout`]), the
+//! per-ray request words and slot-use stamps the shaders write (`glsl/paging.glsl`), and the
+//! loads: requested bricks read through the [`BrickSource`] on worker threads and copied into
+//! their slots. The frame loop that runs passes until an image is complete is `paged_frame.rs`.
+//!
+//! The coarsest level is loaded when the volume is, and pinned: a sample whose brick is missing
+//! reads the finest coarser resident level, so there is always one.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use super::pool::{self, PAGE_EMPTY, PAGE_FIRST_SLOT, PAGE_MISSING, PageLayout, SlotPool};
+use super::{Pass, Renderer, VolumeLayout};
+use crate::error::{Error, Result};
+use crate::scene::Scene;
+use crate::transfer::Lut;
+use crate::vk::{
+    Buffer, BufferDesc, Cmd, CommandPool, DescriptorSet, Device, Image, ImageDesc, ImageKind,
+    MemoryLocation, access, raw as vk,
+};
+use crate::volume::Voxels;
+use crate::volume::bricks::{BrickSource, Precision};
+
+/// Free slots a pool needs beside the coarsest level: a sample's eight taps and a few more, so
+/// that any frame completes (`paged_frame.rs`: rays stop at a missing brick and resume).
+pub const MIN_FREE_SLOTS: u32 = 16;
+
+/// What the machine lends a paged volume on the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PoolBudget {
+    /// Bytes for the pool and its tables.
+    pub gpu_bytes: u64,
+}
+
+/// The paging parameters (binding 14), field for field `Paging` in `glsl/paging.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
+pub(super) struct PagingParams {
+    pub slots: [u32; 4],
+    pub atlas_size: [f32; 4],
+    pub lod: [f32; 4],
+    pub mode: [u32; 4],
+    pub level_dims: [[u32; 4]; pool::MAX_LEVELS],
+    pub level_grid: [[u32; 4]; pool::MAX_LEVELS],
+}
+
+/// `Paging.mode.x`: rays stop at a missing brick (the exact image, in passes).
+pub(super) const PAGED_EXACT: u32 = 1;
+/// Words a ray writes a pass (`PAGED_WORDS`).
+pub(super) const REQUESTS_PER_RAY: usize = 12;
+/// A word's bit for a brick the ray read (`PAGED_RESIDENT`).
+pub(super) const WORD_RESIDENT: u32 = 0x8000_0000;
+/// Bytes of one ray's state (`RayState`).
+pub(super) const RAY_STATE_BYTES: u64 = 32;
+
+/// What bindings 14 to 18 name while no paged volume is uploaded (a set's every binding must
+/// name a live resource).
+pub(super) struct PagingPlaceholders {
+    paging: Buffer,
+    storage: Buffer,
+}
+
+impl PagingPlaceholders {
+    pub(super) fn new(device: &Arc<Device>) -> Result<PagingPlaceholders> {
+        Ok(PagingPlaceholders {
+            paging: Buffer::new(
+                device,
+                &BufferDesc {
+                    name: "paging placeholder",
+                    size: std::mem::size_of::<PagingParams>() as u64,
+                    usage: vk::BufferUsageFlags::UNIFORM_BUFFER,
+                    location: MemoryLocation::CpuToGpu,
+                },
+            )?,
+            storage: storage(
+                device,
+                "paging storage placeholder",
+                64,
+                MemoryLocation::GpuOnly,
+            )?,
+        })
+    }
+
+    /// Points bindings 14 to 18 at the placeholders.
+    pub(super) fn bind(&self, set: &DescriptorSet) {
+        set.write_buffer(14, vk::DescriptorType::UNIFORM_BUFFER, self.paging.raw);
+        for b in 15..=18 {
+            set.write_buffer(b, vk::DescriptorType::STORAGE_BUFFER, self.storage.raw);
+        }
+    }
+}
+
+fn storage(
+    device: &Arc<Device>,
+    name: &str,
+    size: u64,
+    location: MemoryLocation,
+) -> Result<Buffer> {
+    Buffer::new(
+        device,
+        &BufferDesc {
+            name,
+            size,
+            usage: vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST,
+            location,
+        },
+    )
+}
+
+/// Counts a paged volume keeps for the render summary and the viewer's overlay.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PagedStats {
+    /// Bricks read from the source and judged (loaded into a slot or found empty).
+    pub bricks_loaded: u64,
+    /// Of those, the ones found empty (no slot taken).
+    pub bricks_empty: u64,
+    /// Slots in the pool.
+    pub slots: u32,
+    /// Slots holding a brick now.
+    pub resident: usize,
+    /// Slots pinned (the coarsest level).
+    pub pinned: usize,
+    /// Bytes the pool and its tables take on the device (the largest so far).
+    pub gpu_bytes: u64,
+    /// The levels the last frame's samples read (bit l: level l).
+    pub levels_used: u32,
+    /// Seconds spent reading bricks from the source.
+    pub load_seconds: f64,
+}
+
+/// A paged volume on the device: the pool, the page tables, the request and state buffers.
+///
+/// Field order is drop order; all hold the device root.
+pub(super) struct PagedVolume {
+    pub(super) source: Arc<dyn BrickSource>,
+    pub(super) pages: PageLayout,
+    pub(super) slots: SlotPool,
+    /// Binding 0 of the paged passes.
+    pub(super) atlas: Image,
+    /// Slots per axis of the atlas.
+    pub(super) atlas_slots: [u32; 3],
+    /// Whether the atlas was written once (its layout is then SHADER_READ_ONLY_OPTIMAL).
+    atlas_written: bool,
+    /// Binding 15, host-visible; `entries` mirrors it.
+    page_table: Buffer,
+    entries: Vec<u32>,
+    /// Binding 14.
+    pub(super) paging: Buffer,
+    /// Binding 17: per slot, the last pass that read it.
+    pub(super) slot_use: Buffer,
+    /// Bindings 16 and 18, sized for the frame (`ensure_frame_buffers`).
+    pub(super) requests: Option<Buffer>,
+    pub(super) states: Option<Buffer>,
+    /// What bindings 6 and 7 name for a paged volume: the whole-volume brick tables of the
+    /// unpaged passes do not exist (the paged passes run without their flags).
+    ranges_placeholder: Buffer,
+    info_placeholder: Image,
+    /// Per brick read, its (min, max) normalized value with the apron.
+    ranges: HashMap<u32, [f32; 2]>,
+    /// What decides which bricks are empty now (`None`: none are, as for passes whose gradient
+    /// taps read any brick).
+    empty_key: Option<super::skipping::MaskKey>,
+    /// The pass counter the slot-use stamps compare against.
+    pub(super) pass: u32,
+    pub(super) dims: [u32; 3],
+    pub(super) extent: [f64; 3],
+    pub(super) voxel_bits: u32,
+    pub(super) stats: PagedStats,
+}
+
+/// The box half-extents of a volume of `dims` voxels of `spacing` (`Volume::extent`).
+fn extent_of(dims: [u32; 3], spacing: [f64; 3]) -> [f64; 3] {
+    let size = [0, 1, 2].map(|i| f64::from(dims[i]) * spacing[i]);
+    let longest = size.iter().cloned().fold(0.0, f64::max);
+    size.map(|s| s / longest)
+}
+
+/// Bytes one slot takes.
+fn slot_bytes(precision: Precision) -> u64 {
+    u64::from(pool::SLOT).pow(3) * precision.bytes() as u64
+}
+
+/// The slots a pool of `budget` bytes holds beside page tables of `entries` entries, and the
+/// slots the coarsest level needs: a clear error when they do not fit (before any GPU work).
+pub fn pool_slots(
+    budget: PoolBudget,
+    pages: &PageLayout,
+    precision: Precision,
+    max_dim: u32,
+) -> Result<u32> {
+    let last = pages.levels.len() as u32 - 1;
+    let coarsest = pages.level_indices(last).len() as u32;
+    let tables = 4 * u64::from(pages.entries);
+    let per_slot = slot_bytes(precision);
+    let fit = budget.gpu_bytes.saturating_sub(tables) / per_slot;
+    let side = u64::from(max_dim / pool::SLOT);
+    let slots = fit.min(side.pow(3)).min(u64::from(u32::MAX)) as u32;
+    let needed = coarsest + MIN_FREE_SLOTS;
+    if slots < needed {
+        let mib = (tables + u64::from(needed) * per_slot).div_ceil(1 << 20);
+        return Err(Error::Allocation {
+            what: format!(
+                "the brick pool (GPU budget {} MiB)",
+                budget.gpu_bytes as f64 / f64::from(1 << 20)
+            ),
+            reason: format!(
+                "it holds {slots} bricks of {}^3; the coarsest level needs {coarsest} and a frame \
+                 {MIN_FREE_SLOTS} more: give at least {mib} MiB",
+                pool::SLOT
+            ),
+        });
+    }
+    Ok(slots)
+}
+
+/// Slots per axis of an atlas of at least `slots` slots, near a cube, each side within `max_dim`
+/// texels.
+fn atlas_shape(slots: u32, max_dim: u32) -> [u32; 3] {
+    let side = (max_dim / pool::SLOT).max(1);
+    let x = (f64::from(slots).cbrt().ceil() as u32).clamp(1, side);
+    let y = (f64::from(slots.div_ceil(x)).sqrt().ceil() as u32).clamp(1, side);
+    let z = slots.div_ceil(x * y).clamp(1, side);
+    [x, y, z]
+}
+
+impl Renderer {
+    /// Holds the volume of `source` as bricks in a pool within `budget`, replacing any other
+    /// volume, and loads and pins its coarsest level. Every level the source holds is paged (a
+    /// source holding one level pins it whole).
+    ///
+    /// # Errors
+    /// [`Error::Allocation`] when the budget cannot hold the coarsest level and a frame's few
+    /// bricks (before any GPU work), [`Error::Volume`] when the source has too many levels or a
+    /// read fails, Vulkan errors.
+    pub fn upload_paged(&mut self, source: Arc<dyn BrickSource>, budget: PoolBudget) -> Result<()> {
+        let pages = PageLayout::new(source.levels()).ok_or_else(|| {
+            Error::volume(
+                source.name(),
+                format!(
+                    "{} levels (at most {}) or too many bricks to page",
+                    source.levels().len(),
+                    pool::MAX_LEVELS
+                ),
+            )
+        })?;
+        let precision = source.precision();
+        let max_dim = self.device.info.max_image_dimension_3d;
+        let slots = pool_slots(budget, &pages, precision, max_dim)?;
+        let format = match precision {
+            Precision::U8 => vk::Format::R8_UNORM,
+            Precision::U16 => vk::Format::R16_UNORM,
+        };
+        self.device.require_format(
+            format,
+            vk::FormatFeatureFlags::SAMPLED_IMAGE
+                | vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR
+                | vk::FormatFeatureFlags::TRANSFER_DST,
+            "the brick pool with linear filtering",
+        )?;
+        // The old volume goes first: peak GPU memory is one.
+        self.volume = None;
+        self.paged = None;
+        self.stride_choice = None;
+        self.point_gradients_at_placeholder();
+        let atlas_slots = atlas_shape(slots, max_dim);
+        let [sx, sy, sz] = atlas_slots.map(|s| s * pool::SLOT);
+        let atlas = Image::new(
+            &self.device,
+            &ImageDesc {
+                name: "brick pool",
+                kind: ImageKind::D3(sx, sy, sz),
+                format,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
+        let entries = pages.entries as u64;
+        let page_table = Buffer::new(
+            &self.device,
+            &BufferDesc {
+                name: "page tables",
+                size: 4 * entries,
+                usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                location: MemoryLocation::CpuToGpu,
+            },
+        )?;
+        let paging = Buffer::new(
+            &self.device,
+            &BufferDesc {
+                name: "paging parameters",
+                size: std::mem::size_of::<PagingParams>() as u64,
+                usage: vk::BufferUsageFlags::UNIFORM_BUFFER,
+                location: MemoryLocation::CpuToGpu,
+            },
+        )?;
+        let slot_use = storage(
+            &self.device,
+            "slot use",
+            4 * u64::from(slots),
+            MemoryLocation::GpuToCpu,
+        )?;
+        let ranges_placeholder = storage(
+            &self.device,
+            "brick ranges (paged)",
+            16,
+            MemoryLocation::GpuOnly,
+        )?;
+        let info_placeholder = Image::new(
+            &self.device,
+            &ImageDesc {
+                name: "brick info (paged)",
+                kind: ImageKind::D3(1, 1, 1),
+                format: vk::Format::R32G32B32A32_SFLOAT,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
+        super::upload::upload_image(
+            &self.device,
+            &mut self.commands,
+            &info_placeholder,
+            &[0u8; 16],
+        )?;
+        let dims = source.levels()[0];
+        let atlas_bytes = u64::from(sx) * u64::from(sy) * u64::from(sz) * precision.bytes() as u64;
+        let mut paged = PagedVolume {
+            extent: extent_of(dims, source.spacing()),
+            dims,
+            voxel_bits: 8 * precision.bytes() as u32,
+            source,
+            slots: SlotPool::new(slots),
+            atlas,
+            atlas_slots,
+            atlas_written: false,
+            page_table,
+            entries: vec![PAGE_MISSING; entries as usize],
+            paging,
+            slot_use,
+            requests: None,
+            states: None,
+            ranges_placeholder,
+            info_placeholder,
+            ranges: HashMap::new(),
+            empty_key: None,
+            pass: 0,
+            stats: PagedStats {
+                slots,
+                gpu_bytes: atlas_bytes + 4 * entries + 4 * u64::from(slots),
+                ..PagedStats::default()
+            },
+            pages,
+        };
+        paged.write_entries(0..paged.pages.entries)?;
+        let last = paged.pages.levels.len() as u32 - 1;
+        let coarsest: Vec<u32> = paged.pages.level_indices(last).collect();
+        paged.load(
+            &self.device,
+            &mut self.commands,
+            &coarsest,
+            true,
+            &Default::default(),
+        )?;
+        self.bind_paged(&paged);
+        self.paged = Some(paged);
+        Ok(())
+    }
+
+    /// Points the set at `paged`'s resources: the atlas at binding 0, its tables at 14 to 18,
+    /// its placeholders at 6 and 7, the other layouts' bindings at theirs.
+    fn bind_paged(&self, paged: &PagedVolume) {
+        let sampled = vk::DescriptorType::SAMPLED_IMAGE;
+        let read = vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL;
+        self.set.write_image(0, sampled, paged.atlas.view, read);
+        self.set
+            .write_image(11, sampled, self.volume_placeholders[1].view, read);
+        self.set
+            .write_image(13, sampled, self.volume_placeholders[2].view, read);
+        self.set.write_buffer(
+            6,
+            vk::DescriptorType::STORAGE_BUFFER,
+            paged.ranges_placeholder.raw,
+        );
+        self.set
+            .write_image(7, sampled, paged.info_placeholder.view, read);
+        self.set
+            .write_buffer(14, vk::DescriptorType::UNIFORM_BUFFER, paged.paging.raw);
+        self.set
+            .write_buffer(15, vk::DescriptorType::STORAGE_BUFFER, paged.page_table.raw);
+        self.set
+            .write_buffer(17, vk::DescriptorType::STORAGE_BUFFER, paged.slot_use.raw);
+        if let (Some(r), Some(s)) = (&paged.requests, &paged.states) {
+            self.set
+                .write_buffer(16, vk::DescriptorType::STORAGE_BUFFER, r.raw);
+            self.set
+                .write_buffer(18, vk::DescriptorType::STORAGE_BUFFER, s.raw);
+        } else {
+            self.paging_placeholders.bind_requests(&self.set);
+        }
+    }
+
+    /// Makes the request and state buffers hold `pixels` rays and binds them.
+    pub(super) fn ensure_frame_buffers(&mut self, pixels: u64) -> Result<()> {
+        let Some(paged) = self.paged.as_mut() else {
+            return Ok(());
+        };
+        let want = pixels * (REQUESTS_PER_RAY as u64) * 4;
+        if paged.requests.as_ref().is_none_or(|r| r.size != want) {
+            paged.requests = None;
+            paged.states = None;
+            paged.requests = Some(storage(
+                &self.device,
+                "ray requests",
+                want,
+                MemoryLocation::GpuToCpu,
+            )?);
+            paged.states = Some(storage(
+                &self.device,
+                "ray states",
+                pixels * RAY_STATE_BYTES,
+                MemoryLocation::GpuOnly,
+            )?);
+            let extra = want + pixels * RAY_STATE_BYTES;
+            paged.stats.gpu_bytes = paged.stats.gpu_bytes.max(
+                u64::from(paged.stats.slots) * slot_bytes(paged.source.precision())
+                    + 4 * u64::from(paged.pages.entries)
+                    + extra,
+            );
+        }
+        if let Some(paged) = self.paged.as_ref() {
+            self.bind_paged(paged);
+        }
+        Ok(())
+    }
+
+    /// The paged volume's counts, if one is uploaded.
+    pub fn paged_stats(&self) -> Option<&PagedStats> {
+        self.paged.as_ref().map(|p| &p.stats)
+    }
+
+    /// Whether the uploaded volume is paged.
+    pub fn is_paged(&self) -> bool {
+        self.paged.is_some()
+    }
+}
+
+impl PagingPlaceholders {
+    /// Points bindings 16 and 18 at the placeholder.
+    fn bind_requests(&self, set: &DescriptorSet) {
+        set.write_buffer(16, vk::DescriptorType::STORAGE_BUFFER, self.storage.raw);
+        set.write_buffer(18, vk::DescriptorType::STORAGE_BUFFER, self.storage.raw);
+    }
+}
+
+impl PagedVolume {
+    /// What the paged pass of `scene` may treat as empty: the unpaged skipping's rule, for
+    /// passes that read no gradient taps (a tap may land in an empty brick and needs its data).
+    pub(super) fn set_empty_rule(&mut self, scene: &Scene, pass: Pass, lut: &Lut) -> Result<()> {
+        let taps = pass == Pass::Iso || scene.render.shading.is_some();
+        let key = (scene.render.empty_space_skipping && !taps)
+            .then(|| super::skipping::MaskKey::new(scene, pass, lut, self.dims, self.extent));
+        if key == self.empty_key {
+            return Ok(());
+        }
+        self.empty_key = key;
+        let known: Vec<u32> = self.ranges.keys().copied().collect();
+        for &i in &known {
+            self.entries[i as usize] = self.entry(i);
+        }
+        self.write_indices(&known)
+    }
+
+    /// Whether brick `index` adds nothing under the current rule.
+    fn is_empty(&self, index: u32) -> bool {
+        let (Some(key), Some(&range)) = (&self.empty_key, self.ranges.get(&index)) else {
+            return false;
+        };
+        let grid = super::skipping::BrickGrid {
+            dims: [1, 1, 1],
+            ranges: vec![range],
+            slopes: vec![0.0],
+        };
+        grid.brick_info(key)[0] == super::skipping::EMPTY
+    }
+
+    /// The page-table entry brick `index` takes now.
+    fn entry(&self, index: u32) -> u32 {
+        if self.is_empty(index) {
+            PAGE_EMPTY
+        } else {
+            self.slots
+                .slot_of(index)
+                .map_or(PAGE_MISSING, |s| s + PAGE_FIRST_SLOT)
+        }
+    }
+
+    fn write_entries(&mut self, range: std::ops::Range<u32>) -> Result<()> {
+        let indices: Vec<u32> = range.collect();
+        self.write_indices(&indices)
+    }
+
+    /// Copies the mirror's entries at `indices` into the page-table buffer (no pass in flight).
+    fn write_indices(&mut self, indices: &[u32]) -> Result<()> {
+        let mapped = self
+            .page_table
+            .mapped_mut()
+            .ok_or_else(|| Error::Allocation {
+                what: "page tables".into(),
+                reason: "not host visible".into(),
+            })?;
+        for &i in indices {
+            let at = 4 * i as usize;
+            mapped[at..at + 4].copy_from_slice(&self.entries[i as usize].to_le_bytes());
+        }
+        Ok(())
+    }
+
+    /// Reads `bricks` (page-table indices, not resident) from the source on worker threads,
+    /// notes their ranges, and copies those not empty into slots (pinned with `pin`), evicting
+    /// the least recently used but never a brick of `keep`; bricks past what the pool can take
+    /// now are left for later. Returns how many were placed or found empty.
+    pub(super) fn load(
+        &mut self,
+        device: &Arc<Device>,
+        commands: &mut CommandPool,
+        bricks: &[u32],
+        pin: bool,
+        keep: &std::collections::HashSet<u32>,
+    ) -> Result<usize> {
+        let started = std::time::Instant::now();
+        // Bricks whose range is known and empty need no read; the rest are read at once, at
+        // most what the pool can place.
+        let room = self.slots.slots() as usize - self.slots.pinned();
+        let to_read: Vec<u32> = bricks
+            .iter()
+            .copied()
+            .filter(|&b| !self.ranges.contains_key(&b) || !self.is_empty(b))
+            .take(room)
+            .collect();
+        let read = read_bricks(self.source.as_ref(), &self.pages, &to_read)?;
+        self.stats.load_seconds += started.elapsed().as_secs_f64();
+        let mut wanted = Vec::new();
+        let mut data = HashMap::new();
+        let mut changed = Vec::new();
+        for (index, voxels, range) in read {
+            self.ranges.insert(index, range);
+            self.stats.bricks_loaded += 1;
+            if self.is_empty(index) {
+                self.stats.bricks_empty += 1;
+                self.entries[index as usize] = PAGE_EMPTY;
+                changed.push(index);
+            } else {
+                wanted.push(index);
+                data.insert(index, voxels);
+            }
+        }
+        let placed = self.slots.place(&wanted, self.pass, pin, keep);
+        let bpp = self.source.precision().bytes() as u64;
+        let per_slot = slot_bytes(self.source.precision());
+        let mut staging = Buffer::new(
+            device,
+            &BufferDesc {
+                name: "brick staging",
+                size: per_slot * placed.len().max(1) as u64,
+                usage: vk::BufferUsageFlags::TRANSFER_SRC,
+                location: MemoryLocation::CpuToGpu,
+            },
+        )?;
+        let mut boxes = Vec::with_capacity(placed.len());
+        {
+            let mapped = staging.mapped_mut().ok_or_else(|| Error::Allocation {
+                what: "brick staging".into(),
+                reason: "not host visible".into(),
+            })?;
+            for (n, p) in placed.iter().enumerate() {
+                let at = n * per_slot as usize;
+                let bytes: &[u8] = match &data[&p.brick] {
+                    Voxels::U8(v) => v,
+                    Voxels::U16(v) => bytemuck::cast_slice(v),
+                };
+                mapped[at..at + bytes.len()].copy_from_slice(bytes);
+                let [nx, ny, _] = self.atlas_slots;
+                let s = p.slot;
+                let origin = [s % nx, (s / nx) % ny, s / (nx * ny)].map(|c| c * pool::SLOT);
+                boxes.push((at as u64, origin, [pool::SLOT; 3]));
+                if let Some(e) = p.evicted {
+                    self.entries[e as usize] = self.entry(e);
+                    changed.push(e);
+                }
+                self.entries[p.brick as usize] = self.entry(p.brick);
+                changed.push(p.brick);
+            }
+        }
+        debug_assert!(bpp > 0);
+        if !placed.is_empty() {
+            let from = if self.atlas_written {
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL
+            } else {
+                vk::ImageLayout::UNDEFINED
+            };
+            let atlas = &self.atlas;
+            commands.submit_and_wait(|cmd| {
+                cmd_upload_boxes(cmd, &staging, atlas, &boxes, from);
+                Ok(())
+            })?;
+            self.atlas_written = true;
+        }
+        self.write_indices(&changed)?;
+        self.stats.resident = self.slots.occupied();
+        self.stats.pinned = self.slots.pinned();
+        Ok(changed.len())
+    }
+}
+
+/// Reads the slots' boxes of `bricks` through `source` on worker threads: per brick its index,
+/// its voxels and their (min, max) normalized value.
+fn read_bricks(
+    source: &dyn BrickSource,
+    pages: &PageLayout,
+    bricks: &[u32],
+) -> Result<Vec<(u32, Voxels, [f32; 2])>> {
+    let workers = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .clamp(1, 8)
+        .min(bricks.len().max(1));
+    let chunk = bricks.len().div_ceil(workers).max(1);
+    let scale = match source.precision() {
+        Precision::U8 => 1.0 / 255.0,
+        Precision::U16 => 1.0 / 65535.0,
+    };
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = bricks
+            .chunks(chunk)
+            .map(|part| {
+                scope.spawn(move || -> Result<Vec<(u32, Voxels, [f32; 2])>> {
+                    let mut out = Vec::with_capacity(part.len());
+                    for &index in part {
+                        let region = pages.region(index).ok_or_else(|| {
+                            Error::volume(source.name(), format!("no brick {index} to page"))
+                        })?;
+                        let mut voxels = source.precision().buffer(0);
+                        source.read_region(&region, &mut voxels)?;
+                        let (lo, hi) = match &voxels {
+                            Voxels::U8(v) => min_max(v.iter().map(|&x| u32::from(x))),
+                            Voxels::U16(v) => min_max(v.iter().map(|&x| u32::from(x))),
+                        };
+                        out.push((index, voxels, [lo as f32 * scale, hi as f32 * scale]));
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        let mut all = Vec::with_capacity(bricks.len());
+        for h in handles {
+            let part = h.join().map_err(|_| {
+                Error::volume(source.name(), "a brick reader thread panicked".to_string())
+            })??;
+            all.extend(part);
+        }
+        Ok(all)
+    })
+}
+
+fn min_max(values: impl Iterator<Item = u32>) -> (u32, u32) {
+    values.fold((u32::MAX, 0), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+/// Records the copies of `boxes` of `staging` into the atlas (from layout `from`) and leaves it
+/// ready for the passes to sample.
+fn cmd_upload_boxes(
+    cmd: Cmd<'_>,
+    staging: &Buffer,
+    atlas: &Image,
+    boxes: &[(u64, [u32; 3], [u32; 3])],
+    from: vk::ImageLayout,
+) {
+    // The passes that read the atlas finished before the fence this submission follows; the
+    // slots not copied keep their texels (the old layout is kept, not UNDEFINED, once written).
+    cmd.image_barrier(
+        atlas.raw,
+        (from, vk::ImageLayout::TRANSFER_DST_OPTIMAL),
+        access::COMPUTE_READ,
+        access::TRANSFER_WRITE,
+    );
+    cmd.copy_buffer_to_image_boxes(staging, atlas, boxes);
+    cmd.image_barrier(
+        atlas.raw,
+        (
+            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        ),
+        access::TRANSFER_WRITE,
+        access::COMPUTE_READ,
+    );
+}
+
+/// The module-name layout of the paged passes.
+pub(super) const LAYOUT: VolumeLayout = VolumeLayout::Paged;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_budget_under_the_coarsest_level_is_refused_with_the_size_it_needs() {
+        let pages = PageLayout::new(&[[256, 256, 256], [128; 3], [64; 3], [32; 3]]).unwrap();
+        let small = PoolBudget {
+            gpu_bytes: 512 << 10,
+        };
+        let err = pool_slots(small, &pages, Precision::U8, 4096)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("coarsest level needs 1"), "{err}");
+        assert!(err.contains("give at least"), "{err}");
+        let fine = PoolBudget {
+            gpu_bytes: 64 << 20,
+        };
+        assert!(pool_slots(fine, &pages, Precision::U16, 4096).unwrap() > 17);
+        let shape = atlas_shape(1000, 4096);
+        assert!(shape.iter().product::<u32>() >= 1000, "{shape:?}");
+    }
+}

@@ -1,0 +1,327 @@
+//! Paged volumes (SPEC §8) against unpaged ones on lavapipe with validation on: the complete
+//! paged image at `lod: 0` equals the unpaged image of the same volume in a plain 3D texture,
+//! with a pool smaller than the frame's working set (eviction and several passes forced); a
+//! fixed level equals the unpaged image of that level; while bricks are missing, the image is
+//! that of the resident (coarsest) level; a budget under the coarsest level is refused.
+
+mod common;
+
+use std::sync::Arc;
+
+use common::{assert_validation_silent, renderer, small_scene};
+use vkvol::frame::Frame;
+use vkvol::render::{
+    MIN_FREE_SLOTS, OutputFormat, PagedMode, PagedRendered, PoolBudget, Renderer, VolumeLayout,
+};
+use vkvol::scene::Scene;
+use vkvol::volume::Volume;
+use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
+
+/// A banded TF with sharp edges, so a wrong sample shows.
+const BANDED_TF: &str = r#""transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.3, "rgba": [0, 0, 0, 0]},
+    {"d": 0.4, "rgba": [0.2, 0.4, 1.0, 0.1]}, {"d": 0.55, "rgba": [0, 0, 0, 0]},
+    {"d": 0.7, "rgba": [1.0, 0.6, 0.1, 0.4]}, {"d": 1.0, "rgba": [1, 1, 1, 0.9]}]}"#;
+
+/// 128 x 96 x 80 voxels (4 x 3 x 3 bricks of 32 at level 0, sides that are not multiples of 32
+/// past level 0) of shells around brick corners and a ripple along x: structure that straddles
+/// every brick border.
+fn straddling_volume() -> Volume {
+    let dims = [128u32, 96, 80];
+    let mut data = Vec::with_capacity(128 * 96 * 80);
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                let d = |c: [f64; 3]| {
+                    let p = [f64::from(x), f64::from(y), f64::from(z)];
+                    ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt()
+                };
+                let shell = |c, r: f64| (-(d(c) - r).powi(2) / 18.0).exp();
+                let v = 0.9 * shell([64.0, 32.0, 32.0], 20.0)
+                    + 0.7 * shell([32.5, 64.0, 48.0], 14.0)
+                    + 0.25 * (0.5 + 0.5 * (f64::from(x) * 0.35).sin()) * f64::from(z) / 80.0;
+                data.push((v.min(1.0) * 255.0).round() as u8);
+            }
+        }
+    }
+    common::u8_volume("straddling", dims, data)
+}
+
+/// The GPU budget of a pool of `slots` slots of `bytes` per voxel (tables under 64 KiB).
+fn budget(slots: u32, bytes: u64) -> PoolBudget {
+    PoolBudget {
+        gpu_bytes: u64::from(slots) * 34u64.pow(3) * bytes + (64 << 10),
+    }
+}
+
+/// The unpaged image of `volume` in a plain 3D texture (the paged pool's filter).
+fn unpaged(r: &mut Renderer, scene: &Scene, volume: &Volume) -> Frame {
+    r.set_volume_layout(Some(VolumeLayout::Texture3D));
+    r.upload_volume(volume).expect("upload");
+    let out = r.render(scene, OutputFormat::Rgba32f).expect("render");
+    r.set_volume_layout(None);
+    assert_validation_silent(r.device());
+    out.frame
+}
+
+/// Renders `scene` over `source` paged in a pool of `slots` slots, as `mode` says.
+fn paged(
+    r: &mut Renderer,
+    scene: &Scene,
+    source: Arc<dyn BrickSource>,
+    slots: u32,
+    mode: PagedMode,
+) -> PagedRendered {
+    let bytes = source.precision().bytes() as u64;
+    r.upload_paged(source, budget(slots, bytes))
+        .expect("paged upload");
+    let out = r
+        .render_paged(scene, OutputFormat::Rgba32f, mode)
+        .expect("paged render");
+    assert_validation_silent(r.device());
+    out
+}
+
+/// The coarsest level and MIN_FREE_SLOTS bricks: under half of level 0's 36 bricks.
+const SMALL_POOL: u32 = 1 + MIN_FREE_SLOTS;
+
+const EXACT: PagedMode = PagedMode::Exact { max_passes: 2000 };
+
+/// The largest channel difference between two frames; NaN (the poison) counts as infinite.
+fn max_diff(a: &Frame, b: &Frame) -> f32 {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    a.pixels
+        .iter()
+        .zip(&b.pixels)
+        .flat_map(|(p, q)| (0..4).map(move |c| (p[c] - q[c]).abs()))
+        .map(|d| if d.is_nan() { f32::INFINITY } else { d })
+        .fold(0.0, f32::max)
+}
+
+/// Pixels that differ beyond 1e-6 in some channel.
+fn differing(a: &Frame, b: &Frame) -> usize {
+    a.pixels
+        .iter()
+        .zip(&b.pixels)
+        .filter(|(p, q)| {
+            (0..4).any(|c| {
+                (p[c] - q[c]).abs().partial_cmp(&1e-6) != Some(std::cmp::Ordering::Less)
+                    && p[c] != q[c]
+            })
+        })
+        .count()
+}
+
+/// Some pixel differs from the background: the pass drew something.
+fn drew(frame: &Frame) -> bool {
+    frame
+        .pixels
+        .iter()
+        .any(|p| p[3] > 0.0 && p.iter().all(|c| c.is_finite()))
+}
+
+/// Paged at `lod: 0` in a pool of `pool` slots (the frame reads far more) against unpaged: the same image. lavapipe's 8-bit filter weights can round
+/// one texel coordinate differently in the atlas: a few samples off by a weight step are
+/// allowed, far under SPEC §7's DVR tolerance.
+fn check_equal(name: &str, scene: &Scene, volume: &Volume, pool: u32) {
+    let Some(mut r) = renderer() else { return };
+    let want = unpaged(&mut r, scene, volume);
+    assert!(drew(&want), "{name}: the unpaged image is empty");
+    let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
+    let levels = source.levels().len();
+    let got = paged(&mut r, scene, source, pool, EXACT);
+    let stats = r.paged_stats().expect("paged").clone();
+    let d = max_diff(&got.rendered.frame, &want);
+    let n = differing(&got.rendered.frame, &want);
+    eprintln!(
+        "{name}: {levels} levels, {} passes, {} bricks loaded ({} empty), pool {} slots, \
+         max diff {d:.2e}, {n} pixels differ",
+        got.passes, got.loaded, stats.bricks_empty, stats.slots
+    );
+    assert!(
+        got.passes > 2,
+        "{name}: the pool held the frame ({} passes)",
+        got.passes
+    );
+    assert!(
+        got.loaded > u64::from(pool),
+        "{name}: no eviction ({} loaded)",
+        got.loaded
+    );
+    assert!(got.rendered.samples > 0, "{name}: no samples");
+    let dir = common::artefact_dir();
+    let _ = got
+        .rendered
+        .frame
+        .save_png(&dir.join(format!("{name}.paged.png")), true);
+    let _ = want.save_png(&dir.join(format!("{name}.unpaged.png")), true);
+    let pixels = want.pixels.len();
+    assert!(
+        d <= 2.0 / 255.0 && n * 200 <= pixels,
+        "{name}: paged differs from unpaged: max {d}, {n} of {pixels} pixels"
+    );
+}
+
+fn scene(extra: &str) -> Scene {
+    small_scene(&format!(", {extra}"), 96, 80)
+}
+
+#[test]
+fn paged_dvr_equals_unpaged() {
+    let s = scene(&format!(r#""render": {{"step": 0.01}}, {BANDED_TF}"#));
+    check_equal("paged_dvr", &s, &straddling_volume(), SMALL_POOL);
+}
+
+#[test]
+fn paged_dvr_without_skipping_equals_unpaged() {
+    let s = scene(&format!(
+        r#""render": {{"step": 0.01, "empty_space_skipping": false}}, {BANDED_TF}"#
+    ));
+    check_equal("paged_dvr_noskip", &s, &straddling_volume(), SMALL_POOL);
+}
+
+#[test]
+fn paged_shaded_dvr_equals_unpaged() {
+    let s = scene(&format!(
+        r#""render": {{"step": 0.01, "shading": {{}}}}, {BANDED_TF}"#
+    ));
+    check_equal("paged_dvr_shaded", &s, &straddling_volume(), SMALL_POOL);
+}
+
+#[test]
+fn paged_mip_equals_unpaged() {
+    let s = scene(r#""render": {"mode": "mip", "step": 0.01, "threshold": 0.2}"#);
+    check_equal("paged_mip", &s, &straddling_volume(), SMALL_POOL);
+}
+
+#[test]
+fn paged_iso_equals_unpaged() {
+    let s = scene(
+        r#""render": {"mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45}"#,
+    );
+    check_equal("paged_iso", &s, &straddling_volume(), SMALL_POOL);
+}
+
+#[test]
+fn paged_shared_dataset_equals_unpaged() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/engine.json");
+    let Ok(mut s) = Scene::load(&path) else {
+        eprintln!("skipping: {} does not load", path.display());
+        return;
+    };
+    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dirs = [
+        std::env::var_os("VKVOL_VOLUMES").map(std::path::PathBuf::from),
+        Some(manifest.join("../shared/volumes")),
+        Some(manifest.join("../../shared/volumes")),
+    ];
+    let Some(file) = dirs
+        .into_iter()
+        .flatten()
+        .map(|d| d.join("Engine.pvm"))
+        .find(|f| f.is_file())
+    else {
+        eprintln!("skipping: Engine.pvm not found in the shared volumes (set VKVOL_VOLUMES)");
+        return;
+    };
+    let volume = vkvol::volume::formats::load(&file, &Default::default()).expect("Engine loads");
+    s.render.adaptive_error = 0.0;
+    if let Some(sh) = s.render.shading.as_mut() {
+        // The precomputed gradient volume is a whole-volume table: paged DVR shades on the fly.
+        sh.gradients = vkvol::scene::GradientSource::OnTheFly;
+    }
+    s.render.preintegrated = false;
+    s.camera.width = 96;
+    s.camera.height = 96;
+    // 256 x 256 x 128: 256 bricks at level 0, a few hundred with the coarser levels.
+    check_equal("paged_engine", &s, &volume, 64);
+}
+
+/// A fixed level renders that level: the unpaged image of the pyramid's level 1.
+#[test]
+fn a_fixed_level_equals_the_unpaged_image_of_that_level() {
+    let volume = straddling_volume();
+    let s = scene(&format!(
+        r#""render": {{"step": 0.01, "lod": 1}}, {BANDED_TF}"#
+    ));
+    let pyramid = Arc::new(MemoryPyramid::new("fixed", Arc::new(volume)));
+    let level = pyramid.level(1).expect("level 1").as_ref().clone();
+    let Some(mut r) = renderer() else { return };
+    let want = unpaged(
+        &mut r,
+        &scene(&format!(r#""render": {{"step": 0.01}}, {BANDED_TF}"#)),
+        &level,
+    );
+    let got = paged(&mut r, &s, pyramid, 1 + MIN_FREE_SLOTS, EXACT);
+    let d = max_diff(&got.rendered.frame, &want);
+    eprintln!("fixed level 1: {} passes, max diff {d:.2e}", got.passes);
+    assert!(drew(&want));
+    assert!(d <= 2.0 / 255.0, "level 1 paged against unpaged: {d}");
+    assert_eq!(
+        r.paged_stats().expect("paged").levels_used,
+        0b110,
+        "levels 1 and 2 read"
+    );
+}
+
+/// While only the pinned coarsest level is resident, a streaming frame reads it everywhere: the
+/// unpaged image of the coarsest level, no holes; its requests are for level 0.
+#[test]
+fn the_streaming_fallback_is_the_image_of_the_resident_level() {
+    let volume = straddling_volume();
+    let s = scene(&format!(r#""render": {{"step": 0.01}}, {BANDED_TF}"#));
+    let pyramid = Arc::new(MemoryPyramid::new("fallback", Arc::new(volume)));
+    let last = pyramid.levels().len() - 1;
+    let coarsest = pyramid.level(last).expect("coarsest").as_ref().clone();
+    let Some(mut r) = renderer() else { return };
+    let want = unpaged(&mut r, &s, &coarsest);
+    let streaming = PagedMode::Streaming { upload_bricks: 0 };
+    let got = paged(&mut r, &s, pyramid, 1 + MIN_FREE_SLOTS, streaming);
+    let d = max_diff(&got.rendered.frame, &want);
+    eprintln!(
+        "fallback: {} bricks asked for, max diff {d:.2e}",
+        got.requested
+    );
+    assert!(drew(&want));
+    assert!(got.requested > 0, "level 0 was asked for");
+    assert_eq!(got.loaded, 0);
+    assert!(d <= 2.0 / 255.0, "fallback against the coarsest level: {d}");
+    // The coarsest level is never evicted: a frame that loads everything still reads it.
+    let stats = r.paged_stats().expect("paged");
+    assert_eq!(stats.pinned, 1);
+}
+
+/// A working set far over the pool (level 0 of 36 bricks, a pool of 17, a view through all of
+/// it) still completes: the exact frame converges pass by pass.
+#[test]
+fn thrash_completes() {
+    let volume = straddling_volume();
+    let s = small_scene(r#", "render": {"mode": "mip", "step": 0.005}"#, 64, 64);
+    let Some(mut r) = renderer() else { return };
+    let want = unpaged(&mut r, &s, &volume);
+    let pyramid = Arc::new(MemoryPyramid::new("thrash", Arc::new(volume)));
+    let got = paged(&mut r, &s, pyramid, 1 + MIN_FREE_SLOTS, EXACT);
+    eprintln!("thrash: {} passes, {} loaded", got.passes, got.loaded);
+    assert!(got.loaded >= 36, "every level-0 brick read");
+    assert!(max_diff(&got.rendered.frame, &want) <= 2.0 / 255.0);
+}
+
+/// A GPU budget under the coarsest level and a frame's bricks is refused before any GPU work,
+/// saying what it would take.
+#[test]
+fn a_budget_under_the_coarsest_level_is_refused() {
+    let Some(mut r) = renderer() else { return };
+    let pyramid = Arc::new(MemoryPyramid::new("small", Arc::new(straddling_volume())));
+    let err = r
+        .upload_paged(
+            pyramid,
+            PoolBudget {
+                gpu_bytes: u64::from(MIN_FREE_SLOTS) * 34u64.pow(3),
+            },
+        )
+        .expect_err("refused")
+        .to_string();
+    assert!(err.contains("coarsest level needs 1"), "{err}");
+    assert!(err.contains("give at least"), "{err}");
+    assert_validation_silent(r.device());
+}
