@@ -325,3 +325,59 @@ fn a_budget_under_the_coarsest_level_is_refused() {
     assert!(err.contains("give at least"), "{err}");
     assert_validation_silent(r.device());
 }
+
+/// `"auto"` at its two clamps is level 0 everywhere (bias -64: the unpaged image) and the
+/// coarsest level everywhere (bias 64); at bias 0 a view from afar reads several levels and
+/// completes.
+#[test]
+fn auto_levels_follow_the_distance_rule() {
+    let volume = straddling_volume();
+    let tf = BANDED_TF;
+    let at = |bias: i32| {
+        scene(&format!(
+            r#""render": {{"step": 0.01, "lod": "auto", "lod_bias": {bias}}}, {tf}"#
+        ))
+    };
+    let plain = scene(&format!(r#""render": {{"step": 0.01}}, {tf}"#));
+    let pyramid = Arc::new(MemoryPyramid::new("auto", Arc::new(volume.clone())));
+    let last = pyramid.levels().len() - 1;
+    let coarsest = pyramid.level(last).expect("coarsest").as_ref().clone();
+    let Some(mut r) = renderer() else { return };
+    let fine = unpaged(&mut r, &plain, &volume);
+    let coarse = unpaged(&mut r, &plain, &coarsest);
+    let got = paged(&mut r, &at(-64), pyramid.clone(), SMALL_POOL, EXACT);
+    assert_eq!(
+        max_diff(&got.rendered.frame, &fine),
+        0.0,
+        "bias -64: level 0"
+    );
+    assert_eq!(r.paged_stats().expect("paged").levels_used & 1, 1);
+    let got = paged(&mut r, &at(64), pyramid.clone(), SMALL_POOL, EXACT);
+    assert_eq!(
+        max_diff(&got.rendered.frame, &coarse),
+        0.0,
+        "bias 64: the coarsest level"
+    );
+    assert_eq!(r.paged_stats().expect("paged").levels_used, 1 << last);
+    // At 96 x 80 pixels from 2.6 to 4.6 units a pixel spans 1.7 to 3 level-0 voxels: levels 0
+    // (w / v0 < 2) in front and 1 behind.
+    let got = paged(&mut r, &at(0), pyramid, SMALL_POOL, EXACT);
+    let used = r.paged_stats().expect("paged").levels_used;
+    eprintln!("auto: levels {used:#b}, {} passes", got.passes);
+    assert_eq!(used & 0b11, 0b11, "levels {used:#b}");
+    assert!(drew(&got.rendered.frame));
+}
+
+/// Levels other than 0 are not silently drawn from level 0 by the unpaged renderer.
+#[test]
+fn the_unpaged_renderer_refuses_other_levels() {
+    let Some(mut r) = renderer() else { return };
+    r.upload_volume(&straddling_volume()).expect("upload");
+    let s = scene(r#""render": {"lod": 1}"#);
+    let err = r
+        .render(&s, OutputFormat::Rgba8)
+        .expect_err("refused")
+        .to_string();
+    assert!(err.contains("render.lod"), "{err}");
+    assert_validation_silent(r.device());
+}

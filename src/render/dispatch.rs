@@ -271,6 +271,12 @@ impl Renderer {
         extra_flags: u32,
     ) -> Result<Prepared> {
         let layout = self.volume.as_ref().ok_or_else(no_volume)?.layout;
+        if scene.render.lod_policy() != crate::policy::lod::Lod::Fixed(0) {
+            return Err(Error::scene(
+                "render.lod",
+                "levels other than 0 are read from a paged volume (`--paged`); this volume is                  held whole",
+            ));
+        }
         self.update_lut(scene)?;
         // Where the per-brick scheme does not run, the stride its probes accept (SPEC §3b;
         // `stride.rs`), else the lattice: the `adaptive_error = 0` image.
