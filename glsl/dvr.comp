@@ -140,7 +140,7 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
     return alpha >= p.early_termination;
 }
 
-#if !defined(ADAPTIVE) && !defined(PAGED)
+#ifndef ADAPTIVE
 #define MARCH_CLEAR 1
 #endif
 #include "march.glsl"

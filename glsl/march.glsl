@@ -28,8 +28,9 @@
 //                                dearer read would composite is composited from it, however
 //                                the runs fall (the image does not depend on skipping)
 //
-// PAGED builds march without MARCH_CLEAR, ADAPTIVE and skipping flags (a ray stops at a sample
-// and resumes there, glsl/paging.glsl); a visit that misses ends the march with k at its sample.
+// PAGED builds march without ADAPTIVE and the skipping flags (a ray stops at a sample and
+// resumes there, glsl/paging.glsl); a read or a visit that misses ends the march with k at its
+// sample.
 
 #ifndef MARCH_DENSITY
 #define MARCH_DENSITY density
@@ -39,6 +40,11 @@
 #endif
 #ifndef MARCH_CLEAR_MARGIN
 #define MARCH_CLEAR_MARGIN 0.0
+#endif
+#ifdef PAGED
+#define PAGED_STOP paged_stop()
+#else
+#define PAGED_STOP false
 #endif
 
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
@@ -73,12 +79,24 @@ uint march(Ray ray, Span span, inout uint k) {
             do {
                 t = sample_t(ray, k);
                 u = ray.eye_unit + t * ray.dir_unit;
+#ifdef PAGED
+                paged_at(t);
+                paged_new_sample();
+#endif
                 d = MARCH_VISIBLE ? density(u) : MARCH_DENSITY(u);
                 samples++;
                 k++;
-            } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
+            } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u && !PAGED_STOP
                      && subgroup_all(d <= p.clear_below
                                      - (MARCH_VISIBLE ? MARCH_CLEAR_MARGIN : 0.0)));
+#ifdef PAGED
+            if (paged_stop()) {
+                // The sample that missed is read again in the next pass.
+                k--;
+                ended = true;
+                break;
+            }
+#endif
             if (MARCH_VISIBLE) {
                 // From the sample the lanes stopped at (read again: not counted again), the
                 // dearer read, for as long as some lane's sample adds something.

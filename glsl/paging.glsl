@@ -69,8 +69,29 @@ struct RayState {
 // Binding 18: per pixel, its ray's state.
 layout(set = 0, binding = 18, std430) buffer RayStates { RayState ray_state[]; };
 
-Paging pg;
-// The level the current sample reads (paged_at), and whether any read missed this pass.
+// The parameters without the per-level arrays, private to the invocation (load_paging), and
+// the current sample's level's entries: a private copy of the arrays, indexed by level, would
+// sit in scratch memory on a CPU driver (lavapipe: several times slower a sample).
+struct PagingHead {
+    uvec4 slots;
+    vec4 atlas_size;
+    vec4 lod;
+    uvec4 mode;
+};
+PagingHead pg;
+uvec4 paged_dims;  // level paged_level's level_dims
+uvec4 paged_grid;  // and level_grid
+
+// Level l's voxels (xyz) and first page-table entry (w), and its bricks per axis.
+uvec4 level_dims(uint l) {
+    return pagings[pc.params_index].level_dims[l];
+}
+
+uvec4 level_grid(uint l) {
+    return pagings[pc.params_index].level_grid[l];
+}
+// The level the current sample reads (paged_at, paged_set_level), and whether any read missed
+// this pass.
 uint paged_level = 0u;
 bool paged_missed = false;
 uint paged_words[PAGED_WORDS];
@@ -80,7 +101,20 @@ uint paged_cached_index = 0xffffffffu;
 uint paged_cached_entry = 0u;
 
 void load_paging() {
-    pg = pagings[pc.params_index];
+    uint i = pc.params_index;
+    pg = PagingHead(pagings[i].slots, pagings[i].atlas_size, pagings[i].lod, pagings[i].mode);
+    paged_level = 0u;
+    paged_dims = level_dims(0u);
+    paged_grid = level_grid(0u);
+}
+
+// Makes level l the current sample's.
+void paged_set_level(uint l) {
+    if (l != paged_level) {
+        paged_level = l;
+        paged_dims = level_dims(l);
+        paged_grid = level_grid(l);
+    }
 }
 
 // SPEC 8's level for a sample at world distance t: fixed, or the distance rule in f32
@@ -88,12 +122,12 @@ void load_paging() {
 void paged_at(float t) {
     uint last = pg.slots.w - 1u;
     if (pg.lod.w >= 0.0) {
-        paged_level = min(uint(pg.lod.w), last);
+        paged_set_level(min(uint(pg.lod.w), last));
         return;
     }
     float l = floor(log2(t * pg.lod.x / pg.lod.y)) + pg.lod.z;
     // A sample at the eye: log2(0) = -inf, level 0 (NaN fails the comparison too).
-    paged_level = l > 0.0 ? min(uint(l), last) : 0u;
+    paged_set_level(l > 0.0 ? min(uint(l), last) : 0u);
 }
 
 // Whether the ray must stop here: a read missed and the render completes exactly.
@@ -118,10 +152,16 @@ void paged_request(uint index) {
     paged_note(index + 1u);
 }
 
-// A new lattice sample (PAGED_EXACT): what the ray notes from here is what its next stop needs.
+// A new lattice sample (PAGED_EXACT): what the ray notes from here is what its next stop needs:
+// the brick it last looked up (a resident brick is noted once, when it is looked up) and those
+// it looks up from here.
 void paged_new_sample() {
     if ((pg.mode.x & PAGED_EXACT) != 0u) {
         paged_word_count = 0u;
+        if (paged_cached_entry >= PAGE_FIRST_SLOT && paged_cached_index != 0xffffffffu) {
+            paged_words[0] = (paged_cached_index + 1u) | PAGED_RESIDENT;
+            paged_word_count = 1u;
+        }
     }
 }
 
@@ -133,6 +173,9 @@ uint paged_entry(uint index) {
         paged_cached_entry = page_table[index];
         if (paged_cached_entry >= PAGE_FIRST_SLOT) {
             slot_used[paged_cached_entry - PAGE_FIRST_SLOT] = pg.mode.y;
+            if ((pg.mode.x & PAGED_EXACT) != 0u) {
+                paged_note((index + 1u) | PAGED_RESIDENT);
+            }
         }
     }
     return paged_cached_entry;
@@ -144,10 +187,9 @@ vec3 paged_slot_origin(uint s) {
     return vec3(uvec3(s % n.x, (s / n.x) % n.y, s / (n.x * n.y)) * SLOT);
 }
 
-// The page-table index of brick b of level l.
-uint paged_index(uint l, uvec3 b) {
-    uvec3 g = pg.level_grid[l].xyz;
-    return pg.level_dims[l].w + b.x + g.x * (b.y + g.y * b.z);
+// The page-table index of brick b of a level whose first entry is `first` and grid `g`.
+uint paged_index(uint first, uvec3 g, uvec3 b) {
+    return first + b.x + g.x * (b.y + g.y * b.z);
 }
 
 // SPEC 2's trilinear value at u (before the window) at the current sample's level, or the
@@ -156,18 +198,21 @@ uint paged_index(uint l, uvec3 b) {
 float paged_trilinear(vec3 u) {
     vec3 uvw = u * 0.5 + 0.5;
     uint levels = pg.slots.w;
+    uvec4 dims = paged_dims;
+    uvec3 grid = paged_grid.xyz;
     for (uint l = paged_level; l < levels; l++) {
-        vec3 n = vec3(pg.level_dims[l].xyz);
+        if (l != paged_level) {
+            dims = level_dims(l);
+            grid = level_grid(l).xyz;
+        }
+        vec3 n = vec3(dims.xyz);
         // The sampler's texel coordinate, clamped as clamp to edge reads: then the eight taps
         // are those of the unpaged filter and lie in the brick's slot.
         vec3 x = clamp(uvw * n - 0.5, vec3(0.0), n - 1.0);
-        uvec3 b = min(uvec3(x) / BRICK, pg.level_grid[l].xyz - 1u);
-        uint index = paged_index(l, b);
+        uvec3 b = min(uvec3(x) / BRICK, grid - 1u);
+        uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
-            if ((pg.mode.x & PAGED_EXACT) != 0u) {
-                paged_note((index + 1u) | PAGED_RESIDENT);
-            }
             // Texel x of the level is texel x - 32 b + 1 of the slot (an integer offset).
             vec3 offset = paged_slot_origin(e - PAGE_FIRST_SLOT) + 1.0 - vec3(b * BRICK);
             vec3 s = x + offset;
@@ -189,15 +234,13 @@ float paged_voxel(ivec3 i) {
     uint levels = pg.slots.w;
     uvec3 t = uvec3(max(i, ivec3(0)));
     for (uint l = paged_level; l < levels; l++) {
-        uvec3 n = pg.level_dims[l].xyz;
-        uvec3 x = min(t, n - 1u);
-        uvec3 b = min(x / BRICK, pg.level_grid[l].xyz - 1u);
-        uint index = paged_index(l, b);
+        uvec4 dims = level_dims(l);
+        uvec3 grid = level_grid(l).xyz;
+        uvec3 x = min(t, dims.xyz - 1u);
+        uvec3 b = min(x / BRICK, grid - 1u);
+        uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
-            if ((pg.mode.x & PAGED_EXACT) != 0u) {
-                paged_note((index + 1u) | PAGED_RESIDENT);
-            }
             ivec3 s = ivec3(paged_slot_origin(e - PAGE_FIRST_SLOT)) + 1 + ivec3(x - b * BRICK);
             return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
         }

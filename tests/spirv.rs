@@ -133,8 +133,7 @@ fn the_lattice_dvr_passes_vote_and_the_module_without_votes_is_valid() {
         let words = ash::util::read_spv(&mut std::io::Cursor::new(bytes)).expect(name);
         let (calls, capable) = votes(&words);
         let dvr = name.starts_with("dvr-") || name.starts_with("dvr.");
-        // Adaptive steps and the paged path march without the vote (glsl/march.glsl).
-        let expected = dvr && !name.contains("adaptive") && !name.contains("paged");
+        let expected = dvr && !name.contains("adaptive");
         assert_eq!(calls > 0, expected, "{name}: {calls} votes");
         assert_eq!(capable, expected, "{name}: the vote capability");
         if !expected {

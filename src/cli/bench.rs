@@ -10,6 +10,7 @@ use vkvol::render::Renderer;
 use vkvol::scene::MAX_IMAGE_SIDE;
 use vkvol::study::bench;
 
+use super::paging::PagingArgs;
 use super::{GpuArgs, check_validation, load_scene};
 
 /// Arguments of `vkvol bench`.
@@ -31,6 +32,10 @@ pub struct Args {
     /// Also write the table as CSV here.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// With `--paged`: paged with every brick resident against unpaged (the device's layout
+    /// and a plain 3D texture), frame time side by side, instead of the skipping table.
+    #[command(flatten)]
+    paging: PagingArgs,
 }
 
 /// Runs `vkvol bench`.
@@ -88,6 +93,13 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             .map(|p| Ok((p.display().to_string(), load_scene(p)?)))
             .collect::<Result<Vec<_>>>()?
     };
+    args.paging.check()?;
+    if args.paging.paged {
+        if args.csv.is_some() {
+            bail!("--csv writes the skipping table: not with --paged");
+        }
+        return super::bench_paged::run(gpu, &scenes, &args.sizes, args.repeats);
+    }
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
     println!("device: {} ({})", device.info.name, device.info.driver);

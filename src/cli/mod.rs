@@ -2,8 +2,10 @@
 
 pub mod animate;
 pub mod bench;
+pub mod bench_paged;
 pub mod convert;
 pub mod info;
+pub mod paging;
 pub mod render;
 pub mod study;
 pub mod view;

@@ -14,6 +14,7 @@ use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
 
 use super::animate::{self, Animation};
+use super::paging::{self, PagingArgs};
 use super::{GpuArgs, check_validation, flag_error, load_scene, warn};
 
 /// Arguments of `vkvol render`.
@@ -92,6 +93,8 @@ pub struct Args {
     /// `linear` (gAMA 1.0).
     #[arg(long, value_enum, default_value = "srgb")]
     color_space: ColorArg,
+    #[command(flatten)]
+    paging: PagingArgs,
 }
 
 /// `--gradient-filter` values.
@@ -303,6 +306,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         return Ok(());
     }
     let animation = check_outputs(&args)?;
+    args.paging.check()?;
     let (mut scene, loaded) = open_input(&args)?;
     apply_overrides(&mut scene, &args)?;
     let desc = OutputDesc {
@@ -353,13 +357,19 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         return Ok(());
     }
     let device = gpu.open()?;
-    let mut renderer = Renderer::new(&device)?;
-    renderer.upload_volume(&volume)?;
     let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {
         OutputFormat::Rgba32f
     } else {
         OutputFormat::Rgba8
     };
+    if let Some(reason) = args.paging.reason(&scene, &volume, &device.info)? {
+        if args.repeat.is_some() {
+            bail!("--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)");
+        }
+        return render_paged(device, &scene, volume, format, &args, &desc, &reason);
+    }
+    let mut renderer = Renderer::new(&device)?;
+    renderer.upload_volume(&volume)?;
     let rendered = renderer.render(&scene, format)?;
     output::save_frame(&rendered.frame, &args.out, &desc)?;
     println!(
@@ -390,6 +400,107 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     drop(renderer);
     check_validation(device)
 }
+
+/// `vkvol render` of a paged volume: the exact image in passes, and the summary line (levels
+/// read, bricks loaded, passes, peak GPU and host memory, time to complete).
+fn render_paged(
+    device: std::sync::Arc<vkvol::vk::Device>,
+    scene: &Scene,
+    volume: vkvol::volume::Volume,
+    format: OutputFormat,
+    args: &Args,
+    desc: &OutputDesc,
+    reason: &str,
+) -> Result<()> {
+    use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
+    let started = std::time::Instant::now();
+    let total_budget = args.paging.gpu_budget_bytes(&device.info)?;
+    // The rays' request words and states (per pixel) come out of the budget; the pool gets
+    // the rest.
+    let pixels = u64::from(scene.camera.width) * u64::from(scene.camera.height);
+    let frame_bytes = pixels * vkvol::render::PAGED_BYTES_PER_PIXEL;
+    if frame_bytes >= total_budget {
+        bail!(
+            "--gpu-budget: {} does not hold the rays' state of a {}x{} image ({}): raise it",
+            paging::mib(total_budget),
+            scene.camera.width,
+            scene.camera.height,
+            paging::mib(frame_bytes)
+        );
+    }
+    let budget = vkvol::render::PoolBudget {
+        gpu_bytes: total_budget - frame_bytes,
+    };
+    let host_budget = args.paging.host_budget_bytes()?;
+    let source = std::sync::Arc::new(MemoryPyramid::new(
+        args.scene
+            .as_ref()
+            .map_or("the built-in scene's volume".into(), |p| {
+                p.display().to_string()
+            }),
+        std::sync::Arc::new(volume),
+    ));
+    let levels = source.levels().len();
+    // The budget against the coarsest level before any GPU work.
+    let pages = vkvol::render::pool::PageLayout::new(source.levels())
+        .ok_or_else(|| anyhow!("the volume has more levels than paging holds"))?;
+    vkvol::render::pool_slots(
+        budget,
+        &pages,
+        source.precision(),
+        device.info.max_image_dimension_3d,
+    )
+    .map_err(|e| anyhow!("--gpu-budget: {e}"))?;
+    let mut renderer = Renderer::new(&device)?;
+    renderer.upload_paged(source, budget)?;
+    let mode = vkvol::render::PagedMode::Exact {
+        max_passes: MAX_PASSES,
+    };
+    let out = renderer.render_paged(scene, format, mode)?;
+    let seconds = started.elapsed().as_secs_f64();
+    output::save_frame(&out.rendered.frame, &args.out, desc)?;
+    let stats = renderer.paged_stats().cloned().unwrap_or_default();
+    let used: Vec<String> = (0..levels)
+        .filter(|l| stats.levels_used & (1 << l) != 0)
+        .map(|l| l.to_string())
+        .collect();
+    println!(
+        "wrote {} ({}x{}, paged: {reason})",
+        args.out.display(),
+        scene.camera.width,
+        scene.camera.height
+    );
+    let summary = [
+        format!("levels {} of {levels} read", used.join(",")),
+        format!(
+            "{} bricks loaded ({} empty)",
+            out.loaded, stats.bricks_empty
+        ),
+        format!("{} passes", out.passes),
+        format!("pool {} slots", stats.slots),
+        format!(
+            "peak GPU {} (budget {})",
+            paging::mib(stats.gpu_bytes),
+            paging::mib(total_budget)
+        ),
+        format!(
+            "peak host {} (budget {})",
+            paging::peak_rss().map_or("unknown".into(), paging::mib),
+            paging::mib(host_budget)
+        ),
+        format!(
+            "{seconds:.2} s to complete ({:.1} ms GPU)",
+            out.rendered.gpu_ms
+        ),
+    ];
+    println!("paged: {}", summary.join(", "));
+    drop(renderer);
+    check_validation(device)
+}
+
+/// Passes a paged render may take before it gives up (a pool that holds the coarsest level and
+/// a frame's few bricks converges well before).
+const MAX_PASSES: u32 = 1_000_000;
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has
 /// no progress to show, but the user should know it is working.

@@ -53,6 +53,7 @@ mod dispatch;
 mod interactive;
 mod paged;
 mod paged_frame;
+mod paged_load;
 pub mod params;
 pub mod pool;
 mod preint;
@@ -74,7 +75,7 @@ use crate::vk::{
     ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
 pub use dispatch::{Finish, Prepared};
-pub use paged::{MIN_FREE_SLOTS, PagedStats, PoolBudget, pool_slots};
+pub use paged::{MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_slots};
 pub use paged_frame::{PagedMode, PagedRendered};
 use params::Params;
 use target::Target;

@@ -17,10 +17,9 @@ use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::transfer::Lut;
 use crate::vk::{
-    Buffer, BufferDesc, Cmd, CommandPool, DescriptorSet, Device, Image, ImageDesc, ImageKind,
-    MemoryLocation, access, raw as vk,
+    Buffer, BufferDesc, DescriptorSet, Device, Image, ImageDesc, ImageKind, MemoryLocation,
+    raw as vk,
 };
-use crate::volume::Voxels;
 use crate::volume::bricks::{BrickSource, Precision};
 
 /// Free slots a pool needs beside the coarsest level: a sample's eight taps and a few more, so
@@ -54,6 +53,8 @@ pub(super) const REQUESTS_PER_RAY: usize = 12;
 pub(super) const WORD_RESIDENT: u32 = 0x8000_0000;
 /// Bytes of one ray's state (`RayState`).
 pub(super) const RAY_STATE_BYTES: u64 = 32;
+/// Bytes a paged frame takes per pixel beside the pool: the ray's request words and state.
+pub const PAGED_BYTES_PER_PIXEL: u64 = 4 * REQUESTS_PER_RAY as u64 + RAY_STATE_BYTES;
 
 /// What bindings 14 to 18 name while no paged volume is uploaded (a set's every binding must
 /// name a live resource).
@@ -142,10 +143,10 @@ pub(super) struct PagedVolume {
     /// Slots per axis of the atlas.
     pub(super) atlas_slots: [u32; 3],
     /// Whether the atlas was written once (its layout is then SHADER_READ_ONLY_OPTIMAL).
-    atlas_written: bool,
+    pub(super) atlas_written: bool,
     /// Binding 15, host-visible; `entries` mirrors it.
-    page_table: Buffer,
-    entries: Vec<u32>,
+    pub(super) page_table: Buffer,
+    pub(super) entries: Vec<u32>,
     /// Binding 14.
     pub(super) paging: Buffer,
     /// Binding 17: per slot, the last pass that read it.
@@ -158,7 +159,7 @@ pub(super) struct PagedVolume {
     ranges_placeholder: Buffer,
     info_placeholder: Image,
     /// Per brick read, its (min, max) normalized value with the apron.
-    ranges: HashMap<u32, [f32; 2]>,
+    pub(super) ranges: HashMap<u32, [f32; 2]>,
     /// What decides which bricks are empty now (`None`: none are, as for passes whose gradient
     /// taps read any brick).
     empty_key: Option<super::skipping::MaskKey>,
@@ -178,7 +179,7 @@ fn extent_of(dims: [u32; 3], spacing: [f64; 3]) -> [f64; 3] {
 }
 
 /// Bytes one slot takes.
-fn slot_bytes(precision: Precision) -> u64 {
+pub(super) fn slot_bytes(precision: Precision) -> u64 {
     u64::from(pool::SLOT).pow(3) * precision.bytes() as u64
 }
 
@@ -470,7 +471,7 @@ impl PagedVolume {
     }
 
     /// Whether brick `index` adds nothing under the current rule.
-    fn is_empty(&self, index: u32) -> bool {
+    pub(super) fn is_empty(&self, index: u32) -> bool {
         let (Some(key), Some(&range)) = (&self.empty_key, self.ranges.get(&index)) else {
             return false;
         };
@@ -483,7 +484,7 @@ impl PagedVolume {
     }
 
     /// The page-table entry brick `index` takes now.
-    fn entry(&self, index: u32) -> u32 {
+    pub(super) fn entry(&self, index: u32) -> u32 {
         if self.is_empty(index) {
             PAGE_EMPTY
         } else {
@@ -499,7 +500,7 @@ impl PagedVolume {
     }
 
     /// Copies the mirror's entries at `indices` into the page-table buffer (no pass in flight).
-    fn write_indices(&mut self, indices: &[u32]) -> Result<()> {
+    pub(super) fn write_indices(&mut self, indices: &[u32]) -> Result<()> {
         let mapped = self
             .page_table
             .mapped_mut()
@@ -513,184 +514,6 @@ impl PagedVolume {
         }
         Ok(())
     }
-
-    /// Reads `bricks` (page-table indices, not resident) from the source on worker threads,
-    /// notes their ranges, and copies those not empty into slots (pinned with `pin`), evicting
-    /// the least recently used but never a brick of `keep`; bricks past what the pool can take
-    /// now are left for later. Returns how many were placed or found empty.
-    pub(super) fn load(
-        &mut self,
-        device: &Arc<Device>,
-        commands: &mut CommandPool,
-        bricks: &[u32],
-        pin: bool,
-        keep: &std::collections::HashSet<u32>,
-    ) -> Result<usize> {
-        let started = std::time::Instant::now();
-        // Bricks whose range is known and empty need no read; the rest are read at once, at
-        // most what the pool can place.
-        let room = self.slots.slots() as usize - self.slots.pinned();
-        let to_read: Vec<u32> = bricks
-            .iter()
-            .copied()
-            .filter(|&b| !self.ranges.contains_key(&b) || !self.is_empty(b))
-            .take(room)
-            .collect();
-        let read = read_bricks(self.source.as_ref(), &self.pages, &to_read)?;
-        self.stats.load_seconds += started.elapsed().as_secs_f64();
-        let mut wanted = Vec::new();
-        let mut data = HashMap::new();
-        let mut changed = Vec::new();
-        for (index, voxels, range) in read {
-            self.ranges.insert(index, range);
-            self.stats.bricks_loaded += 1;
-            if self.is_empty(index) {
-                self.stats.bricks_empty += 1;
-                self.entries[index as usize] = PAGE_EMPTY;
-                changed.push(index);
-            } else {
-                wanted.push(index);
-                data.insert(index, voxels);
-            }
-        }
-        let placed = self.slots.place(&wanted, self.pass, pin, keep);
-        let bpp = self.source.precision().bytes() as u64;
-        let per_slot = slot_bytes(self.source.precision());
-        let mut staging = Buffer::new(
-            device,
-            &BufferDesc {
-                name: "brick staging",
-                size: per_slot * placed.len().max(1) as u64,
-                usage: vk::BufferUsageFlags::TRANSFER_SRC,
-                location: MemoryLocation::CpuToGpu,
-            },
-        )?;
-        let mut boxes = Vec::with_capacity(placed.len());
-        {
-            let mapped = staging.mapped_mut().ok_or_else(|| Error::Allocation {
-                what: "brick staging".into(),
-                reason: "not host visible".into(),
-            })?;
-            for (n, p) in placed.iter().enumerate() {
-                let at = n * per_slot as usize;
-                let bytes: &[u8] = match &data[&p.brick] {
-                    Voxels::U8(v) => v,
-                    Voxels::U16(v) => bytemuck::cast_slice(v),
-                };
-                mapped[at..at + bytes.len()].copy_from_slice(bytes);
-                let [nx, ny, _] = self.atlas_slots;
-                let s = p.slot;
-                let origin = [s % nx, (s / nx) % ny, s / (nx * ny)].map(|c| c * pool::SLOT);
-                boxes.push((at as u64, origin, [pool::SLOT; 3]));
-                if let Some(e) = p.evicted {
-                    self.entries[e as usize] = self.entry(e);
-                    changed.push(e);
-                }
-                self.entries[p.brick as usize] = self.entry(p.brick);
-                changed.push(p.brick);
-            }
-        }
-        debug_assert!(bpp > 0);
-        if !placed.is_empty() {
-            let from = if self.atlas_written {
-                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL
-            } else {
-                vk::ImageLayout::UNDEFINED
-            };
-            let atlas = &self.atlas;
-            commands.submit_and_wait(|cmd| {
-                cmd_upload_boxes(cmd, &staging, atlas, &boxes, from);
-                Ok(())
-            })?;
-            self.atlas_written = true;
-        }
-        self.write_indices(&changed)?;
-        self.stats.resident = self.slots.occupied();
-        self.stats.pinned = self.slots.pinned();
-        Ok(changed.len())
-    }
-}
-
-/// Reads the slots' boxes of `bricks` through `source` on worker threads: per brick its index,
-/// its voxels and their (min, max) normalized value.
-fn read_bricks(
-    source: &dyn BrickSource,
-    pages: &PageLayout,
-    bricks: &[u32],
-) -> Result<Vec<(u32, Voxels, [f32; 2])>> {
-    let workers = std::thread::available_parallelism()
-        .map_or(2, |n| n.get())
-        .clamp(1, 8)
-        .min(bricks.len().max(1));
-    let chunk = bricks.len().div_ceil(workers).max(1);
-    let scale = match source.precision() {
-        Precision::U8 => 1.0 / 255.0,
-        Precision::U16 => 1.0 / 65535.0,
-    };
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = bricks
-            .chunks(chunk)
-            .map(|part| {
-                scope.spawn(move || -> Result<Vec<(u32, Voxels, [f32; 2])>> {
-                    let mut out = Vec::with_capacity(part.len());
-                    for &index in part {
-                        let region = pages.region(index).ok_or_else(|| {
-                            Error::volume(source.name(), format!("no brick {index} to page"))
-                        })?;
-                        let mut voxels = source.precision().buffer(0);
-                        source.read_region(&region, &mut voxels)?;
-                        let (lo, hi) = match &voxels {
-                            Voxels::U8(v) => min_max(v.iter().map(|&x| u32::from(x))),
-                            Voxels::U16(v) => min_max(v.iter().map(|&x| u32::from(x))),
-                        };
-                        out.push((index, voxels, [lo as f32 * scale, hi as f32 * scale]));
-                    }
-                    Ok(out)
-                })
-            })
-            .collect();
-        let mut all = Vec::with_capacity(bricks.len());
-        for h in handles {
-            let part = h.join().map_err(|_| {
-                Error::volume(source.name(), "a brick reader thread panicked".to_string())
-            })??;
-            all.extend(part);
-        }
-        Ok(all)
-    })
-}
-
-fn min_max(values: impl Iterator<Item = u32>) -> (u32, u32) {
-    values.fold((u32::MAX, 0), |(lo, hi), v| (lo.min(v), hi.max(v)))
-}
-
-/// Records the copies of `boxes` of `staging` into the atlas (from layout `from`) and leaves it
-/// ready for the passes to sample.
-fn cmd_upload_boxes(
-    cmd: Cmd<'_>,
-    staging: &Buffer,
-    atlas: &Image,
-    boxes: &[(u64, [u32; 3], [u32; 3])],
-    from: vk::ImageLayout,
-) {
-    // The passes that read the atlas finished before the fence this submission follows; the
-    // slots not copied keep their texels (the old layout is kept, not UNDEFINED, once written).
-    cmd.image_barrier(
-        atlas.raw,
-        (from, vk::ImageLayout::TRANSFER_DST_OPTIMAL),
-        access::COMPUTE_READ,
-        access::TRANSFER_WRITE,
-    );
-    cmd.copy_buffer_to_image_boxes(staging, atlas, boxes);
-    cmd.image_barrier(
-        atlas.raw,
-        (
-            vk::ImageLayout::TRANSFER_DST_OPTIMAL,
-            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
-        ),
-        access::TRANSFER_WRITE,
-        access::COMPUTE_READ,
-    );
 }
 
 /// The module-name layout of the paged passes.

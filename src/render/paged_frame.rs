@@ -93,6 +93,11 @@ impl Renderer {
         };
         let mut params = Params::new(scene, shape, &lut);
         params.flags |= params::FLAG_COUNT;
+        // DVR's lanes read on together through samples that add nothing (the vote): without the
+        // whole volume's bricks to judge where it pays, wherever the policy allows it.
+        if pass == Pass::Dvr && self.vote_policy.votes(true) {
+            params.flags |= params::FLAG_CLEAR;
+        }
         self.params.write(bytemuck::bytes_of(&params))?;
         let (w, h) = (scene.camera.width, scene.camera.height);
         let fits = self

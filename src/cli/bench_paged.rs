@@ -1,0 +1,116 @@
+//! `vkvol bench --paged`: a paged frame with every brick resident against the unpaged frame of
+//! the same scene, in one run on one device: unpaged in the device's layout (what users get
+//! unpaged), unpaged in a plain 3D texture (the filter the pool uses), paged. GPU medians of
+//! the same number of dispatches after a warm-up.
+
+use std::sync::Arc;
+
+use anyhow::Result;
+
+use vkvol::render::{
+    OutputFormat, PAGED_BYTES_PER_PIXEL, PagedMode, Pass, PoolBudget, Renderer, VolumeLayout,
+    percentile,
+};
+use vkvol::scene::{GradientSource, Scene};
+use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
+
+use super::{GpuArgs, check_validation};
+
+/// Warm-up dispatches before each timing.
+const WARMUP: usize = 3;
+
+/// The scene as the paged passes take it: no adaptive steps, no pre-integration, gradients on
+/// the fly (what they do not support yet), at `size` x `size`.
+fn pageable(scene: &Scene, size: u32) -> (Scene, Vec<&'static str>) {
+    let mut s = scene.clone();
+    let mut changed = Vec::new();
+    if s.render.adaptive_error > 0.0 {
+        s.render.adaptive_error = 0.0;
+        changed.push("lattice");
+    }
+    if s.render.preintegrated {
+        s.render.preintegrated = false;
+        changed.push("post-classified");
+    }
+    if let Some(sh) = s.render.shading.as_mut()
+        && sh.gradients == GradientSource::Precomputed
+    {
+        sh.gradients = GradientSource::OnTheFly;
+        changed.push("gradients on the fly");
+    }
+    s.camera.width = size;
+    s.camera.height = size;
+    (s, changed)
+}
+
+/// Runs the comparison over `scenes` at each of `sizes`.
+pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: usize) -> Result<()> {
+    let device = gpu.open()?;
+    let mut renderer = Renderer::new(&device)?;
+    println!("device: {} ({})", device.info.name, device.info.driver);
+    println!(
+        "median of {repeats} dispatches after {WARMUP} warm-up ones, GPU timestamps; paged: every \
+         brick resident"
+    );
+    println!(
+        "{:<22} {:>5} {:>10} {:>10} {:>10} {:>8} {:>8}  changes",
+        "scene", "size", "unpaged", "3d", "paged", "/3d", "/unpaged"
+    );
+    for (name, scene) in scenes {
+        let volume = match vkvol::load_scene_volume(scene) {
+            Ok(v) => Arc::new(v),
+            Err(e) => {
+                eprintln!("note: {name}: skipped ({e})");
+                continue;
+            }
+        };
+        for &size in sizes {
+            let (s, changed) = pageable(scene, size);
+            let pass = Pass::for_scene(&s);
+            renderer.set_volume_layout(None);
+            renderer.upload_volume(&volume)?;
+            let users = renderer.time_pass(&s, pass, WARMUP, repeats)?.median_ms();
+            renderer.set_volume_layout(Some(VolumeLayout::Texture3D));
+            renderer.upload_volume(&volume)?;
+            let plain = renderer.time_pass(&s, pass, WARMUP, repeats)?.median_ms();
+            renderer.set_volume_layout(None);
+            let source = Arc::new(MemoryPyramid::new(name.clone(), volume.clone()));
+            let pages = vkvol::render::pool::PageLayout::new(source.levels())
+                .ok_or_else(|| anyhow::anyhow!("{name}: too many levels to page"))?;
+            let slot = 34u64.pow(3) * source.precision().bytes() as u64;
+            let pixels = u64::from(size) * u64::from(size);
+            let budget = PoolBudget {
+                gpu_bytes: u64::from(pages.entries + vkvol::render::MIN_FREE_SLOTS) * slot
+                    + 4 * u64::from(pages.entries)
+                    + pixels * PAGED_BYTES_PER_PIXEL,
+            };
+            renderer.upload_paged(source, budget)?;
+            let exact = PagedMode::Exact {
+                max_passes: 1_000_000,
+            };
+            // The first frame loads what the view needs; the next ones find it resident.
+            renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
+            let mut ms = Vec::with_capacity(repeats);
+            for i in 0..WARMUP + repeats {
+                let out = renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
+                if i >= WARMUP {
+                    ms.push(out.rendered.gpu_ms);
+                }
+            }
+            let paged = percentile(&ms, 0.5);
+            println!(
+                "{:<22} {:>5} {:>8.2}ms {:>8.2}ms {:>8.2}ms {:>7.2}x {:>7.2}x  {}",
+                name,
+                size,
+                users,
+                plain,
+                paged,
+                paged / plain,
+                paged / users,
+                changed.join(", ")
+            );
+        }
+    }
+    drop(renderer);
+    check_validation(device)
+}
