@@ -94,8 +94,13 @@ uvec4 level_grid(uint l) {
 // this pass.
 uint paged_level = 0u;
 bool paged_missed = false;
-uint paged_words[PAGED_WORDS];
+// The ray's pixel, the words it wrote this sample (straight to binding 16: a private array of
+// them would stay live through the march, in registers or worse on a CPU driver), the last one,
+// and the resident brick the sample started in.
+uint paged_ray = 0u;
 uint paged_word_count = 0u;
+uint paged_last_word = 0u;
+uint paged_sample_brick = 0xffffffffu;
 // The last page-table entry looked up: a ray looks up each brick it enters once.
 uint paged_cached_index = 0xffffffffu;
 uint paged_cached_entry = 0u;
@@ -135,17 +140,14 @@ bool paged_stop() {
     return paged_missed && (pg.mode.x & PAGED_EXACT) != 0u;
 }
 
-// Notes a word (once) for the host.
+// Writes a word for the host (which deduplicates; a word just written is not written again).
 void paged_note(uint word) {
-    for (uint i = 0u; i < paged_word_count; i++) {
-        if (paged_words[i] == word) {
-            return;
-        }
+    if (word == paged_last_word || paged_word_count >= PAGED_WORDS) {
+        return;
     }
-    if (paged_word_count < PAGED_WORDS) {
-        paged_words[paged_word_count] = word;
-        paged_word_count++;
-    }
+    ray_words[paged_ray * PAGED_WORDS + paged_word_count] = word;
+    paged_word_count++;
+    paged_last_word = word;
 }
 
 void paged_request(uint index) {
@@ -158,10 +160,9 @@ void paged_request(uint index) {
 void paged_new_sample() {
     if ((pg.mode.x & PAGED_EXACT) != 0u) {
         paged_word_count = 0u;
-        if (paged_cached_entry >= PAGE_FIRST_SLOT && paged_cached_index != 0xffffffffu) {
-            paged_words[0] = (paged_cached_index + 1u) | PAGED_RESIDENT;
-            paged_word_count = 1u;
-        }
+        paged_last_word = 0u;
+        paged_sample_brick = paged_cached_entry >= PAGE_FIRST_SLOT ? paged_cached_index
+                                                                   : 0xffffffffu;
     }
 }
 
@@ -258,37 +259,28 @@ float paged_voxel(ivec3 i) {
 // marched; false when an earlier pass completed it (nothing to write).
 bool paged_begin(uvec2 pix, out RayState s) {
     load_paging();
-    s = ray_state[pix.y * p.width + pix.x];
+    paged_ray = pix.y * p.width + pix.x;
+    s = ray_state[paged_ray];
     if ((pg.mode.x & PAGED_EXACT) == 0u) {
         s.status = RAY_FRESH;
     }
     return s.status != RAY_DONE;
 }
 
-// Writes the ray's words for the host (the pass's fill cleared them): only those it asked for,
-// with `stopped` also those its stop read.
-void paged_write_words(uint i, bool stopped) {
-    for (uint w = 0u; w < paged_word_count; w++) {
-        uint word = paged_words[w];
-        if (stopped || (word & PAGED_RESIDENT) == 0u) {
-            ray_words[i * PAGED_WORDS + w] = word;
-        }
-    }
-}
-
-// Keeps a stopped ray's state for the next pass, with the bricks it asked for.
+// Keeps a stopped ray's state for the next pass, and notes the brick its sample started in.
 void paged_suspend(uvec2 pix, uint k, vec4 acc, uint samples) {
     uint i = pix.y * p.width + pix.x;
     ray_state[i] = RayState(acc, k, samples, RAY_RUNNING, 0u);
-    paged_write_words(i, true);
+    if (paged_sample_brick != 0xffffffffu) {
+        paged_note((paged_sample_brick + 1u) | PAGED_RESIDENT);
+    }
 }
 
-// Marks a ray complete (its pixel is written by the pass), with the bricks it asked for (where
-// it read coarser levels in their place, without PAGED_EXACT).
+// Marks a ray complete (its pixel is written by the pass; the bricks it asked for, where it read
+// coarser levels in their place without PAGED_EXACT, are written already).
 void paged_complete(uvec2 pix) {
     uint i = pix.y * p.width + pix.x;
     if ((pg.mode.x & PAGED_EXACT) != 0u) {
         ray_state[i].status = RAY_DONE;
     }
-    paged_write_words(i, false);
 }
