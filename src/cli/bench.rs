@@ -98,6 +98,12 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         if args.csv.is_some() {
             bail!("--csv writes the skipping table: not with --paged");
         }
+        if args.paging.gpu_budget.is_some() || args.paging.host_budget.is_some() {
+            bail!(
+                "--gpu-budget, --host-budget: bench --paged sizes its pool to hold every brick \
+                 (the frame time with everything resident); not with a budget"
+            );
+        }
         return super::bench_paged::run(gpu, &scenes, &args.sizes, args.repeats);
     }
     let device = gpu.open()?;

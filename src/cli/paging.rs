@@ -27,7 +27,8 @@ pub struct PagingArgs {
     /// machine's memory). Reported against the peak RSS.
     #[arg(long, value_name = "MiB")]
     pub host_budget: Option<u64>,
-    /// Folder for the coarse levels built from a file the first time it is paged.
+    /// Folder for the coarse levels built from a file the first time it is paged (checked to
+    /// be writable; until the on-disk pyramid lands, levels are built in memory).
     #[arg(long, value_name = "DIR")]
     pub cache_dir: Option<PathBuf>,
 }
