@@ -126,6 +126,72 @@ pub fn paged_desc(scene: &Scene) -> Result<PyramidDesc> {
     PyramidDesc::of_key(&volume_key(scene)?)
 }
 
+/// Boxes read across a volume too large to hold whole for its histogram (at most this many
+/// boxes of [`SAMPLE_SIDE`]³ voxels: 16 Mi voxels).
+const SAMPLE_BOXES: usize = 512;
+/// The side of each box [`sampled_voxels`] reads.
+const SAMPLE_SIDE: u32 = 32;
+
+/// The paged source of `scene`'s volume when it is too large to hold whole on this machine
+/// (its level 0 over half the RAM, or the unpaged loader's voxel limit: decided from the header
+/// alone), else `None`.
+fn paged_for_opening(scene: &Scene) -> Result<Option<sources::Opened>> {
+    let Ok(desc) = paged_desc(scene) else {
+        return Ok(None);
+    };
+    let budgets = crate::volume::budget::Budgets {
+        gpu_bytes: u64::MAX,
+        host_bytes: crate::volume::budget::default_host_bytes(),
+    };
+    if !crate::volume::budget::would_page(&desc, u32::MAX, &budgets)?.paged() {
+        return Ok(None);
+    }
+    open_paged_source(scene, budgets.host_bytes).map(Some)
+}
+
+/// Up to [`SAMPLE_BOXES`] boxes spread evenly over level 0 of `source`, their voxels together:
+/// a histogram's worth of a volume that is never read whole.
+fn sampled_voxels(source: &dyn crate::volume::bricks::BrickSource) -> Result<Voxels> {
+    use crate::volume::bricks::Region;
+    let dims = source.levels()[0];
+    // Boxes per axis: 8 where the axis holds 8 boxes, fewer on a short one.
+    let per_axis = dims.map(|n| (n / SAMPLE_SIDE).clamp(1, 8));
+    let mut all = source
+        .precision()
+        .buffer(SAMPLE_BOXES * (SAMPLE_SIDE as usize).pow(3));
+    let mut part = source.precision().buffer(0);
+    for k in 0..per_axis[2] {
+        for j in 0..per_axis[1] {
+            for i in 0..per_axis[0] {
+                let at = |a: usize, b: u32| {
+                    let n = u64::from(dims[a]);
+                    let side = u64::from(SAMPLE_SIDE.min(dims[a]));
+                    // Box b of per_axis[a], centred in its share of the axis.
+                    let share = n / u64::from(per_axis[a]);
+                    (u64::from(b) * share + share.saturating_sub(side) / 2) as i64
+                };
+                let region = Region {
+                    level: 0,
+                    origin: [at(0, i), at(1, j), at(2, k)],
+                    size: dims.map(|n| SAMPLE_SIDE.min(n)),
+                };
+                source.read_region(&region, &mut part)?;
+                match (&mut all, &part) {
+                    (Voxels::U8(a), Voxels::U8(p)) => a.extend_from_slice(p),
+                    (Voxels::U16(a), Voxels::U16(p)) => a.extend_from_slice(p),
+                    _ => {
+                        return Err(Error::volume(
+                            source.name(),
+                            "a read came back in another precision than the source's",
+                        ));
+                    }
+                }
+            }
+        }
+    }
+    Ok(all)
+}
+
 /// Takes a volume's own defaults into `scene`: a volume placed in the patient (DICOM) stands as
 /// the patient in the world (`model.rotation_deg`, see [`crate::volume::PatientFrame`]) and
 /// opens in the file's WindowCenter/WindowWidth (`volume.window`). Other volumes leave the scene
@@ -271,6 +337,24 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
     scene.render.opacity_correction = Some(OpacityCorrection {
         reference_step: 0.01,
     });
+    if let Some(opened) = paged_for_opening(&scene)? {
+        // Too large to hold whole: the transfer function from boxes spread over it, and the
+        // distance rule for its levels (SPEC 8), as a big volume file opens.
+        let chosen = auto::from_voxels(&sampled_voxels(opened.source.as_ref())?);
+        scene.volume.window = chosen.window;
+        scene.transfer_function = chosen.tf.clone();
+        scene.render.lod = crate::scene::LodSetting::Named(crate::scene::LodWord::Auto);
+        scene.validate()?;
+        return Ok(Opened {
+            scene,
+            how: format!(
+                "no preset for this file; too large to hold whole, so paged at \"lod\": \"auto\" \
+                 with a transfer function from the histogram of {SAMPLE_BOXES} boxes of it: {}",
+                chosen.describe()
+            ),
+            volume: None,
+        });
+    }
     let volume = load_scene_volume(&scene)?;
     let chosen = auto::from_voxels(&volume.voxels);
     scene.volume.window = chosen.window;

@@ -15,7 +15,8 @@ use vkvol::volume::pyramid::{LevelOrigin, PyramidDesc};
 use vkvol::volume::stats::{self, Histogram};
 use vkvol::volume::{PatientFrame, Volume, Voxels};
 
-use super::{GpuArgs, LoadArgs, PagingArgs, check_validation};
+use super::paging::PagingArgs;
+use super::{GpuArgs, LoadArgs, check_validation};
 
 /// Histogram bins (one text column each).
 const BINS: usize = 32;

@@ -5,15 +5,21 @@
 //! the flag), the output's folder and format.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
+use vkvol::policy::lod::Lod;
 use vkvol::render::{OutputFormat, Pass, Renderer, stride};
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
+use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
+use vkvol::volume::budget;
+use vkvol::volume::pyramid::Pyramid;
 
 use super::animate::{self, Animation};
+use super::paging::{self, PagingArgs};
 use super::{GpuArgs, check_validation, flag_error, load_scene, warn};
 
 /// Arguments of `vkvol render`.
@@ -92,6 +98,8 @@ pub struct Args {
     /// `linear` (gAMA 1.0).
     #[arg(long, value_enum, default_value = "srgb")]
     color_space: ColorArg,
+    #[command(flatten)]
+    paging: PagingArgs,
 }
 
 /// `--gradient-filter` values.
@@ -304,6 +312,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         return Ok(());
     }
     let animation = check_outputs(&args)?;
+    args.paging.check()?;
     let (mut scene, loaded) = open_input(&args)?;
     apply_overrides(&mut scene, &args)?;
     let desc = OutputDesc {
@@ -316,6 +325,25 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     };
     if let Some(path) = &args.save_scene {
         scene.save(path)?;
+    }
+    // Paging is decided from the volume's header, before any voxel is generated or read.
+    if loaded.is_none() && animation.is_none() && !args.reference {
+        if let Some((device, source, reason)) = paged_source(gpu, &scene, &args)? {
+            let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr
+            {
+                OutputFormat::Rgba32f
+            } else {
+                OutputFormat::Rgba8
+            };
+            if args.repeat.is_some() {
+                bail!(
+                    "--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)"
+                );
+            }
+            return render_paged(device, &scene, source, format, &args, &desc, &reason);
+        }
+    } else if loaded.is_none() {
+        refuse_unholdable(&scene, &args)?;
     }
     let volume = match loaded {
         Some(v) if args.downsample.is_none() => v,
@@ -354,13 +382,26 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         return Ok(());
     }
     let device = gpu.open()?;
-    let mut renderer = Renderer::new(&device)?;
-    renderer.upload_volume(&volume)?;
     let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {
         OutputFormat::Rgba32f
     } else {
         OutputFormat::Rgba8
     };
+    if let Some(reason) = args.paging.reason(&scene, &volume, &device.info)? {
+        if args.repeat.is_some() {
+            bail!("--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)");
+        }
+        let name = args
+            .scene
+            .as_ref()
+            .map_or("the built-in scene's volume".into(), |p| {
+                p.display().to_string()
+            });
+        let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume)));
+        return render_paged(device, &scene, source, format, &args, &desc, &reason);
+    }
+    let mut renderer = Renderer::new(&device)?;
+    renderer.upload_volume(&volume)?;
     let rendered = renderer.render(&scene, format)?;
     output::save_frame(&rendered.frame, &args.out, &desc)?;
     println!(
@@ -391,6 +432,154 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     drop(renderer);
     check_validation(device)
 }
+
+/// `vkvol render` of a paged volume: the exact image in passes, and the summary line (levels
+/// read, bricks loaded, passes, peak GPU and host memory, time to complete).
+fn render_paged(
+    device: Arc<vkvol::vk::Device>,
+    scene: &Scene,
+    source: Arc<dyn BrickSource>,
+    format: OutputFormat,
+    args: &Args,
+    desc: &OutputDesc,
+    reason: &str,
+) -> Result<()> {
+    let started = std::time::Instant::now();
+    let total_budget = args.paging.gpu_budget_bytes(&device.info)?;
+    // The rays' request words and states (per pixel) come out of the budget; the pool gets
+    // the rest.
+    let pixels = u64::from(scene.camera.width) * u64::from(scene.camera.height);
+    let frame_bytes = pixels * vkvol::render::PAGED_BYTES_PER_PIXEL;
+    if frame_bytes >= total_budget {
+        bail!(
+            "--gpu-budget: {} does not hold the rays' state of a {}x{} image ({}): raise it",
+            paging::mib(total_budget),
+            scene.camera.width,
+            scene.camera.height,
+            paging::mib(frame_bytes)
+        );
+    }
+    let budget = vkvol::render::PoolBudget {
+        gpu_bytes: total_budget - frame_bytes,
+    };
+    let host_budget = args.paging.host_budget_bytes()?;
+    let levels = source.levels().len();
+    // The budget against the coarsest level before any GPU work.
+    let pages = vkvol::render::pool::PageLayout::new(source.levels())
+        .ok_or_else(|| anyhow!("the volume has more levels than paging holds"))?;
+    vkvol::render::pool_slots(
+        budget,
+        &pages,
+        source.precision(),
+        device.info.max_image_dimension_3d,
+    )
+    .map_err(|e| anyhow!("--gpu-budget: {e}"))?;
+    let mut renderer = Renderer::new(&device)?;
+    renderer.upload_paged(source, budget)?;
+    let mode = vkvol::render::PagedMode::Exact {
+        max_passes: MAX_PASSES,
+    };
+    let out = renderer.render_paged(scene, format, mode)?;
+    let seconds = started.elapsed().as_secs_f64();
+    output::save_frame(&out.rendered.frame, &args.out, desc)?;
+    let stats = renderer.paged_stats().cloned().unwrap_or_default();
+    let used: Vec<String> = (0..levels)
+        .filter(|l| stats.levels_used & (1 << l) != 0)
+        .map(|l| l.to_string())
+        .collect();
+    println!(
+        "wrote {} ({}x{}, paged: {reason})",
+        args.out.display(),
+        scene.camera.width,
+        scene.camera.height
+    );
+    let summary = [
+        format!("levels {} of {levels} read", used.join(",")),
+        format!(
+            "{} bricks loaded ({} empty)",
+            out.loaded, stats.bricks_empty
+        ),
+        format!("{} passes", out.passes),
+        format!("pool {} slots", stats.slots),
+        format!(
+            "peak GPU {} (budget {})",
+            paging::mib(stats.gpu_bytes),
+            paging::mib(total_budget)
+        ),
+        format!(
+            "peak host {} (budget {})",
+            paging::peak_rss().map_or("unknown".into(), paging::mib),
+            paging::mib(host_budget)
+        ),
+        format!(
+            "{seconds:.2} s to complete ({:.1} ms GPU)",
+            out.rendered.gpu_ms
+        ),
+    ];
+    println!("paged: {}", summary.join(", "));
+    drop(renderer);
+    check_validation(device)
+}
+
+/// The paged source for `scene` when its volume must be paged (past the device's 3D texture
+/// limit, the GPU or the host budget: decided from the header alone) or paging is asked for
+/// (`--paged`, `render.lod` other than 0), with the device and the reason; `None` for a volume
+/// held whole, or one whose format is read only whole (those page from memory, see `run`).
+/// Files and fields are read through the level pyramid, which builds and caches on disk the
+/// levels a source lacks.
+fn paged_source(
+    gpu: &GpuArgs,
+    scene: &Scene,
+    args: &Args,
+) -> Result<Option<(Arc<vkvol::vk::Device>, Arc<dyn BrickSource>, String)>> {
+    let Ok(pyramid_desc) = vkvol::open::paged_desc(scene) else {
+        return Ok(None);
+    };
+    let device = gpu.open()?;
+    let budgets = args.paging.budgets(device.info.device_local_bytes / 2)?;
+    let decision = budget::would_page(&pyramid_desc, device.info.max_image_dimension_3d, &budgets)?;
+    let reason = if decision.paged() {
+        decision.reasons.join("; ")
+    } else if args.paging.paged {
+        "--paged".into()
+    } else if scene.render.lod_policy() != Lod::Fixed(0) {
+        "render.lod reads coarser levels".into()
+    } else {
+        return Ok(None);
+    };
+    let opened = vkvol::open::open_paged_source(scene, budgets.host_bytes)?;
+    let options = args.paging.pyramid_options(&budgets)?;
+    let mut progress = super::progress(std::time::Instant::now());
+    let pyramid = Pyramid::open(opened.source, &opened.identity, &options, &mut progress)?;
+    for note in pyramid.notes() {
+        eprintln!("vkvol: {note}");
+    }
+    Ok(Some((device, Arc::new(pyramid), reason)))
+}
+
+/// The CPU reference and animations hold the volume whole: one that must be paged (from its
+/// header alone: over the host budget or the unpaged loader's limit) is refused before any
+/// voxel is generated or read.
+fn refuse_unholdable(scene: &Scene, args: &Args) -> Result<()> {
+    let Ok(pyramid_desc) = vkvol::open::paged_desc(scene) else {
+        return Ok(());
+    };
+    let budgets = args.paging.budgets(u64::MAX)?;
+    let decision = budget::would_page(&pyramid_desc, u32::MAX, &budgets)?;
+    if decision.paged() {
+        bail!(
+            "{} cannot be held whole ({}): --reference and animations need it whole; render it \
+             on the GPU, paged, or give `volume.load.downsample`",
+            pyramid_desc.name,
+            decision.reasons.join("; ")
+        );
+    }
+    Ok(())
+}
+
+/// Passes a paged render may take before it gives up (a pool that holds the coarsest level and
+/// a frame's few bricks converges well before).
+const MAX_PASSES: u32 = 1_000_000;
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has
 /// no progress to show, but the user should know it is working.
