@@ -195,9 +195,19 @@ pub fn pool_slots(
     let coarsest = pages.level_indices(last).len() as u32;
     let tables = 4 * u64::from(pages.entries);
     let per_slot = slot_bytes(precision);
-    let fit = budget.gpu_bytes.saturating_sub(tables) / per_slot;
+    // A slot costs its texels and its use stamp (4 bytes).
+    let fit = budget.gpu_bytes.saturating_sub(tables) / (per_slot + 4);
     let side = u64::from(max_dim / pool::SLOT);
-    let slots = fit.min(side.pow(3)).min(u64::from(u32::MAX)) as u32;
+    let mut slots = fit.min(side.pow(3)).min(u64::from(u32::MAX)) as u32;
+    // The atlas is a near-cube of slots and may hold more than asked: what it allocates must
+    // fit the budget too (a cube root's rounding, at most a few hundred slots).
+    let allocated = |n: u32| {
+        let [x, y, z] = atlas_shape(n, max_dim);
+        u64::from(x) * u64::from(y) * u64::from(z) * per_slot + 4 * u64::from(n) + tables
+    };
+    while slots > 0 && allocated(slots) > budget.gpu_bytes {
+        slots -= 1;
+    }
     let needed = coarsest + MIN_FREE_SLOTS;
     if slots < needed {
         let mib = (tables + u64::from(needed) * per_slot).div_ceil(1 << 20);

@@ -669,8 +669,9 @@ impl Default for Light {
 
 /// The largest image side we accept (a 16k image is already 1 GiB in RGBA32F).
 pub const MAX_IMAGE_SIDE: u32 = 16384;
-/// The largest synthetic volume side.
-pub const MAX_SYNTHETIC_SIDE: u32 = 2048;
+/// The largest synthetic volume side: 65536 (a 2^48-voxel field is only ever paged; whether a
+/// field is held whole or paged is decided from its size against the budgets, SPEC 8).
+pub const MAX_SYNTHETIC_SIDE: u32 = 65536;
 
 impl Scene {
     /// Reads and validates a scene file; relative paths resolve against its folder.
