@@ -113,21 +113,6 @@ impl PreintTable {
         })
     }
 
-    /// A segment of `fraction` times the table's step (entry and exit segments, `0 <
-    /// fraction <= 1`) over the same density ramp: its optical depth is the table's times
-    /// `fraction` (exact for the linear model), its colour per unit opacity the table's (exact
-    /// for constant density). `glsl/dvr_preint.comp` does the same in f32.
-    pub fn sample_partial(&self, df: f64, db: f64, fraction: f64) -> [f64; 4] {
-        let s = self.sample(df, db);
-        if (fraction - 1.0).abs() < 1e-9 {
-            return s;
-        }
-        let depth = -(-s[3].min(1.0)).ln_1p();
-        let alpha = -(-fraction * depth).exp_m1();
-        let scale = if s[3] > 0.0 { alpha / s[3] } else { fraction };
-        [s[0] * scale, s[1] * scale, s[2] * scale, alpha]
-    }
-
     /// The entries as f32 RGBA, for upload.
     pub fn to_f32(&self) -> Vec<[f32; 4]> {
         self.entries.iter().map(|e| e.map(|v| v as f32)).collect()
@@ -142,10 +127,35 @@ fn density(i: usize, n: usize) -> f64 {
 /// One segment from `df` to `db` whose length is `exponent` reference steps: premultiplied
 /// colour and opacity (the module's formula, by midpoint sub-segments).
 pub fn segment(lut: &Lut, df: f64, db: f64, exponent: f64) -> [f64; 4] {
-    // Two sub-segments per LUT texel crossed: the LUT is linear inside a texel, so the midpoint
-    // rule's error there is second order in the sub-segment length.
+    composite(lut, df, db, exponent, substeps(df, db))
+}
+
+/// The most sub-segments a partial segment takes (`glsl/dvr_preint.comp` uses the same cap).
+pub const PARTIAL_MAX_SUBSTEPS: usize = 32;
+
+/// A partial segment (SPEC §4: from a ray's entry to its first sample, from its last sample to
+/// its exit, and where the clip plane cuts a segment) from `df` to `db` over its own length,
+/// `exponent` reference steps: the table's formula evaluated for that length, not the table's
+/// entry for a full step (whose self-attenuation belongs to another length). A ray has at most
+/// a few such segments, so they are integrated directly: the midpoint sub-segments of
+/// [`segment`], at most [`PARTIAL_MAX_SUBSTEPS`] of them. Its error is third order in the
+/// segment's length, as a full segment's; `glsl/dvr_preint.comp` does the same in f32.
+pub fn partial_segment(lut: &Lut, df: f64, db: f64, exponent: f64) -> [f64; 4] {
+    let m = substeps(df, db).min(PARTIAL_MAX_SUBSTEPS);
+    composite(lut, df, db, exponent, m)
+}
+
+/// Sub-segments for a segment from `df` to `db`: two per LUT texel crossed (the LUT is linear
+/// inside a texel, so the midpoint rule's error there is second order in the sub-segment
+/// length), at least [`MIN_SUBSTEPS`].
+fn substeps(df: f64, db: f64) -> usize {
     let crossed = ((db - df).abs() * LUT_SIZE as f64).ceil() as usize;
-    let m = (2 * crossed).max(MIN_SUBSTEPS);
+    (2 * crossed).max(MIN_SUBSTEPS)
+}
+
+/// `m` midpoint sub-segments of a segment from `df` to `db`, `exponent` reference steps long,
+/// each composited exactly for its constant density.
+fn composite(lut: &Lut, df: f64, db: f64, exponent: f64, m: usize) -> [f64; 4] {
     let sub_exponent = exponent / m as f64;
     let mut color = [0.0; 3];
     let mut transmit = 1.0;
