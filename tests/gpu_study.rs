@@ -60,7 +60,7 @@ fn preintegrated_gpu_matches_reference() {
         assert_close(name, &gpu.frame, &cpu, PREINT);
         assert!(gpu.samples > 0, "{name}: no samples");
     }
-    // With a clip plane: a hidden sample ends the run of segments on both renderers.
+    // With a clip plane: both renderers integrate the partial segments at the plane.
     let extra = format!(
         r#"{PEAK_TF}, "render": {{"step": 0.02, "preintegrated": true}}, "clip": {{"enabled": true, "plane": [0.3, 0.2, 1.0, -0.1]}}"#
     );

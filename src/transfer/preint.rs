@@ -254,6 +254,32 @@ mod tests {
     }
 
     #[test]
+    fn a_partial_segment_is_integrated_over_its_own_length() {
+        // Two partial halves composite to the whole segment; the full-step entry with its
+        // depth scaled would not (its self-attenuation is that of the full length).
+        let lut = TransferFunction::default_banded().bake();
+        let (df, db) = (0.55, 0.6);
+        let dm = 0.5 * (df + db);
+        let whole = partial_segment(&lut, df, db, 2.0);
+        let a = partial_segment(&lut, df, dm, 1.0);
+        let b = partial_segment(&lut, dm, db, 1.0);
+        assert!((whole[3] - (a[3] + (1.0 - a[3]) * b[3])).abs() < 1e-4);
+        for k in 0..3 {
+            let c = a[k] + (1.0 - a[3]) * b[k];
+            assert!(
+                (whole[k] - c).abs() < 1e-4,
+                "channel {k}: {} vs {c}",
+                whole[k]
+            );
+        }
+        // Where the cap does not bind it is the table's formula.
+        assert_eq!(
+            partial_segment(&lut, df, db, 0.7),
+            segment(&lut, df, db, 0.7)
+        );
+    }
+
+    #[test]
     fn opaque_entries_stay_finite() {
         let lut = TransferFunction::default().bake();
         let table = PreintTable::build(&lut, 0.05, 0.001);
