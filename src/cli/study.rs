@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use vkvol::render::Renderer;
 use vkvol::study::method::Method;
 use vkvol::study::sweep::{self, SweepDesc};
-use vkvol::study::{charts, report};
+use vkvol::study::{caps, charts, report};
 
 use super::{GpuArgs, check_validation, flag_error, load_scene, progress};
 
@@ -147,11 +147,28 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         Vec::new()
     };
     let orders = report::fit_orders(&runs, &methods, truth.error.unwrap_or(0.0), &floors);
+    let boundaries = caps::boundaries(&scene, &volume);
+    let orders = Orders {
+        caps: (
+            caps::note(boundaries),
+            orders
+                .iter()
+                .map(|o| caps::order_cap(o, boundaries))
+                .collect(),
+        ),
+        fits: orders,
+    };
     write_outputs(
         &args.out, &name, &runs, &methods, &truth, &renderer, &orders,
     )?;
     drop(renderer);
     check_validation(device)
+}
+
+/// The fitted orders and what caps each (a note, then one sentence per fit).
+struct Orders {
+    fits: Vec<report::OrderFit>,
+    caps: (String, Vec<String>),
 }
 
 fn write_outputs(
@@ -161,7 +178,7 @@ fn write_outputs(
     methods: &[Method],
     truth: &sweep::GroundTruth,
     renderer: &Renderer,
-    orders: &[report::OrderFit],
+    orders: &Orders,
 ) -> Result<()> {
     report::write(&out.join("study.csv"), &report::csv(runs))?;
     if let Err(why) = charts::font_status() {
@@ -173,7 +190,7 @@ fn write_outputs(
             runs,
             methods,
             title: name,
-            orders,
+            orders: &orders.fits,
             truth_error: truth.error,
         },
     )?;
@@ -191,7 +208,8 @@ fn write_outputs(
             truth,
             methods,
             preint_build_ms: renderer.preint_build_ms(),
-            orders,
+            orders: &orders.fits,
+            caps: Some(orders.caps.clone()),
         },
     );
     report::write(&out.join("summary.md"), &summary)?;

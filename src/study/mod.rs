@@ -4,6 +4,7 @@
 //! Renders through [`crate::render`] and [`crate::reference`]; touches no Vulkan itself.
 
 pub mod bench;
+pub mod caps;
 pub mod charts;
 pub mod method;
 pub mod metrics;

@@ -158,6 +158,8 @@ pub struct OrderFit {
     pub floor: f64,
     /// The method's floors, when measured.
     pub floors: Option<Floor>,
+    /// How many of its steps the floor kept out of the fit.
+    pub below_floor: usize,
     /// The fit over the valid steps; `None` with fewer than 3 of them.
     pub fit: Option<Fit>,
 }
@@ -191,10 +193,12 @@ pub fn fit_orders(
         .map(|&method| {
             let mine = floors.iter().find(|f| f.method == method).copied();
             let floor = FIT_FLOOR_FACTOR * truth_error.max(mine.map_or(0.0, |f| f.rmse()));
-            let mut valid: Vec<(f64, f64)> = runs
+            let all = runs
                 .iter()
                 .filter(|r| r.method == method)
-                .map(|r| (r.step, r.metrics.rmse))
+                .map(|r| (r.step, r.metrics.rmse));
+            let below_floor = all.clone().filter(|&(_, e)| e <= floor).count();
+            let mut valid: Vec<(f64, f64)> = all
                 .filter(|&(_, e)| e.is_finite() && e > floor && e > 0.0 && e <= FIT_SATURATION)
                 .collect();
             valid.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -208,6 +212,7 @@ pub fn fit_orders(
                 expected: method.expected_order(),
                 floor,
                 floors: mine,
+                below_floor,
                 fit,
             }
         })
@@ -266,6 +271,9 @@ pub struct SummaryDesc<'a> {
     pub preint_build_ms: Option<f64>,
     /// The fitted orders ([`fit_orders`]).
     pub orders: &'a [OrderFit],
+    /// What caps each order (`study::caps`): a sentence on the scene's boundaries and one
+    /// per entry of `orders`; `None` leaves that column out.
+    pub caps: Option<(String, Vec<String>)>,
 }
 
 /// `summary.md`: the stability table, the Pareto front and the winner per time budget.
@@ -322,7 +330,7 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
         );
     }
     if !d.orders.is_empty() && !iso {
-        t.push_str(&orders_table(d.orders));
+        t.push_str(&orders_table(d.orders, d.caps.as_ref()));
     }
     t.push_str("## Stability: the largest step that keeps PSNR >= 40 dB\n\n");
     t.push_str("| method | largest step with PSNR >= 40 dB | fails at | why |\n");
@@ -372,8 +380,9 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
     t
 }
 
-/// The convergence-order section of `summary.md`.
-pub fn orders_table(orders: &[OrderFit]) -> String {
+/// The convergence-order section of `summary.md`, with what caps each order where `caps`
+/// (a note, then one sentence per order) says it.
+pub fn orders_table(orders: &[OrderFit], caps: Option<&(String, Vec<String>)>) -> String {
     let mut t = String::from("## Convergence order (RMSE against step)\n\n");
     let _ = writeln!(
         t,
@@ -385,11 +394,14 @@ pub fn orders_table(orders: &[OrderFit]) -> String {
          {FIT_SATURATION} (40 dB; beyond it the error saturates). Fewer than 3 such steps: no \
          order is quoted.\n"
     );
+    if let Some((note, _)) = caps {
+        let _ = writeln!(t, "{note}\n");
+    }
     t.push_str(
         "| method | expected | fitted order | steps fitted | device floor | table floor | \
-         fit floor |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+         fit floor | what caps it |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
-    for o in orders {
+    for (i, o) in orders.iter().enumerate() {
         let expected = o.expected.map_or("-".to_string(), |e| format!("{e:.0}"));
         let (order, range) = match o.fit {
             Some(f) => (
@@ -403,9 +415,10 @@ pub fn orders_table(orders: &[OrderFit]) -> String {
             .floors
             .and_then(|f| f.table)
             .map_or("-".into(), |v| format!("{v:.1e}"));
+        let cap = caps.and_then(|(_, c)| c.get(i)).map_or("-", String::as_str);
         let _ = writeln!(
             t,
-            "| {} | {expected} | {order} | {range} | {device} | {table} | {:.1e} |",
+            "| {} | {expected} | {order} | {range} | {device} | {table} | {:.1e} | {cap} |",
             o.method, o.floor
         );
     }
