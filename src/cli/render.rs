@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
+use vkvol::policy::integral;
 use vkvol::render::{OutputFormat, Pass, Renderer, stride};
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
@@ -67,6 +68,10 @@ pub struct Args {
     /// iso-exact; preintegrated2 with --reference only) to the scene at its step.
     #[arg(long, value_name = "METHOD")]
     method: Option<String>,
+    /// Print the image's estimated error against the integral (SPEC 3c: RMSE and p99 in
+    /// 1/255) and how it was estimated (Richardson on probes at steps h, h/2, h/4).
+    #[arg(long)]
+    estimate_error: bool,
     /// Write the scene actually rendered (after overrides) as JSON; its volume path resolves
     /// from the saved file's folder.
     #[arg(long, value_name = "FILE")]
@@ -350,6 +355,17 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         };
         output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
+        let choice = vkvol::reference::integral_choice(&scene, &volume);
+        if let Some(c) = choice {
+            println!("{}", integral_line(&scene, &c));
+        }
+        if args.estimate_error {
+            let e = match choice {
+                Some(c) => c.estimate,
+                None => vkvol::reference::estimate_error(&scene, &volume),
+            };
+            println!("{}", estimate_line(&scene, &e));
+        }
         return Ok(());
     }
     let device = gpu.open()?;
@@ -378,6 +394,13 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             renderer.adaptive_steps(&scene)?.describe()
         );
     }
+    if let Some(c) = renderer.integral_choice(&scene)? {
+        println!("{}", integral_line(&scene, &c));
+    }
+    if args.estimate_error {
+        let e = renderer.estimate_error(&scene)?;
+        println!("{}", estimate_line(&scene, &e));
+    }
     if let Some(n) = args.repeat {
         let pass = Pass::for_scene(&scene);
         let timing = renderer.time_pass(&scene, pass, 3, n)?;
@@ -389,6 +412,31 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     drop(renderer);
     check_validation(device)
+}
+
+/// What `render.integral_error` chose, in one line.
+fn integral_line(scene: &Scene, c: &integral::Choice) -> String {
+    format!(
+        "integral_error {:.2}/255: step {:.6} ({:.3}x render.step, {} probes){}",
+        scene.render.integral_error * 255.0,
+        c.step,
+        c.step / scene.render.step,
+        c.probes,
+        if c.met {
+            ""
+        } else {
+            "; no step estimated met the bound, the shortest tried is taken"
+        }
+    )
+}
+
+/// The `--estimate-error` line.
+fn estimate_line(scene: &Scene, e: &integral::Estimate) -> String {
+    let probe = integral::probe_size(scene.camera.width, scene.camera.height);
+    format!(
+        "estimated error against the integral: {}",
+        e.describe(probe)
+    )
 }
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has

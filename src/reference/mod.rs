@@ -27,6 +27,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
+use crate::policy::integral;
 use crate::render::skipping::{
     AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
 };
@@ -327,6 +328,9 @@ pub fn render_with_adaptive_policy(
     volume: &Volume,
     policy: AdaptivePolicy,
 ) -> Frame {
+    if let Some(choice) = integral_choice(scene, volume) {
+        return Reference::new(&integral::stepped(scene, choice.step), volume).render();
+    }
     let reference = Reference::with_adaptive_policy(scene, volume, policy);
     if policy == AdaptivePolicy::WherePays && reference.bricks.is_none() {
         let stride = probed_stride(scene, volume);
@@ -335,6 +339,25 @@ pub fn render_with_adaptive_policy(
         }
     }
     reference.render()
+}
+
+/// The step `scene`'s `render.integral_error` takes (`policy::integral`), judged on this
+/// reference's own probes; `None` where it asks for none.
+pub fn integral_choice(scene: &Scene, volume: &Volume) -> Option<integral::Choice> {
+    let probe = |s: &Scene| Ok(Reference::new(s, volume).render());
+    // The reference renders without failing.
+    integral::choose(scene, probe).ok().flatten()
+}
+
+/// The estimated error against the integral of `scene`'s image at its own step
+/// (`policy::integral::estimate_scene`, on this reference's probes).
+pub fn estimate_error(scene: &Scene, volume: &Volume) -> integral::Estimate {
+    let probe = |s: &Scene| Ok(Reference::new(s, volume).render());
+    integral::estimate_scene(scene, probe).unwrap_or(integral::Estimate {
+        rmse: f64::INFINITY,
+        p99: f64::INFINITY,
+        order: 0.0,
+    })
 }
 
 /// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this

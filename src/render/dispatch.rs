@@ -37,7 +37,7 @@ fn steps_of(choice: Option<f64>) -> stride::Steps {
 }
 
 /// Whether `a` and `b` differ in their camera at most.
-fn same_but_camera(a: &Scene, b: &Scene) -> bool {
+pub(super) fn same_but_camera(a: &Scene, b: &Scene) -> bool {
     let mut a = a.clone();
     a.camera = b.camera.clone();
     a == *b
@@ -240,7 +240,7 @@ impl Renderer {
 
     /// Swaps the frame's target and the probes', and points the output bindings at the one
     /// now in `target` (`prepare` points them only at a target it makes).
-    fn swap_probe_target(&mut self) {
+    pub(super) fn swap_probe_target(&mut self) {
         std::mem::swap(&mut self.target, &mut self.probe_target);
         if let Some(target) = &self.target {
             self.bind_target(target);
@@ -272,6 +272,15 @@ impl Renderer {
     ) -> Result<Prepared> {
         let layout = self.volume.as_ref().ok_or_else(no_volume)?.layout;
         self.update_lut(scene)?;
+        // Steps against the integral (SPEC §3c): the step its probes chose.
+        let chosen;
+        let scene = match self.integral_scene(scene)? {
+            Some(s) => {
+                chosen = s;
+                &chosen
+            }
+            None => scene,
+        };
         // Where the per-brick scheme does not run, the stride its probes accept (SPEC §3b;
         // `stride.rs`), else the lattice: the `adaptive_error = 0` image.
         let lattice;

@@ -43,6 +43,7 @@
 #[cfg(test)]
 mod binding_table;
 mod dispatch;
+mod integral;
 mod interactive;
 pub mod params;
 mod preint;
@@ -336,6 +337,9 @@ pub struct Renderer {
     /// The last DVR scene users' adaptive steps were decided for, and the decision
     /// (`None`: the per-brick scheme; else the stride, 1 for the lattice).
     stride_choice: Option<(Scene, Option<f64>)>,
+    /// The last scene `render.integral_error` chose a step for, and the choice
+    /// ([`Renderer::integral_choice`]).
+    integral_choice: Option<(Scene, crate::policy::integral::Choice)>,
     /// Set while the viewer prepares a frame of a moving view ([`Renderer::prepare_for_target`]
     /// without counts): `stride_choice` then holds for any camera on its scene.
     view_moving: bool,
@@ -438,6 +442,7 @@ impl Renderer {
             target: None,
             probe_target: None,
             stride_choice: None,
+            integral_choice: None,
             view_moving: false,
             _sampler: sampler,
             timestamps: TimestampPool::new(device, 2)?,

@@ -302,10 +302,20 @@ fn render(s: &Scene) -> Result<()> {
         ));
     }
     if r.integral_error > 0.0 {
-        return Err(Error::scene(
-            "render.integral_error",
-            "not supported yet (SPEC 3c): set it to 0",
-        ));
+        let why = match r.mode {
+            Mode::Iso => Some("applies to `dvr` and `mip` scenes, not `iso`"),
+            Mode::Dvr if r.opacity_correction.is_none() => Some(
+                "needs `render.opacity_correction` on DVR (SPEC 3c: the integral's extinction \
+                 is the corrected opacity's)",
+            ),
+            Mode::Dvr if r.preintegrated => {
+                Some("chooses Riemann-sum steps: turn off `render.preintegrated`")
+            }
+            _ => None,
+        };
+        if let Some(why) = why {
+            return Err(Error::scene("render.integral_error", why));
+        }
     }
     if let super::LodSetting::Level(l) = r.lod
         && l > 64

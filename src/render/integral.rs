@@ -1,0 +1,70 @@
+//! Steps against the integral on the GPU (SPEC §3c): the renderer draws the probes that
+//! [`policy::integral`](crate::policy::integral) asks for, in its probe target, and keeps the
+//! choice for the last scene it was made for. Owns nothing but that choice.
+
+use super::dispatch::{Finish, no_target, same_but_camera};
+use super::{OutputFormat, Pass, Renderer};
+use crate::error::Result;
+use crate::frame::Frame;
+use crate::policy::integral::{self, Choice, Estimate};
+use crate::scene::Scene;
+
+impl Renderer {
+    /// The step `scene`'s `render.integral_error` takes, on probes this renderer draws (once
+    /// per scene and camera; while the view moves, once per scene); `None` where it asks for
+    /// none.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn integral_choice(&mut self, scene: &Scene) -> Result<Option<Choice>> {
+        if !integral::applies(scene) {
+            return Ok(None);
+        }
+        // A moving view keeps the choice of the scene it moves from.
+        if let Some((last, choice)) = &self.integral_choice
+            && (last == scene || (self.view_moving && same_but_camera(last, scene)))
+        {
+            return Ok(Some(*choice));
+        }
+        let pass = Pass::for_scene(scene);
+        let choice = integral::choose(scene, |probe| self.probe(probe, pass))?;
+        if let Some(c) = choice {
+            self.integral_choice = Some((scene.clone(), c));
+        }
+        Ok(choice)
+    }
+
+    /// The estimated error against the integral of `scene`'s image at its own step, or at the
+    /// step `integral_error` chose (`policy::integral::estimate_scene`, on this renderer's
+    /// probes).
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn estimate_error(&mut self, scene: &Scene) -> Result<Estimate> {
+        if let Some(choice) = self.integral_choice(scene)? {
+            return Ok(choice.estimate);
+        }
+        let pass = Pass::for_scene(scene);
+        integral::estimate_scene(scene, |probe| self.probe(probe, pass))
+    }
+
+    /// The scene a frame of `scene` draws where it asks for steps against the integral.
+    pub(super) fn integral_scene(&mut self, scene: &Scene) -> Result<Option<Scene>> {
+        Ok(self
+            .integral_choice(scene)?
+            .map(|c| integral::stepped(scene, c.step)))
+    }
+
+    /// One probe: `scene` with `pass` in the probe target, read back as RGBA32F.
+    fn probe(&mut self, scene: &Scene, pass: Pass) -> Result<Frame> {
+        self.swap_probe_target();
+        let frame = self
+            .prepare(scene, pass, OutputFormat::Rgba32f, 0)
+            .and_then(|prepared| {
+                self.run(&prepared, Finish::ReadBack)?;
+                self.target.as_ref().ok_or_else(no_target)?.frame()
+            });
+        self.swap_probe_target();
+        frame
+    }
+}
