@@ -1,0 +1,272 @@
+//! `render.integral_error` (SPEC 3c) and `--estimate-error`, judged against the ground truth:
+//! the study's adaptive-quadrature integral for DVR, and for shaded DVR and MIP (which that
+//! quadrature does not model) the f64 reference at a step 128 times shorter than the scenes'
+//! (first order at worst, so its own error is under 1/100 of the errors it judges).
+//!
+//! Scenes of nine kinds, 32x32 (the probes are the frame itself), all starting the search at
+//! step 0.02, where most of them are outside the bound, so the search must refine:
+//! a smooth field with the TF visible at the faces, sharp bands, a thin shell, a smooth
+//! sphere, shaded, MIP, a clip plane, the camera inside the volume, anisotropic voxels.
+//!
+//! Planted bugs these fail on (tried, see the branch's report): an estimate off by 2x (the
+//! Richardson factor halved), and a refinement that never triggers (the step never shortened).
+
+mod common;
+
+use common::{Tolerance, assert_close, assert_validation_silent, renderer};
+use vkvol::frame::{Frame, compare};
+use vkvol::policy::integral;
+use vkvol::reference::{self, ExactDesc, Reference};
+use vkvol::render::OutputFormat;
+use vkvol::scene::{Mode, Scene};
+use vkvol::volume::Volume;
+
+/// One PNG level: the bound every scene asks for.
+const E: f64 = 1.0 / 255.0;
+
+const SMOOTH_TF: &str = r#"{"points": [
+    {"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.05, "rgba": [0, 0, 0, 0]},
+    {"d": 0.3, "rgba": [0.2, 0.4, 0.9, 0.03]}, {"d": 0.7, "rgba": [0.9, 0.6, 0.2, 0.08]},
+    {"d": 1, "rgba": [1, 0.3, 0.1, 0.2]}]}"#;
+
+const BANDS_TF: &str = r#"{"points": [
+    {"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.4, "rgba": [0, 0, 0, 0]},
+    {"d": 0.45, "rgba": [1.0, 0.6, 0.2, 0.4]}, {"d": 0.5, "rgba": [0, 0, 0, 0]},
+    {"d": 0.65, "rgba": [0, 0, 0, 0]}, {"d": 0.7, "rgba": [0.2, 0.5, 1.0, 0.3]},
+    {"d": 0.75, "rgba": [0, 0, 0, 0]}, {"d": 1, "rgba": [0, 0, 0, 0]}]}"#;
+
+const SHELL_TF: &str = r#"{"points": [
+    {"d": 0, "rgba": [0, 0, 0, 0]}, {"d": 0.27, "rgba": [0, 0, 0, 0]},
+    {"d": 0.3, "rgba": [0.9, 0.8, 0.3, 0.5]}, {"d": 0.33, "rgba": [0, 0, 0, 0]},
+    {"d": 1, "rgba": [0, 0, 0, 0]}]}"#;
+
+const SPHERE_TF: &str = r#"{"points": [
+    {"d": 0.0, "rgba": [0, 0, 0, 0]}, {"d": 0.05, "rgba": [0, 0, 0, 0]},
+    {"d": 0.3, "rgba": [0.1, 0.3, 0.9, 0.03]}, {"d": 0.6, "rgba": [0.2, 0.9, 0.4, 0.06]},
+    {"d": 1.0, "rgba": [1.0, 0.2, 0.1, 0.3]}]}"#;
+
+/// A case: name, scene JSON (the volume, camera and render keys), voxel spacing to impose.
+struct Case {
+    name: &'static str,
+    json: String,
+    spacing: Option<[f64; 3]>,
+}
+
+fn dvr(kind: &str, tf: &str, extra: &str, render: &str) -> String {
+    format!(
+        r#"{{"volume": {{"synthetic": {{"kind": "{kind}", "n": 41}}}},
+            "camera": {{"eye": [1.6, 1.9, 2.6], "width": 32, "height": 32}} {extra},
+            "render": {{"step": 0.02, "integral_error": {E},
+                        "opacity_correction": {{"reference_step": 0.01}} {render}}},
+            "transfer_function": {tf}}}"#
+    )
+}
+
+fn cases() -> Vec<Case> {
+    let case = |name, json| Case {
+        name,
+        json,
+        spacing: None,
+    };
+    let shading = r#", "shading": {"ambient": 0.3, "diffuse": 0.7, "specular": 0.2, "shininess": 10.0}"#;
+    vec![
+        case("smooth field", dvr("marschner_lobb", SMOOTH_TF, "", "")),
+        case("sharp bands", dvr("marschner_lobb", BANDS_TF, "", "")),
+        case("thin shell", dvr("sphere", SHELL_TF, "", "")),
+        case("smooth sphere", dvr("sphere", SPHERE_TF, "", "")),
+        case("shaded", dvr("marschner_lobb", SMOOTH_TF, "", shading)),
+        case(
+            "mip",
+            format!(
+                r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 41}}}},
+                    "camera": {{"eye": [1.6, 1.9, 2.6], "width": 32, "height": 32}},
+                    "render": {{"mode": "mip", "step": 0.02, "integral_error": {E}}}}}"#
+            ),
+        ),
+        case(
+            "clip plane",
+            dvr(
+                "marschner_lobb",
+                SMOOTH_TF,
+                r#", "clip": {"enabled": true, "plane": [0.3, 0.2, 1.0, -0.1]}"#,
+                "",
+            ),
+        ),
+        case(
+            "camera inside",
+            dvr(
+                "marschner_lobb",
+                SMOOTH_TF,
+                "",
+                r#", "max_steps": 2000"#,
+            )
+            .replace(
+                r#""eye": [1.6, 1.9, 2.6]"#,
+                r#""eye": [0.3, 0.2, 0.6], "target": [-0.2, -0.1, -1.0], "fov_y_deg": 60"#,
+            ),
+        ),
+        Case {
+            name: "anisotropic",
+            json: dvr("marschner_lobb", SMOOTH_TF, "", ""),
+            spacing: Some([1.0, 1.0, 2.5]),
+        },
+    ]
+}
+
+fn load(case: &Case) -> (Scene, Volume) {
+    let scene = Scene::from_json(&case.json, ".".into()).expect("test scene parses");
+    let mut volume = vkvol::load_scene_volume(&scene).expect("synthetic volume");
+    if let Some(s) = case.spacing {
+        volume.spacing = s;
+    }
+    (scene, volume)
+}
+
+/// The truth `scene` converges to (see the module).
+fn truth(scene: &Scene, volume: &Volume) -> Frame {
+    let fine = integral::stepped(scene, 0.02 / 128.0);
+    if scene.render.mode == Mode::Mip || scene.render.shading.is_some() {
+        return reference::render(&fine, volume);
+    }
+    let exact = reference::render_exact_with(
+        &Reference::new(&fine, volume),
+        &ExactDesc {
+            initial_step: 0.001,
+            tolerance: 1e-7,
+        },
+    );
+    assert!(exact.error_rmse() < 1e-6, "truth error {:.1e}", exact.error_rmse());
+    exact.frame
+}
+
+/// `(rmse, p99)` of `image` against `truth`.
+fn error(image: &Frame, truth: &Frame) -> (f64, f64) {
+    let d = compare(image, truth, f64::INFINITY).expect("same size");
+    (d.rmse, d.p99)
+}
+
+#[test]
+fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
+    let mut meets = 0;
+    let mut cheaper = 0;
+    let mut failures = Vec::new();
+    let mut estimates = 0;
+    for case in cases() {
+        let (scene, volume) = load(&case);
+        let truth = truth(&scene, &volume);
+        let choice = reference::integral_choice(&scene, &volume).expect("a choice");
+        let image = reference::render(&scene, &volume);
+        let (rmse, p99) = error(&image, &truth);
+        // The longest uniform step (of a ladder in steps of 2^(1/4)) whose image meets the bound.
+        let best = (0..24)
+            .map(|k| 0.04 * 2f64.powf(-f64::from(k) / 4.0))
+            .find(|&h| {
+                let (r, p) = error(
+                    &reference::render(&integral::stepped(&scene, h), &volume),
+                    &truth,
+                );
+                r <= E && p <= 4.0 * E
+            });
+        eprintln!(
+            "{}: chose step {:.5} ({} probes, estimated RMSE {:.2}/255 p99 {:.2}/255, order \
+             {:.2}); against the truth RMSE {:.2}/255 p99 {:.2}/255; longest uniform step \
+             meeting the bound {:?}",
+            case.name,
+            choice.step,
+            choice.probes,
+            choice.estimate.rmse * 255.0,
+            choice.estimate.p99 * 255.0,
+            choice.estimate.order,
+            rmse * 255.0,
+            p99 * 255.0,
+            best
+        );
+        if rmse <= E && p99 <= 4.0 * E {
+            meets += 1;
+        } else {
+            failures.push(format!(
+                "{}: RMSE {:.2}/255, p99 {:.2}/255",
+                case.name,
+                rmse * 255.0,
+                p99 * 255.0
+            ));
+        }
+        if best.is_some_and(|b| choice.step >= b) {
+            cheaper += 1;
+        }
+        // --estimate-error at uniform steps where the error is well above the truth's: within
+        // a factor of 2 of the error against the truth.
+        for h in [0.02, 0.01] {
+            let mut uniform = integral::stepped(&scene, h);
+            uniform.render.integral_error = 0.0;
+            let est = reference::estimate_error(&uniform, &volume);
+            let (r, _) = error(&reference::render(&uniform, &volume), &truth);
+            let ratio = est.rmse / r;
+            eprintln!(
+                "{} at step {h}: estimated RMSE {:.3}/255, against the truth {:.3}/255 \
+                 (ratio {ratio:.2}, order {:.2})",
+                case.name,
+                est.rmse * 255.0,
+                r * 255.0,
+                est.order
+            );
+            if !(0.5..=2.0).contains(&ratio) {
+                failures.push(format!(
+                    "{} at step {h}: the estimate is {ratio:.2}x the truth's RMSE",
+                    case.name
+                ));
+            }
+            estimates += 1;
+        }
+    }
+    eprintln!(
+        "{meets} of 9 scenes meet the bound; {cheaper} took a step at least as long as the \
+         longest uniform step of the ladder that meets it; {estimates} estimates checked"
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// GPU and reference agree within the DVR tolerance (each on its own probes: f32 moves the
+/// chosen step by a little, and the images by less than the tolerance's RMSE), and the
+/// GPU's image meets the bound too.
+#[test]
+fn integral_error_on_the_gpu_matches_the_reference() {
+    let Some(mut r) = renderer() else { return };
+    let tol: Tolerance = common::TEXTURE_FILTER;
+    for case in cases().into_iter().filter(|c| {
+        matches!(c.name, "smooth field" | "shaded" | "mip" | "clip plane")
+    }) {
+        let (scene, volume) = load(&case);
+        let cpu_choice = reference::integral_choice(&scene, &volume).expect("a choice");
+        let cpu = reference::render(&scene, &volume);
+        r.upload_volume(&volume).expect("upload");
+        let gpu_choice = r
+            .integral_choice(&scene)
+            .expect("probes")
+            .expect("a choice");
+        let gpu = r.render(&scene, OutputFormat::Rgba32f).expect("render");
+        assert!(gpu.samples > 0, "{}: the GPU took no samples", case.name);
+        eprintln!(
+            "{}: CPU step {:.5}, GPU step {:.5}",
+            case.name, cpu_choice.step, gpu_choice.step
+        );
+        let ratio = gpu_choice.step / cpu_choice.step;
+        assert!(
+            (0.9..=1.1).contains(&ratio),
+            "{}: GPU step {:.5}, CPU {:.5}",
+            case.name,
+            gpu_choice.step,
+            cpu_choice.step
+        );
+        assert_close(case.name, &gpu.frame, &cpu, tol);
+        let (rmse, p99) = error(&gpu.frame, &truth(&scene, &volume));
+        assert!(
+            rmse <= E && p99 <= 4.0 * E,
+            "{}: GPU RMSE {:.2}/255, p99 {:.2}/255",
+            case.name,
+            rmse * 255.0,
+            p99 * 255.0
+        );
+    }
+    assert_validation_silent(r.device());
+}
