@@ -15,10 +15,9 @@ mod common;
 
 use common::{Tolerance, assert_close, assert_validation_silent, renderer};
 use vkvol::frame::{Frame, compare};
-use vkvol::policy::integral;
 use vkvol::reference::{self, ExactDesc, Reference};
 use vkvol::render::OutputFormat;
-use vkvol::scene::{Mode, Scene};
+use vkvol::scene::{Mode, Scene, steps};
 use vkvol::volume::Volume;
 
 /// One PNG level: the bound every scene asks for.
@@ -68,7 +67,8 @@ fn cases() -> Vec<Case> {
         json,
         spacing: None,
     };
-    let shading = r#", "shading": {"ambient": 0.3, "diffuse": 0.7, "specular": 0.2, "shininess": 10.0}"#;
+    let shading =
+        r#", "shading": {"ambient": 0.3, "diffuse": 0.7, "specular": 0.2, "shininess": 10.0}"#;
     vec![
         case("smooth field", dvr("marschner_lobb", SMOOTH_TF, "", "")),
         case("sharp bands", dvr("marschner_lobb", BANDS_TF, "", "")),
@@ -94,13 +94,7 @@ fn cases() -> Vec<Case> {
         ),
         case(
             "camera inside",
-            dvr(
-                "marschner_lobb",
-                SMOOTH_TF,
-                "",
-                r#", "max_steps": 2000"#,
-            )
-            .replace(
+            dvr("marschner_lobb", SMOOTH_TF, "", r#", "max_steps": 2000"#).replace(
                 r#""eye": [1.6, 1.9, 2.6]"#,
                 r#""eye": [0.3, 0.2, 0.6], "target": [-0.2, -0.1, -1.0], "fov_y_deg": 60"#,
             ),
@@ -124,7 +118,7 @@ fn load(case: &Case) -> (Scene, Volume) {
 
 /// The truth `scene` converges to (see the module).
 fn truth(scene: &Scene, volume: &Volume) -> Frame {
-    let fine = integral::stepped(scene, 0.02 / 128.0);
+    let fine = steps::stepped(scene, 0.02 / 128.0);
     if scene.render.mode == Mode::Mip || scene.render.shading.is_some() {
         return reference::render(&fine, volume);
     }
@@ -135,7 +129,11 @@ fn truth(scene: &Scene, volume: &Volume) -> Frame {
             tolerance: 1e-7,
         },
     );
-    assert!(exact.error_rmse() < 1e-6, "truth error {:.1e}", exact.error_rmse());
+    assert!(
+        exact.error_rmse() < 1e-6,
+        "truth error {:.1e}",
+        exact.error_rmse()
+    );
     exact.frame
 }
 
@@ -162,7 +160,7 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
             .map(|k| 0.04 * 2f64.powf(-f64::from(k) / 4.0))
             .find(|&h| {
                 let (r, p) = error(
-                    &reference::render(&integral::stepped(&scene, h), &volume),
+                    &reference::render(&steps::stepped(&scene, h), &volume),
                     &truth,
                 );
                 r <= E && p <= 4.0 * E
@@ -197,7 +195,7 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
         // --estimate-error at uniform steps where the error is well above the truth's: within
         // a factor of 2 of the error against the truth.
         for h in [0.02, 0.01] {
-            let mut uniform = integral::stepped(&scene, h);
+            let mut uniform = steps::stepped(&scene, h);
             uniform.render.integral_error = 0.0;
             let est = reference::estimate_error(&uniform, &volume);
             let (r, _) = error(&reference::render(&uniform, &volume), &truth);
@@ -233,9 +231,10 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
 fn integral_error_on_the_gpu_matches_the_reference() {
     let Some(mut r) = renderer() else { return };
     let tol: Tolerance = common::TEXTURE_FILTER;
-    for case in cases().into_iter().filter(|c| {
-        matches!(c.name, "smooth field" | "shaded" | "mip" | "clip plane")
-    }) {
+    for case in cases()
+        .into_iter()
+        .filter(|c| matches!(c.name, "smooth field" | "shaded" | "mip" | "clip plane"))
+    {
         let (scene, volume) = load(&case);
         let cpu_choice = reference::integral_choice(&scene, &volume).expect("a choice");
         let cpu = reference::render(&scene, &volume);

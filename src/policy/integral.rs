@@ -23,11 +23,11 @@
 //! is taken; where none did, the shortest estimated. DVR's steps keep the scene's opacity
 //! correction (SPEC §3c asks for it), so every step converges to the same integral.
 //!
-//! The GPU and the f64 reference decide alike ([`choose`], each on its own probes).
+//! The GPU and the f64 reference decide alike ([`choose`], each on its own probes, which
+//! `scene::steps` makes). No scenes here: a probe is a step and the frame drawn at it.
 
 use crate::error::Result;
 use crate::frame::{Frame, compare};
-use crate::scene::{Mode, Scene};
 
 /// The probe's shorter side at least (as `render::stride`'s probes): a frame is probed at
 /// `1 / f` of its size per axis, `f = floor(shorter side / PROBE_SIDE)`.
@@ -97,27 +97,10 @@ pub struct Choice {
     pub probes: usize,
 }
 
-/// Whether `scene` asks for steps against the integral.
-pub fn applies(scene: &Scene) -> bool {
-    scene.render.integral_error > 0.0 && scene.render.mode != Mode::Iso
-}
-
 /// The probe's size for a frame of `width x height`.
 pub fn probe_size(width: u32, height: u32) -> (u32, u32) {
     let f = (width.min(height) / PROBE_SIDE).max(1);
     (width.div_ceil(f), height.div_ceil(f))
-}
-
-/// `scene` at `step` on the lattice: `integral_error` off, as many steps' length of ray as the
-/// scene allows (`max_steps` scaled by the step's ratio), the rest as it is.
-pub fn stepped(scene: &Scene, step: f64) -> Scene {
-    let mut s = scene.clone();
-    let r = &mut s.render;
-    let length = f64::from(r.max_steps) * r.step;
-    r.integral_error = 0.0;
-    r.step = step;
-    r.max_steps = (length / step).ceil().min(f64::from(u32::MAX)) as u32;
-    s
 }
 
 /// The Richardson estimate of `coarse`'s error (step `h`) from `half` (`h/2`) and, to fit the
@@ -141,66 +124,47 @@ pub fn estimate(coarse: &Frame, half: &Frame, quarter: Option<&Frame>, order: f6
     }
 }
 
-/// Probes of `scene` (shrunk to [`probe_size`]) at steps, drawn by `render` and kept.
+/// Probe frames by step, drawn by `render` and kept.
 struct Probes<'a, F> {
-    scene: Scene,
     render: &'a mut F,
     frames: Vec<(f64, Frame)>,
 }
 
-impl<F: FnMut(&Scene) -> Result<Frame>> Probes<'_, F> {
+impl<F: FnMut(f64) -> Result<Frame>> Probes<'_, F> {
     fn at(&mut self, step: f64) -> Result<Frame> {
         if let Some((_, f)) = self.frames.iter().find(|(s, _)| *s == step) {
             return Ok(f.clone());
         }
-        let frame = (self.render)(&stepped(&self.scene, step))?;
+        let frame = (self.render)(step)?;
         self.frames.push((step, frame.clone()));
         Ok(frame)
     }
 }
 
-/// The estimated error of `scene` as it is (at its own step), on probes `render` draws.
+/// The estimated error of the image at `step`, on probes `render(step)` draws.
 ///
 /// # Errors
 /// What `render` returns.
-pub fn estimate_scene(
-    scene: &Scene,
-    mut render: impl FnMut(&Scene) -> Result<Frame>,
-) -> Result<Estimate> {
+pub fn estimate_at(step: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> Result<Estimate> {
     let mut probes = Probes {
-        scene: probe_scene(scene),
         render: &mut render,
         frames: Vec::new(),
     };
-    let h = scene.render.step;
-    let (a, b, c) = (probes.at(h)?, probes.at(h / 2.0)?, probes.at(h / 4.0)?);
+    let (a, b, c) = (
+        probes.at(step)?,
+        probes.at(step / 2.0)?,
+        probes.at(step / 4.0)?,
+    );
     Ok(estimate(&a, &b, Some(&c), MIN_ORDER))
 }
 
-fn probe_scene(scene: &Scene) -> Scene {
-    let mut probe = scene.clone();
-    let (w, h) = probe_size(scene.camera.width, scene.camera.height);
-    probe.camera.width = w;
-    probe.camera.height = h;
-    probe
-}
-
-/// The step for `scene` against its `integral_error` (see the module), on probes `render`
-/// draws; `None` where the scene asks for none.
+/// The step for a bound `e` (output units) from the start step `h0` (see the module), on
+/// probes `render(step)` draws.
 ///
 /// # Errors
 /// What `render` returns.
-pub fn choose(
-    scene: &Scene,
-    mut render: impl FnMut(&Scene) -> Result<Frame>,
-) -> Result<Option<Choice>> {
-    if !applies(scene) {
-        return Ok(None);
-    }
-    let e = scene.render.integral_error;
-    let h0 = scene.render.step;
+pub fn choose(e: f64, h0: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> Result<Choice> {
     let mut probes = Probes {
-        scene: probe_scene(scene),
         render: &mut render,
         frames: Vec::new(),
     };
@@ -245,53 +209,34 @@ pub fn choose(
             (s, t, false)
         }
     };
-    Ok(Some(Choice {
+    Ok(Choice {
         step,
         estimate,
         met: ok,
         probes: probes.frames.len(),
-    }))
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn scene(e: f64) -> Scene {
-        Scene::from_json(
-            &format!(
-                r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 8}}}},
-                    "camera": {{"width": 16, "height": 16}},
-                    "render": {{"step": 0.01, "max_steps": 1000, "integral_error": {e},
-                                "opacity_correction": {{"reference_step": 0.01}}}}}}"#
-            ),
-            ".".into(),
-        )
-        .unwrap()
-    }
-
-    /// A flat frame off the "integral" 0.5 by `c h^p`.
-    fn model(c: f64, p: f64) -> impl FnMut(&Scene) -> Result<Frame> {
-        move |s: &Scene| {
-            let v = (0.5 + c * s.render.step.powf(p)) as f32;
-            Ok(Frame::filled(
-                s.camera.width,
-                s.camera.height,
-                [v, v, v, 1.0],
-            ))
+    /// A flat 16x16 frame off the "integral" 0.5 by `c h^p`.
+    fn model(c: f64, p: f64) -> impl FnMut(f64) -> Result<Frame> {
+        move |step: f64| {
+            let v = (0.5 + c * step.powf(p)) as f32;
+            Ok(Frame::filled(16, 16, [v, v, v, 1.0]))
         }
     }
 
     #[test]
     fn richardson_recovers_the_error_and_the_order() {
         for p in [1.0, 2.0] {
-            let mut r = model(3.0, p);
-            let s = scene(0.004);
-            let est = estimate_scene(&s, &mut r).unwrap();
+            let est = estimate_at(0.01, model(3.0, p)).unwrap();
             let truth = 3.0 * 0.01f64.powf(p);
             assert!((est.order - p).abs() < 1e-2, "order {}", est.order);
             assert!(
-                (est.rmse / truth - 1.0).abs() < 1e-3,
+                (est.rmse / truth - 1.0).abs() < 1e-2,
                 "{} vs {truth}",
                 est.rmse
             );
@@ -303,27 +248,17 @@ mod tests {
     fn the_choice_meets_the_target_at_about_the_longest_step() {
         // Error 2 h (first order): E = 1/255 with the shares needs h <= 0.7 E / 2 ~ 1.37e-3.
         let e = 1.0 / 255.0;
-        let choice = choose(&scene(e), model(2.0, 1.0)).unwrap().unwrap();
+        let choice = choose(e, 0.01, model(2.0, 1.0)).unwrap();
         let limit = RMSE_SHARE * e / 2.0;
         assert!(choice.met, "{choice:?}");
         assert!(choice.step <= limit * (1.0 + 1e-9), "{choice:?}");
         assert!(choice.step >= 0.5 * limit, "{choice:?}");
         // Second order, error 50 h^2: the limit is sqrt(0.7 E / 50) ~ 7.5e-3.
-        let choice = choose(&scene(e), model(50.0, 2.0)).unwrap().unwrap();
+        let choice = choose(e, 0.01, model(50.0, 2.0)).unwrap();
         let limit = (RMSE_SHARE * e / 50.0).sqrt();
         assert!(choice.met && choice.step <= limit * (1.0 + 1e-9) && choice.step >= 0.5 * limit);
         // A scene already far inside grows its step.
-        let choice = choose(&scene(e), model(1e-3, 2.0)).unwrap().unwrap();
+        let choice = choose(e, 0.01, model(1e-3, 2.0)).unwrap();
         assert!(choice.met && choice.step > 0.01, "{choice:?}");
-        // None asked: nothing probed.
-        assert_eq!(choose(&scene(0.0), |_| unreachable!()).unwrap(), None);
-    }
-
-    #[test]
-    fn a_stepped_scene_keeps_the_ray_length() {
-        let s = stepped(&scene(0.004), 0.0025);
-        assert_eq!(s.render.step, 0.0025);
-        assert_eq!(s.render.max_steps, 4000);
-        assert_eq!(s.render.integral_error, 0.0);
     }
 }

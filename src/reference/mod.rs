@@ -33,7 +33,7 @@ use crate::render::skipping::{
 };
 use crate::render::{Pass, stride};
 use crate::scene::camera::{View, intersect_unit_box, jitter};
-use crate::scene::{Classification, Mode, Scene};
+use crate::scene::{Classification, Mode, Scene, steps};
 use crate::transfer::Lut;
 use crate::transfer::preint::PreintTable;
 use crate::volume::Volume;
@@ -329,7 +329,7 @@ pub fn render_with_adaptive_policy(
     policy: AdaptivePolicy,
 ) -> Frame {
     if let Some(choice) = integral_choice(scene, volume) {
-        return Reference::new(&integral::stepped(scene, choice.step), volume).render();
+        return Reference::new(&steps::stepped(scene, choice.step), volume).render();
     }
     let reference = Reference::with_adaptive_policy(scene, volume, policy);
     if policy == AdaptivePolicy::WherePays && reference.bricks.is_none() {
@@ -344,20 +344,37 @@ pub fn render_with_adaptive_policy(
 /// The step `scene`'s `render.integral_error` takes (`policy::integral`), judged on this
 /// reference's own probes; `None` where it asks for none.
 pub fn integral_choice(scene: &Scene, volume: &Volume) -> Option<integral::Choice> {
-    let probe = |s: &Scene| Ok(Reference::new(s, volume).render());
+    if !steps::integral_applies(scene) {
+        return None;
+    }
+    let r = &scene.render;
     // The reference renders without failing.
-    integral::choose(scene, probe).ok().flatten()
+    integral::choose(r.integral_error, r.step, probe_at(scene, volume)).ok()
 }
 
-/// The estimated error against the integral of `scene`'s image at its own step
-/// (`policy::integral::estimate_scene`, on this reference's probes).
+/// Draws `scene`'s probes at a step on this reference.
+fn probe_at<'a>(
+    scene: &'a Scene,
+    volume: &'a Volume,
+) -> impl FnMut(f64) -> crate::error::Result<Frame> + 'a {
+    let size = integral::probe_size(scene.camera.width, scene.camera.height);
+    move |step| Ok(Reference::new(&steps::probe(scene, step, size), volume).render())
+}
+
+/// The estimated error against the integral of `scene`'s image, at its own step or the one
+/// its `integral_error` chose (`policy::integral::estimate_at`, on this reference's probes).
 pub fn estimate_error(scene: &Scene, volume: &Volume) -> integral::Estimate {
-    let probe = |s: &Scene| Ok(Reference::new(s, volume).render());
-    integral::estimate_scene(scene, probe).unwrap_or(integral::Estimate {
-        rmse: f64::INFINITY,
-        p99: f64::INFINITY,
-        order: 0.0,
-    })
+    if let Some(choice) = integral_choice(scene, volume) {
+        return choice.estimate;
+    }
+    // The reference renders without failing.
+    integral::estimate_at(scene.render.step, probe_at(scene, volume)).unwrap_or(
+        integral::Estimate {
+            rmse: f64::INFINITY,
+            p99: f64::INFINITY,
+            order: 0.0,
+        },
+    )
 }
 
 /// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this

@@ -7,7 +7,7 @@ use super::{OutputFormat, Pass, Renderer};
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::policy::integral::{self, Choice, Estimate};
-use crate::scene::Scene;
+use crate::scene::{Scene, steps};
 
 impl Renderer {
     /// The step `scene`'s `render.integral_error` takes, on probes this renderer draws (once
@@ -17,7 +17,7 @@ impl Renderer {
     /// # Errors
     /// As [`Renderer::render`].
     pub fn integral_choice(&mut self, scene: &Scene) -> Result<Option<Choice>> {
-        if !integral::applies(scene) {
+        if !steps::integral_applies(scene) {
             return Ok(None);
         }
         // A moving view keeps the choice of the scene it moves from.
@@ -27,15 +27,17 @@ impl Renderer {
             return Ok(Some(*choice));
         }
         let pass = Pass::for_scene(scene);
-        let choice = integral::choose(scene, |probe| self.probe(probe, pass))?;
-        if let Some(c) = choice {
-            self.integral_choice = Some((scene.clone(), c));
-        }
-        Ok(choice)
+        let size = integral::probe_size(scene.camera.width, scene.camera.height);
+        let r = &scene.render;
+        let choice = integral::choose(r.integral_error, r.step, |step| {
+            self.probe(&steps::probe(scene, step, size), pass)
+        })?;
+        self.integral_choice = Some((scene.clone(), choice));
+        Ok(Some(choice))
     }
 
     /// The estimated error against the integral of `scene`'s image at its own step, or at the
-    /// step `integral_error` chose (`policy::integral::estimate_scene`, on this renderer's
+    /// step `integral_error` chose (`policy::integral::estimate_at`, on this renderer's
     /// probes).
     ///
     /// # Errors
@@ -45,14 +47,17 @@ impl Renderer {
             return Ok(choice.estimate);
         }
         let pass = Pass::for_scene(scene);
-        integral::estimate_scene(scene, |probe| self.probe(probe, pass))
+        let size = integral::probe_size(scene.camera.width, scene.camera.height);
+        integral::estimate_at(scene.render.step, |step| {
+            self.probe(&steps::probe(scene, step, size), pass)
+        })
     }
 
     /// The scene a frame of `scene` draws where it asks for steps against the integral.
     pub(super) fn integral_scene(&mut self, scene: &Scene) -> Result<Option<Scene>> {
         Ok(self
             .integral_choice(scene)?
-            .map(|c| integral::stepped(scene, c.step)))
+            .map(|c| steps::stepped(scene, c.step)))
     }
 
     /// One probe: `scene` with `pass` in the probe target, read back as RGBA32F.

@@ -9,6 +9,7 @@
 
 pub mod camera;
 mod file;
+pub mod steps;
 
 use std::path::{Path, PathBuf};
 
