@@ -19,7 +19,9 @@
 //! (`E` times [`RMSE_SHARE`], `4 E` times [`P99_SHARE`]) at the fitted order,
 //! `h' = h (target / estimate)^(1/p)` bounded to [`MAX_SHRINK`] and [`MAX_GROWTH`] per move;
 //! it is estimated in turn (two more probes, `h'` and `h'/2`, at the order already fitted),
-//! and so on for at most [`MAX_MOVES`] moves. The longest step whose estimate met the targets
+//! and so on for at most [`MAX_MOVES`] moves; once a step met the targets and a longer one
+//! failed, a prediction outside that bracket is replaced by its geometric middle, and the
+//! search ends when the bracket is within [`BRACKET`]. The longest step whose estimate met the targets
 //! is taken; where none did, the shortest estimated. DVR's steps keep the scene's opacity
 //! correction (SPEC §3c asks for it), so every step converges to the same integral.
 //!
@@ -44,7 +46,9 @@ pub const RMSE_SHARE: f64 = 0.7;
 pub const P99_SHARE: f64 = 0.7;
 
 /// Moves of the search after the first estimate.
-pub const MAX_MOVES: usize = 3;
+pub const MAX_MOVES: usize = 4;
+/// The search stops once the longest step met and the shortest failed are this close.
+pub const BRACKET: f64 = 1.2;
 /// The most a move lengthens the step.
 pub const MAX_GROWTH: f64 = 8.0;
 /// The most a move shortens it.
@@ -181,13 +185,30 @@ pub fn choose(e: f64, h0: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> 
         let next = (h * (0.9 * ratio).powf(1.0 / order))
             .clamp(h * MAX_SHRINK, h * MAX_GROWTH)
             .max(h0 * MIN_SHARE);
-        let best_met = tried
+        // The longest step met and the shortest failed above it bracket the answer: a
+        // prediction outside the bracket is replaced by the bracket's geometric middle.
+        let lo = tried
             .iter()
             .filter(|(_, t)| t.meets(e))
             .map(|(s, _)| *s)
             .fold(0.0, f64::max);
+        let hi = tried
+            .iter()
+            .filter(|(s, t)| *s > lo && !t.meets(e))
+            .map(|(s, _)| *s)
+            .fold(f64::INFINITY, f64::min);
+        if hi <= lo * BRACKET {
+            break;
+        }
+        let next = if next > lo && next < hi {
+            next
+        } else if lo > 0.0 && hi.is_finite() {
+            (lo * hi).sqrt()
+        } else {
+            next
+        };
         // Nothing to gain: a step no longer than one already met, or the one just estimated.
-        if next <= best_met || (next - h).abs() <= 1e-3 * h {
+        if next <= lo || (next - h).abs() <= 1e-3 * h {
             break;
         }
         let (a, b) = (probes.at(next)?, probes.at(next / 2.0)?);
