@@ -22,7 +22,8 @@ pub struct Args {
     #[arg(long, default_value = "0.002:0.05:7")]
     steps: String,
     /// Comma-separated methods: plain, corrected, preintegrated, preintegrated2 (CPU only),
-    /// plain-jitter, corrected-jitter, preintegrated-jitter (DVR scenes); iso-r0, iso-r4,
+    /// plain-jitter, corrected-jitter, preintegrated-jitter, integral-1 and integral-4
+    /// (`render.integral_error` 1/255 and 4/255 from each step; DVR scenes); iso-r0, iso-r4,
     /// iso-exact (iso).
     #[arg(long, default_value = "plain,corrected,preintegrated")]
     methods: String,

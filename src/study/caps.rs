@@ -159,6 +159,10 @@ pub fn order_cap(o: &OrderFit, boundaries: Boundaries) -> String {
         Method::Preintegrated2 => "the field's trilinear kinks (C0 across voxel-centre \
              planes): 2 on voxel data, 3 on a smooth field"
             .to_string(),
+        Method::Integral1 | Method::Integral4 => {
+            "none: it chooses its own step (the study's step is where its search starts)"
+                .to_string()
+        }
         Method::IsoR0 | Method::IsoR4 | Method::IsoExact => "-".to_string(),
     };
     if dropped > 0 {

@@ -48,7 +48,7 @@ pub fn font_status() -> std::result::Result<(), String> {
 
 /// The colour a method is drawn in (the same in every chart).
 fn color(method: Method) -> RGBColor {
-    const PALETTE: [RGBColor; 10] = [
+    const PALETTE: [RGBColor; 12] = [
         RGBColor(214, 39, 40),
         RGBColor(31, 119, 180),
         RGBColor(44, 160, 44),
@@ -59,6 +59,8 @@ fn color(method: Method) -> RGBColor {
         RGBColor(227, 119, 194),
         RGBColor(127, 127, 127),
         RGBColor(188, 189, 34),
+        RGBColor(0, 0, 0),
+        RGBColor(90, 90, 90),
     ];
     let i = Method::ALL.iter().position(|m| *m == method).unwrap_or(0);
     PALETTE[i % PALETTE.len()]

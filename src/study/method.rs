@@ -31,6 +31,11 @@ pub enum Method {
     CorrectedJitter,
     /// `Preintegrated` with jittered ray starts.
     PreintegratedJitter,
+    /// `Corrected` with `render.integral_error` 1/255 (SPEC 3c): the renderer chooses the
+    /// step; the study's step is where its search starts.
+    Integral1,
+    /// The same at 4/255.
+    Integral4,
     /// Isosurface, no refinement, the sampler's gradient.
     IsoR0,
     /// Isosurface, 4 bisection halvings, the sampler's gradient.
@@ -41,7 +46,7 @@ pub enum Method {
 
 impl Method {
     /// Every method, in chart order.
-    pub const ALL: [Method; 10] = [
+    pub const ALL: [Method; 12] = [
         Method::Plain,
         Method::Corrected,
         Method::Preintegrated,
@@ -49,6 +54,8 @@ impl Method {
         Method::PlainJitter,
         Method::CorrectedJitter,
         Method::PreintegratedJitter,
+        Method::Integral1,
+        Method::Integral4,
         Method::IsoR0,
         Method::IsoR4,
         Method::IsoExact,
@@ -64,6 +71,8 @@ impl Method {
             Method::PlainJitter => "plain-jitter",
             Method::CorrectedJitter => "corrected-jitter",
             Method::PreintegratedJitter => "preintegrated-jitter",
+            Method::Integral1 => "integral-1",
+            Method::Integral4 => "integral-4",
             Method::IsoR0 => "iso-r0",
             Method::IsoR4 => "iso-r4",
             Method::IsoExact => "iso-exact",
@@ -92,6 +101,15 @@ impl Method {
             Method::Corrected | Method::CorrectedJitter => Some(1.0),
             Method::Preintegrated | Method::PreintegratedJitter => Some(2.0),
             Method::Preintegrated2 => Some(3.0),
+            _ => None,
+        }
+    }
+
+    /// The `render.integral_error` the method sets, for the methods that set one.
+    pub fn integral_error(self) -> Option<f64> {
+        match self {
+            Method::Integral1 => Some(1.0 / 255.0),
+            Method::Integral4 => Some(4.0 / 255.0),
             _ => None,
         }
     }
@@ -138,6 +156,7 @@ impl Method {
         // A study measures each method at the step it names: no adaptive steps (SPEC 3b), which
         // would take longer ones (the presets turn them on).
         s.render.adaptive_error = 0.0;
+        s.render.integral_error = 0.0;
         let reference_step = scene
             .render
             .opacity_correction
@@ -151,6 +170,10 @@ impl Method {
             Method::PlainJitter => (None, false, true),
             Method::CorrectedJitter => (corrected, false, true),
             Method::PreintegratedJitter => (corrected, true, true),
+            Method::Integral1 | Method::Integral4 => {
+                s.render.integral_error = self.integral_error().unwrap_or(0.0);
+                (corrected, false, false)
+            }
             Method::IsoR0 | Method::IsoR4 | Method::IsoExact => {
                 s.iso.refine_steps = if self == Method::IsoR0 { 0 } else { 4 };
                 s.iso.gradient_filter = if self == Method::IsoExact {
@@ -205,6 +228,7 @@ pub fn ground_truth_scene(scene: &Scene, min_step: f64, divisor: f64) -> Result<
     s.render.jitter = false;
     s.render.preintegrated = false;
     s.render.adaptive_error = 0.0;
+    s.render.integral_error = 0.0;
     // The fine step must not run out of samples on the longest ray (a diagonal of the box).
     s.render.max_steps = s.render.max_steps.max((4.0 / s.render.step).ceil() as u32);
     match s.render.mode {
