@@ -163,3 +163,65 @@ fn bad_input_gives_one_line_and_no_panic() {
     let run = vkvol().args(["render", "--repeat", "0"]).output().unwrap();
     assert!(!run.status.success());
 }
+
+/// `render.integral_error` says what it chose and `--estimate-error` prints the estimate, on
+/// the GPU and on the reference; a DVR scene without opacity correction is refused in one line.
+#[test]
+fn integral_error_prints_its_step_and_the_estimate() {
+    let scene = tmp("integral.json");
+    let text = |render: &str| {
+        format!(
+            r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 24}}}},
+                "camera": {{"width": 24, "height": 24}}, "render": {{{render}}}}}"#
+        )
+    };
+    std::fs::write(
+        &scene,
+        text(r#""integral_error": 0.004, "opacity_correction": {"reference_step": 0.01}"#),
+    )
+    .unwrap();
+    let mut sides = vec![vec!["--reference"]];
+    if !gpu_skipped() {
+        sides.push(vec!["--validate"]);
+    }
+    for side in sides {
+        let mut cmd = vkvol();
+        if side[0] == "--validate" {
+            cmd.arg("--validate");
+        }
+        cmd.arg("render").arg(&scene).arg("--estimate-error");
+        if side[0] == "--reference" {
+            cmd.arg("--reference");
+        }
+        let run = cmd.arg("--out").arg(tmp("integral.png")).output().unwrap();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(
+            run.status.success(),
+            "{side:?}: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        assert!(
+            stdout.contains("integral_error 1.02/255: step ") && stdout.contains(" probes"),
+            "{side:?}: {stdout}"
+        );
+        assert!(
+            stdout.contains("estimated error against the integral: RMSE ")
+                && stdout.contains("Richardson"),
+            "{side:?}: {stdout}"
+        );
+    }
+    std::fs::write(&scene, text(r#""integral_error": 0.004"#)).unwrap();
+    let run = vkvol()
+        .args(["render", "--reference", "--out"])
+        .arg(tmp("integral_bad.png"))
+        .arg(&scene)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(
+        stderr.contains("render.integral_error") && stderr.contains("opacity_correction"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+}
