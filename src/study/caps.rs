@@ -165,6 +165,9 @@ pub fn order_cap(o: &OrderFit, boundaries: Boundaries) -> String {
         }
         Method::IsoR0 | Method::IsoR4 | Method::IsoExact => "-".to_string(),
     };
+    if o.fit.is_none() {
+        why = format!("no fit (fewer than 3 steps between the floor and saturation); else {why}");
+    }
     if dropped > 0 {
         why.push_str(&format!(
             "; the floor {:.1e} dropped its {dropped} smallest step{}",
