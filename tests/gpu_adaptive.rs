@@ -277,6 +277,8 @@ fn adaptive_holds_the_bound_on_real_presets() {
         scene.camera.width = 96;
         scene.camera.height = 96;
         scene.render.adaptive_error = 0.0;
+        // The presets that choose their steps against the integral (SPEC 3c) instead.
+        scene.render.integral_error = 0.0;
         let volume = vkvol::load_scene_volume(&scene).unwrap();
         let Some(mut r) = renderer() else { return };
         let lattice = gpu_render(&mut r, &scene, &volume);

@@ -4,9 +4,12 @@
 use super::{Mode, Scene};
 
 /// Whether `scene` asks for steps against the integral (`render.integral_error > 0` on a DVR
-/// or MIP scene).
+/// or MIP scene). A scene edited past validation (the viewer's pre-integration or adaptive
+/// steps box ticked on such a preset) takes what it ticked: not with pre-integration, whose
+/// table is built per step, nor with `adaptive_error`.
 pub fn integral_applies(scene: &Scene) -> bool {
-    scene.render.integral_error > 0.0 && scene.render.mode != Mode::Iso
+    let r = &scene.render;
+    r.integral_error > 0.0 && r.mode != Mode::Iso && !r.preintegrated && r.adaptive_error == 0.0
 }
 
 /// `scene` at `step` on the lattice: `integral_error` off, as long a ray as the scene allows
