@@ -137,6 +137,22 @@ impl Error {
         }
     }
 
+    /// Whether this error means the machine has no Vulkan to draw with: no loader, no driver
+    /// (`vkCreateInstance` answers `VK_ERROR_INCOMPATIBLE_DRIVER` or
+    /// `VK_ERROR_INITIALIZATION_FAILED`), or no device. A device named but not found is also
+    /// [`Error::NoDevice`]: callers that honour a name check for it first.
+    pub fn means_no_vulkan(&self) -> bool {
+        /// `VK_ERROR_INITIALIZATION_FAILED`, `VK_ERROR_INCOMPATIBLE_DRIVER`.
+        const NO_DRIVER: [i32; 2] = [-3, -9];
+        match self {
+            Error::Loader(_) | Error::NoDevice(_) => true,
+            Error::Vulkan { call, result } => {
+                *call == "vkCreateInstance" && NO_DRIVER.contains(&result.raw)
+            }
+            _ => false,
+        }
+    }
+
     /// Builds an [`Error::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         Error::Io {

@@ -259,7 +259,9 @@ impl Lut {
     pub fn sample(&self, d: f64) -> [f64; 4] {
         let n = self.entries.len();
         let x = (d * n as f64 - 0.5).clamp(0.0, (n - 1) as f64);
-        let i = (x.floor() as usize).min(n - 1);
+        // `x` is clamped to [0, n - 1] (NaN casts to 0 either way), so the cast is its floor,
+        // without a call to libm's floor.
+        let i = (x as usize).min(n - 1);
         let j = (i + 1).min(n - 1);
         let w = x - i as f64;
         let (a, b) = (self.entries[i], self.entries[j]);

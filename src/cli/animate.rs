@@ -3,6 +3,7 @@
 //! (`frames/%03d.png`).
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Result, bail};
@@ -11,9 +12,10 @@ use vkvol::frame::Frame;
 use vkvol::output::{self, ImageKind, OutputDesc};
 use vkvol::render::{OutputFormat, Renderer};
 use vkvol::scene::{Scene, camera};
+use vkvol::vk::Device;
 use vkvol::volume::Volume;
 
-use super::{GpuArgs, check_validation, progress};
+use super::{check_validation, progress};
 
 /// The most frames one animation may have.
 pub const MAX_FRAMES: usize = 3600;
@@ -93,28 +95,27 @@ pub fn check_out(out: &Path, animation: Animation) -> Result<()> {
     Ok(())
 }
 
-/// Renders and writes the animation.
-#[allow(clippy::too_many_arguments)]
+/// Renders and writes the animation, on `device`, or on the CPU reference without one.
 pub fn run(
-    gpu: &GpuArgs,
+    device: Option<Arc<Device>>,
     scene: &Scene,
     volume: &Volume,
     animation: Animation,
     out: &Path,
     desc: &OutputDesc,
     frame_ms: u32,
-    reference: bool,
 ) -> Result<()> {
+    let reference = device.is_none();
     let n = animation.frames();
     let gif = output::frame_path(out, 0).is_none();
-    let mut gpu_state = if reference {
-        None
-    } else {
-        let device = gpu.open()?;
-        let mut renderer = Renderer::new(&device)?;
-        // The one upload: every frame reuses the volume on the GPU.
-        renderer.upload_volume(volume)?;
-        Some((device, renderer))
+    let mut gpu_state = match device {
+        None => None,
+        Some(device) => {
+            let mut renderer = Renderer::new(&device)?;
+            // The one upload: every frame reuses the volume on the GPU.
+            renderer.upload_volume(volume)?;
+            Some((device, renderer))
+        }
     };
     let format = if desc.bits16 || output::image_kind(out).ok() == Some(ImageKind::Exr) {
         OutputFormat::Rgba32f

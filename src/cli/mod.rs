@@ -31,7 +31,46 @@ pub struct GpuArgs {
     pub validate: bool,
 }
 
+/// The command that installs the GPU path on Debian and Ubuntu (the loader and lavapipe).
+pub const INSTALL_VULKAN: &str = "sudo apt-get install -y mesa-vulkan-drivers libvulkan1";
+
+/// The `--device` name that picks the CPU reference renderer (`vkvol render` only).
+pub const REFERENCE_DEVICE: &str = "reference";
+
 impl GpuArgs {
+    /// Whether `--device reference` (or `VKVOL_DEVICE=reference`) asks for the CPU reference.
+    pub fn wants_reference(&self) -> bool {
+        let named = self
+            .device
+            .clone()
+            .or_else(|| std::env::var("VKVOL_DEVICE").ok());
+        named.is_some_and(|n| n.eq_ignore_ascii_case(REFERENCE_DEVICE))
+    }
+
+    /// Opens the device, or `None` where the CPU reference draws instead: asked for with
+    /// `--device reference`, or no Vulkan here (no loader, no driver, no device, and none was
+    /// named), which it says in one line with the command that installs the GPU path.
+    pub fn open_or_reference(&self) -> Result<Option<Arc<Device>>> {
+        if self.wants_reference() {
+            return Ok(None);
+        }
+        let named = self.device.is_some() || std::env::var_os("VKVOL_DEVICE").is_some();
+        match self.open() {
+            Ok(device) => Ok(Some(device)),
+            Err(e) => match e.downcast_ref::<Error>() {
+                Some(cause) if cause.means_no_vulkan() && !named && !self.validate => {
+                    eprintln!(
+                        "vkvol: no Vulkan here ({}): drawing with the CPU reference renderer; \
+                         for the GPU path: {INSTALL_VULKAN}",
+                        short_cause(cause)
+                    );
+                    Ok(None)
+                }
+                _ => Err(e),
+            },
+        }
+    }
+
     /// Opens the device these options ask for.
     pub fn open(&self) -> Result<Arc<Device>> {
         Ok(Device::new(&DeviceDesc {
@@ -39,6 +78,15 @@ impl GpuArgs {
             name: self.device.clone(),
             ..Default::default()
         })?)
+    }
+}
+
+/// Why there is no Vulkan, in a few words (the loader's own message is long).
+fn short_cause(e: &Error) -> String {
+    match e {
+        Error::Loader(_) => "no libvulkan.so.1".into(),
+        Error::NoDevice(_) => "no device".into(),
+        _ => "no driver".into(),
     }
 }
 

@@ -25,7 +25,8 @@ pub struct Args {
     /// Output image: `.png`, `.exr` (float); animations `.gif` or a pattern `frames/%03d.png`.
     #[arg(long, short, default_value = "out.png")]
     out: PathBuf,
-    /// Render on the CPU reference renderer (f64) instead of the GPU.
+    /// Render on the CPU reference renderer (f64) instead of the GPU (as `--device reference`;
+    /// also where this machine has no Vulkan).
     #[arg(long)]
     reference: bool,
     /// Time the pass: N dispatches after a warm-up; prints `gpu_ms_median=<ms> samples=<n>`.
@@ -320,20 +321,20 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         Some(v) if args.downsample.is_none() => v,
         _ => vkvol::load_scene_volume(&scene)?,
     };
+    // The GPU where there is one; the CPU reference when asked (`--reference`, `--device
+    // reference`) or where this machine has no Vulkan (said in one line).
+    let device = match args.reference {
+        true => None,
+        false => gpu.open_or_reference()?,
+    };
+    if device.is_none() && args.repeat.is_some() {
+        bail!("--repeat times GPU dispatches: it needs a Vulkan device");
+    }
     announce_slow(&scene, volume.extent());
     if let Some(a) = animation {
-        return animate::run(
-            gpu,
-            &scene,
-            &volume,
-            a,
-            &args.out,
-            &desc,
-            args.frame_ms,
-            args.reference,
-        );
+        return animate::run(device, &scene, &volume, a, &args.out, &desc, args.frame_ms);
     }
-    if args.reference {
+    let Some(device) = device else {
         let cpu_method = match &args.method {
             Some(name) => Some(name.parse::<vkvol::study::method::Method>()?),
             None => None,
@@ -351,8 +352,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
         return Ok(());
-    }
-    let device = gpu.open()?;
+    };
     let mut renderer = Renderer::new(&device)?;
     renderer.upload_volume(&volume)?;
     let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {

@@ -3,11 +3,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow, bail};
 
 use vkvol::viewer::{self, ViewerOptions};
 
-use super::GpuArgs;
+use super::{GpuArgs, INSTALL_VULKAN};
 
 /// Arguments of `vkvol view`.
 #[derive(clap::Args, Debug)]
@@ -42,6 +42,12 @@ pub struct Args {
 
 /// Runs `vkvol view`.
 pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
+    if gpu.wants_reference() {
+        bail!(
+            "--device reference: the viewer needs Vulkan (`vkvol render --device reference` \
+             draws on the CPU)"
+        );
+    }
     let mut script = match &args.script {
         Some(path) => std::fs::read_to_string(path)
             .with_context(|| format!("reading the script {}", path.display()))?,
@@ -68,6 +74,12 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device: gpu.device.clone(),
         hide_overlay: args.no_overlay,
         volumes_dir: args.volumes,
-    })?;
-    Ok(())
+    })
+    .map_err(|e| match e.means_no_vulkan() && gpu.device.is_none() {
+        true => anyhow!(
+            "the viewer needs Vulkan ({e}); install it with `{INSTALL_VULKAN}` \
+             (`vkvol render` draws without it, on the CPU)"
+        ),
+        false => e.into(),
+    })
 }

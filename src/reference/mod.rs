@@ -282,13 +282,26 @@ impl<'a> Reference<'a> {
             return self.dvr_adaptive(ray, bricks);
         }
         let r = &self.scene.render;
+        // Opacity correction's exponent, `None` where it is 1: `x^1 = x` in IEEE 754, so the
+        // image is the same bit for bit without `powf` (the default scene's steps). A branch
+        // inside one expression would not do: the compiler folds it back into the call.
+        let exponent = r
+            .opacity_correction
+            .as_ref()
+            .map(|oc| r.step / oc.reference_step)
+            .filter(|&e| e != 1.0);
         let mut color = [0.0; 3];
         let mut alpha = 0.0;
         self.march(ray, |t, u, d| {
             let c = self.lit(self.classify(d), u, t, ray);
-            let a = match &r.opacity_correction {
-                Some(oc) => 1.0 - (1.0 - c[3]).powf(r.step / oc.reference_step),
-                None => c[3],
+            if c[3] == 0.0 {
+                // A clear sample adds exactly 0 to colour and opacity.
+                return true;
+            }
+            let a = match (&r.opacity_correction, exponent) {
+                (Some(_), Some(e)) => 1.0 - (1.0 - c[3]).powf(e),
+                (Some(_), None) => 1.0 - (1.0 - c[3]),
+                (None, _) => c[3],
             };
             for i in 0..3 {
                 color[i] += (1.0 - alpha) * c[i] * a;

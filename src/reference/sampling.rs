@@ -1,10 +1,12 @@
 //! Trilinear density with exact f64 weights (SPEC §2); for accuracy studies, optionally the
 //! analytic field a synthetic volume was sampled from.
 
+use std::sync::OnceLock;
+
 use glam::DVec3;
 
-use crate::volume::Volume;
 use crate::volume::synthetic::FieldKind;
+use crate::volume::{Volume, Voxels};
 
 /// A volume seen as a continuous density field over U.
 pub struct Field<'a> {
@@ -13,6 +15,8 @@ pub struct Field<'a> {
     /// Evaluate this field exactly instead of interpolating the voxels (studies of the
     /// methods' order on a density that is smooth along every ray; no GPU pass can do this).
     analytic: Option<FieldKind>,
+    /// [`normalized_values`] of the volume's voxel type.
+    values: &'static [f64],
 }
 
 impl<'a> Field<'a> {
@@ -22,6 +26,7 @@ impl<'a> Field<'a> {
             volume,
             window,
             analytic: None,
+            values: normalized_values(&volume.voxels),
         }
     }
 
@@ -31,6 +36,7 @@ impl<'a> Field<'a> {
             volume,
             window,
             analytic: Some(kind),
+            values: normalized_values(&volume.voxels),
         }
     }
 
@@ -57,14 +63,20 @@ impl<'a> Field<'a> {
         for a in 0..3 {
             let size = f64::from(n[a]);
             let x = (u[a] + 1.0) * 0.5 * size - 0.5;
-            let f = x.floor();
-            w[a] = x - f;
+            let lo = floor_i64(x);
+            w[a] = x - lo as f64;
             let max = (n[a] - 1) as i64;
-            let lo = f as i64;
             i0[a] = lo.clamp(0, max) as u32;
             i1[a] = (lo + 1).clamp(0, max) as u32;
         }
-        let v = |x: u32, y: u32, z: u32| self.volume.at(x, y, z);
+        // `Volume::at`, with the voxel type matched once per sample instead of per voxel and
+        // the division by the type's range read from a table of the same quotients.
+        let volume = self.volume;
+        let values = self.values;
+        let v = |x: u32, y: u32, z: u32| match &volume.voxels {
+            Voxels::U8(v) => values[usize::from(v[volume.index(x, y, z)])],
+            Voxels::U16(v) => values[usize::from(v[volume.index(x, y, z)])],
+        };
         let lerp = |a: f64, b: f64, t: f64| a + t * (b - a);
         let c00 = lerp(v(i0[0], i0[1], i0[2]), v(i1[0], i0[1], i0[2]), w[0]);
         let c10 = lerp(v(i0[0], i1[1], i0[2]), v(i1[0], i1[1], i0[2]), w[0]);
@@ -77,5 +89,49 @@ impl<'a> Field<'a> {
     pub fn density(&self, u: DVec3) -> f64 {
         let [lo, hi] = self.window;
         ((self.value(u) - lo) / (hi - lo)).clamp(0.0, 1.0)
+    }
+}
+
+/// Every stored value's normalized value, `Voxels::normalized`'s quotient, by stored value:
+/// built once per voxel type.
+fn normalized_values(voxels: &Voxels) -> &'static [f64] {
+    static U8: OnceLock<Vec<f64>> = OnceLock::new();
+    static U16: OnceLock<Vec<f64>> = OnceLock::new();
+    match voxels {
+        Voxels::U8(_) => U8.get_or_init(|| {
+            let v = Voxels::U8((0..=u8::MAX).collect());
+            (0..v.len()).map(|i| v.normalized(i)).collect()
+        }),
+        Voxels::U16(_) => U16.get_or_init(|| {
+            let v = Voxels::U16((0..=u16::MAX).collect());
+            (0..v.len()).map(|i| v.normalized(i)).collect()
+        }),
+    }
+}
+
+/// `x.floor() as i64`, without libm's `floor` call (the reference's hottest lines): the cast
+/// truncates, one down where that rounded up. Exact for every `|x| < 2^53`; positions in U
+/// keep texel coordinates far inside that.
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x { t - 1 } else { t }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::floor_i64;
+
+    #[test]
+    fn floor_i64_is_floor() {
+        for x in [
+            -2.5, -2.0, -1.0, -0.5, -1e-300, -0.0, 0.0, 1e-300, 0.5, 1.0, 63.5, 64.0, 1e12,
+        ] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        let mut x = -70.0;
+        while x < 70.0 {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+            x += 0.0137;
+        }
     }
 }
