@@ -50,6 +50,12 @@ const uint FLAG_CLEAR = 8192u;
 const uint FLAG_COUNT = 16384u;
 const uint FLAG_CELL_GRADIENT = 32768u;
 const uint FLAG_GRADIENT_DENSITY = 65536u;
+const uint FLAG_BLUE_NOISE = 131072u;
+
+// Binding 12: the blue-noise tile (src/scene/jitter.rs), R32_SFLOAT 64 x 64, read texel by
+// texel with FLAG_BLUE_NOISE (SPEC 3's "blue_noise").
+layout(set = 0, binding = 12) uniform texture2D blue_noise_tex;
+const uint BLUE_NOISE_TILE = 64u;
 
 // Binding 6: per brick, (min, max) of its normalized voxel values with a one-voxel apron and
 // the largest neighbouring-voxel difference there, w unused (written by minmax.comp once per
@@ -111,9 +117,11 @@ struct Params {
     float gradient_opacity_scale;  // 1 / (hi - lo)
     float adaptive_error;   // a ray's error budget: SPEC 3b's E times BUDGET_PER_ERROR (skipping.rs)
     float clear_below;      // DVR: a sample with d <= this adds nothing (threshold, LUT opacity 0)
-    float pad1;
-    float pad2;
-    float pad3;
+    // Progressive refinement: the frame reads the noise this many pixels on, then adds the
+    // rotation modulo 1 (0, 0, 0 for the scene's own image; src/scene/jitter.rs FrameOffset).
+    uint jitter_shift_x;
+    uint jitter_shift_y;
+    float jitter_rotation;
 };
 
 // Read through an index the host pushes (always 0), not at constant offsets. On lavapipe a
@@ -168,10 +176,14 @@ bool setup_ray(uvec2 pix, out Ray ray) {
     vec3 t_hi = max(ta, tb);
     ray.t_enter = max(max(max(t_lo.x, t_lo.y), t_lo.z), 0.0);
     ray.t_exit = min(min(t_hi.x, t_hi.y), t_hi.z);
-    // Interleaved gradient noise (Jimenez 2014), SPEC 3.
-    ray.jitter = (scene_flags & FLAG_JITTER) != 0u
-        ? fract(52.9829189 * fract(0.06711056 * float(pix.x) + 0.00583715 * float(pix.y)))
-        : 0.0;
+    // SPEC 3: interleaved gradient noise (Jimenez 2014), or the blue-noise tile, read at the
+    // frame's shift and rotated by its rotation (both 0 outside progressive refinement).
+    uvec2 q = pix + uvec2(p.jitter_shift_x, p.jitter_shift_y);
+    float noise = (scene_flags & FLAG_BLUE_NOISE) != 0u
+        ? texelFetch(sampler2D(blue_noise_tex, linear_clamp),
+                     ivec2(q % uvec2(BLUE_NOISE_TILE)), 0).r
+        : fract(52.9829189 * fract(0.06711056 * float(q.x) + 0.00583715 * float(q.y)));
+    ray.jitter = (scene_flags & FLAG_JITTER) != 0u ? fract(noise + p.jitter_rotation) : 0.0;
     return ray.t_enter < ray.t_exit;
 }
 

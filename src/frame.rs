@@ -197,3 +197,55 @@ pub fn difference_image(a: &Frame, b: &Frame, gain: f32) -> Frame {
             .collect(),
     }
 }
+
+/// A running sum of frames (f64) and its mean.
+#[derive(Default)]
+pub struct Accumulation {
+    sum: Vec<[f64; 4]>,
+    size: (u32, u32),
+    count: u32,
+}
+
+impl Accumulation {
+    /// Adds one frame (the first fixes the size; a frame of another size restarts the sum).
+    pub fn add(&mut self, frame: &Frame) {
+        if self.size != (frame.width, frame.height) || self.sum.len() != frame.pixels.len() {
+            self.sum = vec![[0.0; 4]; frame.pixels.len()];
+            self.size = (frame.width, frame.height);
+            self.count = 0;
+        }
+        for (s, p) in self.sum.iter_mut().zip(&frame.pixels) {
+            for c in 0..4 {
+                s[c] += f64::from(p[c]);
+            }
+        }
+        self.count += 1;
+    }
+
+    /// Frames added.
+    pub fn count(&self) -> u32 {
+        self.count
+    }
+
+    /// The mean frame so far.
+    pub fn mean(&self) -> Frame {
+        let n = f64::from(self.count.max(1));
+        Frame {
+            width: self.size.0,
+            height: self.size.1,
+            pixels: self.sum.iter().map(|s| s.map(|v| (v / n) as f32)).collect(),
+        }
+    }
+
+    /// The mean's largest change, in output levels (`255 |a - b|` over the colour channels),
+    /// from `before` to now: the viewer stops refining when it is under half a level.
+    pub fn change_from(&self, before: &Frame) -> f64 {
+        let now = self.mean();
+        now.pixels
+            .iter()
+            .zip(&before.pixels)
+            .flat_map(|(a, b)| (0..3).map(move |c| (f64::from(a[c]) - f64::from(b[c])).abs()))
+            .fold(0.0, f64::max)
+            * 255.0
+    }
+}

@@ -112,7 +112,7 @@ fn volume_block_errors() {
 fn a_scene_round_trips_through_json() {
     let mut scene = Scene::builtin_default();
     scene.clip.enabled = true;
-    scene.render.jitter = true;
+    scene.render.jitter = vkvol::scene::Jitter::Ign;
     let back = Scene::from_json(&scene.to_json(), scene.base_dir.clone()).expect("reads back");
     assert_eq!(back, scene);
 }

@@ -10,6 +10,7 @@ use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
 use vkvol::render::{OutputFormat, Pass, Renderer, stride};
+use vkvol::scene::jitter::FrameOffset;
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
 
@@ -29,6 +30,10 @@ pub struct Args {
     /// also where this machine has no Vulkan).
     #[arg(long)]
     reference: bool,
+    /// Progressive refinement, headless: the mean of N jittered frames, each reading the
+    /// scene's noise (blue noise where it has none) at its own offset.
+    #[arg(long, value_name = "N")]
+    accumulate: Option<u32>,
     /// Time the pass: N dispatches after a warm-up; prints `gpu_ms_median=<ms> samples=<n>`.
     #[arg(long, value_name = "N")]
     repeat: Option<usize>,
@@ -125,6 +130,9 @@ fn parse_size(text: &str) -> Result<[u32; 2], String> {
     };
     Ok([n(w)?, n(h)?])
 }
+
+/// The most frames `--accumulate` averages.
+const MAX_ACCUMULATE: u32 = 4096;
 
 /// Samples per ray above which a render says it is starting (it may take a while).
 const SLOW_SAMPLES_PER_RAY: f64 = 2000.0;
@@ -249,6 +257,11 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
             .apply(scene, scene.render.step)
             .map_err(|e| flag_error("--method", e))?;
     }
+    if args.accumulate.is_some() && !scene.render.jitter.is_on() {
+        // Frames without jitter are all the same image.
+        scene.render.jitter = vkvol::scene::Jitter::BlueNoise;
+        println!("--accumulate: the scene has no jitter; its frames use blue noise");
+    }
     if args.transparent {
         // Colour is then C alone (premultiplied); the output divides by A where needed.
         scene.background = [0.0; 3];
@@ -261,6 +274,11 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
 fn check_outputs(args: &Args) -> Result<Option<Animation>> {
     if args.repeat == Some(0) {
         bail!("--repeat: must be at least 1");
+    }
+    if let Some(n) = args.accumulate
+        && !(1..=MAX_ACCUMULATE).contains(&n)
+    {
+        bail!("--accumulate: {n} frames is outside [1, {MAX_ACCUMULATE}]");
     }
     if args.bits != 8 && args.bits != 16 {
         bail!("--bits: {} is not 8 or 16", args.bits);
@@ -280,8 +298,11 @@ fn check_outputs(args: &Args) -> Result<Option<Animation>> {
                 animate::MAX_FRAMES
             );
         }
-        if args.repeat.is_some() {
-            bail!("--repeat times one image: not with {}", a.flag());
+        if args.repeat.is_some() || args.accumulate.is_some() {
+            bail!(
+                "--repeat and --accumulate make one image: not with {}",
+                a.flag()
+            );
         }
         animate::check_out(&args.out, a)?;
     } else {
@@ -340,14 +361,15 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             None => None,
         }
         .filter(|m| m.cpu_only());
-        let frame = match cpu_method {
-            Some(_) => vkvol::reference::render_preintegrated(
+        let frame = match (cpu_method, args.accumulate) {
+            (Some(_), _) => vkvol::reference::render_preintegrated(
                 &scene,
                 &volume,
                 vkvol::reference::SegmentModel::Quadratic,
                 None,
             ),
-            None => vkvol::reference::render(&scene, &volume),
+            (None, Some(n)) => vkvol::reference::render_accumulated(&scene, &volume, n),
+            (None, None) => vkvol::reference::render(&scene, &volume),
         };
         output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
@@ -360,7 +382,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     } else {
         OutputFormat::Rgba8
     };
-    let rendered = renderer.render(&scene, format)?;
+    let rendered = match args.accumulate {
+        Some(n) => accumulate(&mut renderer, &scene, n)?,
+        None => renderer.render(&scene, format)?,
+    };
     output::save_frame(&rendered.frame, &args.out, &desc)?;
     println!(
         "wrote {} ({}x{}, {:.3} ms on {}, {} samples)",
@@ -371,6 +396,9 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device.info.name,
         rendered.samples
     );
+    if let Some(n) = args.accumulate {
+        println!("the mean of {n} frames (time and samples: their sums)");
+    }
     if stride::applies(&scene) {
         println!(
             "adaptive steps (adaptive_error {}): {}",
@@ -389,6 +417,29 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     drop(renderer);
     check_validation(device)
+}
+
+/// The mean of `n` frames of `scene`, frame `i` reading its noise at [`FrameOffset::frame`]:
+/// accumulated in f64 from float frames; its time and samples are the sums over the frames.
+fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::render::Rendered> {
+    let mut sum = vkvol::frame::Accumulation::default();
+    let (mut gpu_ms, mut samples, mut flags) = (0.0, 0, 0);
+    for i in 0..n {
+        renderer.set_frame_offset(FrameOffset::frame(i));
+        let one = renderer.render(scene, OutputFormat::Rgba32f);
+        renderer.set_frame_offset(FrameOffset::NONE);
+        let one = one?;
+        sum.add(&one.frame);
+        gpu_ms += one.gpu_ms;
+        samples += one.samples;
+        flags = one.flags;
+    }
+    Ok(vkvol::render::Rendered {
+        frame: sum.mean(),
+        gpu_ms,
+        samples,
+        flags,
+    })
 }
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has

@@ -31,7 +31,8 @@ use crate::render::skipping::{
     AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
 };
 use crate::render::{Pass, stride};
-use crate::scene::camera::{View, intersect_unit_box, jitter};
+use crate::scene::camera::{View, intersect_unit_box};
+use crate::scene::jitter::FrameOffset;
 use crate::scene::{Classification, Mode, Scene};
 use crate::transfer::Lut;
 use crate::transfer::preint::PreintTable;
@@ -51,6 +52,8 @@ pub struct Reference<'a> {
     voxel_gradients: Option<Vec<DVec3>>,
     dims: [u32; 3],
     view: View,
+    /// Where this frame reads its jitter noise ([`FrameOffset::NONE`]: the scene's image).
+    frame_offset: FrameOffset,
 }
 
 /// One ray through the unit cube: `u(t) = eye_unit + t dir_unit`, `t` in world units.
@@ -114,7 +117,14 @@ impl<'a> Reference<'a> {
             voxel_gradients,
             dims: volume.dims,
             view: View::new(scene, volume.extent()),
+            frame_offset: FrameOffset::NONE,
         }
+    }
+
+    /// The same reference reading its jitter noise as accumulated frame `offset` does.
+    pub fn with_frame_offset(mut self, offset: FrameOffset) -> Self {
+        self.frame_offset = offset;
+        self
     }
 
     /// The same reference on the analytic field `kind` instead of the voxels (accuracy
@@ -163,11 +173,7 @@ impl<'a> Reference<'a> {
             dir_world,
             t_enter,
             t_exit,
-            jitter: if self.scene.render.jitter {
-                jitter(px, py)
-            } else {
-                0.0
-            },
+            jitter: self.scene.render.jitter.offset(px, py, self.frame_offset),
         })
     }
 
@@ -348,6 +354,28 @@ pub fn render_with_adaptive_policy(
         }
     }
     reference.render()
+}
+
+/// The mean of `frames` renders of `scene`, frame `i` reading its noise at
+/// [`FrameOffset::frame`]`(i)` (progressive refinement, as the GPU accumulates it: users'
+/// adaptive steps chosen once, on the scene's own image).
+pub fn render_accumulated(scene: &Scene, volume: &Volume, frames: u32) -> Frame {
+    let stride = if Reference::new(scene, volume).bricks.is_some() {
+        1.0
+    } else {
+        probed_stride(scene, volume)
+    };
+    let strided = (stride > 1.0).then(|| stride::strided(scene, stride));
+    let scene = strided.as_ref().unwrap_or(scene);
+    let mut sum = crate::frame::Accumulation::default();
+    for i in 0..frames.max(1) {
+        sum.add(
+            &Reference::new(scene, volume)
+                .with_frame_offset(FrameOffset::frame(i))
+                .render(),
+        );
+    }
+    sum.mean()
 }
 
 /// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this

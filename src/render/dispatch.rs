@@ -297,6 +297,7 @@ impl Renderer {
             )
         })?;
         let mut params = Params::new(scene, volume.shape(), lut);
+        params.set_frame_offset(self.frame_offset);
         params.flags |= extra_flags;
         let empty_fraction = mask.empty_fraction;
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {

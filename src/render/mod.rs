@@ -13,7 +13,7 @@
 //! gradient builders and the uploads are recording functions too, each submitted and waited on
 //! where the data is first needed.
 //!
-//! Every pass shares one binding table (bindings 0 to 7, 11 and 13 declared in `glsl/common.glsl`, 8
+//! Every pass shares one binding table (bindings 0 to 7 and 11 to 13 declared in `glsl/common.glsl`, 8
 //! to 10 by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
 //! the shaders declare):
 //!
@@ -31,6 +31,7 @@
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
 //! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
+//! | 12 | the blue-noise tile, R32_SFLOAT 64 x 64 2D texture ([`crate::scene::jitter`]) |
 //! | 13 | the volume as corner texels, RGBA16UI or RGBA32UI 3D texture ([`VolumeLayout::Corners`]) |
 //!
 //! A volume is uploaded in one layout; the bindings of the others name placeholders, and every
@@ -57,6 +58,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::frame::Frame;
+use crate::scene::jitter::{self, FrameOffset};
 use crate::scene::{Mode, Scene};
 use crate::transfer::Lut;
 use crate::vk::{
@@ -328,6 +330,10 @@ pub struct Renderer {
     volume: Option<GpuVolume>,
     lut: Image,
     lut_baked: Option<Lut>,
+    /// Binding 12: the blue-noise tile, uploaded once.
+    blue_noise: Image,
+    /// Where the next frames read their noise ([`Renderer::set_frame_offset`]).
+    frame_offset: FrameOffset,
     preint: preint::PreintTexture,
     params: Buffer,
     target: Option<Target>,
@@ -347,7 +353,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 13] = [
+const BINDINGS: [(u32, vk::DescriptorType); 14] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -360,6 +366,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 13] = [
     (9, vk::DescriptorType::SAMPLED_IMAGE),
     (10, vk::DescriptorType::STORAGE_IMAGE),
     (11, vk::DescriptorType::SAMPLED_IMAGE),
+    (12, vk::DescriptorType::SAMPLED_IMAGE),
     (13, vk::DescriptorType::SAMPLED_IMAGE),
 ];
 
@@ -388,6 +395,11 @@ impl Renderer {
                 "the output storage image",
             )?;
         }
+        device.require_format(
+            vk::Format::R32_SFLOAT,
+            vk::FormatFeatureFlags::SAMPLED_IMAGE | vk::FormatFeatureFlags::TRANSFER_DST,
+            "the blue-noise tile",
+        )?;
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
         let pipelines = Vec::new();
         let layout = VolumeLayout::from_env()?;
@@ -419,6 +431,21 @@ impl Renderer {
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
         );
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
+        let blue_noise = Image::new(
+            device,
+            &ImageDesc {
+                name: "blue-noise tile",
+                kind: ImageKind::D2(jitter::TILE, jitter::TILE),
+                format: vk::Format::R32_SFLOAT,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
+        set.write_image(
+            12,
+            vk::DescriptorType::SAMPLED_IMAGE,
+            blue_noise.view,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        );
         let preint = preint::PreintTexture::new(device, &set)?;
         let gradient_placeholder = upload::gradient_placeholder(device)?;
         let renderer = Renderer {
@@ -433,6 +460,8 @@ impl Renderer {
             volume: None,
             lut,
             lut_baked: None,
+            blue_noise,
+            frame_offset: FrameOffset::NONE,
             preint,
             params,
             target: None,
@@ -445,7 +474,20 @@ impl Renderer {
             device: device.clone(),
         };
         renderer.point_gradients_at_placeholder();
+        let mut renderer = renderer;
+        upload::upload_image(
+            &renderer.device,
+            &mut renderer.commands,
+            &renderer.blue_noise,
+            bytemuck::cast_slice(jitter::blue_noise()),
+        )?;
         Ok(renderer)
+    }
+
+    /// Makes the next frames read their jitter noise as accumulated frame `offset` does
+    /// (progressive refinement; [`FrameOffset::NONE`], the default, is the scene's image).
+    pub fn set_frame_offset(&mut self, offset: FrameOffset) {
+        self.frame_offset = offset;
     }
 
     /// The device this renderer runs on.

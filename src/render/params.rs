@@ -6,7 +6,8 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::scene::camera::View;
-use crate::scene::{Classification, GradientFilter, Scene};
+use crate::scene::jitter::FrameOffset;
+use crate::scene::{Classification, GradientFilter, Jitter, Scene};
 use crate::transfer::Lut;
 
 /// Clip plane on.
@@ -53,6 +54,9 @@ pub const FLAG_CELL_GRADIENT: u32 = 32768;
 /// renderer where that channel holds the data to within a sixteenth of an 8-bit step
 /// ([`density_in_gradients`]).
 pub const FLAG_GRADIENT_DENSITY: u32 = 65536;
+/// With `FLAG_JITTER`: the offsets come from the blue-noise tile (binding 12) instead of
+/// interleaved gradient noise (`render.jitter: "blue_noise"`).
+pub const FLAG_BLUE_NOISE: u32 = 131072;
 
 /// Whether the gradient volume's fourth channel (f16, `gradients.comp`) carries `voxel_bits`
 /// data closely enough to sample densities from: an 8-bit value k / 255 is within 2^-12 of its
@@ -70,7 +74,7 @@ pub fn cell_gradient_fits(h: f64, dims: [u32; 3]) -> bool {
 }
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 17] = [
+pub const FLAGS: [(&str, u32); 18] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -88,6 +92,7 @@ pub const FLAGS: [(&str, u32); 17] = [
     ("FLAG_COUNT", FLAG_COUNT),
     ("FLAG_CELL_GRADIENT", FLAG_CELL_GRADIENT),
     ("FLAG_GRADIENT_DENSITY", FLAG_GRADIENT_DENSITY),
+    ("FLAG_BLUE_NOISE", FLAG_BLUE_NOISE),
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the
@@ -189,12 +194,12 @@ pub struct Params {
     /// DVR: a sample whose density is at most this adds nothing (`threshold`, and the densities
     /// whose LUT opacity is exactly 0).
     pub clear_below: f32,
-    /// Padding: std140 rounds the block up to 16 bytes.
-    pub pad1: f32,
-    /// Padding.
-    pub pad2: f32,
-    /// Padding.
-    pub pad3: f32,
+    /// The frame's noise shift in x ([`FrameOffset::shift`]; 0 for the scene's own image).
+    pub jitter_shift_x: u32,
+    /// The frame's noise shift in y.
+    pub jitter_shift_y: u32,
+    /// The frame's noise rotation ([`FrameOffset::rotation`]).
+    pub jitter_rotation: f32,
 }
 
 fn v4(v: glam::DVec3, w: f64) -> [f32; 4] {
@@ -227,8 +232,11 @@ impl Params {
         if scene.clip.enabled {
             flags |= FLAG_CLIP;
         }
-        if r.jitter {
+        if r.jitter.is_on() {
             flags |= FLAG_JITTER;
+        }
+        if r.jitter == Jitter::BlueNoise {
+            flags |= FLAG_BLUE_NOISE;
         }
         if r.classification == Classification::Tf {
             flags |= FLAG_TF;
@@ -313,10 +321,16 @@ impl Params {
             gradient_opacity_scale: (1.0 / (g_hi - g_lo)) as f32,
             adaptive_error: (r.adaptive_error * super::skipping::BUDGET_PER_ERROR) as f32,
             clear_below: clear_below(scene, lut) as f32,
-            pad1: 0.0,
-            pad2: 0.0,
-            pad3: 0.0,
+            jitter_shift_x: 0,
+            jitter_shift_y: 0,
+            jitter_rotation: 0.0,
         }
+    }
+
+    /// Reads the noise as accumulated frame `offset` does (progressive refinement).
+    pub fn set_frame_offset(&mut self, offset: FrameOffset) {
+        [self.jitter_shift_x, self.jitter_shift_y] = offset.shift;
+        self.jitter_rotation = offset.rotation;
     }
 }
 
@@ -383,9 +397,9 @@ mod tests {
             gradient_opacity_scale,
             adaptive_error,
             clear_below,
-            pad1,
-            pad2,
-            pad3
+            jitter_shift_x,
+            jitter_shift_y,
+            jitter_rotation
         );
         assert_eq!(rust, shader::PARAMS_LAYOUT.to_vec());
         assert_eq!(std::mem::size_of::<Params>() as u32, shader::PARAMS_SIZE);

@@ -118,8 +118,7 @@ pub fn intersect_unit_box(origin: DVec3, dir: DVec3) -> Option<(f64, f64)> {
 
 /// The jitter offset `j` in [0, 1) for pixel `(px, py)`: interleaved gradient noise (SPEC §3).
 pub fn jitter(px: u32, py: u32) -> f64 {
-    let fract = |v: f64| v - v.floor();
-    fract(52.982_918_9 * fract(0.067_110_56 * f64::from(px) + 0.005_837_15 * f64::from(py)))
+    super::jitter::ign(px, py)
 }
 
 /// The smallest angle between the view direction and the up axis an orbit may reach.

@@ -9,6 +9,7 @@
 
 pub mod camera;
 mod file;
+pub mod jitter;
 
 use std::path::{Path, PathBuf};
 
@@ -17,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result, readable};
 use crate::transfer::TransferFunction;
 use crate::voxel::{Endian, FieldKind, SourceType, parse_type};
+pub use jitter::Jitter;
 
 /// One scene: one volume, one transfer function, one camera, one light, one clip plane.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -292,8 +294,9 @@ pub struct RenderSettings {
     pub color: [f64; 4],
     /// `tf` or `gray`.
     pub classification: Classification,
-    /// Interleaved-gradient-noise start offsets.
-    pub jitter: bool,
+    /// Start offsets (SPEC §3): `false`, `true` or `"ign"` (interleaved gradient noise),
+    /// `"blue_noise"`.
+    pub jitter: Jitter,
     /// `null` (off) or `{"reference_step": s}`.
     pub opacity_correction: Option<OpacityCorrection>,
     /// Pre-integrated classification.
@@ -582,7 +585,7 @@ impl Default for RenderSettings {
             intensity: 1.0,
             color: [1.0; 4],
             classification: Classification::Tf,
-            jitter: false,
+            jitter: Jitter::Off,
             opacity_correction: None,
             preintegrated: false,
             empty_space_skipping: true,

@@ -164,7 +164,7 @@ impl Method {
         };
         s.render.opacity_correction = correction;
         s.render.preintegrated = preint;
-        s.render.jitter = jitter;
+        s.render.jitter = jitter.into();
         s.validate()?;
         Ok(s)
     }
@@ -202,7 +202,7 @@ impl FromStr for Method {
 pub fn ground_truth_scene(scene: &Scene, min_step: f64, divisor: f64) -> Result<Scene> {
     let mut s = scene.clone();
     s.render.step = min_step / divisor;
-    s.render.jitter = false;
+    s.render.jitter = crate::scene::Jitter::Off;
     s.render.preintegrated = false;
     s.render.adaptive_error = 0.0;
     // The fine step must not run out of samples on the longest ray (a diagonal of the box).
@@ -249,11 +249,11 @@ mod tests {
     fn methods_set_what_they_say() {
         let scene = Scene::builtin_default();
         let s = Method::PreintegratedJitter.apply(&scene, 0.02).unwrap();
-        assert!(s.render.preintegrated && s.render.jitter);
+        assert!(s.render.preintegrated && s.render.jitter.is_on());
         assert_eq!(s.render.step, 0.02);
         assert!(s.render.opacity_correction.is_some());
         let s = Method::Plain.apply(&scene, 0.02).unwrap();
-        assert!(!s.render.preintegrated && !s.render.jitter);
+        assert!(!s.render.preintegrated && !s.render.jitter.is_on());
         assert!(s.render.opacity_correction.is_none());
         let e = Method::IsoR4.apply(&scene, 0.02).unwrap_err().to_string();
         assert!(e.contains("iso-r4"), "{e}");

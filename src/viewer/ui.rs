@@ -10,7 +10,7 @@ use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
 use crate::render::stride::Steps;
 use crate::scene::{
-    Classification, GradientFilter, GradientSource, Mode, OpacityCorrection, Scene, Shading,
+    Classification, GradientFilter, GradientSource, Jitter, Mode, OpacityCorrection, Scene, Shading,
 };
 
 /// Something the panel asks the app to do.
@@ -293,8 +293,18 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
             Classification::Gray
         };
     }
-    ui.checkbox(&mut r.jitter, "jitter")
-        .on_hover_text("Offset each ray's start by interleaved gradient noise (hides wood-grain)");
+    ui.horizontal(|ui| {
+        let tip = "Offset each ray's start (hides wood-grain): interleaved gradient noise or \
+                   the blue-noise tile; a still view then refines";
+        ui.label("jitter").on_hover_text(tip);
+        for (j, name) in [
+            (Jitter::Off, "off"),
+            (Jitter::Ign, "ign"),
+            (Jitter::BlueNoise, "blue noise"),
+        ] {
+            ui.radio_value(&mut r.jitter, j, name).on_hover_text(tip);
+        }
+    });
     rgba_edit(
         ui,
         &mut r.color,
