@@ -129,7 +129,7 @@ fn volume_info(gpu: &GpuArgs, path: &Path, options: &LoadOptions, no_gpu: bool) 
         println!("credit:    {}", c.replace('\n', " "));
     }
     println!("sha256:    {}", stats::hex(&stats::sha256(&volume.voxels)));
-    gpu_fit(gpu, &volume, no_gpu);
+    gpu_fit(gpu, &volume, no_gpu)?;
     Ok(())
 }
 
@@ -189,8 +189,9 @@ fn print_histogram(h: &Histogram) {
     }
 }
 
-/// What the volume takes on the GPU and whether the device takes it; never fails.
-fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) {
+/// What the volume takes on the GPU and whether the device takes it. Without a device it says
+/// so and succeeds; with `--validate` it fails when the validation layer reported anything.
+fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) -> Result<()> {
     let bytes = volume.gpu_bytes();
     print!(
         "gpu:       {bytes} bytes ({:.1} MiB) as a 3D texture",
@@ -198,13 +199,13 @@ fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) {
     );
     if no_gpu {
         println!("; device not checked (--no-gpu)");
-        return;
+        return Ok(());
     }
     let device = match gpu.open() {
         Ok(d) => d,
         Err(e) => {
             println!("; no device to check against ({e:#})");
-            return;
+            return Ok(());
         }
     };
     let i = &device.info;
@@ -231,4 +232,5 @@ fn gpu_fit(gpu: &GpuArgs, volume: &Volume, no_gpu: bool) {
             "too large: use --downsample"
         },
     );
+    check_validation(device)
 }

@@ -567,11 +567,13 @@ impl ApplicationHandler<UserEvent> for App {
         let Some(r) = self.running.take() else {
             return;
         };
-        // Read after the device root is gone: destroying it reports any object still alive.
-        let log = r.gpu.device().shared_validation_log();
+        // Everything else that holds the device goes first; `finish` then destroys the root and
+        // returns what the layer said, including objects still alive at vkDestroyDevice (and
+        // says so if something still held the device).
+        let device = r.gpu.device().clone();
         drop(r);
         self.stats_at_exit();
-        let messages = log.take();
+        let messages = device.finish();
         if !messages.is_empty() && self.result.is_ok() {
             for m in &messages {
                 eprintln!("validation: {m}");

@@ -126,26 +126,58 @@ pub fn draw(ui: &mut Ui, scene: &mut Scene, state: &mut TfEditor, histogram: Opt
     }
 }
 
+/// Bars the editor draws across its d axis.
+const DISPLAY_BINS: usize = 128;
+
+/// The histogram of windowed densities `d` (SPEC 2: `(v - lo) / (hi - lo)` clamped to [0, 1])
+/// in `DISPLAY_BINS` bars, from `h`'s bins over normalized values (bin i holds v in
+/// [i, i + 1) / len): each raw bin's count spreads over the bars its windowed range covers, in
+/// proportion; values under the window pile into the first bar, those over it into the last,
+/// as the renderer clamps them.
+fn windowed_histogram(h: &[u32], window: [f64; 2]) -> Vec<f64> {
+    let mut out = vec![0.0; DISPLAY_BINS];
+    let bins = h.len() as f64;
+    let last = DISPLAY_BINS - 1;
+    let d = |v: f64| (v - window[0]) / (window[1] - window[0]);
+    for (i, &c) in h.iter().enumerate() {
+        let c = f64::from(c);
+        let (d0, d1) = (d(i as f64 / bins), d((i as f64 + 1.0) / bins));
+        let (lo, hi) = (d0.min(d1), d0.max(d1));
+        if hi <= 0.0 || lo >= 1.0 || !(hi > lo) {
+            out[if lo >= 1.0 { last } else { 0 }] += c;
+            continue;
+        }
+        // The parts under 0 and over 1 clamp to the ends; the rest spreads over the bars.
+        out[0] += c * ((0.0 - lo).max(0.0) / (hi - lo)).min(1.0);
+        out[last] += c * ((hi - 1.0).max(0.0) / (hi - lo)).min(1.0);
+        let (a, b) = (lo.max(0.0), hi.min(1.0));
+        let n = DISPLAY_BINS as f64;
+        let (first, end) = (
+            (a * n) as usize,
+            ((b * n).ceil() as usize).min(DISPLAY_BINS),
+        );
+        for (k, bar) in out.iter_mut().enumerate().take(end).skip(first) {
+            let (k0, k1) = (k as f64 / n, (k as f64 + 1.0) / n);
+            let overlap = (b.min(k1) - a.max(k0)).max(0.0);
+            *bar += c * overlap / (hi - lo);
+        }
+    }
+    out
+}
+
 fn paint_histogram(painter: &egui::Painter, rect: Rect, h: &[u32], window: [f64; 2]) {
+    let bars = windowed_histogram(h, window);
     // Log counts, so the few bins of a large empty background do not flatten the rest.
-    let max = h.iter().map(|&c| f64::from(c).ln_1p()).fold(0.0, f64::max);
+    let max = bars.iter().map(|&c| c.ln_1p()).fold(0.0, f64::max);
     if max <= 0.0 {
         return;
     }
-    let bins = h.len() as f64;
-    for (i, &c) in h.iter().enumerate() {
-        // Bin i holds normalized values v in [i, i + 1) / bins; the editor's axis is d.
-        let v = |k: f64| ((k / bins - window[0]) / (window[1] - window[0])).clamp(0.0, 1.0);
-        let (d0, d1) = (v(i as f64), v(i as f64 + 1.0));
-        if d1 <= d0 {
-            continue;
-        }
-        let top = rect.bottom() - (f64::from(c).ln_1p() / max) as f32 * rect.height();
+    let width = rect.width() / DISPLAY_BINS as f32;
+    for (k, &c) in bars.iter().enumerate() {
+        let top = rect.bottom() - (c.ln_1p() / max) as f32 * rect.height();
+        let left = rect.left() + k as f32 * width;
         painter.rect_filled(
-            Rect::from_min_max(
-                pos2(rect.left() + d0 as f32 * rect.width(), top),
-                pos2(rect.left() + d1 as f32 * rect.width(), rect.bottom()),
-            ),
+            Rect::from_min_max(pos2(left, top), pos2(left + width, rect.bottom())),
             0.0,
             Color32::from_gray(60),
         );

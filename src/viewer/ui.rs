@@ -37,7 +37,8 @@ pub struct Figures {
     pub march_wall_ms: Option<f64>,
     /// GPU ms of the last frame's blit and overlay.
     pub frame_ms: Vec<f64>,
-    /// Presented frames per second (smoothed), while frames are being drawn.
+    /// Window presents per second (smoothed), while frames are being drawn: panel-only
+    /// redraws that reuse the last ray-marched image count too.
     pub fps: f64,
     /// Samples of the last full-quality image and its size.
     pub samples: Option<(u64, u32, u32)>,
@@ -205,10 +206,14 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
         );
     ui.horizontal(|ui| {
         ui.label(format!(
-            "{:.1} fps  image {}x{}",
+            "{:.1} presents/s  image {}x{}",
             f.fps, f.render_size.0, f.render_size.1
         ))
-        .on_hover_text("Frames presented per second while drawing; the size of the last render");
+        .on_hover_text(
+            "Window presents per second while drawing, counting those that redraw the panel over \
+             the last ray-marched image without marching again (so it can pass 1000 / the ray \
+             march's ms); the size of the last render",
+        );
         if ui
             .small_button("count samples")
             .on_hover_text("Read back the per-pixel sample counts now")

@@ -34,6 +34,9 @@ pub struct DeviceDesc {
     /// Enable `VK_KHR_swapchain` and `VK_KHR_dynamic_rendering` (for presenting to a window);
     /// the queue must then also do graphics.
     pub swapchain: bool,
+    /// Record barriers with the classic `vkCmdPipelineBarrier` even where the device has
+    /// synchronization2 (the path of devices without it; tests force it on lavapipe).
+    pub classic_barriers: bool,
 }
 
 /// Facts about the chosen device that the renderer and `vkvol info` need.
@@ -301,7 +304,8 @@ impl Device {
             vk::PhysicalDeviceDynamicRenderingFeaturesKHR::default().dynamic_rendering(true);
         let mut synchronization2 =
             vk::PhysicalDeviceSynchronization2FeaturesKHR::default().synchronization2(true);
-        let has_sync2 = super::physical::has_synchronization2(&instance, physical)?;
+        let has_sync2 =
+            !desc.classic_barriers && super::physical::has_synchronization2(&instance, physical)?;
         if desc.swapchain {
             require_window_support(&instance, physical, &info.name)?;
             extensions.push(ash::khr::swapchain::NAME.as_ptr());
@@ -375,6 +379,12 @@ impl Device {
     /// The validation messages (always empty without validation).
     pub fn validation_log(&self) -> &ValidationLog {
         &self.log
+    }
+
+    /// Whether barriers go through synchronization2 (`vkCmdPipelineBarrier2`); else the
+    /// classic call.
+    pub fn uses_synchronization2(&self) -> bool {
+        self.synchronization2.is_some()
     }
 
     /// The same log, shared: it outlives the root, so what the layer reports while the root
