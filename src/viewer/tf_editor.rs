@@ -143,7 +143,7 @@ fn windowed_histogram(h: &[u32], window: [f64; 2]) -> Vec<f64> {
         let c = f64::from(c);
         let (d0, d1) = (d(i as f64 / bins), d((i as f64 + 1.0) / bins));
         let (lo, hi) = (d0.min(d1), d0.max(d1));
-        if hi <= 0.0 || lo >= 1.0 || !(hi > lo) {
+        if hi <= 0.0 || lo >= 1.0 || hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
             out[if lo >= 1.0 { last } else { 0 }] += c;
             continue;
         }
