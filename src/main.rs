@@ -32,6 +32,10 @@ enum Command {
     View(cli::view::Args),
     /// Step-length study: methods against a ground truth over log-spaced steps.
     Study(cli::study::Args),
+    /// The test suite on a bare machine (`cargo suite`): installs what the tests need where
+    /// it can, else says what to install; then `cargo test --release` under Xvfb.
+    #[command(hide = true)]
+    Suite(cli::suite::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +54,7 @@ fn main() -> ExitCode {
         Command::Convert(args) => cli::convert::run(args),
         Command::View(args) => cli::view::run(&cli.gpu, args),
         Command::Study(args) => cli::study::run(&cli.gpu, args),
+        Command::Suite(args) => cli::suite::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

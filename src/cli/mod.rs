@@ -6,6 +6,7 @@ pub mod convert;
 pub mod info;
 pub mod render;
 pub mod study;
+pub mod suite;
 pub mod view;
 
 use std::io::{IsTerminal, Write as _};
