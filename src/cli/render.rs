@@ -424,6 +424,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
 fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::render::Rendered> {
     let mut sum = vkvol::frame::Accumulation::default();
     let (mut gpu_ms, mut samples, mut flags) = (0.0, 0, 0);
+    // The running mean at each power of two, to say how it converges towards the last.
+    let mut means = Vec::new();
     for i in 0..n {
         renderer.set_frame_offset(FrameOffset::frame(i));
         let one = renderer.render(scene, OutputFormat::Rgba32f);
@@ -433,6 +435,19 @@ fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::r
         gpu_ms += one.gpu_ms;
         samples += one.samples;
         flags = one.flags;
+        if sum.count().is_power_of_two() && sum.count() < n {
+            means.push((sum.count(), gpu_ms, sum.mean()));
+        }
+    }
+    let last = sum.mean();
+    for (k, ms, mean) in &means {
+        if let Some(d) = vkvol::frame::compare(mean, &last, 1.0) {
+            println!(
+                "accumulate frames={k} gpu_ms={ms:.1} rmse_to_mean_of_{n}={:.6} ({:.2} levels)",
+                d.rmse,
+                d.rmse * 255.0
+            );
+        }
     }
     Ok(vkvol::render::Rendered {
         frame: sum.mean(),
