@@ -300,7 +300,7 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
     }
     ui.horizontal(|ui| {
         let tip = "Offset each ray's start (hides wood-grain): interleaved gradient noise or \
-                   the blue-noise tile; a still view then refines";
+                   the blue-noise tile";
         ui.label("jitter").on_hover_text(tip);
         for (j, name) in [
             (Jitter::Off, "off"),
