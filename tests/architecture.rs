@@ -17,7 +17,9 @@
 //! - no two files import each other, unless one is the other's parent module (a child file is
 //!   a part of its parent: `super::` is how Rust spells that) or the pair is in
 //!   [`FILE_PAIRS`];
-//! - no two top-level modules import each other, unless the pair is in [`MODULE_PAIRS`].
+//! - no two top-level modules import each other, unless the pair is in [`MODULE_PAIRS`];
+//! - the CPU reference imports nothing from `render/` (the GPU renderer it checks), and
+//!   `policy/` (the pure rules both follow) imports neither.
 //!
 //! `VKVOL_ARCH_ROOT` points the test at another checkout (to see it fail on an older tree).
 
@@ -43,8 +45,13 @@ const FILE_PAIRS: &[(&str, &str, &str)] = &[
     ),
 ];
 
-/// Top-level modules allowed to import each other, each with the reason. None today.
-const MODULE_PAIRS: &[(&str, &str, &str)] = &[];
+/// Top-level modules allowed to import each other, each with the reason.
+const MODULE_PAIRS: &[(&str, &str, &str)] = &[(
+    "policy",
+    "scene",
+    "the rules read scenes (skipping's masks, strides), and a scene names its level rule \
+     (`Scene::lod_policy`, SPEC 8): both are the scene's meaning, neither renders",
+)];
 
 /// The checkout under test.
 fn root() -> PathBuf {
@@ -372,6 +379,31 @@ fn scene_and_volume_do_not_import_each_other() {
     assert!(
         found.is_empty(),
         "scene describes, volume loads (src/open.rs bridges them): {found:#?}"
+    );
+}
+
+#[test]
+fn the_reference_imports_nothing_from_the_renderer_and_policies_neither() {
+    let files = read_files();
+    let graph = file_graph(&files);
+    let mut found = Vec::new();
+    for (from, to) in [
+        ("reference", "render"),
+        ("policy", "render"),
+        ("policy", "reference"),
+    ] {
+        for (a, targets) in &graph {
+            for b in targets {
+                if !a.starts_with("cli/") && top(a) == from && top(b) == to {
+                    found.push(format!("{a} imports {b}"));
+                }
+            }
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "the reference checks the renderer; the rules both follow live below both in \
+         policy/: {found:#?}"
     );
 }
 

@@ -2,7 +2,7 @@
 //! walks the bricks of the occupancy grid; an empty brick is skipped; in any other the samples
 //! stay on the lattice but only every m-th is taken, m = 8, 4, 2 or 1 the longest stride whose
 //! error bound fits in what is left of the ray's budget `E` (`adaptive_stride` in
-//! `glsl/common.glsl` has the bound; `render::skipping` builds the bricks' variation and slope);
+//! `glsl/common.glsl` has the bound; `policy::skipping` builds the bricks' variation and slope);
 //! each sample's opacity is corrected for the lattice steps it stands for (the last of a brick
 //! may stand for fewer than m). Lattice indices are assigned to bricks by the sample's position,
 //! as the shader does in f32.
@@ -10,7 +10,7 @@
 use glam::DVec3;
 
 use super::{Ray, Reference};
-use crate::render::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY, stride_cost};
+use crate::policy::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY, stride_cost};
 
 /// The longest stride an adaptive sample may take, in lattice steps (as the shader).
 const MAX_STRIDE: u64 = 8;

@@ -27,10 +27,11 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::frame::Frame;
-use crate::render::skipping::{
+use crate::policy::pass::Pass;
+use crate::policy::skipping::{
     AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
 };
-use crate::render::{Pass, stride};
+use crate::policy::stride;
 use crate::scene::camera::{View, intersect_unit_box};
 use crate::scene::jitter::FrameOffset;
 use crate::scene::{Classification, Mode, Scene};
@@ -378,7 +379,7 @@ pub fn render_accumulated(scene: &Scene, volume: &Volume, frames: u32) -> Frame 
     sum.mean()
 }
 
-/// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this
+/// The stride users' adaptive steps take on `scene` (`policy::stride`), judged on this
 /// reference's own probes: 1 for the lattice, and where the per-brick scheme runs.
 pub fn adaptive_stride(scene: &Scene, volume: &Volume) -> f64 {
     if Reference::new(scene, volume).bricks.is_some() {

@@ -48,8 +48,6 @@ mod interactive;
 pub mod params;
 mod preint;
 pub mod shaders;
-pub mod skipping;
-pub mod stride;
 mod target;
 mod timing;
 mod upload;
@@ -58,8 +56,11 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::frame::Frame;
+pub use crate::policy::pass::Pass;
+/// The pure policies the reference also follows, at their old paths.
+pub use crate::policy::{skipping, stride};
+use crate::scene::Scene;
 use crate::scene::jitter::{self, FrameOffset};
-use crate::scene::{Mode, Scene};
 use crate::transfer::Lut;
 use crate::vk::{
     Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
@@ -71,51 +72,6 @@ use target::Target;
 pub use timing::{Timing, percentile};
 pub use upload::CORNERS_MAX_BYTES;
 use upload::GpuVolume;
-
-/// A compute pass.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Pass {
-    /// Direct volume rendering.
-    Dvr,
-    /// Maximum intensity projection.
-    Mip,
-    /// First-hit isosurface with Phong lighting (SPEC §6).
-    Iso,
-    /// The sampling ceiling: the DVR rays' samples and nothing else.
-    Ceiling,
-    /// Direct volume rendering with pre-integrated classification (SPEC §4).
-    DvrPreint,
-}
-
-impl Pass {
-    /// The pass for a scene: its mode's, or the pre-integrated DVR pass when
-    /// `render.preintegrated` is on.
-    pub fn for_scene(scene: &Scene) -> Pass {
-        match scene.render.mode {
-            Mode::Dvr if scene.render.preintegrated => Pass::DvrPreint,
-            Mode::Dvr => Pass::Dvr,
-            Mode::Mip => Pass::Mip,
-            Mode::Iso => Pass::Iso,
-        }
-    }
-
-    /// The shader's file stem.
-    pub fn name(self) -> &'static str {
-        match self {
-            Pass::Dvr => "dvr",
-            Pass::Mip => "mip",
-            Pass::Iso => "iso",
-            Pass::Ceiling => "ceiling",
-            Pass::DvrPreint => "dvr_preint",
-        }
-    }
-
-    /// Whether the pass can skip empty bricks. The ceiling samples everything by definition;
-    /// pre-integration reads segments that may reach from a visible brick into an empty one.
-    pub fn skips(self) -> bool {
-        matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
-    }
-}
 
 /// How a pass's opacity is taken per sample: the specializations of the DVR loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -21,7 +21,7 @@ use crate::scene::{Classification, Scene};
 use crate::transfer::{LUT_SIZE, Lut};
 use crate::volume::{Volume, Voxels};
 
-use super::Pass;
+use super::pass::Pass;
 
 /// Voxels per brick side (16 beat 8 on 4 of 5 benchmark scenes: `docs/perf.md`).
 pub const BRICK_SIDE: u32 = 16;
