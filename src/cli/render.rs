@@ -10,9 +10,10 @@ use std::sync::Arc;
 use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
-use vkvol::policy::lod::Lod;
 use vkvol::policy::integral;
+use vkvol::policy::lod::Lod;
 use vkvol::render::{OutputFormat, Pass, Renderer, stride};
+use vkvol::scene::jitter::FrameOffset;
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
 use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
@@ -32,9 +33,14 @@ pub struct Args {
     /// Output image: `.png`, `.exr` (float); animations `.gif` or a pattern `frames/%03d.png`.
     #[arg(long, short, default_value = "out.png")]
     out: PathBuf,
-    /// Render on the CPU reference renderer (f64) instead of the GPU.
+    /// Render on the CPU reference renderer (f64) instead of the GPU (as `--device reference`;
+    /// also where this machine has no Vulkan).
     #[arg(long)]
     reference: bool,
+    /// Progressive refinement, headless: the mean of N jittered frames, each reading the
+    /// scene's noise (blue noise where it has none) at its own offset.
+    #[arg(long, value_name = "N")]
+    accumulate: Option<u32>,
     /// Time the pass: N dispatches after a warm-up; prints `gpu_ms_median=<ms> samples=<n>`.
     #[arg(long, value_name = "N")]
     repeat: Option<usize>,
@@ -137,6 +143,9 @@ fn parse_size(text: &str) -> Result<[u32; 2], String> {
     };
     Ok([n(w)?, n(h)?])
 }
+
+/// The most frames `--accumulate` averages.
+const MAX_ACCUMULATE: u32 = 4096;
 
 /// Samples per ray above which a render says it is starting (it may take a while).
 const SLOW_SAMPLES_PER_RAY: f64 = 2000.0;
@@ -262,6 +271,11 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
             .apply(scene, scene.render.step)
             .map_err(|e| flag_error("--method", e))?;
     }
+    if args.accumulate.is_some() && !scene.render.jitter.is_on() {
+        // Frames without jitter are all the same image.
+        scene.render.jitter = vkvol::scene::Jitter::BlueNoise;
+        println!("--accumulate: the scene has no jitter; its frames use blue noise");
+    }
     if args.transparent {
         // Colour is then C alone (premultiplied); the output divides by A where needed.
         scene.background = [0.0; 3];
@@ -274,6 +288,11 @@ fn apply_overrides(scene: &mut Scene, args: &Args) -> Result<()> {
 fn check_outputs(args: &Args) -> Result<Option<Animation>> {
     if args.repeat == Some(0) {
         bail!("--repeat: must be at least 1");
+    }
+    if let Some(n) = args.accumulate
+        && !(1..=MAX_ACCUMULATE).contains(&n)
+    {
+        bail!("--accumulate: {n} frames is outside [1, {MAX_ACCUMULATE}]");
     }
     if args.bits != 8 && args.bits != 16 {
         bail!("--bits: {} is not 8 or 16", args.bits);
@@ -293,8 +312,11 @@ fn check_outputs(args: &Args) -> Result<Option<Animation>> {
                 animate::MAX_FRAMES
             );
         }
-        if args.repeat.is_some() {
-            bail!("--repeat times one image: not with {}", a.flag());
+        if args.repeat.is_some() || args.accumulate.is_some() {
+            bail!(
+                "--repeat and --accumulate make one image: not with {}",
+                a.flag()
+            );
         }
         animate::check_out(&args.out, a)?;
     } else {
@@ -331,24 +353,40 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     if let Some(path) = &args.save_scene {
         scene.save(path)?;
     }
+    // The GPU where there is one; the CPU reference when asked (`--reference`, `--device
+    // reference`) or where this machine has no Vulkan (said in one line).
+    let device = match args.reference {
+        true => None,
+        false => gpu.open_or_reference()?,
+    };
+    if device.is_none() && args.repeat.is_some() {
+        bail!("--repeat times GPU dispatches: it needs a Vulkan device");
+    }
     // Paging is decided from the volume's header, before any voxel is generated or read.
-    if loaded.is_none() && animation.is_none() && !args.reference {
-        if let Some((device, source, reason)) = paged_source(gpu, &scene, &args)? {
-            let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr
-            {
-                OutputFormat::Rgba32f
-            } else {
-                OutputFormat::Rgba8
-            };
-            if args.repeat.is_some() {
-                bail!(
-                    "--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)"
-                );
+    if loaded.is_none() {
+        match &device {
+            Some(device) if animation.is_none() => {
+                if let Some((source, reason)) = paged_source(device, &scene, &args)? {
+                    if args.repeat.is_some() || args.accumulate.is_some() {
+                        bail!(
+                            "--repeat and --accumulate take a volume held whole, not a paged one \
+                             (`vkvol bench --paged` times paged frames)"
+                        );
+                    }
+                    let format = output_format(&desc, &args)?;
+                    return render_paged(
+                        device.clone(),
+                        &scene,
+                        source,
+                        format,
+                        &args,
+                        &desc,
+                        &reason,
+                    );
+                }
             }
-            return render_paged(device, &scene, source, format, &args, &desc, &reason);
+            _ => refuse_unholdable(&scene, &args)?,
         }
-    } else if loaded.is_none() {
-        refuse_unholdable(&scene, &args)?;
     }
     let volume = match loaded {
         Some(v) if args.downsample.is_none() => v,
@@ -356,31 +394,23 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     };
     announce_slow(&scene, volume.extent());
     if let Some(a) = animation {
-        return animate::run(
-            gpu,
-            &scene,
-            &volume,
-            a,
-            &args.out,
-            &desc,
-            args.frame_ms,
-            args.reference,
-        );
+        return animate::run(device, &scene, &volume, a, &args.out, &desc, args.frame_ms);
     }
-    if args.reference {
+    let Some(device) = device else {
         let cpu_method = match &args.method {
             Some(name) => Some(name.parse::<vkvol::study::method::Method>()?),
             None => None,
         }
         .filter(|m| m.cpu_only());
-        let frame = match cpu_method {
-            Some(_) => vkvol::reference::render_preintegrated(
+        let frame = match (cpu_method, args.accumulate) {
+            (Some(_), _) => vkvol::reference::render_preintegrated(
                 &scene,
                 &volume,
                 vkvol::reference::SegmentModel::Quadratic,
                 None,
             ),
-            None => vkvol::reference::render(&scene, &volume),
+            (None, Some(n)) => vkvol::reference::render_accumulated(&scene, &volume, n),
+            (None, None) => vkvol::reference::render(&scene, &volume),
         };
         output::save_frame(&frame, &args.out, &desc)?;
         println!("wrote {} (CPU reference)", args.out.display());
@@ -396,13 +426,8 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             println!("{}", estimate_line(&scene, &e));
         }
         return Ok(());
-    }
-    let device = gpu.open()?;
-    let format = if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {
-        OutputFormat::Rgba32f
-    } else {
-        OutputFormat::Rgba8
     };
+    let format = output_format(&desc, &args)?;
     if let Some(reason) = args.paging.reason(&scene, &volume, &device.info)? {
         if args.repeat.is_some() {
             bail!("--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)");
@@ -418,7 +443,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     let mut renderer = Renderer::new(&device)?;
     renderer.upload_volume(&volume)?;
-    let rendered = renderer.render(&scene, format)?;
+    let rendered = match args.accumulate {
+        Some(n) => accumulate(&mut renderer, &scene, n)?,
+        None => renderer.render(&scene, format)?,
+    };
     output::save_frame(&rendered.frame, &args.out, &desc)?;
     println!(
         "wrote {} ({}x{}, {:.3} ms on {}, {} samples)",
@@ -429,6 +457,9 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device.info.name,
         rendered.samples
     );
+    if let Some(n) = args.accumulate {
+        println!("the mean of {n} frames (time and samples: their sums)");
+    }
     if stride::applies(&scene) {
         println!(
             "adaptive steps (adaptive_error {}): {}",
@@ -544,21 +575,20 @@ fn render_paged(
     check_validation(device)
 }
 
-/// The paged source for `scene` when its volume must be paged (past the device's 3D texture
+/// The paged source for `scene` when its volume must be paged on `device` (past its 3D texture
 /// limit, the GPU or the host budget: decided from the header alone) or paging is asked for
-/// (`--paged`, `render.lod` other than 0), with the device and the reason; `None` for a volume
+/// (`--paged`, `render.lod` other than 0), with the reason; `None` for a volume
 /// held whole, or one whose format is read only whole (those page from memory, see `run`).
 /// Files and fields are read through the level pyramid, which builds and caches on disk the
 /// levels a source lacks.
 fn paged_source(
-    gpu: &GpuArgs,
+    device: &Arc<vkvol::vk::Device>,
     scene: &Scene,
     args: &Args,
-) -> Result<Option<(Arc<vkvol::vk::Device>, Arc<dyn BrickSource>, String)>> {
+) -> Result<Option<(Arc<dyn BrickSource>, String)>> {
     let Ok(pyramid_desc) = vkvol::open::paged_desc(scene) else {
         return Ok(None);
     };
-    let device = gpu.open()?;
     let budgets = args.paging.budgets(device.info.device_local_bytes / 2)?;
     let decision = budget::would_page(&pyramid_desc, device.info.max_image_dimension_3d, &budgets)?;
     let reason = if decision.paged() {
@@ -577,7 +607,7 @@ fn paged_source(
     for note in pyramid.notes() {
         eprintln!("vkvol: {note}");
     }
-    Ok(Some((device, Arc::new(pyramid), reason)))
+    Ok(Some((Arc::new(pyramid), reason)))
 }
 
 /// The CPU reference and animations hold the volume whole: one that must be paged (from its
@@ -598,6 +628,17 @@ fn refuse_unholdable(scene: &Scene, args: &Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The output image's format: 32-bit float for 16-bit PNGs and OpenEXR, else 8-bit.
+fn output_format(desc: &OutputDesc, args: &Args) -> Result<OutputFormat> {
+    Ok(
+        if desc.bits16 || output::image_kind(&args.out)? == output::ImageKind::Exr {
+            OutputFormat::Rgba32f
+        } else {
+            OutputFormat::Rgba8
+        },
+    )
 }
 
 /// Passes a paged render may take before it gives up (a pool that holds the coarsest level and
@@ -627,6 +668,44 @@ fn estimate_line(scene: &Scene, e: &integral::Estimate) -> String {
         "estimated error against the integral: {}",
         e.describe(probe)
     )
+}
+
+/// The mean of `n` frames of `scene`, frame `i` reading its noise at [`FrameOffset::frame`]:
+/// accumulated in f64 from float frames; its time and samples are the sums over the frames.
+fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::render::Rendered> {
+    let mut sum = vkvol::frame::Accumulation::default();
+    let (mut gpu_ms, mut samples, mut flags) = (0.0, 0, 0);
+    // The running mean at each power of two, to say how it converges towards the last.
+    let mut means = Vec::new();
+    for i in 0..n {
+        renderer.set_frame_offset(FrameOffset::frame(i));
+        let one = renderer.render(scene, OutputFormat::Rgba32f);
+        renderer.set_frame_offset(FrameOffset::NONE);
+        let one = one?;
+        sum.add(&one.frame);
+        gpu_ms += one.gpu_ms;
+        samples += one.samples;
+        flags = one.flags;
+        if sum.count().is_power_of_two() && sum.count() < n {
+            means.push((sum.count(), gpu_ms, sum.mean()));
+        }
+    }
+    let last = sum.mean();
+    for (k, ms, mean) in &means {
+        if let Some(d) = vkvol::frame::compare(mean, &last, 1.0) {
+            println!(
+                "accumulate frames={k} gpu_ms={ms:.1} rmse_to_mean_of_{n}={:.6} ({:.2} levels)",
+                d.rmse,
+                d.rmse * 255.0
+            );
+        }
+    }
+    Ok(vkvol::render::Rendered {
+        frame: sum.mean(),
+        gpu_ms,
+        samples,
+        flags,
+    })
 }
 
 /// Says on stderr that a render starts when its rays are long (a tiny step): one dispatch has

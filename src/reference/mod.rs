@@ -30,11 +30,13 @@ use rayon::prelude::*;
 
 use crate::frame::Frame;
 use crate::policy::integral;
-use crate::render::skipping::{
+use crate::policy::pass::Pass;
+use crate::policy::skipping::{
     AdaptivePolicy, BUDGET_PER_ERROR, BrickGrid, MaskKey, adaptive_pays,
 };
-use crate::render::{Pass, stride};
-use crate::scene::camera::{View, intersect_unit_box, jitter};
+use crate::policy::stride;
+use crate::scene::camera::{View, intersect_unit_box};
+use crate::scene::jitter::FrameOffset;
 use crate::scene::{Classification, Mode, Scene, steps};
 use crate::transfer::Lut;
 use crate::transfer::preint::PreintTable;
@@ -57,6 +59,8 @@ pub struct Reference<'a> {
     /// The levels and the level choice, when the scene samples levels other than level 0
     /// everywhere (SPEC §8; [`levels`]).
     lod: Option<levels::LevelChoice<'a>>,
+    /// Where this frame reads its jitter noise ([`FrameOffset::NONE`]: the scene's image).
+    frame_offset: FrameOffset,
 }
 
 /// One ray through the unit cube: `u(t) = eye_unit + t dir_unit`, `t` in world units.
@@ -121,7 +125,14 @@ impl<'a> Reference<'a> {
             dims: volume.dims,
             view: View::new(scene, volume.extent()),
             lod: None,
+            frame_offset: FrameOffset::NONE,
         }
+    }
+
+    /// The same reference reading its jitter noise as accumulated frame `offset` does.
+    pub fn with_frame_offset(mut self, offset: FrameOffset) -> Self {
+        self.frame_offset = offset;
+        self
     }
 
     /// The same reference on the analytic field `kind` instead of the voxels (accuracy
@@ -170,11 +181,7 @@ impl<'a> Reference<'a> {
             dir_world,
             t_enter,
             t_exit,
-            jitter: if self.scene.render.jitter {
-                jitter(px, py)
-            } else {
-                0.0
-            },
+            jitter: self.scene.render.jitter.offset(px, py, self.frame_offset),
         })
     }
 
@@ -289,13 +296,26 @@ impl<'a> Reference<'a> {
             return self.dvr_adaptive(ray, bricks);
         }
         let r = &self.scene.render;
+        // Opacity correction's exponent, `None` where it is 1: `x^1 = x` in IEEE 754, so the
+        // image is the same bit for bit without `powf` (the default scene's steps). A branch
+        // inside one expression would not do: the compiler folds it back into the call.
+        let exponent = r
+            .opacity_correction
+            .as_ref()
+            .map(|oc| r.step / oc.reference_step)
+            .filter(|&e| e != 1.0);
         let mut color = [0.0; 3];
         let mut alpha = 0.0;
         self.march(ray, |t, u, d| {
             let c = self.lit(self.classify(d), u, t, ray);
-            let a = match &r.opacity_correction {
-                Some(oc) => 1.0 - (1.0 - c[3]).powf(r.step / oc.reference_step),
-                None => c[3],
+            if c[3] == 0.0 {
+                // A clear sample adds exactly 0 to colour and opacity.
+                return true;
+            }
+            let a = match (&r.opacity_correction, exponent) {
+                (Some(_), Some(e)) => 1.0 - (1.0 - c[3]).powf(e),
+                (Some(_), None) => 1.0 - (1.0 - c[3]),
+                (None, _) => c[3],
             };
             for i in 0..3 {
                 color[i] += (1.0 - alpha) * c[i] * a;
@@ -383,7 +403,29 @@ pub fn estimate_error(scene: &Scene, volume: &Volume) -> integral::Estimate {
     )
 }
 
-/// The stride users' adaptive steps take on `scene` (`render::stride`), judged on this
+/// The mean of `frames` renders of `scene`, frame `i` reading its noise at
+/// [`FrameOffset::frame`]`(i)` (progressive refinement, as the GPU accumulates it: users'
+/// adaptive steps chosen once, on the scene's own image).
+pub fn render_accumulated(scene: &Scene, volume: &Volume, frames: u32) -> Frame {
+    let stride = if Reference::new(scene, volume).bricks.is_some() {
+        1.0
+    } else {
+        probed_stride(scene, volume)
+    };
+    let strided = (stride > 1.0).then(|| stride::strided(scene, stride));
+    let scene = strided.as_ref().unwrap_or(scene);
+    let mut sum = crate::frame::Accumulation::default();
+    for i in 0..frames.max(1) {
+        sum.add(
+            &Reference::new(scene, volume)
+                .with_frame_offset(FrameOffset::frame(i))
+                .render(),
+        );
+    }
+    sum.mean()
+}
+
+/// The stride users' adaptive steps take on `scene` (`policy::stride`), judged on this
 /// reference's own probes: 1 for the lattice, and where the per-brick scheme runs.
 pub fn adaptive_stride(scene: &Scene, volume: &Volume) -> f64 {
     if Reference::new(scene, volume).bricks.is_some() {

@@ -13,7 +13,7 @@
 //! gradient builders and the uploads are recording functions too, each submitted and waited on
 //! where the data is first needed.
 //!
-//! Every pass shares one binding table (bindings 0 to 7, 11 and 13 declared in `glsl/common.glsl`, 8
+//! Every pass shares one binding table (bindings 0 to 7 and 11 to 13 declared in `glsl/common.glsl`, 8
 //! to 10 by the shaders that use them; `binding_table.rs` holds this table and `BINDINGS` to what
 //! the shaders declare):
 //!
@@ -31,6 +31,7 @@
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
 //! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
+//! | 12 | the blue-noise tile, R32_SFLOAT 64 x 64 2D texture ([`crate::scene::jitter`]) |
 //! | 13 | the volume as corner texels, RGBA16UI or RGBA32UI 3D texture ([`VolumeLayout::Corners`]) |
 //! | 14 | paging parameters (uniform buffer, `-paged` modules; `paged.rs`) |
 //! | 15 | page tables: per brick of every level, missing / empty / its slot (storage buffer) |
@@ -59,8 +60,6 @@ pub mod params;
 pub mod pool;
 mod preint;
 pub mod shaders;
-pub mod skipping;
-pub mod stride;
 mod target;
 mod timing;
 mod upload;
@@ -69,7 +68,11 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::scene::{Mode, Scene};
+pub use crate::policy::pass::Pass;
+/// The pure policies the reference also follows, at their old paths.
+pub use crate::policy::{skipping, stride};
+use crate::scene::Scene;
+use crate::scene::jitter::{self, FrameOffset};
 use crate::transfer::Lut;
 use crate::vk::{
     Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
@@ -83,51 +86,6 @@ use target::Target;
 pub use timing::{Timing, percentile};
 pub use upload::CORNERS_MAX_BYTES;
 use upload::GpuVolume;
-
-/// A compute pass.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Pass {
-    /// Direct volume rendering.
-    Dvr,
-    /// Maximum intensity projection.
-    Mip,
-    /// First-hit isosurface with Phong lighting (SPEC §6).
-    Iso,
-    /// The sampling ceiling: the DVR rays' samples and nothing else.
-    Ceiling,
-    /// Direct volume rendering with pre-integrated classification (SPEC §4).
-    DvrPreint,
-}
-
-impl Pass {
-    /// The pass for a scene: its mode's, or the pre-integrated DVR pass when
-    /// `render.preintegrated` is on.
-    pub fn for_scene(scene: &Scene) -> Pass {
-        match scene.render.mode {
-            Mode::Dvr if scene.render.preintegrated => Pass::DvrPreint,
-            Mode::Dvr => Pass::Dvr,
-            Mode::Mip => Pass::Mip,
-            Mode::Iso => Pass::Iso,
-        }
-    }
-
-    /// The shader's file stem.
-    pub fn name(self) -> &'static str {
-        match self {
-            Pass::Dvr => "dvr",
-            Pass::Mip => "mip",
-            Pass::Iso => "iso",
-            Pass::Ceiling => "ceiling",
-            Pass::DvrPreint => "dvr_preint",
-        }
-    }
-
-    /// Whether the pass can skip empty bricks. The ceiling samples everything by definition;
-    /// pre-integration reads segments that may reach from a visible brick into an empty one.
-    pub fn skips(self) -> bool {
-        matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
-    }
-}
 
 /// How a pass's opacity is taken per sample: the specializations of the DVR loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -352,6 +310,10 @@ pub struct Renderer {
     paging_placeholders: paged::PagingPlaceholders,
     lut: Image,
     lut_baked: Option<Lut>,
+    /// Binding 12: the blue-noise tile, uploaded once.
+    blue_noise: Image,
+    /// Where the next frames read their noise ([`Renderer::set_frame_offset`]).
+    frame_offset: FrameOffset,
     preint: preint::PreintTexture,
     params: Buffer,
     target: Option<Target>,
@@ -374,7 +336,7 @@ pub struct Renderer {
 }
 
 /// The binding table every pass declares.
-const BINDINGS: [(u32, vk::DescriptorType); 18] = [
+const BINDINGS: [(u32, vk::DescriptorType); 19] = [
     (0, vk::DescriptorType::SAMPLED_IMAGE),
     (1, vk::DescriptorType::SAMPLER),
     (2, vk::DescriptorType::SAMPLED_IMAGE),
@@ -387,6 +349,7 @@ const BINDINGS: [(u32, vk::DescriptorType); 18] = [
     (9, vk::DescriptorType::SAMPLED_IMAGE),
     (10, vk::DescriptorType::STORAGE_IMAGE),
     (11, vk::DescriptorType::SAMPLED_IMAGE),
+    (12, vk::DescriptorType::SAMPLED_IMAGE),
     (13, vk::DescriptorType::SAMPLED_IMAGE),
     (14, vk::DescriptorType::UNIFORM_BUFFER),
     (15, vk::DescriptorType::STORAGE_BUFFER),
@@ -420,6 +383,11 @@ impl Renderer {
                 "the output storage image",
             )?;
         }
+        device.require_format(
+            vk::Format::R32_SFLOAT,
+            vk::FormatFeatureFlags::SAMPLED_IMAGE | vk::FormatFeatureFlags::TRANSFER_DST,
+            "the blue-noise tile",
+        )?;
         let set_layout = SetLayout::new(device, "pass bindings", &BINDINGS)?;
         let pipelines = Vec::new();
         let layout = VolumeLayout::from_env()?;
@@ -451,6 +419,21 @@ impl Renderer {
             vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
         );
         set.write_buffer(5, vk::DescriptorType::UNIFORM_BUFFER, params.raw);
+        let blue_noise = Image::new(
+            device,
+            &ImageDesc {
+                name: "blue-noise tile",
+                kind: ImageKind::D2(jitter::TILE, jitter::TILE),
+                format: vk::Format::R32_SFLOAT,
+                usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            },
+        )?;
+        set.write_image(
+            12,
+            vk::DescriptorType::SAMPLED_IMAGE,
+            blue_noise.view,
+            vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+        );
         let preint = preint::PreintTexture::new(device, &set)?;
         let gradient_placeholder = upload::gradient_placeholder(device)?;
         let paging_placeholders = paged::PagingPlaceholders::new(device)?;
@@ -469,6 +452,8 @@ impl Renderer {
             paging_placeholders,
             lut,
             lut_baked: None,
+            blue_noise,
+            frame_offset: FrameOffset::NONE,
             preint,
             params,
             target: None,
@@ -482,7 +467,20 @@ impl Renderer {
             device: device.clone(),
         };
         renderer.point_gradients_at_placeholder();
+        let mut renderer = renderer;
+        upload::upload_image(
+            &renderer.device,
+            &mut renderer.commands,
+            &renderer.blue_noise,
+            bytemuck::cast_slice(jitter::blue_noise()),
+        )?;
         Ok(renderer)
+    }
+
+    /// Makes the next frames read their jitter noise as accumulated frame `offset` does
+    /// (progressive refinement; [`FrameOffset::NONE`], the default, is the scene's image).
+    pub fn set_frame_offset(&mut self, offset: FrameOffset) {
+        self.frame_offset = offset;
     }
 
     /// The device this renderer runs on.

@@ -10,7 +10,7 @@ use super::sources::Source;
 use super::tf_editor::{self, TfEditor};
 use crate::render::stride::Steps;
 use crate::scene::{
-    Classification, GradientFilter, GradientSource, Mode, OpacityCorrection, Scene, Shading,
+    Classification, GradientFilter, GradientSource, Jitter, Mode, OpacityCorrection, Scene, Shading,
 };
 
 /// Something the panel asks the app to do.
@@ -37,7 +37,8 @@ pub struct Figures {
     pub march_wall_ms: Option<f64>,
     /// GPU ms of the last frame's blit and overlay.
     pub frame_ms: Vec<f64>,
-    /// Presented frames per second (smoothed), while frames are being drawn.
+    /// Window presents per second (smoothed), while frames are being drawn: panel-only
+    /// redraws that reuse the last ray-marched image count too.
     pub fps: f64,
     /// Samples of the last full-quality image and its size.
     pub samples: Option<(u64, u32, u32)>,
@@ -205,10 +206,14 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
         );
     ui.horizontal(|ui| {
         ui.label(format!(
-            "{:.1} fps  image {}x{}",
+            "{:.1} presents/s  image {}x{}",
             f.fps, f.render_size.0, f.render_size.1
         ))
-        .on_hover_text("Frames presented per second while drawing; the size of the last render");
+        .on_hover_text(
+            "Window presents per second while drawing, counting those that redraw the panel over \
+             the last ray-marched image without marching again (so it can pass 1000 / the ray \
+             march's ms); the size of the last render",
+        );
         if ui
             .small_button("count samples")
             .on_hover_text("Read back the per-pixel sample counts now")
@@ -293,8 +298,18 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
             Classification::Gray
         };
     }
-    ui.checkbox(&mut r.jitter, "jitter")
-        .on_hover_text("Offset each ray's start by interleaved gradient noise (hides wood-grain)");
+    ui.horizontal(|ui| {
+        let tip = "Offset each ray's start (hides wood-grain): interleaved gradient noise or \
+                   the blue-noise tile";
+        ui.label("jitter").on_hover_text(tip);
+        for (j, name) in [
+            (Jitter::Off, "off"),
+            (Jitter::Ign, "ign"),
+            (Jitter::BlueNoise, "blue noise"),
+        ] {
+            ui.radio_value(&mut r.jitter, j, name).on_hover_text(tip);
+        }
+    });
     rgba_edit(
         ui,
         &mut r.color,
