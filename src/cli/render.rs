@@ -363,30 +363,28 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         bail!("--repeat times GPU dispatches: it needs a Vulkan device");
     }
     // Paging is decided from the volume's header, before any voxel is generated or read.
-    if loaded.is_none() {
-        match &device {
-            Some(device) if animation.is_none() => {
-                if let Some((source, reason)) = paged_source(device, &scene, &args)? {
-                    if args.repeat.is_some() || args.accumulate.is_some() {
-                        bail!(
-                            "--repeat and --accumulate take a volume held whole, not a paged one \
-                             (`vkvol bench --paged` times paged frames)"
-                        );
-                    }
-                    let format = output_format(&desc, &args)?;
-                    return render_paged(
-                        device.clone(),
-                        &scene,
-                        source,
-                        format,
-                        &args,
-                        &desc,
-                        &reason,
-                    );
-                }
-            }
-            _ => refuse_unholdable(&scene, &args)?,
+    let paged = match &device {
+        Some(device) if loaded.is_none() && animation.is_none() => {
+            paged_source(device, &scene, &args)?
         }
+        _ => {
+            if loaded.is_none() {
+                refuse_unholdable(&scene, &args)?;
+            }
+            None
+        }
+    };
+    if let Some((source, reason)) = paged {
+        // The paged render owns the device from here (it checks validation as it drops it).
+        let device = device.ok_or_else(|| anyhow!("a paged volume needs a Vulkan device"))?;
+        if args.repeat.is_some() || args.accumulate.is_some() {
+            bail!(
+                "--repeat and --accumulate take a volume held whole, not a paged one (`vkvol \
+                 bench --paged` times paged frames)"
+            );
+        }
+        let format = output_format(&desc, &args)?;
+        return render_paged(device, &scene, source, format, &args, &desc, &reason);
     }
     let volume = match loaded {
         Some(v) if args.downsample.is_none() => v,

@@ -66,11 +66,16 @@ impl Renderer {
                 "is not supported on a paged volume yet",
             ));
         }
-        if scene.render.adaptive_error > 0.0 {
-            return Err(Error::scene(
-                "render.adaptive_error",
-                "is not supported on a paged volume yet",
-            ));
+        for (key, value) in [
+            ("render.adaptive_error", scene.render.adaptive_error),
+            ("render.integral_error", scene.render.integral_error),
+        ] {
+            if value > 0.0 {
+                return Err(Error::scene(
+                    key,
+                    "is not supported on a paged volume yet: set it to 0",
+                ));
+            }
         }
         let variant = Variant::for_scene(scene, pass, super::paged::LAYOUT);
         if variant.shade == Some(ShadePath::Volume) {
