@@ -109,7 +109,7 @@ fn ranges() -> Vec<Range> {
             "volume.synthetic.n[0]",
             r#""volume": {"synthetic": {"kind": "sphere", "n": [$, 2, 2]}}"#,
             1,
-            Some(2048),
+            Some(65536),
         ),
         positive(
             "volume.synthetic.spacing[2]",

@@ -572,8 +572,9 @@ impl ApplicationHandler<UserEvent> for App {
         // says so if something still held the device).
         let device = r.gpu.device().clone();
         drop(r);
-        self.stats_at_exit();
         let messages = device.finish();
+        // The census after the device root is gone: what is left then was leaked.
+        self.stats_at_exit();
         if !messages.is_empty() && self.result.is_ok() {
             for m in &messages {
                 eprintln!("validation: {m}");
