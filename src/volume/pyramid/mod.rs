@@ -410,16 +410,7 @@ impl Pyramid {
         if let Some(r) = self.lock_ranges().get(&(level, side)) {
             return Ok(r.clone());
         }
-        let dims = *self
-            .dims
-            .get(level as usize)
-            .filter(|_| side > 0)
-            .ok_or_else(|| {
-                Error::volume(
-                    self.name(),
-                    format!("no level {level} or brick side {side}"),
-                )
-            })?;
+        let dims = self.level_for_bricks(level, side)?;
         let g = grid(dims, side);
         let bricks: Vec<[u32; 3]> = (0..g[2])
             .flat_map(|z| (0..g[1]).flat_map(move |y| (0..g[0]).map(move |x| [x, y, z])))
@@ -433,6 +424,21 @@ impl Pyramid {
         Ok(ranges)
     }
 
+    /// The dimensions of `level`, for bricks of `side`: an error for a level past the last or a
+    /// zero side.
+    fn level_for_bricks(&self, level: u32, side: u32) -> Result<[u32; 3]> {
+        self.dims
+            .get(level as usize)
+            .copied()
+            .filter(|_| side > 0)
+            .ok_or_else(|| {
+                Error::volume(
+                    self.name(),
+                    format!("no level {level} or brick side {side}"),
+                )
+            })
+    }
+
     /// One brick's entry of [`Pyramid::ranges`]: the stored `[min, max]` of brick `brick` (in
     /// bricks of `side`³) of `level` and its one-voxel apron, read now and not kept (for a
     /// pager that learns ranges brick by brick on levels too large to scan whole).
@@ -441,16 +447,7 @@ impl Pyramid {
     /// [`Error::Volume`] for a level past the last, a zero side, a brick past the level, or a
     /// failed read.
     pub fn brick_range(&self, level: u32, side: u32, brick: [u32; 3]) -> Result<[u16; 2]> {
-        let dims = *self
-            .dims
-            .get(level as usize)
-            .filter(|_| side > 0)
-            .ok_or_else(|| {
-                Error::volume(
-                    self.name(),
-                    format!("no level {level} or brick side {side}"),
-                )
-            })?;
+        let dims = self.level_for_bricks(level, side)?;
         if (0..3).any(|a| u64::from(brick[a]) * u64::from(side) >= u64::from(dims[a])) {
             return Err(Error::volume(
                 self.name(),
