@@ -368,6 +368,59 @@ fn auto_levels_follow_the_distance_rule() {
     assert!(drew(&got.rendered.frame));
 }
 
+/// `"auto"` where a view reads levels 0 and 1 by distance, against the f64 reference on the
+/// same levels (SPEC 8: every paged image has a CPU image to equal), DVR, MIP and iso, within
+/// the texture-filter tolerance.
+#[test]
+fn auto_at_mixed_levels_matches_the_reference() {
+    let volume = straddling_volume();
+    let pyramid = Arc::new(MemoryPyramid::new("auto", Arc::new(volume)));
+    let levels: Vec<&Volume> = (0..pyramid.levels().len())
+        .map(|l| pyramid.level(l).expect("level").as_ref())
+        .collect();
+    let Some(mut r) = renderer() else { return };
+    for (name, render) in [
+        ("dvr", r#""render": {"step": 0.01, "lod": "auto"}"#),
+        (
+            "mip",
+            r#""render": {"mode": "mip", "step": 0.01, "lod": "auto"}"#,
+        ),
+        (
+            "iso",
+            // min_alpha 0: the banded TF's alpha is under iso's default of 1 everywhere.
+            r#""render": {"mode": "iso", "threshold": 0.5, "step": 0.01, "lod": "auto"},
+                "iso": {"min_alpha": 0.0}"#,
+        ),
+    ] {
+        let scene = scene(&format!("{render}, {BANDED_TF}"));
+        let got = paged(&mut r, &scene, pyramid.clone(), SMALL_POOL, EXACT);
+        let used = r.paged_stats().expect("paged").levels_used;
+        assert_eq!(used & 0b11, 0b11, "{name}: levels {used:#b}, not mixed");
+        assert!(drew(&got.rendered.frame), "{name}: nothing drawn");
+        let cpu = vkvol::reference::render_levels(&scene, &levels, scene.render.lod_policy())
+            .expect("reference");
+        // Iso hinges on where a ray first crosses the isovalue, and a sample at the distance
+        // where the level changes reads one level in f32 and the other in f64: such a pixel
+        // flips (any size), as at silhouettes in tests/gpu_iso.rs, whose bounds it takes
+        // (measured here: 0.64% of pixels beyond 4/255, RMSE 0.0049).
+        let tolerance = match name {
+            "iso" => common::Tolerance {
+                rmse: 0.04,
+                outlier_fraction: 0.02,
+                max_abs: 1.0,
+                ..common::TEXTURE_FILTER
+            },
+            _ => common::TEXTURE_FILTER,
+        };
+        common::assert_close(
+            &format!("paged_auto_{name}"),
+            &got.rendered.frame,
+            &cpu,
+            tolerance,
+        );
+    }
+}
+
 /// Levels other than 0 are not silently drawn from level 0 by the unpaged renderer.
 #[test]
 fn the_unpaged_renderer_refuses_other_levels() {
