@@ -248,6 +248,22 @@ impl Renderer {
     }
 
     /// Points the output bindings (3, 4) at `target`.
+    /// Makes the output target `w` x `h` of `format`, replacing (and rebinding) one that is
+    /// not; the old one goes first: no frame is in flight (every run is waited on).
+    pub(super) fn ensure_target(&mut self, w: u32, h: u32, format: OutputFormat) -> Result<()> {
+        let fits = self
+            .target
+            .as_ref()
+            .is_some_and(|t| (t.width, t.height, t.format) == (w, h, format));
+        if !fits {
+            self.target = None;
+            let target = Target::new(&self.device, w, h, format)?;
+            self.bind_target(&target);
+            self.target = Some(target);
+        }
+        Ok(())
+    }
+
     pub(super) fn bind_target(&self, target: &Target) {
         self.set.write_image(
             3,
@@ -353,17 +369,7 @@ impl Renderer {
             self.update_preint(scene)?;
         }
         let (w, h) = (scene.camera.width, scene.camera.height);
-        let fits = self
-            .target
-            .as_ref()
-            .is_some_and(|t| (t.width, t.height, t.format) == (w, h, format));
-        if !fits {
-            // The old target goes first: no frame is in flight (every run is waited on).
-            self.target = None;
-            let target = Target::new(&self.device, w, h, format)?;
-            self.bind_target(&target);
-            self.target = Some(target);
-        }
+        self.ensure_target(w, h, format)?;
         let counts = params.flags & params::FLAG_COUNT != 0;
         if let Some(target) = self.target.as_mut() {
             target.counted = counts;

@@ -10,7 +10,6 @@ use std::collections::{BTreeSet, HashSet};
 use super::dispatch::{cmd_poison, cmd_read_back, no_target};
 use super::paged::{PAGED_EXACT, PagingParams, REQUESTS_PER_RAY, WORD_RESIDENT};
 use super::params::{self, Params, VolumeShape};
-use super::target::Target;
 use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, pool};
 use crate::error::{Error, Result};
 use crate::policy::lod::{Lod, LodFrame};
@@ -105,16 +104,7 @@ impl Renderer {
         }
         self.params.write(bytemuck::bytes_of(&params))?;
         let (w, h) = (scene.camera.width, scene.camera.height);
-        let fits = self
-            .target
-            .as_ref()
-            .is_some_and(|t| (t.width, t.height, t.format) == (w, h, format));
-        if !fits {
-            self.target = None;
-            let target = Target::new(&self.device, w, h, format)?;
-            self.bind_target(&target);
-            self.target = Some(target);
-        }
+        self.ensure_target(w, h, format)?;
         if let Some(t) = self.target.as_mut() {
             t.counted = true;
         }
