@@ -56,6 +56,7 @@ mod interactive;
 mod paged;
 mod paged_frame;
 mod paged_load;
+mod paged_stream;
 pub mod params;
 pub mod pool;
 mod preint;
@@ -81,6 +82,7 @@ use crate::vk::{
 pub use dispatch::{Finish, Prepared};
 pub use paged::{MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_slots};
 pub use paged_frame::{PagedMode, PagedRendered};
+pub use paged_stream::{StreamFrame, StreamOptions, StreamStats, Streamer};
 use params::Params;
 use target::Target;
 pub use timing::{Timing, percentile};

@@ -129,6 +129,8 @@ pub struct PagedStats {
     pub levels_used: u32,
     /// Seconds spent reading bricks from the source.
     pub load_seconds: f64,
+    /// Slots the last pass read (pinned ones included).
+    pub slots_read: usize,
 }
 
 /// A paged volume on the device: the pool, the page tables, the request and state buffers.

@@ -43,6 +43,8 @@ pub struct PagedRendered {
     pub requested: usize,
     /// Bricks read during the frame.
     pub loaded: u64,
+    /// The distinct bricks the last pass asked for (page-table indices, ascending).
+    pub asked: Vec<u32>,
 }
 
 impl Renderer {
@@ -146,6 +148,10 @@ impl Renderer {
                     bricks.into_iter().take(upload_bricks as usize).collect()
                 }
             };
+            // A streaming frame that loads nothing itself (`paged_stream.rs` loads off-thread).
+            if bricks.is_empty() {
+                break;
+            }
             let (device, commands) = (&self.device, &mut self.commands);
             let changed = if exact {
                 let room = (paged.stats.slots as usize).saturating_sub(paged.slots.pinned());
@@ -182,6 +188,7 @@ impl Renderer {
             passes,
             requested: requested.len(),
             loaded,
+            asked: requested.into_iter().collect(),
         })
     }
 
@@ -352,6 +359,7 @@ fn mark_slot_use(paged: &mut super::paged::PagedVolume) -> Result<u32> {
             .collect()
     };
     let mut levels = 0u32;
+    paged.stats.slots_read = used.len();
     for s in used {
         paged.slots.mark_used(s, pass);
         if let Some((level, _)) = paged.slots.brick_in(s).and_then(|b| paged.pages.brick(b)) {

@@ -38,6 +38,21 @@ impl PagedVolume {
             .collect();
         let read = read_bricks(self.source.as_ref(), &self.pages, &to_read)?;
         self.stats.load_seconds += started.elapsed().as_secs_f64();
+        self.place_read(device, commands, read, pin, keep)
+    }
+
+    /// Takes bricks read already (per brick its index, voxels and range, as [`read_brick`]
+    /// gives them): notes their ranges and copies those not empty into slots (pinned with
+    /// `pin`), evicting the least recently used but never a brick of `keep`. Returns how many
+    /// were placed or found empty.
+    pub(super) fn place_read(
+        &mut self,
+        device: &Arc<Device>,
+        commands: &mut CommandPool,
+        read: Vec<(u32, Voxels, [f32; 2])>,
+        pin: bool,
+        keep: &std::collections::HashSet<u32>,
+    ) -> Result<usize> {
         let mut wanted = Vec::new();
         let mut data = HashMap::new();
         let mut changed = Vec::new();
@@ -123,29 +138,14 @@ fn read_bricks(
         .clamp(1, 8)
         .min(bricks.len().max(1));
     let chunk = bricks.len().div_ceil(workers).max(1);
-    let scale = match source.precision() {
-        Precision::U8 => 1.0 / 255.0,
-        Precision::U16 => 1.0 / 65535.0,
-    };
     std::thread::scope(|scope| {
         let handles: Vec<_> = bricks
             .chunks(chunk)
             .map(|part| {
                 scope.spawn(move || -> Result<Vec<(u32, Voxels, [f32; 2])>> {
-                    let mut out = Vec::with_capacity(part.len());
-                    for &index in part {
-                        let region = pages.region(index).ok_or_else(|| {
-                            Error::volume(source.name(), format!("no brick {index} to page"))
-                        })?;
-                        let mut voxels = source.precision().buffer(0);
-                        source.read_region(&region, &mut voxels)?;
-                        let (lo, hi) = match &voxels {
-                            Voxels::U8(v) => min_max(v.iter().map(|&x| u32::from(x))),
-                            Voxels::U16(v) => min_max(v.iter().map(|&x| u32::from(x))),
-                        };
-                        out.push((index, voxels, [lo as f32 * scale, hi as f32 * scale]));
-                    }
-                    Ok(out)
+                    part.iter()
+                        .map(|&index| read_brick(source, pages, index))
+                        .collect()
                 })
             })
             .collect();
@@ -158,6 +158,29 @@ fn read_bricks(
         }
         Ok(all)
     })
+}
+
+/// Reads the slot's box of brick `index` (a page-table index) through `source`: its voxels and
+/// their (min, max) normalized value.
+pub(super) fn read_brick(
+    source: &dyn BrickSource,
+    pages: &PageLayout,
+    index: u32,
+) -> Result<(u32, Voxels, [f32; 2])> {
+    let scale = match source.precision() {
+        Precision::U8 => 1.0 / 255.0,
+        Precision::U16 => 1.0 / 65535.0,
+    };
+    let region = pages
+        .region(index)
+        .ok_or_else(|| Error::volume(source.name(), format!("no brick {index} to page")))?;
+    let mut voxels = source.precision().buffer(0);
+    source.read_region(&region, &mut voxels)?;
+    let (lo, hi) = match &voxels {
+        Voxels::U8(v) => min_max(v.iter().map(|&x| u32::from(x))),
+        Voxels::U16(v) => min_max(v.iter().map(|&x| u32::from(x))),
+    };
+    Ok((index, voxels, [lo as f32 * scale, hi as f32 * scale]))
 }
 
 fn min_max(values: impl Iterator<Item = u32>) -> (u32, u32) {
