@@ -351,3 +351,132 @@ fn a_bad_script_is_a_clear_error() {
     assert!(!out.status.success());
     assert!(stderr.contains("unknown command `jump`"), "{stderr}");
 }
+
+/// The streamed frames' log lines of a `vkvol view` run (`VKVOL_STREAM_LOG=1`): per frame, its
+/// `key=value` fields.
+fn stream_lines(out: &Output) -> Vec<std::collections::HashMap<String, String>> {
+    String::from_utf8_lossy(&out.stderr)
+        .lines()
+        .filter_map(|l| l.strip_prefix("vkvol view: stream "))
+        .map(|l| {
+            l.split_whitespace()
+                .filter_map(|kv| kv.split_once('='))
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+/// `vkvol view --paged` of `scene` with `extra` flags, logging its streamed frames; the
+/// screenshot after `frames` frames.
+fn view_paged(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output, Frame) {
+    let shot = dir.join("view.png");
+    let cache = dir.join("cache");
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(scene),
+        "--paged",
+        "--cache-dir",
+        path(&cache),
+        "--no-overlay",
+        "--frames",
+        frames,
+        "--screenshot",
+        path(&shot),
+    ];
+    args.extend(extra);
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(&args)
+        .env("VKVOL_STREAM_LOG", "1")
+        .output()
+        .expect("run vkvol");
+    assert!(
+        out.status.success(),
+        "vkvol {} failed:\n{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let frame = load(&shot);
+    (out, frame)
+}
+
+#[test]
+fn a_paged_volume_streams_to_the_exact_paged_render() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged");
+    let (out, view) = view_paged(&dir, &scene, &[], "40");
+    let lines = stream_lines(&out);
+    assert!(!lines.is_empty(), "no streamed frame");
+    assert_eq!(
+        lines[0]["complete"], "false",
+        "the first frame is the coarse one"
+    );
+    assert!(
+        lines.iter().any(|l| l["complete"] == "true"),
+        "the stream did not complete in 40 frames"
+    );
+    let rendered = dir.join("render.png");
+    let cache = dir.join("cache");
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(&scene),
+        "--paged",
+        "--cache-dir",
+        path(&cache),
+        "-o",
+        path(&rendered),
+    ]);
+    let d = compare(&view, &load(&rendered), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the complete streamed frame differs from `vkvol render --paged`: {d}"
+    );
+    assert!(object_pixels(&view) > 500, "the scene shows the volume");
+}
+
+#[test]
+fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged-thrash");
+    // n = 256: 512 bricks of 32^3 at level 0, 64 at level 1, against a pool of about 20.
+    let text = common::VIEWER_SCENE.replace("\"n\": 41", "\"n\": 256");
+    std::fs::write(&scene, text).expect("scene");
+    let (out, view) = view_paged(&dir, &scene, &["--gpu-budget", "3"], "60");
+    let lines = stream_lines(&out);
+    let last = lines.last().expect("a streamed frame");
+    eprintln!("{} streamed frames, the last: {last:?}", lines.len());
+    let coarsen: u32 = last["coarsen"].parse().expect("coarsen");
+    assert!(coarsen > 0, "the view was not coarsened");
+    assert_eq!(last["complete"], "true", "it did not settle: {last:?}");
+    // Drawn at the coarsened level: the exact paged image at `lod` = that level.
+    let coarse = dir.join("coarse.json");
+    let text = std::fs::read_to_string(&scene).expect("scene");
+    let text = text.replace(
+        "\"step\": 0.02",
+        &format!("\"step\": 0.02, \"lod\": {coarsen}"),
+    );
+    std::fs::write(&coarse, text).expect("scene");
+    let rendered = dir.join("render.png");
+    let cache = dir.join("cache");
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(&coarse),
+        "--paged",
+        "--cache-dir",
+        path(&cache),
+        "-o",
+        path(&rendered),
+    ]);
+    let d = compare(&view, &load(&rendered), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the coarsened frame differs from `vkvol render` at lod {coarsen}: {d}"
+    );
+}

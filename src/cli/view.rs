@@ -38,6 +38,8 @@ pub struct Args {
     /// ../shared/volumes beside the repository).
     #[arg(long, value_name = "DIR")]
     volumes: Option<PathBuf>,
+    #[command(flatten)]
+    paging: super::paging::PagingArgs,
 }
 
 /// Runs `vkvol view`.
@@ -48,6 +50,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
              draws on the CPU)"
         );
     }
+    args.paging.check()?;
     let mut script = match &args.script {
         Some(path) => std::fs::read_to_string(path)
             .with_context(|| format!("reading the script {}", path.display()))?,
@@ -74,6 +77,12 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device: gpu.device.clone(),
         hide_overlay: args.no_overlay,
         volumes_dir: args.volumes,
+        paging: viewer::PagingOptions {
+            paged: args.paging.paged,
+            gpu_mib: args.paging.gpu_budget,
+            host_mib: args.paging.host_budget,
+            cache_dir: args.paging.cache_dir,
+        },
     })
     .map_err(|e| match e.means_no_vulkan() && gpu.device.is_none() {
         true => anyhow!(

@@ -51,7 +51,7 @@ pub struct StreamOptions {
 impl Default for StreamOptions {
     fn default() -> Self {
         StreamOptions {
-            upload_per_frame: 64,
+            upload_per_frame: 256,
             host_bytes: 128 << 20,
             workers: std::thread::available_parallelism().map_or(2, |n| n.get().clamp(2, 8)),
             stall_after: Duration::from_secs(2),

@@ -35,6 +35,8 @@ pub(super) const WHEEL_SETTLE: Duration = Duration::from_millis(150);
 pub(super) enum UserEvent {
     /// A background load finished.
     Loaded,
+    /// A streamed brick was read ([`super::stream`]).
+    Bricks,
 }
 
 /// The window and everything drawn into it.
@@ -81,6 +83,8 @@ pub(super) struct App {
     /// Print each presented frame's times to stderr (`VKVOL_VIEW_TIMES=1`): present to present,
     /// and the GPU times of the most recently finished frame.
     pub log_times: bool,
+    /// The paged volume's streaming ([`super::stream`]).
+    pub stream: super::stream::Stream,
     pub result: Result<()>,
 }
 
@@ -121,6 +125,7 @@ impl App {
         let mut panel = Panel::new(super::sources::list_sources(&volumes_dir, &scenes_dir));
         panel.visible = !options.hide_overlay;
         panel.selected = super::sources::find(&panel.sources, &scene);
+        let stream = super::stream::Stream::new(proxy.clone());
         let loader = Loader::new(move || {
             // A closed event loop cannot be woken: the viewer is exiting anyway.
             let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());
@@ -148,6 +153,7 @@ impl App {
             dock_left: 0,
             soak: Soak::default(),
             log_times: std::env::var_os("VKVOL_VIEW_TIMES").is_some_and(|v| v == "1"),
+            stream,
             result: Ok(()),
         };
         app.request_volume();
@@ -169,6 +175,9 @@ impl App {
 
     /// Starts loading the scene's volume unless it is on the GPU already.
     pub fn request_volume(&mut self) {
+        if self.request_paged() {
+            return;
+        }
         let key = volume_key(&self.scene);
         if self.loaded_key.as_ref() == Some(&key) {
             self.shown = None;
@@ -229,7 +238,7 @@ impl App {
     }
 
     /// The scene to render now: the full scene, or a cheaper one while interacting.
-    fn render_scene(&self) -> Scene {
+    pub(super) fn render_scene(&self) -> Scene {
         let mut s = self.scene.clone();
         if self.interacting() {
             let can_scale = self.running.as_ref().is_some_and(|r| r.gpu.can_scale());
@@ -284,6 +293,9 @@ impl App {
     /// shown in the overlay; others end the viewer.
     pub fn render_if_needed(&mut self) -> Result<()> {
         if self.loaded_key.as_deref() != Some(volume_key(&self.scene).as_str()) {
+            return Ok(());
+        }
+        if self.render_streamed()? {
             return Ok(());
         }
         let wanted = self.render_scene();
@@ -500,6 +512,9 @@ impl ApplicationHandler<UserEvent> for App {
             self.fail(event_loop, e);
             return;
         }
+        if std::mem::take(&mut self.stream.deferred) {
+            self.request_volume();
+        }
         self.take_loaded(event_loop);
         if let Some(r) = &self.running {
             r.window.request_redraw();
@@ -508,7 +523,11 @@ impl ApplicationHandler<UserEvent> for App {
 
     fn user_event(&mut self, event_loop: &ActiveEventLoop, event: UserEvent) {
         match event {
-            UserEvent::Loaded => self.take_loaded(event_loop),
+            UserEvent::Loaded => {
+                self.take_paged(event_loop);
+                self.take_loaded(event_loop);
+            }
+            UserEvent::Bricks => self.bricks_arrived(),
         }
     }
 
@@ -560,6 +579,7 @@ impl ApplicationHandler<UserEvent> for App {
         if let Wait::Resize { deadline, .. } = self.wait {
             flow = earliest(flow, deadline.min(Instant::now() + WHEEL_SETTLE));
         }
+        let flow = self.stream_flow(flow);
         event_loop.set_control_flow(flow);
     }
 

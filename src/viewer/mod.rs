@@ -17,10 +17,13 @@ mod overlay;
 pub mod present;
 pub mod script;
 pub mod sources;
+mod stream;
 pub mod tf_editor;
 pub mod ui;
 
 use std::path::PathBuf;
+
+pub use stream::PagingOptions;
 
 use crate::error::{Error, Result};
 
@@ -46,6 +49,8 @@ pub struct ViewerOptions {
     /// The folder the volume selector lists (default: the opened file's folder, else
     /// `../shared/volumes` beside the repository).
     pub volumes_dir: Option<PathBuf>,
+    /// The paging flags (`--paged`, the budgets, the cache folder).
+    pub paging: PagingOptions,
 }
 
 /// Fails with a clear message when there is no display to open a window on.

@@ -220,6 +220,42 @@ impl Gpu {
         self.renderer.upload_volume(volume)
     }
 
+    /// Holds `source` paged in a pool within `budget` (after the frames in flight).
+    ///
+    /// # Errors
+    /// As [`Renderer::upload_paged`].
+    pub fn upload_paged(
+        &mut self,
+        source: Arc<dyn crate::volume::bricks::BrickSource>,
+        budget: crate::render::PoolBudget,
+    ) -> Result<()> {
+        self.wait_all()?;
+        self.pending = None;
+        self.renderer.upload_paged(source, budget)
+    }
+
+    /// Renders a streamed frame of `scene` into the target in its own submission, after the
+    /// frames in flight (which blit the old image); the next [`Gpu::draw`] shows it.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_stream`].
+    pub fn render_stream(
+        &mut self,
+        scene: &Scene,
+        streamer: &mut crate::render::Streamer,
+    ) -> Result<crate::render::StreamFrame> {
+        self.wait_all()?;
+        self.pending = None;
+        let frame = self
+            .renderer
+            .render_stream(scene, OutputFormat::Rgba8, streamer)?;
+        self.target = self
+            .renderer
+            .target_image()
+            .map(|i| (i.raw, extent_2d(i.extent())));
+        Ok(frame)
+    }
+
     /// The adaptive steps the renderer last decided (SPEC 3b), for the scene it probed.
     pub fn adaptive_steps(&self) -> Option<(&Scene, Steps)> {
         self.renderer.last_adaptive_steps()

@@ -46,6 +46,8 @@ pub struct Figures {
     pub render_size: (u32, u32),
     /// The adaptive steps the last render took, where its scene asked for them (SPEC 3b).
     pub adaptive: Option<Steps>,
+    /// The streamed volume's counts and the GPU budget ([`super::stream`]), if streamed.
+    pub stream: Option<(crate::render::StreamStats, u64)>,
 }
 
 /// The panel's own state (what is not in the scene).
@@ -240,6 +242,9 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
              scheme where it pays, or the lattice where no longer step held the bound. While the \
              view moves it keeps the last probed scene's steps",
             );
+    }
+    if let Some((stats, gpu_budget)) = &f.stream {
+        super::stream::figures(ui, stats, *gpu_budget);
     }
     if let Some(l) = &panel.loading {
         ui.label(RichText::new(format!("loading {l} ...")).color(Color32::YELLOW));

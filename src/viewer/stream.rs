@@ -1,0 +1,392 @@
+//! The viewer's paged volumes (SPEC §8): a volume that must be paged (decided from its header
+//! against the device and the budgets, as `vkvol render` does), or any with `--paged` or
+//! `render.lod` other than 0, opens as a level pyramid on a background thread and is drawn
+//! through the brick pool by [`crate::render::Streamer`] frames, which never wait on a read.
+//!
+//! The viewer draws again when a read finishes (the streamer's wake), when bricks are ready
+//! past a frame's upload budget, or when the view was coarsened; a complete image of a still
+//! view draws nothing more, so it idles at zero CPU as the unpaged viewer does. The overlay's
+//! "Streaming" lines are [`figures`].
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, channel};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use egui::{Color32, RichText, Ui};
+use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoopProxy};
+
+use super::app::{App, UserEvent};
+use super::loader::volume_key;
+use crate::error::{Error, Result};
+use crate::policy::lod::Lod;
+use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
+use crate::volume::bricks::BrickSource;
+use crate::volume::budget::{self, Budgets};
+use crate::volume::pyramid::{Pyramid, PyramidOptions, default_cache_dir};
+
+/// The paging flags of `vkvol view` (those of `vkvol render`).
+#[derive(Clone, Debug, Default)]
+pub struct PagingOptions {
+    /// Page the volume even where it fits whole.
+    pub paged: bool,
+    /// MiB for the brick pool and its tables (else the environment, else half the device).
+    pub gpu_mib: Option<u64>,
+    /// MiB of host memory for bricks and levels (else the environment, else half of RAM).
+    pub host_mib: Option<u64>,
+    /// Where built levels are cached (else the user's cache folder).
+    pub cache_dir: Option<PathBuf>,
+}
+
+/// What a paged open gives back: the pyramid and why the volume is paged.
+type Opening = Result<(Arc<dyn BrickSource>, String)>;
+
+/// The viewer's streaming state.
+pub(super) struct Stream {
+    wake: Arc<dyn Fn(UserEvent) + Send + Sync>,
+    /// An open under way: the volume's key and its result's channel.
+    opening: Option<(String, Receiver<Opening>)>,
+    /// The first request came before the window (and the device) existed.
+    pub deferred: bool,
+    /// The paged volume on the GPU: its key and streamer.
+    active: Option<(String, Streamer)>,
+    /// The last frame read everything it wanted.
+    complete: bool,
+    /// Print a line per streamed frame (`VKVOL_STREAM_LOG=1`).
+    log: bool,
+    started: Instant,
+    frames: u64,
+    /// The budgets in bytes, for the overlay.
+    gpu_budget: u64,
+}
+
+impl Stream {
+    /// Streaming state waking the event loop through `proxy`.
+    pub fn new(proxy: Arc<Mutex<EventLoopProxy<UserEvent>>>) -> Stream {
+        Stream {
+            wake: Arc::new(move |event| {
+                // A closed event loop cannot be woken: the viewer is exiting anyway.
+                let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());
+                let _ = proxy.send_event(event);
+            }),
+            opening: None,
+            deferred: false,
+            active: None,
+            complete: false,
+            log: std::env::var_os("VKVOL_STREAM_LOG").is_some_and(|v| v == "1"),
+            started: Instant::now(),
+            frames: 0,
+            gpu_budget: 0,
+        }
+    }
+}
+
+impl App {
+    fn paging_budgets(&self, device_bytes: u64) -> Result<Budgets> {
+        let p = &self.options.paging;
+        Budgets::resolve(p.gpu_mib, p.host_mib, device_bytes / 2)
+    }
+
+    /// Opens the scene's volume paged on a background thread when it must be paged or paging
+    /// is asked for; returns whether it did (else the whole-volume loader takes it). Before
+    /// the device exists, the request waits for it (`deferred`).
+    pub(super) fn request_paged(&mut self) -> bool {
+        let Some(r) = self.running.as_ref() else {
+            self.stream.deferred = true;
+            return true;
+        };
+        let Ok(desc) = crate::open::paged_desc(&self.scene) else {
+            return false;
+        };
+        let info = &r.gpu.device().info;
+        let (max_dim, device_bytes) = (info.max_image_dimension_3d, info.device_local_bytes);
+        let opened = self.paging_budgets(device_bytes).and_then(|budgets| {
+            let decision = budget::would_page(&desc, max_dim, &budgets)?;
+            let reason = if decision.paged() {
+                decision.reasons.join("; ")
+            } else if self.options.paging.paged {
+                "--paged".into()
+            } else if self.scene.render.lod_policy() != Lod::Fixed(0) {
+                "render.lod reads coarser levels".into()
+            } else {
+                return Ok(None);
+            };
+            Ok(Some((budgets, reason)))
+        });
+        let (budgets, reason) = match opened {
+            Ok(Some(b)) => b,
+            Ok(None) => return false,
+            Err(e) => {
+                self.panel.error = Some(e.to_string());
+                return true;
+            }
+        };
+        let key = volume_key(&self.scene);
+        if self.loaded_key.as_ref() == Some(&key) {
+            self.shown = None;
+            return true;
+        }
+        let cache_dir = self
+            .options
+            .paging
+            .cache_dir
+            .clone()
+            .or_else(default_cache_dir);
+        let (tx, rx) = channel();
+        let (scene, wake) = (self.scene.clone(), self.stream.wake.clone());
+        std::thread::spawn(move || {
+            let open = || -> Opening {
+                let cache_dir = cache_dir.ok_or_else(|| {
+                    Error::Viewer(
+                        "no cache folder: neither XDG_CACHE_HOME nor HOME is set; give \
+                         --cache-dir"
+                            .into(),
+                    )
+                })?;
+                let opened = crate::open::open_paged_source(&scene, budgets.host_bytes)?;
+                let options = PyramidOptions {
+                    cache_dir,
+                    host_budget: budgets.host_bytes,
+                };
+                let pyramid =
+                    Pyramid::open(opened.source, &opened.identity, &options, &mut |_, _, _| {})?;
+                Ok((Arc::new(pyramid) as Arc<dyn BrickSource>, reason))
+            };
+            // The receiver is gone only when the viewer closed or another volume was asked for.
+            let _ = tx.send(open());
+            wake(UserEvent::Loaded);
+        });
+        self.panel.loading = Some(format!("{} (paged)", key.trim_start_matches("file ")));
+        self.stream.opening = Some((key, rx));
+        true
+    }
+
+    /// Takes a finished paged open: the pool on the GPU within the budget (less the rays'
+    /// state for the render area), and its streamer.
+    pub(super) fn take_paged(&mut self, event_loop: &ActiveEventLoop) {
+        let Some((key, rx)) = self.stream.opening.as_ref() else {
+            return;
+        };
+        let Ok(result) = rx.try_recv() else {
+            return;
+        };
+        let key = key.clone();
+        self.stream.opening = None;
+        self.panel.loading = None;
+        if key != volume_key(&self.scene) {
+            return;
+        }
+        if let Err(e) = self.upload_paged(key, result) {
+            self.panel.error = Some(format!("paged loading failed: {e}"));
+            if self.headless() {
+                self.fail(event_loop, e);
+            }
+        }
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
+        }
+    }
+
+    fn upload_paged(&mut self, key: String, opened: Opening) -> Result<()> {
+        let (source, reason) = opened?;
+        let (w, h) = self.render_area();
+        let Some(device_bytes) = self
+            .running
+            .as_ref()
+            .map(|r| r.gpu.device().info.device_local_bytes)
+        else {
+            return Ok(());
+        };
+        let budgets = self.paging_budgets(device_bytes)?;
+        let Some(r) = self.running.as_mut() else {
+            return Ok(());
+        };
+        let frame = u64::from(w) * u64::from(h) * PAGED_BYTES_PER_PIXEL;
+        let budget = PoolBudget {
+            gpu_bytes: budgets.gpu_bytes.saturating_sub(frame),
+        };
+        self.stream.active = None;
+        r.gpu.upload_paged(source.clone(), budget)?;
+        // A share of the host budget for bricks in flight; the rest is the levels' and caches'.
+        let options = StreamOptions {
+            host_bytes: (budgets.host_bytes / 8).max(1 << 20),
+            ..StreamOptions::default()
+        };
+        let wake = self.stream.wake.clone();
+        let streamer = Streamer::new(source, options, Arc::new(move || wake(UserEvent::Bricks)))?;
+        eprintln!(
+            "vkvol view: paged ({reason}); pool on the GPU at t_ms={:.0}",
+            self.stream.started.elapsed().as_secs_f64() * 1e3
+        );
+        self.stream.gpu_budget = budgets.gpu_bytes;
+        self.stream.active = Some((key.clone(), streamer));
+        self.stream.complete = false;
+        self.loaded_key = Some(key);
+        self.panel.histogram = None;
+        self.panel.error = None;
+        self.shown = None;
+        Ok(())
+    }
+
+    /// Whether the volume on the GPU is the streamed one.
+    pub(super) fn streaming(&self) -> bool {
+        self.stream
+            .active
+            .as_ref()
+            .is_some_and(|(k, _)| self.loaded_key.as_ref() == Some(k))
+    }
+
+    /// One streamed frame when the view changed or the image is not complete; returns false
+    /// where the volume is not streamed (the caller renders as usual).
+    pub(super) fn render_streamed(&mut self) -> Result<bool> {
+        if !self.streaming() {
+            return Ok(false);
+        }
+        let wanted = self.render_scene();
+        if self.shown.as_ref() == Some(&wanted) && self.stream.complete {
+            return Ok(true);
+        }
+        let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
+        else {
+            return Ok(true);
+        };
+        match r.gpu.render_stream(&wanted, streamer) {
+            Ok(f) => {
+                self.panel.error = None;
+                self.failed = None;
+                self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                self.stream.complete = f.complete;
+                self.stream.frames += 1;
+                if self.stream.log {
+                    let s = &f.stats;
+                    eprintln!(
+                        "vkvol view: stream frame={} t_ms={:.0} requested={} queued={} \
+                         resident={} loaded={} coarsen={} stalled={} complete={}",
+                        self.stream.frames,
+                        self.stream.started.elapsed().as_secs_f64() * 1e3,
+                        s.requested,
+                        s.queued,
+                        s.resident,
+                        s.loaded_total,
+                        s.coarsen,
+                        s.stalled,
+                        f.complete
+                    );
+                }
+                let mut stats = f.stats;
+                stats.host_budget = stats.host_budget.max(1);
+                self.panel.figures.stream = Some((stats, self.stream.gpu_budget));
+                if f.again {
+                    r.window.request_redraw();
+                }
+            }
+            Err(e @ Error::Scene { .. }) => {
+                eprintln!("vkvol view: {e}");
+                self.panel.error = Some(e.to_string());
+                self.failed = Some(e.to_string());
+                self.stream.complete = true;
+            }
+            Err(e) => return Err(e),
+        }
+        self.shown = Some(wanted);
+        Ok(true)
+    }
+
+    /// A read finished: draw again (the frame uploads it).
+    pub(super) fn bricks_arrived(&mut self) {
+        if self.streaming()
+            && let Some(r) = &self.running
+        {
+            r.window.request_redraw();
+        }
+    }
+
+    /// `flow`, or sooner when the streamed counts change on their own (a read becoming
+    /// stalled, a failed brick due again).
+    pub(super) fn stream_flow(&mut self, flow: ControlFlow) -> ControlFlow {
+        let Some(at) = self
+            .stream
+            .active
+            .as_ref()
+            .filter(|_| self.streaming())
+            .and_then(|(_, s)| s.next_change())
+        else {
+            return flow;
+        };
+        if Instant::now() >= at {
+            self.stream.complete = false;
+            if let Some(r) = &self.running {
+                r.window.request_redraw();
+            }
+            return flow;
+        }
+        match flow {
+            ControlFlow::WaitUntil(t) if t <= at => flow,
+            _ => ControlFlow::WaitUntil(at),
+        }
+    }
+}
+
+fn mib(bytes: u64) -> String {
+    format!("{:.0} MiB", bytes as f64 / f64::from(1 << 20))
+}
+
+fn levels(bits: u32) -> String {
+    let list: Vec<String> = (0..32)
+        .filter(|l| bits & (1 << l) != 0)
+        .map(|l| l.to_string())
+        .collect();
+    if list.is_empty() {
+        "-".into()
+    } else {
+        list.join(",")
+    }
+}
+
+/// The overlay's streaming lines: bricks resident, requested and loaded per second, the levels
+/// in view, GPU and host memory against the budgets, stalled and failed reads, coarsening.
+pub fn figures(ui: &mut Ui, stats: &StreamStats, gpu_budget: u64) {
+    ui.label(format!(
+        "bricks: {} of {} resident ({} pinned), {} requested, {} queued, {:.0}/s loaded",
+        stats.resident,
+        stats.slots,
+        stats.pinned,
+        stats.requested,
+        stats.queued,
+        stats.loaded_per_second
+    ));
+    ui.label(format!(
+        "levels read {}, asked {}",
+        levels(stats.levels_read),
+        levels(stats.levels_asked)
+    ));
+    ui.label(format!(
+        "GPU {} of {}, host bricks {} (peak {}) of {}",
+        mib(stats.gpu_bytes),
+        mib(gpu_budget),
+        mib(stats.host_bytes),
+        mib(stats.host_peak),
+        mib(stats.host_budget)
+    ));
+    if stats.stalled > 0 || stats.failed > 0 {
+        let text = format!(
+            "stalled bricks: {} ({} failed{}), drawn from coarser levels",
+            stats.stalled,
+            stats.failed,
+            stats
+                .error
+                .as_ref()
+                .map_or(String::new(), |e| format!(": {e}"))
+        );
+        ui.label(RichText::new(text).color(Color32::YELLOW));
+    }
+    if stats.coarsen > 0 {
+        ui.label(
+            RichText::new(format!(
+                "coarsened by {} level(s): {} bricks in view, more than the pool holds",
+                stats.coarsen, stats.working_set
+            ))
+            .color(Color32::YELLOW),
+        );
+    }
+}
