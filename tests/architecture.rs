@@ -39,6 +39,12 @@ const FILE_PAIRS: &[(&str, &str, &str)] = &[
         "one type: input.rs is `impl App`'s event handling, split off for length",
     ),
     (
+        "viewer/app.rs",
+        "viewer/stream.rs",
+        "one type: stream.rs is `impl App`'s paged volumes (open, streamed frames, wakes), \
+         split off for length and to keep app.rs's edits small",
+    ),
+    (
         "vk/device.rs",
         "vk/physical.rs",
         "one step, device creation: physical.rs chooses the GPU and fills device.rs's DeviceInfo",

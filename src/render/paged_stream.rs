@@ -519,3 +519,43 @@ impl Renderer {
         self.target.as_ref().map(|t| &t.image)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::bricks::MemoryPyramid;
+
+    fn streamer() -> Streamer {
+        let volume =
+            crate::volume::synthetic::generate(crate::voxel::FieldKind::Sphere, [128; 3], [1.0; 3])
+                .expect("sphere");
+        let source = Arc::new(MemoryPyramid::new("sphere", Arc::new(volume)));
+        assert!(source.levels().len() >= 3);
+        Streamer::new(source, StreamOptions::default(), Arc::new(|| {})).expect("streamer")
+    }
+
+    #[test]
+    fn a_still_view_coarsens_once_and_a_new_view_that_fits_refines() {
+        let mut s = streamer();
+        let a = Scene::default();
+        let mut b = a.clone();
+        b.camera.eye[2] += 1.0;
+        // 40 bricks wanted of 19 free slots, then 25: two levels coarser.
+        assert!(s.adapt(&a, 10, 30, 20, 1));
+        assert!(s.adapt(&a, 5, 20, 20, 1));
+        assert_eq!(s.coarsen, 2);
+        // Complete with 4 bricks: one level finer would fit by the estimate, but this view was
+        // too large there: it stays (no loop).
+        for _ in 0..3 {
+            assert!(!s.adapt(&a, 4, 0, 20, 1));
+        }
+        assert_eq!(s.coarsen, 2);
+        assert_eq!(s.coarsened(&a).render.lod, LodSetting::Level(2));
+        // Another view that fits refines, level by level, while it is complete.
+        assert!(s.adapt(&b, 4, 0, 20, 1));
+        assert!(!s.adapt(&b, 4, 3, 20, 1), "not complete: no change");
+        assert!(s.adapt(&b, 4, 0, 20, 1));
+        assert_eq!(s.coarsen, 0);
+        assert!(!s.adapt(&b, 4, 0, 20, 1));
+    }
+}
