@@ -77,6 +77,9 @@ const FORMATS: &[&str] = &["rgba8", "rgba32f"];
 /// Compute shaders that write no image: built once per layout (the shared include still needs a
 /// format).
 const UTILITIES: &[&str] = &["minmax", "gradients"];
+/// Compute shaders with their own descriptor set, outside the passes' binding table (so
+/// `bindings.rs` leaves them out): built once, as `NAME.spv`.
+const STANDALONE: &[&str] = &["accumulate"];
 
 /// The expanded source and, for each of its lines, where it came from.
 struct Expanded {
@@ -496,6 +499,9 @@ fn main() {
             builds.push((*u, "rgba32f", features, name));
         }
     }
+    for s in STANDALONE {
+        builds.push((*s, "rgba32f", Vec::new(), format!("{s}.spv")));
+    }
     let mut modules = String::from(
         "/// Every module `build.rs` produces, by file name (what `spirv/` must hold).\n\
          pub const ALL: &[(&str, &[u8])] = &[\n",
@@ -510,7 +516,9 @@ fn main() {
                 if *pass == "dvr" && features.is_empty() {
                     write_params_layout(&module, &out_dir);
                 }
-                bindings.push_str(&binding_rows(name, &module));
+                if !STANDALONE.contains(pass) {
+                    bindings.push_str(&binding_rows(name, &module));
+                }
                 std::fs::write(out_dir.join(name), &bytes).expect("OUT_DIR is writable");
                 if write_committed {
                     std::fs::create_dir_all("spirv").expect("spirv/ can be created");

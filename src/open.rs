@@ -19,7 +19,7 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::scene::{LoadDesc, OpacityCorrection, Scene};
-use crate::transfer::auto;
+use crate::transfer::{TransferFunction, auto};
 use crate::volume::cache::{Cache, VolumeKey};
 use crate::volume::formats::LoadOptions;
 use crate::volume::pyramid::PyramidDesc;
@@ -198,6 +198,9 @@ fn sampled_voxels(source: &dyn crate::volume::bricks::BrickSource) -> Result<Vox
 /// as it is. For scenes built around a bare volume file (the viewer); a scene file states its
 /// own.
 pub fn apply_volume_defaults(scene: &mut Scene, volume: &Volume) {
+    if let Some(d) = &volume.display {
+        apply_channel_display(scene, d);
+    }
     let Some(p) = &volume.patient else {
         return;
     };
@@ -208,6 +211,29 @@ pub fn apply_volume_defaults(scene: &mut Scene, volume: &Volume) {
     };
     if let Some(window) = p.density_window(max).filter(|[lo, hi]| hi > lo) {
         scene.volume.window = window;
+    }
+}
+
+/// A channel's display settings from the file (OME-Zarr `omero`): its window becomes
+/// `volume.window`, and its colour the colour of every transfer-function entry (the opacities
+/// stay), as a single-colour lookup table over the window.
+fn apply_channel_display(scene: &mut Scene, display: &crate::volume::ChannelDisplay) {
+    if let Some(window) = display.window {
+        scene.volume.window = window;
+    }
+    if let Some([r, g, b]) = display.color {
+        match &mut scene.transfer_function {
+            TransferFunction::Points(points) => {
+                for p in points {
+                    p.rgba = [r, g, b, p.rgba[3]];
+                }
+            }
+            TransferFunction::Intervals(intervals) => {
+                for i in intervals {
+                    i.rgba = [r, g, b, i.rgba[3]];
+                }
+            }
+        }
     }
 }
 
@@ -363,6 +389,14 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
         "no preset for this file; transfer function from its histogram: {}",
         chosen.describe()
     );
+    if let Some(d) = &volume.display {
+        apply_channel_display(&mut scene, d);
+        how = format!(
+            "{how}; the file's omero channel: window {} colour {}",
+            d.window.map_or("(none)".into(), |[lo, hi]| format!("{lo:.4}..{hi:.4}")),
+            d.color.map_or("(none)".into(), |[r, g, b]| format!("[{r:.3}, {g:.3}, {b:.3}]"))
+        );
+    }
     if volume.patient.is_some() {
         // A DICOM series: upright in the world, and its own WindowCenter/Width when it has one.
         let before = scene.volume.window;

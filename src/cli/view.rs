@@ -38,6 +38,14 @@ pub struct Args {
     /// ../shared/volumes beside the repository).
     #[arg(long, value_name = "DIR")]
     volumes: Option<PathBuf>,
+    /// Progressive refinement: a still view keeps drawing jittered frames and shows their mean
+    /// until it settles (the default in interactive use; headless runs, with --frames,
+    /// --screenshot, --script or --input, draw the scene's one image unless this is given).
+    #[arg(long, conflicts_with = "no_refine")]
+    refine: bool,
+    /// No progressive refinement, even in interactive use.
+    #[arg(long)]
+    no_refine: bool,
 }
 
 /// Runs `vkvol view`.
@@ -58,6 +66,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         script.push_str(line);
     }
     let headless = args.frames.is_some() || args.screenshot.is_some();
+    let refine = args.refine || !(args.no_refine || headless || !script.trim().is_empty());
     let frames = match (args.frames, headless) {
         (Some(n), _) => Some(n),
         // A screenshot without a frame count: one frame is enough.
@@ -74,6 +83,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         device: gpu.device.clone(),
         hide_overlay: args.no_overlay,
         volumes_dir: args.volumes,
+        refine,
     })
     .map_err(|e| match e.means_no_vulkan() && gpu.device.is_none() {
         true => anyhow!(

@@ -28,12 +28,26 @@ impl Renderer {
     /// # Errors
     /// As [`Renderer::render`]; the target keeps its last image on a scene error.
     pub fn prepare_for_target(&mut self, scene: &Scene, count_samples: bool) -> Result<Prepared> {
+        self.prepare_for_target_as(scene, count_samples, OutputFormat::Rgba8)
+    }
+
+    /// [`Renderer::prepare_for_target`] into a target of `format`: RGBA32F for a frame that a
+    /// later pass reads, as the viewer's progressive refinement accumulates them.
+    ///
+    /// # Errors
+    /// As [`Renderer::prepare_for_target`].
+    pub fn prepare_for_target_as(
+        &mut self,
+        scene: &Scene,
+        count_samples: bool,
+        format: OutputFormat,
+    ) -> Result<Prepared> {
         let pass = Pass::for_scene(scene);
         let flags = if count_samples { params::FLAG_COUNT } else { 0 };
         // A frame while the view moves keeps the adaptive stride probed for the scene it moves
         // from; the settled frame (which counts) probes its own camera.
         self.view_moving = !count_samples;
-        let prepared = self.prepare(scene, pass, OutputFormat::Rgba8, flags);
+        let prepared = self.prepare(scene, pass, format, flags);
         self.view_moving = false;
         let prepared = prepared?;
         // A viewer draws a scene both ways, without counts while it moves and with them once it
@@ -55,19 +69,13 @@ impl Renderer {
     /// before and after the dispatch, for the caller's timestamps. Returns the target image.
     ///
     /// # Errors
-    /// [`Error::Scene`] when `prepared` was not made for an RGBA8 target.
+    /// [`Error::Scene`] when nothing was prepared.
     pub fn cmd_render_to_target(
         &self,
         cmd: Cmd<'_>,
         prepared: &Prepared,
         stamp: impl FnMut(Cmd<'_>, u32),
     ) -> Result<&Image> {
-        if prepared.format != OutputFormat::Rgba8 {
-            return Err(Error::scene(
-                "camera",
-                "a frame for the target must be RGBA8",
-            ));
-        }
         self.cmd_render(cmd, prepared, Finish::ForTransfer, stamp)?;
         let target = self.target.as_ref().ok_or_else(no_target)?;
         Ok(&target.image)

@@ -81,6 +81,8 @@ pub(super) struct App {
     /// Print each presented frame's times to stderr (`VKVOL_VIEW_TIMES=1`): present to present,
     /// and the GPU times of the most recently finished frame.
     pub log_times: bool,
+    /// Progressive refinement of the still view ([`super::refine`]).
+    pub refine: super::refine::Refinement,
     pub result: Result<()>,
 }
 
@@ -148,6 +150,7 @@ impl App {
             dock_left: 0,
             soak: Soak::default(),
             log_times: std::env::var_os("VKVOL_VIEW_TIMES").is_some_and(|v| v == "1"),
+            refine: Default::default(),
             result: Ok(()),
         };
         app.request_volume();
@@ -287,6 +290,11 @@ impl App {
             return Ok(());
         }
         let wanted = self.render_scene();
+        if self.refines() {
+            return self.refine_frame(wanted);
+        }
+        self.refine.clear();
+        self.panel.figures.refine = None;
         if self.shown.as_ref() == Some(&wanted) {
             return Ok(());
         }
@@ -534,6 +542,7 @@ impl ApplicationHandler<UserEvent> for App {
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
         self.step_script(event_loop);
+        self.keep_refining();
         let mut flow = ControlFlow::Wait;
         if let Some(t) = self.last_wheel {
             let settle = t + WHEEL_SETTLE;

@@ -22,6 +22,8 @@ use crate::volume::synthetic::FieldKind;
 
 /// How long a scripted resize may take before the script fails.
 const RESIZE_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long `settle` waits for progressive refinement.
+const SETTLE_TIMEOUT: Duration = Duration::from_secs(120);
 /// Wheel steps per pixel of a touchpad's pixel delta.
 const WHEEL_STEPS_PER_PIXEL: f64 = 1.0 / 40.0;
 
@@ -59,6 +61,8 @@ pub enum Wait {
         /// When the script gives up.
         deadline: Instant,
     },
+    /// Progressive refinement to settle, until this deadline.
+    Settled(Instant),
 }
 
 /// What the soak commands ([`super::script`]: `minimize`, `restore`, `stats`) keep.
@@ -441,6 +445,16 @@ impl App {
                     }
                     return;
                 }
+                Wait::Settled(deadline) => {
+                    if self.refine.settled.is_none() && self.failed.is_none() {
+                        if Instant::now() > deadline {
+                            let e = format!("settle: not settled in time ({})", self.refine.describe());
+                            self.fail(event_loop, Error::Viewer(e));
+                        }
+                        return;
+                    }
+                    self.wait = Wait::None;
+                }
                 Wait::None => {}
             }
             if !self.ready() {
@@ -538,6 +552,27 @@ impl App {
             }
             Step::Command(Command::Samples(path)) => {
                 append_line(&path, &self.shown_samples()?.to_string())?;
+            }
+            Step::Command(Command::RefineCap(n)) => self.refine.cap = Some(n),
+            Step::Command(Command::Settle) => {
+                if !self.options.refine {
+                    return Err(Error::Viewer(
+                        "settle: progressive refinement is off (add --refine)".into(),
+                    ));
+                }
+                self.wait = Wait::Settled(Instant::now() + SETTLE_TIMEOUT);
+                self.redraw();
+            }
+            Step::Command(Command::RefineStatus(path)) => {
+                let r = &self.refine;
+                let line = serde_json::json!({
+                    "frames": r.measured,
+                    "submitted": r.frames,
+                    "settled": r.settled.map(|s| format!("{s:?}")),
+                    "change": r.change,
+                    "presented": self.soak.presented,
+                });
+                append_line(&path, &line.to_string())?;
             }
             Step::Command(Command::Stats(path, label)) => {
                 let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());

@@ -15,6 +15,7 @@ mod input;
 pub mod loader;
 mod overlay;
 pub mod present;
+pub mod refine;
 pub mod script;
 pub mod sources;
 pub mod tf_editor;
@@ -46,6 +47,9 @@ pub struct ViewerOptions {
     /// The folder the volume selector lists (default: the opened file's folder, else
     /// `../shared/volumes` beside the repository).
     pub volumes_dir: Option<PathBuf>,
+    /// Progressive refinement of a still view ([`refine`]; `vkvol view --no-refine` turns it
+    /// off, and the still view is then the scene's one image, as `vkvol render` draws it).
+    pub refine: bool,
 }
 
 /// Fails with a clear message when there is no display to open a window on.

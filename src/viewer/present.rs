@@ -24,11 +24,13 @@ use egui::{ClippedPrimitive, TexturesDelta};
 use raw_window_handle::{HasDisplayHandle, HasWindowHandle};
 
 use super::overlay::Overlay;
+use super::refine::Accumulator;
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::render::stride::Steps;
 use crate::render::{OutputFormat, Prepared, Renderer};
 use crate::scene::Scene;
+use crate::scene::jitter::FrameOffset;
 use crate::vk::{
     Acquired, Buffer, BufferDesc, Device, DeviceDesc, FrameTimes, Frames, MemoryLocation,
     Presented, Stamp, Surface, Swapchain, access, cmd_begin_rendering, cmd_end_rendering,
@@ -131,6 +133,8 @@ impl ViewTimes {
 /// handle) first, the surface after its swapchain, the device root last.
 pub struct Gpu {
     overlay: Overlay,
+    /// Progressive refinement's pass and images ([`super::refine`]), made on first use.
+    accumulator: Option<Accumulator>,
     capture: Option<Buffer>,
     frames: Frames,
     swapchain: Option<Swapchain>,
@@ -145,6 +149,12 @@ pub struct Gpu {
     /// A ray march prepared by [`Gpu::render`], recorded at the head of the next frame, and
     /// whether that frame also copies its sample counts to the host.
     pending: Option<(Prepared, bool)>,
+    /// The refinement frame the pending march is (its index in the mean), if it is one.
+    pending_index: Option<u32>,
+    /// The refinement frame last submitted, whose change is read once it finished.
+    accumulated: Option<u32>,
+    /// Whether the target shown is the accumulator's mean (not the renderer's target).
+    showing_mean: bool,
     /// Frames submitted since the one that copied sample counts (`None`: no copy in flight).
     counts_age: Option<usize>,
     /// The samples of the last march that copied its counts, once its frame finished.
@@ -184,6 +194,7 @@ impl Gpu {
         let overlay = Overlay::new(&device, format, FRAMES_IN_FLIGHT)?;
         Ok(Gpu {
             overlay,
+            accumulator: None,
             capture: None,
             frames,
             swapchain,
@@ -195,6 +206,9 @@ impl Gpu {
             requested: size,
             target: None,
             pending: None,
+            pending_index: None,
+            accumulated: None,
+            showing_mean: false,
             counts_age: None,
             samples: None,
             times: ViewTimes::default(),
@@ -236,6 +250,7 @@ impl Gpu {
     /// holds their sum once it has finished.
     pub fn render(&mut self, scene: &Scene, count_samples: bool) -> Result<()> {
         self.wait_all()?;
+        self.pending_index = None;
         match self.renderer.prepare_for_target(scene, count_samples) {
             Ok(prepared) => {
                 self.pending = Some((prepared, count_samples));
@@ -247,6 +262,59 @@ impl Gpu {
                 self.pending = None;
                 Err(e)
             }
+        }
+    }
+
+    /// Prepares frame `index` of the refinement of `scene` (a scene with jitter: see
+    /// [`super::refine::frame_scene`]): marched into an RGBA32F target with the noise of
+    /// [`FrameOffset::frame`]`(index)`, then accumulated into the mean, which the next
+    /// [`Gpu::draw`] records and shows. Waits for the frames in flight first, as
+    /// [`Gpu::render`] does.
+    ///
+    /// # Errors
+    /// As [`Gpu::render`]; the accumulator's errors.
+    pub fn render_accumulated(&mut self, scene: &Scene, index: u32, count: bool) -> Result<()> {
+        self.wait_all()?;
+        self.pending_index = None;
+        let size = (scene.camera.width, scene.camera.height);
+        match self.accumulator.as_mut() {
+            Some(a) => a.fit(size)?,
+            None => self.accumulator = Some(Accumulator::new(&self.device, size)?),
+        }
+        self.renderer.set_frame_offset(FrameOffset::frame(index));
+        let prepared = self
+            .renderer
+            .prepare_for_target_as(scene, count, OutputFormat::Rgba32f);
+        self.renderer.set_frame_offset(FrameOffset::NONE);
+        match prepared {
+            Ok(prepared) => {
+                self.pending = Some((prepared, count));
+                self.pending_index = Some(index);
+                Ok(())
+            }
+            Err(e @ Error::Scene { .. }) => Err(e),
+            Err(e) => {
+                self.target = None;
+                self.pending = None;
+                Err(e)
+            }
+        }
+    }
+
+    /// The refinement frame last submitted and the largest change it made to the mean, once
+    /// it finished (waits for the frames in flight); `None` when none is outstanding.
+    ///
+    /// # Errors
+    /// Vulkan errors.
+    pub fn accumulated_change(&mut self) -> Result<Option<(u32, f64)>> {
+        let Some(index) = self.accumulated.filter(|_| self.pending_index.is_none()) else {
+            return Ok(None);
+        };
+        self.wait_all()?;
+        self.accumulated = None;
+        match &self.accumulator {
+            Some(a) => Ok(Some((index, a.change()?))),
+            None => Ok(None),
         }
     }
 
@@ -265,8 +333,22 @@ impl Gpu {
         if let Some((prepared, _)) = self.pending.take() {
             // Nothing was submitted since `render` waited, but the target must be free anyway.
             self.wait_all()?;
+            if let (Some(index), Some(a)) = (self.pending_index.take(), &self.accumulator) {
+                let renderer = &self.renderer;
+                let mut shown = None;
+                a.submit_and_wait(|cmd| {
+                    let frame = renderer.cmd_render_to_target(cmd, &prepared, |_, _| {})?;
+                    shown = Some(a.cmd_accumulate(cmd, frame, index)?);
+                    Ok(())
+                })?;
+                self.target = shown;
+                self.showing_mean = true;
+                self.accumulated = Some(index);
+                return Ok(());
+            }
             let (image, _) = self.renderer.render_prepared(&prepared)?;
             self.target = Some((image.raw, extent_2d(image.extent())));
+            self.showing_mean = false;
         }
         Ok(())
     }
@@ -277,7 +359,10 @@ impl Gpu {
     /// As [`Renderer::read_target`].
     pub fn read_target(&mut self) -> Result<Frame> {
         self.flush_pending()?;
-        self.renderer.read_target()
+        match (&self.accumulator, self.showing_mean) {
+            (Some(a), true) => a.read_mean(),
+            _ => self.renderer.read_target(),
+        }
     }
 
     /// Samples the last render took over all pixels (a readback: call rarely). Where that
@@ -396,6 +481,12 @@ impl Gpu {
                 f.cmd_timestamp(vk::PipelineStageFlags::BOTTOM_OF_PIPE, stamp);
             })?;
             self.target = Some((target.raw, extent_2d(target.extent())));
+            self.showing_mean = false;
+            if let (Some(index), Some(a)) = (self.pending_index.take(), &self.accumulator) {
+                self.target = Some(a.cmd_accumulate(cmd, target, index)?);
+                self.showing_mean = true;
+                self.accumulated = Some(index);
+            }
             if count {
                 self.renderer.cmd_copy_samples(cmd)?;
                 self.counts_age = Some(0);

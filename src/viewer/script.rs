@@ -14,6 +14,9 @@
 //! | `restore` | undoes `minimize`: the window's real size through the same path |
 //! | `tf I D A` | moves point I of a piecewise linear transfer function to density D and opacity A, as the editor's drag does (the ends stay at 0 and 1, inner points between their neighbours) |
 //! | `samples FILE` | appends the samples the shown image took (over all pixels) to FILE as a line, drawing it once more with per-pixel counts when its frame stored none (the viewer's frames count only once the image settles) |
+//! | `refine-cap N` | progressive refinement (`--refine`) settles after at most N frames |
+//! | `settle` | waits until progressive refinement has settled (at most 120 s) |
+//! | `refine-status FILE` | appends a JSON line to FILE: frames accumulated, whether settled, the last change, frames presented |
 //! | `stats FILE [LABEL]` | appends a JSON line to FILE: frames so far, RSS, the device memory and the census of live Vulkan objects ([`crate::vk::census`]); after the device is gone at exit, a last line labelled `exit` goes to the last FILE named |
 //!
 //! `minimize` does not wait for the window manager: under Xvfb without one, an iconify request
@@ -83,6 +86,12 @@ pub enum Command {
     Stats(PathBuf, String),
     /// Append the shown image's sample count to this file.
     Samples(PathBuf),
+    /// Cap progressive refinement at this many frames.
+    RefineCap(u32),
+    /// Wait until progressive refinement has settled.
+    Settle,
+    /// Append the refinement's state to this file.
+    RefineStatus(PathBuf),
 }
 
 /// One `stats` line (JSON): what a soak compares over time.
@@ -231,6 +240,12 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
         "save" => Command::Save(path()?),
         "open" => Command::Open(path()?),
         "samples" => Command::Samples(path()?),
+        "refine-cap" => Command::RefineCap(count(0, 1, super::refine::MAX_FRAMES)?),
+        "settle" if !args.is_empty() => {
+            return Err(bad(line_no, line, "takes no arguments"));
+        }
+        "settle" => Command::Settle,
+        "refine-status" => Command::RefineStatus(path()?),
         "minimize" | "restore" if !args.is_empty() => {
             return Err(bad(line_no, line, "takes no arguments"));
         }

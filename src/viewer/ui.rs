@@ -46,6 +46,8 @@ pub struct Figures {
     pub render_size: (u32, u32),
     /// The adaptive steps the last render took, where its scene asked for them (SPEC 3b).
     pub adaptive: Option<Steps>,
+    /// Progressive refinement's state ([`super::refine::Refinement::describe`]), when it runs.
+    pub refine: Option<String>,
 }
 
 /// The panel's own state (what is not in the scene).
@@ -240,6 +242,9 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
              scheme where it pays, or the lattice where no longer step held the bound. While the \
              view moves it keeps the last probed scene's steps",
             );
+    }
+    if let Some(r) = &f.refine {
+        ui.label(r).on_hover_text(super::refine::HOVER);
     }
     if let Some(l) = &panel.loading {
         ui.label(RichText::new(format!("loading {l} ...")).color(Color32::YELLOW));

@@ -232,6 +232,21 @@ impl<'a> Cmd<'a> {
         }
     }
 
+    /// Pushes `value` as the bound pipeline's push constant (after [`Cmd::bind_compute`], which
+    /// pushes 0): a pass that takes a frame index there.
+    pub fn push_u32(self, pipeline: &ComputePipeline, value: u32) {
+        // SAFETY: recording; the layout has PUSH_CONSTANT_BYTES of compute push constants.
+        unsafe {
+            self.dev.cmd_push_constants(
+                self.raw,
+                pipeline.layout,
+                vk::ShaderStageFlags::COMPUTE,
+                0,
+                &value.to_ne_bytes(),
+            );
+        }
+    }
+
     /// Dispatches `groups` workgroups of the compute pipeline bound by [`Cmd::bind_compute`].
     pub fn dispatch(self, groups: [u32; 3]) {
         // SAFETY: recording; a compute pipeline and its set were bound.

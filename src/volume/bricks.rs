@@ -268,6 +268,7 @@ impl MemoryPyramid {
                 voxels,
                 info: last.info.clone(),
                 patient: None,
+                display: None,
             }));
         }
         let dims = levels.iter().map(|v| v.dims).collect();

@@ -87,6 +87,53 @@ pub struct Volume {
     /// Where the voxels sit in the patient and what their values mean; `None` for formats that
     /// do not say (everything but DICOM today).
     pub patient: Option<PatientFrame>,
+    /// How the file says to show its channel (OME-Zarr `omero`); `None` for formats that do
+    /// not say.
+    pub display: Option<ChannelDisplay>,
+}
+
+/// A channel's display settings from the file (OME-Zarr `omero.channels[c]`): applied by the
+/// viewer to a volume file opened without a scene, as a DICOM window is
+/// ([`crate::apply_volume_defaults`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelDisplay {
+    /// `window.start`, `window.end` in file units.
+    pub window_file: Option<(f64, f64)>,
+    /// That window as the scene's `volume.window` (normalized values).
+    pub window: Option<[f64; 2]>,
+    /// `color` (hex RRGGBB) as RGB in [0, 1].
+    pub color: Option<[f64; 3]>,
+}
+
+impl ChannelDisplay {
+    /// From a file's window (file units; `to_density` maps a file value to the normalized value
+    /// the volume holds) and colour (`RRGGBB`, a `#` allowed). A reversed or empty window, or a
+    /// colour that is not six hex digits, is left out.
+    pub fn from_file(
+        window: Option<(f64, f64)>,
+        color: Option<&str>,
+        to_density: impl Fn(f64) -> f64,
+    ) -> ChannelDisplay {
+        let density = window.and_then(|(a, b)| {
+            let (d0, d1) = (to_density(a), to_density(b));
+            (d0.is_finite() && d1.is_finite() && d1 > d0).then_some([d0, d1])
+        });
+        ChannelDisplay {
+            window_file: window,
+            window: density,
+            color: color.and_then(parse_hex_rgb),
+        }
+    }
+}
+
+/// `RRGGBB` (or `#RRGGBB`) as RGB in [0, 1].
+fn parse_hex_rgb(text: &str) -> Option<[f64; 3]> {
+    let hex = text.trim().trim_start_matches('#');
+    if hex.len() != 6 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    let channel = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).ok().map(|v| f64::from(v) / 255.0);
+    Some([channel(0)?, channel(2)?, channel(4)?])
 }
 
 /// A volume's place in the patient's LPS frame (DICOM: x to the patient's left, y to the
@@ -212,6 +259,7 @@ impl Volume {
             voxels,
             info,
             patient: None,
+            display: None,
         })
     }
 

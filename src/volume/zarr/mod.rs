@@ -91,6 +91,18 @@ pub fn load(location: &str, pick: &Pick) -> Result<Volume> {
     };
     source.read_region(&region, &mut voxels)?;
     let mut info = source.info().clone();
+    // The picked channel's omero window and colour, the window mapped as the voxels were.
+    let (lo, hi) = info.value_range;
+    let to_density = |v: f64| match info.source_type {
+        crate::volume::SourceType::U8 => v / 255.0,
+        crate::volume::SourceType::U16 => v / 65535.0,
+        _ => (v - lo) / (hi - lo),
+    };
+    let display = source
+        .image
+        .channels
+        .get(pick.c.unwrap_or(0) as usize)
+        .map(|c| crate::volume::ChannelDisplay::from_file(c.window, c.color.as_deref(), to_density));
     if matches!(
         info.source_type,
         crate::volume::SourceType::U8 | crate::volume::SourceType::U16
@@ -98,8 +110,10 @@ pub fn load(location: &str, pick: &Pick) -> Result<Volume> {
     {
         info.value_range = (f64::from(lo), f64::from(hi));
     }
-    Volume::new(location, dims, source.spacing(), voxels, info)
-        .map_err(|e| Error::volume(location, e.to_string()))
+    let mut volume = Volume::new(location, dims, source.spacing(), voxels, info)
+        .map_err(|e| Error::volume(location, e.to_string()))?;
+    volume.display = display;
+    Ok(volume)
 }
 
 /// The OME-Zarr lines of `vkvol info` for the image at `location`: empty when it is not

@@ -1,0 +1,230 @@
+//! Progressive refinement in the viewer (`vkvol view --refine`), in a real window under Xvfb
+//! with the validation layer on and required silent: the mean after N frames against
+//! `vkvol render --accumulate N` of the same view, settling, restarting after a camera move.
+//!
+//! Run as `xvfb-run -a cargo test --release --test viewer_refine`; without a display the tests
+//! fail saying so, unless `VKVOL_SKIP_VIEWER=1` says to skip them. Like `tests/viewer.rs`, one X
+//! connection is held for the whole run so the server never resets under the tests.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use vkvol::frame::{Frame, compare};
+
+/// The tolerance of the viewer's mean against `--accumulate`: both are the same frames' mean,
+/// the viewer's summed in f32 on the GPU and stored as RGBA8, the CLI's in f64 and rounded to
+/// the PNG's 8 bits, so a pixel may round to the neighbouring level (1/255), and only a few do.
+const MEAN_MAX: f64 = 1.0 / 255.0 + 1e-6;
+const MEAN_RMSE: f64 = 0.1 / 255.0;
+
+fn have_display() -> bool {
+    if std::env::var("VKVOL_SKIP_VIEWER").is_ok_and(|v| v == "1") {
+        eprintln!("skipping viewer test: VKVOL_SKIP_VIEWER=1");
+        return false;
+    }
+    let display = std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty());
+    assert!(
+        display,
+        "the viewer tests need an X display: run `xvfb-run -a cargo test --test viewer_refine`, \
+         or set VKVOL_SKIP_VIEWER=1 to skip them"
+    );
+    static KEEPER: OnceLock<x11rb::rust_connection::RustConnection> = OnceLock::new();
+    KEEPER.get_or_init(|| {
+        x11rb::rust_connection::RustConnection::connect(None)
+            .unwrap_or_else(|e| panic!("cannot connect to the X display ({e})"))
+            .0
+    });
+    true
+}
+
+fn workdir(name: &str) -> (PathBuf, PathBuf) {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("viewer_refine")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("test folder");
+    let scene = dir.join("scene.json");
+    std::fs::write(&scene, common::VIEWER_SCENE).expect("scene file");
+    (dir, scene)
+}
+
+fn vkvol_ok(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(args)
+        .output()
+        .expect("run vkvol");
+    eprintln!(
+        "vkvol {}\n{}{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "vkvol {} failed:\n{}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 test path")
+}
+
+fn load(p: &Path) -> Frame {
+    Frame::load_png(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Runs the viewer on `scene` with refinement on and the scripted `inputs`.
+fn view(scene: &Path, inputs: &[&str]) {
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(scene),
+        "--no-overlay",
+        "--refine",
+        "--frames",
+        "1",
+    ];
+    for i in inputs {
+        args.extend(["--input", i]);
+    }
+    vkvol_ok(&args);
+}
+
+/// The `refine-status` lines written to `file`.
+fn statuses(file: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(file)
+        .expect("status file")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect()
+}
+
+fn accumulate(scene: &Path, n: u32, out: &Path) -> Frame {
+    let n = n.to_string();
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(scene),
+        "--accumulate",
+        &n,
+        "-o",
+        path(out),
+    ]);
+    load(out)
+}
+
+#[test]
+fn the_mean_of_n_frames_is_the_headless_accumulate_n_image() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("mean");
+    let (shot, status) = (dir.join("view.png"), dir.join("status.jsonl"));
+    view(
+        &scene,
+        &[
+            "refine-cap 8",
+            "settle",
+            &format!("refine-status {}", path(&status)),
+            &format!("screenshot {}", path(&shot)),
+        ],
+    );
+    let s = &statuses(&status)[0];
+    assert_eq!(s["frames"], 8, "eight frames in the mean: {s}");
+    assert_eq!(s["settled"], "Cap", "{s}");
+    let mean = load(&shot);
+    let eight = accumulate(&scene, 8, &dir.join("acc8.png"));
+    let d = compare(&mean, &eight, 1.0 / 255.0).expect("same size");
+    eprintln!("viewer mean of 8 against --accumulate 8: {d}");
+    assert!(
+        d.max_abs <= MEAN_MAX && d.rmse <= MEAN_RMSE,
+        "the viewer's mean of 8 frames differs from `vkvol render --accumulate 8`: {d}"
+    );
+    // The test can tell: one frame (or eight with the same offset) is far from the mean of 8.
+    let one = accumulate(&scene, 1, &dir.join("acc1.png"));
+    let d1 = compare(&one, &eight, 1.0 / 255.0).expect("same size");
+    assert!(
+        d1.max_abs > 4.0 / 255.0,
+        "one frame is too close to the mean of 8 for this test to tell them apart: {d1}"
+    );
+}
+
+#[test]
+fn refinement_settles_and_then_draws_nothing() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("settle");
+    let status = dir.join("status.jsonl");
+    let line = format!("refine-status {}", path(&status));
+    view(&scene, &["settle", &line, "frames 5", &line]);
+    let s = statuses(&status);
+    eprintln!("{s:?}");
+    let (settled, later) = (&s[0], &s[1]);
+    assert_eq!(settled["settled"], "Converged", "{settled}");
+    let frames = settled["frames"].as_u64().expect("frames");
+    assert!(frames > 2 && frames < 1024, "{settled}");
+    assert!(
+        settled["change"].as_f64().expect("a change") <= 0.5 / 255.0,
+        "{settled}"
+    );
+    assert!(
+        later["presented"].as_u64() >= Some(settled["presented"].as_u64().unwrap_or(0) + 5),
+        "five more frames were presented: {later}"
+    );
+    assert_eq!(
+        (later["frames"].clone(), later["submitted"].clone()),
+        (settled["frames"].clone(), settled["submitted"].clone()),
+        "frames presented after settling marched nothing more"
+    );
+}
+
+#[test]
+fn a_moved_camera_restarts_refinement() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("moved");
+    let (shot, status, saved) = (
+        dir.join("moved.png"),
+        dir.join("status.jsonl"),
+        dir.join("moved.json"),
+    );
+    let line = format!("refine-status {}", path(&status));
+    view(
+        &scene,
+        &[
+            "refine-cap 6",
+            "settle",
+            &line,
+            "drag 80 60 110 70",
+            &line,
+            "settle",
+            &line,
+            &format!("save {}", path(&saved)),
+            &format!("screenshot {}", path(&shot)),
+        ],
+    );
+    let s = statuses(&status);
+    eprintln!("{s:?}");
+    assert_eq!((s[0]["frames"].as_u64(), s[0]["settled"].as_str()), (Some(6), Some("Cap")));
+    assert!(
+        s[1]["submitted"].as_u64() < Some(3) && s[1]["settled"].is_null(),
+        "after the drag it starts again: {}",
+        s[1]
+    );
+    assert_eq!((s[2]["frames"].as_u64(), s[2]["settled"].as_str()), (Some(6), Some("Cap")));
+    let moved = accumulate(&saved, 6, &dir.join("acc6.png"));
+    let before = accumulate(&scene, 6, &dir.join("before6.png"));
+    let d = compare(&load(&shot), &moved, 1.0 / 255.0).expect("same size");
+    eprintln!("moved view's mean of 6 against --accumulate 6 of the saved scene: {d}");
+    assert!(d.max_abs <= MEAN_MAX && d.rmse <= MEAN_RMSE, "{d}");
+    let db = compare(&before, &moved, 1.0 / 255.0).expect("same size");
+    assert!(db.max_abs > 0.1, "the drag moved the camera: {db}");
+}
