@@ -186,7 +186,7 @@ fn refinement_settles_and_then_draws_nothing() {
 }
 
 #[test]
-fn a_moved_camera_restarts_refinement() {
+fn a_moved_camera_or_an_edited_tf_restarts_refinement() {
     if !have_display() {
         return;
     }
@@ -207,6 +207,11 @@ fn a_moved_camera_restarts_refinement() {
             &line,
             "settle",
             &line,
+            // A transfer-function edit (no interaction) restarts it too.
+            "tf 2 0.42 0.15",
+            &line,
+            "settle",
+            &line,
             &format!("save {}", path(&saved)),
             &format!("screenshot {}", path(&shot)),
         ],
@@ -220,11 +225,17 @@ fn a_moved_camera_restarts_refinement() {
         s[1]
     );
     assert_eq!((s[2]["frames"].as_u64(), s[2]["settled"].as_str()), (Some(6), Some("Cap")));
+    assert!(
+        s[3]["submitted"].as_u64() < Some(3) && s[3]["settled"].is_null(),
+        "after the TF edit it starts again: {}",
+        s[3]
+    );
+    assert_eq!((s[4]["frames"].as_u64(), s[4]["settled"].as_str()), (Some(6), Some("Cap")));
     let moved = accumulate(&saved, 6, &dir.join("acc6.png"));
     let before = accumulate(&scene, 6, &dir.join("before6.png"));
     let d = compare(&load(&shot), &moved, 1.0 / 255.0).expect("same size");
-    eprintln!("moved view's mean of 6 against --accumulate 6 of the saved scene: {d}");
+    eprintln!("moved and edited view's mean of 6 against --accumulate 6 of the saved scene: {d}");
     assert!(d.max_abs <= MEAN_MAX && d.rmse <= MEAN_RMSE, "{d}");
     let db = compare(&before, &moved, 1.0 / 255.0).expect("same size");
-    assert!(db.max_abs > 0.1, "the drag moved the camera: {db}");
+    assert!(db.max_abs > 0.1, "the drag and the edit changed the image: {db}");
 }
