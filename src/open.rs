@@ -393,8 +393,11 @@ pub fn scene_for_volume(path: &Path, load: Option<LoadDesc>, scenes_dir: &Path) 
         apply_channel_display(&mut scene, d);
         how = format!(
             "{how}; the file's omero channel: window {} colour {}",
-            d.window.map_or("(none)".into(), |[lo, hi]| format!("{lo:.4}..{hi:.4}")),
-            d.color.map_or("(none)".into(), |[r, g, b]| format!("[{r:.3}, {g:.3}, {b:.3}]"))
+            d.window
+                .map_or("(none)".into(), |[lo, hi]| format!("{lo:.4}..{hi:.4}")),
+            d.color.map_or("(none)".into(), |[r, g, b]| format!(
+                "[{r:.3}, {g:.3}, {b:.3}]"
+            ))
         );
     }
     if volume.patient.is_some() {

@@ -218,24 +218,98 @@ fn a_moved_camera_or_an_edited_tf_restarts_refinement() {
     );
     let s = statuses(&status);
     eprintln!("{s:?}");
-    assert_eq!((s[0]["frames"].as_u64(), s[0]["settled"].as_str()), (Some(6), Some("Cap")));
+    assert_eq!(
+        (s[0]["frames"].as_u64(), s[0]["settled"].as_str()),
+        (Some(6), Some("Cap"))
+    );
     assert!(
         s[1]["submitted"].as_u64() < Some(3) && s[1]["settled"].is_null(),
         "after the drag it starts again: {}",
         s[1]
     );
-    assert_eq!((s[2]["frames"].as_u64(), s[2]["settled"].as_str()), (Some(6), Some("Cap")));
+    assert_eq!(
+        (s[2]["frames"].as_u64(), s[2]["settled"].as_str()),
+        (Some(6), Some("Cap"))
+    );
     assert!(
         s[3]["submitted"].as_u64() < Some(3) && s[3]["settled"].is_null(),
         "after the TF edit it starts again: {}",
         s[3]
     );
-    assert_eq!((s[4]["frames"].as_u64(), s[4]["settled"].as_str()), (Some(6), Some("Cap")));
+    assert_eq!(
+        (s[4]["frames"].as_u64(), s[4]["settled"].as_str()),
+        (Some(6), Some("Cap"))
+    );
     let moved = accumulate(&saved, 6, &dir.join("acc6.png"));
     let before = accumulate(&scene, 6, &dir.join("before6.png"));
     let d = compare(&load(&shot), &moved, 1.0 / 255.0).expect("same size");
     eprintln!("moved and edited view's mean of 6 against --accumulate 6 of the saved scene: {d}");
     assert!(d.max_abs <= MEAN_MAX && d.rmse <= MEAN_RMSE, "{d}");
     let db = compare(&before, &moved, 1.0 / 255.0).expect("same size");
-    assert!(db.max_abs > 0.1, "the drag and the edit changed the image: {db}");
+    assert!(
+        db.max_abs > 0.1,
+        "the drag and the edit changed the image: {db}"
+    );
+}
+
+/// `RMSE a/255, p99 b/255` out of `--estimate-error`'s line.
+fn estimate_figures(stdout: &str) -> (f64, f64) {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("estimated error against the integral"))
+        .unwrap_or_else(|| panic!("no estimate line in {stdout}"));
+    let after = |key: &str| -> f64 {
+        let rest = &line[line.find(key).expect(key) + key.len()..];
+        rest.split('/')
+            .next()
+            .and_then(|v| v.trim().parse().ok())
+            .expect("a figure")
+    };
+    (after("RMSE "), after("p99 "))
+}
+
+#[test]
+fn the_settled_view_shows_the_estimate_error_figure() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("estimate");
+    let file = dir.join("estimate.jsonl");
+    view(
+        &scene,
+        &[
+            "refine-cap 4",
+            "settle",
+            &format!("estimate {}", path(&file)),
+        ],
+    );
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&file)
+            .expect("estimate file")
+            .trim(),
+    )
+    .expect("a JSON line");
+    let (rmse, p99) = (
+        line["rmse_levels"].as_f64().expect("rmse"),
+        line["p99_levels"].as_f64().expect("p99"),
+    );
+    let out = vkvol_ok(&[
+        "--validate",
+        "render",
+        path(&scene),
+        "--estimate-error",
+        "-o",
+        path(&dir.join("r.png")),
+    ]);
+    let (cli_rmse, cli_p99) = estimate_figures(&String::from_utf8_lossy(&out.stdout));
+    eprintln!(
+        "viewer (reference) RMSE {rmse:.3}/255 p99 {p99:.3}/255; --estimate-error (GPU) {cli_rmse}/255 {cli_p99}/255"
+    );
+    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made: {line}");
+    // The CLI prints two decimals; the GPU and the f64 reference draw the probes alike.
+    let close = |a: f64, b: f64| (a - b).abs() <= 0.05 * b.max(a) + 0.01;
+    assert!(
+        close(rmse, cli_rmse) && close(p99, cli_p99),
+        "the viewer's estimate ({rmse:.3}, {p99:.3}) is not --estimate-error's ({cli_rmse}, {cli_p99})"
+    );
 }

@@ -35,6 +35,8 @@ pub(super) const WHEEL_SETTLE: Duration = Duration::from_millis(150);
 pub(super) enum UserEvent {
     /// A background load finished.
     Loaded,
+    /// The settled view's error estimate finished ([`super::refine::Estimator`]).
+    Estimated,
 }
 
 /// The window and everything drawn into it.
@@ -83,6 +85,9 @@ pub(super) struct App {
     pub log_times: bool,
     /// Progressive refinement of the still view ([`super::refine`]).
     pub refine: super::refine::Refinement,
+    /// The settled view's error estimate, and the volume it reads.
+    pub estimator: super::refine::Estimator,
+    pub volume: Option<Arc<crate::volume::Volume>>,
     pub result: Result<()>,
 }
 
@@ -123,6 +128,11 @@ impl App {
         let mut panel = Panel::new(super::sources::list_sources(&volumes_dir, &scenes_dir));
         panel.visible = !options.hide_overlay;
         panel.selected = super::sources::find(&panel.sources, &scene);
+        let estimated = proxy.clone();
+        let estimator = super::refine::Estimator::new(move || {
+            let proxy = estimated.lock().unwrap_or_else(|e| e.into_inner());
+            let _ = proxy.send_event(UserEvent::Estimated);
+        });
         let loader = Loader::new(move || {
             // A closed event loop cannot be woken: the viewer is exiting anyway.
             let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());
@@ -151,6 +161,8 @@ impl App {
             soak: Soak::default(),
             log_times: std::env::var_os("VKVOL_VIEW_TIMES").is_some_and(|v| v == "1"),
             refine: Default::default(),
+            estimator,
+            volume: None,
             result: Ok(()),
         };
         app.request_volume();
@@ -266,6 +278,7 @@ impl App {
                     return;
                 }
                 self.loaded_key = Some(done.key);
+                self.volume = Some(volume);
                 self.panel.histogram = Some(histogram);
                 self.panel.error = None;
                 self.shown = None;
@@ -517,6 +530,7 @@ impl ApplicationHandler<UserEvent> for App {
     fn user_event(&mut self, event_loop: &ActiveEventLoop, event: UserEvent) {
         match event {
             UserEvent::Loaded => self.take_loaded(event_loop),
+            UserEvent::Estimated => self.keep_refining(true),
         }
     }
 
@@ -542,7 +556,7 @@ impl ApplicationHandler<UserEvent> for App {
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
         self.step_script(event_loop);
-        self.keep_refining();
+        self.keep_refining(false);
         let mut flow = ControlFlow::Wait;
         if let Some(t) = self.last_wheel {
             let settle = t + WHEEL_SETTLE;

@@ -22,8 +22,6 @@ use crate::volume::synthetic::FieldKind;
 
 /// How long a scripted resize may take before the script fails.
 const RESIZE_TIMEOUT: Duration = Duration::from_secs(5);
-/// How long `settle` waits for progressive refinement.
-const SETTLE_TIMEOUT: Duration = Duration::from_secs(120);
 /// Wheel steps per pixel of a touchpad's pixel delta.
 const WHEEL_STEPS_PER_PIXEL: f64 = 1.0 / 40.0;
 
@@ -63,6 +61,8 @@ pub enum Wait {
     },
     /// Progressive refinement to settle, until this deadline.
     Settled(Instant),
+    /// The settled view's error estimate, to append to this file, until this deadline.
+    Estimated(Instant),
 }
 
 /// What the soak commands ([`super::script`]: `minimize`, `restore`, `stats`) keep.
@@ -76,6 +76,8 @@ pub struct Soak {
     pub skipped: u64,
     /// Where the last `stats` line went; the exit line goes there too.
     pub stats_file: Option<PathBuf>,
+    /// Where the awaited `estimate` line goes.
+    pub estimate_file: Option<PathBuf>,
 }
 
 /// Moves `points[index]` to density `d` and opacity `alpha` by the editor's rule: the ends stay
@@ -175,7 +177,7 @@ impl App {
         self.redraw();
     }
 
-    fn redraw(&self) {
+    pub(super) fn redraw(&self) {
         if let Some(r) = &self.running {
             r.window.request_redraw();
         }
@@ -445,15 +447,10 @@ impl App {
                     }
                     return;
                 }
-                Wait::Settled(deadline) => {
-                    if self.refine.settled.is_none() && self.failed.is_none() {
-                        if Instant::now() > deadline {
-                            let e = format!("settle: not settled in time ({})", self.refine.describe());
-                            self.fail(event_loop, Error::Viewer(e));
-                        }
+                Wait::Settled(_) | Wait::Estimated(_) => {
+                    if self.refine_waiting(event_loop) {
                         return;
                     }
-                    self.wait = Wait::None;
                 }
                 Wait::None => {}
             }
@@ -553,27 +550,12 @@ impl App {
             Step::Command(Command::Samples(path)) => {
                 append_line(&path, &self.shown_samples()?.to_string())?;
             }
-            Step::Command(Command::RefineCap(n)) => self.refine.cap = Some(n),
-            Step::Command(Command::Settle) => {
-                if !self.options.refine {
-                    return Err(Error::Viewer(
-                        "settle: progressive refinement is off (add --refine)".into(),
-                    ));
-                }
-                self.wait = Wait::Settled(Instant::now() + SETTLE_TIMEOUT);
-                self.redraw();
-            }
-            Step::Command(Command::RefineStatus(path)) => {
-                let r = &self.refine;
-                let line = serde_json::json!({
-                    "frames": r.measured,
-                    "submitted": r.frames,
-                    "settled": r.settled.map(|s| format!("{s:?}")),
-                    "change": r.change,
-                    "presented": self.soak.presented,
-                });
-                append_line(&path, &line.to_string())?;
-            }
+            Step::Command(
+                c @ (Command::RefineCap(_)
+                | Command::Settle
+                | Command::Estimate(_)
+                | Command::RefineStatus(_)),
+            ) => self.refine_command(c)?,
             Step::Command(Command::Stats(path, label)) => {
                 let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());
                 let counts = (self.soak.presented, self.soak.skipped);

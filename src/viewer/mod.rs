@@ -16,6 +16,7 @@ pub mod loader;
 mod overlay;
 pub mod present;
 pub mod refine;
+mod refining;
 pub mod script;
 pub mod sources;
 pub mod tf_editor;

@@ -18,10 +18,11 @@
 //!   all be the same image otherwise.
 
 use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
 
-use super::app::App;
 use crate::error::{Error, Result};
 use crate::frame::Frame;
+use crate::policy::integral::{self, Estimate};
 use crate::render::shaders;
 use crate::scene::Scene;
 use crate::scene::jitter::Jitter;
@@ -29,6 +30,7 @@ use crate::vk::{
     Access, Buffer, BufferDesc, Cmd, CommandPool, ComputePipeline, DescriptorSet, Device, Image,
     ImageDesc, ImageKind, MemoryLocation, SetLayout, access, raw as vk,
 };
+use crate::volume::Volume;
 
 /// The mean has settled once no pixel moves by more than this from one frame to the next.
 pub const SETTLED_CHANGE: f64 = 0.5 / 255.0;
@@ -139,9 +141,9 @@ impl Refinement {
 
     /// The overlay's line.
     pub fn describe(&self) -> String {
-        let change = self
-            .change
-            .map_or(String::new(), |c| format!(", last change {:.2}/255", c * 255.0));
+        let change = self.change.map_or(String::new(), |c| {
+            format!(", last change {:.2}/255", c * 255.0)
+        });
         match self.settled {
             None => format!("refining: {} frames{change}", self.measured),
             Some(Settled::Converged) => format!(
@@ -402,81 +404,93 @@ impl Accumulator {
             cmd.memory_barrier(access::TRANSFER_WRITE, access::HOST_READ);
             Ok(())
         })?;
-        let bytes = self.mean_readback.mapped().ok_or_else(|| Error::Allocation {
-            what: "refinement mean readback".into(),
-            reason: "not host visible".into(),
-        })?;
+        let bytes = self
+            .mean_readback
+            .mapped()
+            .ok_or_else(|| Error::Allocation {
+                what: "refinement mean readback".into(),
+                reason: "not host visible".into(),
+            })?;
         Ok(Frame::from_rgba8(self.size.0, self.size.1, bytes))
     }
 }
 
-impl App {
-    /// Whether this frame refines: refinement is on, and the view is still.
-    pub(super) fn refines(&self) -> bool {
-        self.options.refine && !self.interacting()
+/// The settled view's estimated error against the integral: what `vkvol render
+/// --estimate-error` prints (RMSE and p99 in 1/255, Richardson on probes at steps h, h/2,
+/// h/4), computed once per settled scene by the f64 reference on a thread of its own, off the
+/// frame path. A result for a scene no longer shown is kept but not shown.
+pub struct Estimator {
+    wake: Arc<dyn Fn() + Send + Sync>,
+    running: Option<(Scene, Receiver<Estimate>)>,
+    done: Option<(Scene, Estimate)>,
+}
+
+impl Estimator {
+    /// An estimator that calls `wake` (from its thread) when an estimate is ready.
+    pub fn new(wake: impl Fn() + Send + Sync + 'static) -> Estimator {
+        Estimator {
+            wake: Arc::new(wake),
+            running: None,
+            done: None,
+        }
     }
 
-    /// Draws the next frame of the refinement of `wanted` (the still view), after taking the
-    /// change the previous one made; nothing once the mean has settled. Scene errors are shown
-    /// in the overlay, as [`App::render_if_needed`] does.
-    ///
-    /// # Errors
-    /// Device errors.
-    pub(super) fn refine_frame(&mut self, wanted: Scene) -> Result<()> {
-        let Some(r) = self.running.as_mut() else {
-            return Ok(());
-        };
-        if self.refine.is_of(&wanted)
-            && let Some((index, change)) = r.gpu.accumulated_change()?
-        {
-            self.refine.measured_frame(index, change);
+    /// Starts the estimate of `scene` over `volume` unless it is done or running; while one for
+    /// another scene runs, nothing (ask again once it finished).
+    pub fn request(&mut self, scene: &Scene, volume: &Arc<Volume>) {
+        if self.done.as_ref().is_some_and(|(s, _)| s == scene) || self.running.is_some() {
+            return;
         }
-        if self.refine.is_of(&wanted) && self.failed.is_some() {
-            return Ok(());
-        }
-        if let Err(e) = wanted.validate() {
-            self.panel.error = Some(e.to_string());
-            self.failed = Some(e.to_string());
-            self.refine.clear();
-            self.shown = Some(wanted);
-            return Ok(());
-        }
-        let Some(index) = self.refine.next(&wanted) else {
-            self.panel.figures.refine = Some(self.refine.describe());
-            return Ok(());
-        };
-        let frame = frame_scene(&wanted);
-        // The first frame counts its samples, as the settled frame does without refinement.
-        let count = index == 0 && wanted == self.scene;
-        match r.gpu.render_accumulated(&frame, index, count) {
-            Ok(()) => {
-                self.panel.error = None;
-                self.failed = None;
-                self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
-                if count {
-                    r.gpu.samples = None;
-                }
-            }
-            Err(e @ Error::Scene { .. }) => {
-                eprintln!("vkvol view: {e}");
-                self.panel.error = Some(e.to_string());
-                self.failed = Some(e.to_string());
-            }
-            Err(e) => return Err(e),
-        }
-        self.panel.figures.refine = Some(self.refine.describe());
-        self.shown = Some(wanted);
-        Ok(())
+        let (tx, rx) = channel();
+        let (s, v, wake) = (scene.clone(), volume.clone(), self.wake.clone());
+        std::thread::spawn(move || {
+            // A closed receiver: the viewer moved on or exits; nothing to report.
+            let _ = tx.send(crate::reference::estimate_error(&s, &v));
+            wake();
+        });
+        self.running = Some((scene.clone(), rx));
     }
 
-    /// Asks for the next frame while the mean is still refining (`about_to_wait`).
-    pub(super) fn keep_refining(&self) {
-        if self.refine.refining()
-            && self.failed.is_none()
-            && let Some(r) = &self.running
-        {
-            r.window.request_redraw();
+    /// Takes a finished estimate, if one arrived; true then.
+    pub fn poll(&mut self) -> bool {
+        let Some((scene, rx)) = &self.running else {
+            return false;
+        };
+        match rx.try_recv() {
+            Ok(e) => {
+                self.done = Some((scene.clone(), e));
+                self.running = None;
+                true
+            }
+            Err(std::sync::mpsc::TryRecvError::Empty) => false,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                self.running = None;
+                false
+            }
         }
+    }
+
+    /// Whether an estimate is running.
+    pub fn busy(&self) -> bool {
+        self.running.is_some()
+    }
+
+    /// The estimate of `scene`, once done.
+    pub fn of(&self, scene: &Scene) -> Option<Estimate> {
+        self.done
+            .as_ref()
+            .filter(|(s, _)| s == scene)
+            .map(|(_, e)| *e)
+    }
+
+    /// The overlay's line for `scene` (`--estimate-error`'s figure), once done.
+    pub fn describe(&self, scene: &Scene) -> Option<String> {
+        let e = self.of(scene)?;
+        let probe = integral::probe_size(scene.camera.width, scene.camera.height);
+        Some(format!(
+            "estimated error against the integral: {} (f64 reference, of one frame)",
+            e.describe(probe)
+        ))
     }
 }
 

@@ -17,6 +17,7 @@
 //! | `refine-cap N` | progressive refinement (`--refine`) settles after at most N frames |
 //! | `settle` | waits until progressive refinement has settled (at most 120 s) |
 //! | `refine-status FILE` | appends a JSON line to FILE: frames accumulated, whether settled, the last change, frames presented |
+//! | `estimate FILE` | waits (at most 120 s) for the settled view's error estimate and appends it to FILE as a JSON line: RMSE and p99 in 1/255, the fitted order |
 //! | `stats FILE [LABEL]` | appends a JSON line to FILE: frames so far, RSS, the device memory and the census of live Vulkan objects ([`crate::vk::census`]); after the device is gone at exit, a last line labelled `exit` goes to the last FILE named |
 //!
 //! `minimize` does not wait for the window manager: under Xvfb without one, an iconify request
@@ -92,6 +93,8 @@ pub enum Command {
     Settle,
     /// Append the refinement's state to this file.
     RefineStatus(PathBuf),
+    /// Wait for the settled view's error estimate and append it to this file.
+    Estimate(PathBuf),
 }
 
 /// One `stats` line (JSON): what a soak compares over time.
@@ -246,6 +249,7 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
         }
         "settle" => Command::Settle,
         "refine-status" => Command::RefineStatus(path()?),
+        "estimate" => Command::Estimate(path()?),
         "minimize" | "restore" if !args.is_empty() => {
             return Err(bad(line_no, line, "takes no arguments"));
         }

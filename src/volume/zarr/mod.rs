@@ -102,7 +102,9 @@ pub fn load(location: &str, pick: &Pick) -> Result<Volume> {
         .image
         .channels
         .get(pick.c.unwrap_or(0) as usize)
-        .map(|c| crate::volume::ChannelDisplay::from_file(c.window, c.color.as_deref(), to_density));
+        .map(|c| {
+            crate::volume::ChannelDisplay::from_file(c.window, c.color.as_deref(), to_density)
+        });
     if matches!(
         info.source_type,
         crate::volume::SourceType::U8 | crate::volume::SourceType::U16
