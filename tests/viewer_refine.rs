@@ -313,3 +313,120 @@ fn the_settled_view_shows_the_estimate_error_figure() {
         "the viewer's estimate ({rmse:.3}, {p99:.3}) is not --estimate-error's ({cli_rmse}, {cli_p99})"
     );
 }
+
+/// The OME-Zarr fixtures of `tests/zarr_fixtures.py` (ome-zarr-py, in the venv `.ci/run`
+/// makes), or `None`, saying so, without the venv.
+fn zarr_fixtures(dir: &Path) -> Option<PathBuf> {
+    let py = std::env::var_os("VKVOL_ZARR_PYTHON").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("target/zarr-venv/bin/python"),
+        PathBuf::from,
+    );
+    if !py.is_file() {
+        eprintln!(
+            "skipping: no ome-zarr-py venv at {} (.ci/run makes it)",
+            py.display()
+        );
+        return None;
+    }
+    let out_dir = dir.join("fixtures");
+    let out = Command::new(py)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/zarr_fixtures.py"))
+        .arg("make")
+        .arg(&out_dir)
+        .output()
+        .expect("run the fixture script");
+    assert!(
+        out.status.success(),
+        "fixture script failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(out_dir)
+}
+
+#[test]
+fn the_omero_window_and_colour_are_applied() {
+    if !have_display() {
+        return;
+    }
+    let (dir, _) = workdir("omero");
+    let Some(fixtures) = zarr_fixtures(&dir) else {
+        return;
+    };
+    // uint16, channel 0: "dapi", colour 0000FF, window 100 .. 2000 (tests/zarr_fixtures.py).
+    let image = fixtures.join("v04_blosc_lz4_czyx.ome.zarr");
+    let (shot, saved) = (dir.join("view.png"), dir.join("opened.json"));
+    vkvol_ok(&[
+        "--validate",
+        "view",
+        path(&image),
+        "--no-overlay",
+        "--frames",
+        "1",
+        "--screenshot",
+        path(&shot),
+        "--input",
+        &format!("save {}", path(&saved)),
+    ]);
+    let text = std::fs::read_to_string(&saved).expect("saved scene");
+    let mut scene: serde_json::Value = serde_json::from_str(&text).expect("scene JSON");
+    // The same window and colour, set by hand from the file's numbers.
+    let window = [100.0 / 65535.0, 2000.0 / 65535.0];
+    let got: Vec<f64> = scene["volume"]["window"]
+        .as_array()
+        .expect("volume.window")
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    assert!(
+        (got[0] - window[0]).abs() < 1e-9 && (got[1] - window[1]).abs() < 1e-9,
+        "the viewer opened at window {got:?}, the file says {window:?}"
+    );
+    scene["volume"]["window"] = serde_json::json!(window);
+    let points = scene["transfer_function"]["points"]
+        .as_array_mut()
+        .expect("a TF of points");
+    assert!(points.len() >= 2);
+    for p in points.iter_mut() {
+        let alpha = p["rgba"][3].clone();
+        p["rgba"] = serde_json::json!([0.0, 0.0, 1.0, alpha]);
+    }
+    let by_hand = dir.join("by_hand.json");
+    std::fs::write(&by_hand, scene.to_string()).expect("scene by hand");
+    let rendered = dir.join("by_hand.png");
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(&by_hand),
+        "-o",
+        path(&rendered),
+    ]);
+    let (v, r) = (load(&shot), load(&rendered));
+    let d = compare(&v, &r, 1.0 / 255.0).expect("same size");
+    eprintln!("viewer on the omero file against the window and colour set by hand: {d}");
+    assert_eq!(
+        v, r,
+        "the viewer's image differs from the scene set by hand: {d}"
+    );
+    // The image shows the channel: blue, no red or green.
+    let blue = v.pixels.iter().filter(|p| p[2] > p[0] + 0.05).count();
+    assert!(blue > 100, "the blue channel colour shows ({blue} pixels)");
+}
+
+#[test]
+fn a_channel_display_parses_the_file_and_refuses_nonsense() {
+    use vkvol::volume::ChannelDisplay;
+    let d = ChannelDisplay::from_file(Some((100.0, 2000.0)), Some("00FF80"), |v| v / 1000.0);
+    assert_eq!(d.window, Some([0.1, 2.0]));
+    assert_eq!(d.color, Some([0.0, 1.0, 128.0 / 255.0]));
+    let bad = ChannelDisplay::from_file(Some((5.0, 5.0)), Some("blue"), |v| v);
+    assert_eq!(
+        (bad.window, bad.color),
+        (None, None),
+        "an empty window, a named colour"
+    );
+    let reversed = ChannelDisplay::from_file(Some((9.0, 1.0)), Some("#0000ff"), |v| v);
+    assert_eq!(
+        (reversed.window, reversed.color),
+        (None, Some([0.0, 0.0, 1.0]))
+    );
+}
