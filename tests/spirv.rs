@@ -61,9 +61,12 @@ fn every_pass_reads_its_flags_as_a_specialization_constant() {
     const OP_LOAD: u32 = 61;
     const OP_DECORATE: u32 = 71;
     const SPEC_ID: u32 = 1;
-    let passes = vkvol::render::shaders::ALL
-        .iter()
-        .filter(|(name, _)| !name.starts_with("minmax") && !name.starts_with("gradients"));
+    let passes = vkvol::render::shaders::ALL.iter().filter(|(name, _)| {
+        // The utilities and the viewer's accumulation pass read no scene flags.
+        !["minmax", "gradients", "accumulate"]
+            .iter()
+            .any(|u| name.starts_with(u))
+    });
     let mut checked = 0;
     for (name, bytes) in passes {
         let words = ash::util::read_spv(&mut std::io::Cursor::new(bytes)).expect(name);

@@ -10,6 +10,7 @@ use super::input::Wait;
 use super::refine::frame_scene;
 use super::script::{Command, append_line};
 use crate::error::{Error, Result};
+use crate::render::stride;
 use crate::scene::Scene;
 
 /// How long `settle` and `estimate` wait.
@@ -69,6 +70,10 @@ impl App {
                 self.panel.error = None;
                 self.failed = None;
                 self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                // A frame that asks for adaptive steps decided them while it was prepared.
+                self.panel.figures.adaptive = stride::applies(&frame)
+                    .then(|| r.gpu.adaptive_steps().map(|(_, steps)| steps))
+                    .flatten();
                 if count {
                     r.gpu.samples = None;
                 }
