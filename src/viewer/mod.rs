@@ -4,8 +4,9 @@
 //! the renderer's ray march (when the scene changed), its image blitted onto the swapchain
 //! image and an egui overlay on top, with two frames in flight ([`present`]); orbit, pan and zoom ([`camera`]);
 //! the controls ([`ui`], [`tf_editor`]); background volume loading ([`loader`]); scripted input
-//! for tests ([`script`]). The window redraws only when something changed (`ControlFlow::Wait`),
-//! so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
+//! for tests ([`script`]); progressive refinement of a still view ([`refine`]: the running
+//! mean of jittered frames until it settles). The window redraws only when something changed
+//! (`ControlFlow::Wait`) or the mean is still refining, so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
 //! stderr: present to present (wall clock) and, of the most recently finished frame, the GPU
 //! times of the ray march, blit and overlay and the march frame's submit-to-fence time.
 

@@ -16,6 +16,11 @@
 //!   the old one and its views drop with nothing in flight. A zero-sized (minimized) window has
 //!   no swapchain and draws nothing.
 //! - egui texture changes wait for the frames in flight first (see [`Overlay`]).
+//! - Progressive refinement ([`super::refine`]): a refinement frame marches into the renderer's
+//!   target (RGBA32F then) and the [`Accumulator`] adds it to its mean in the same command
+//!   buffer; the window blits the mean. [`Gpu::render_accumulated`] waits for the frames in
+//!   flight before it rewrites the accumulator's descriptors or resizes its images, as
+//!   [`Gpu::render`] does for the renderer's.
 //! - Field order is drop order, and `Drop` waits for idle before any field goes.
 
 use std::sync::Arc;
