@@ -40,6 +40,14 @@ pub struct Args {
     volumes: Option<PathBuf>,
     #[command(flatten)]
     paging: super::paging::PagingArgs,
+    /// Progressive refinement: a still view keeps drawing jittered frames and shows their mean
+    /// until it settles (the default in interactive use; headless runs, with --frames,
+    /// --screenshot, --script or --input, draw the scene's one image unless this is given).
+    #[arg(long, conflicts_with = "no_refine")]
+    refine: bool,
+    /// No progressive refinement, even in interactive use.
+    #[arg(long)]
+    no_refine: bool,
 }
 
 /// Runs `vkvol view`.
@@ -61,6 +69,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         script.push_str(line);
     }
     let headless = args.frames.is_some() || args.screenshot.is_some();
+    let refine = args.refine || !(args.no_refine || headless || !script.trim().is_empty());
     let frames = match (args.frames, headless) {
         (Some(n), _) => Some(n),
         // A screenshot without a frame count: one frame is enough.
@@ -83,6 +92,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
             host_mib: args.paging.host_budget,
             cache_dir: args.paging.cache_dir,
         },
+        refine,
     })
     .map_err(|e| match e.means_no_vulkan() && gpu.device.is_none() {
         true => anyhow!(

@@ -37,6 +37,8 @@ pub(super) enum UserEvent {
     Loaded,
     /// A streamed brick was read ([`super::stream`]).
     Bricks,
+    /// The settled view's error estimate finished ([`super::refine::Estimator`]).
+    Estimated,
 }
 
 /// The window and everything drawn into it.
@@ -85,6 +87,11 @@ pub(super) struct App {
     pub log_times: bool,
     /// The paged volume's streaming ([`super::stream`]).
     pub stream: super::stream::Stream,
+    /// Progressive refinement of the still view ([`super::refine`]).
+    pub refine: super::refine::Refinement,
+    /// The settled view's error estimate, and the volume it reads.
+    pub estimator: super::refine::Estimator,
+    pub volume: Option<Arc<crate::volume::Volume>>,
     pub result: Result<()>,
 }
 
@@ -126,6 +133,11 @@ impl App {
         panel.visible = !options.hide_overlay;
         panel.selected = super::sources::find(&panel.sources, &scene);
         let stream = super::stream::Stream::new(proxy.clone());
+        let estimated = proxy.clone();
+        let estimator = super::refine::Estimator::new(move || {
+            let proxy = estimated.lock().unwrap_or_else(|e| e.into_inner());
+            let _ = proxy.send_event(UserEvent::Estimated);
+        });
         let loader = Loader::new(move || {
             // A closed event loop cannot be woken: the viewer is exiting anyway.
             let proxy = proxy.lock().unwrap_or_else(|e| e.into_inner());
@@ -154,6 +166,9 @@ impl App {
             soak: Soak::default(),
             log_times: std::env::var_os("VKVOL_VIEW_TIMES").is_some_and(|v| v == "1"),
             stream,
+            refine: Default::default(),
+            estimator,
+            volume: None,
             result: Ok(()),
         };
         app.request_volume();
@@ -272,6 +287,7 @@ impl App {
                     return;
                 }
                 self.loaded_key = Some(done.key);
+                self.volume = Some(volume);
                 self.panel.histogram = Some(histogram);
                 self.panel.error = None;
                 self.shown = None;
@@ -299,6 +315,11 @@ impl App {
             return Ok(());
         }
         let wanted = self.render_scene();
+        if self.refines() {
+            return self.refine_frame(wanted);
+        }
+        self.refine.clear();
+        self.panel.figures.refine = None;
         if self.shown.as_ref() == Some(&wanted) {
             return Ok(());
         }
@@ -528,6 +549,7 @@ impl ApplicationHandler<UserEvent> for App {
                 self.take_loaded(event_loop);
             }
             UserEvent::Bricks => self.bricks_arrived(),
+            UserEvent::Estimated => self.keep_refining(true),
         }
     }
 
@@ -553,6 +575,7 @@ impl ApplicationHandler<UserEvent> for App {
 
     fn about_to_wait(&mut self, event_loop: &ActiveEventLoop) {
         self.step_script(event_loop);
+        self.keep_refining(false);
         let mut flow = ControlFlow::Wait;
         if let Some(t) = self.last_wheel {
             let settle = t + WHEEL_SETTLE;

@@ -59,6 +59,10 @@ pub enum Wait {
         /// When the script gives up.
         deadline: Instant,
     },
+    /// Progressive refinement to settle, until this deadline.
+    Settled(Instant),
+    /// The settled view's error estimate, to append to this file, until this deadline.
+    Estimated(Instant),
 }
 
 /// What the soak commands ([`super::script`]: `minimize`, `restore`, `stats`) keep.
@@ -72,6 +76,8 @@ pub struct Soak {
     pub skipped: u64,
     /// Where the last `stats` line went; the exit line goes there too.
     pub stats_file: Option<PathBuf>,
+    /// Where the awaited `estimate` line goes.
+    pub estimate_file: Option<PathBuf>,
 }
 
 /// Moves `points[index]` to density `d` and opacity `alpha` by the editor's rule: the ends stay
@@ -171,7 +177,7 @@ impl App {
         self.redraw();
     }
 
-    fn redraw(&self) {
+    pub(super) fn redraw(&self) {
         if let Some(r) = &self.running {
             r.window.request_redraw();
         }
@@ -441,6 +447,11 @@ impl App {
                     }
                     return;
                 }
+                Wait::Settled(_) | Wait::Estimated(_) => {
+                    if self.refine_waiting(event_loop) {
+                        return;
+                    }
+                }
                 Wait::None => {}
             }
             if !self.ready() {
@@ -539,6 +550,12 @@ impl App {
             Step::Command(Command::Samples(path)) => {
                 append_line(&path, &self.shown_samples()?.to_string())?;
             }
+            Step::Command(
+                c @ (Command::RefineCap(_)
+                | Command::Settle
+                | Command::Estimate(_)
+                | Command::RefineStatus(_)),
+            ) => self.refine_command(c)?,
             Step::Command(Command::Stats(path, label)) => {
                 let device = self.running.as_ref().map(|r| r.gpu.device().as_ref());
                 let counts = (self.soak.presented, self.soak.skipped);

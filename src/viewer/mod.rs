@@ -4,8 +4,9 @@
 //! the renderer's ray march (when the scene changed), its image blitted onto the swapchain
 //! image and an egui overlay on top, with two frames in flight ([`present`]); orbit, pan and zoom ([`camera`]);
 //! the controls ([`ui`], [`tf_editor`]); background volume loading ([`loader`]); scripted input
-//! for tests ([`script`]). The window redraws only when something changed (`ControlFlow::Wait`),
-//! so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
+//! for tests ([`script`]); progressive refinement of a still view ([`refine`]: the running
+//! mean of jittered frames until it settles). The window redraws only when something changed
+//! (`ControlFlow::Wait`) or the mean is still refining, so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
 //! stderr: present to present (wall clock) and, of the most recently finished frame, the GPU
 //! times of the ray march, blit and overlay and the march frame's submit-to-fence time.
 
@@ -15,6 +16,8 @@ mod input;
 pub mod loader;
 mod overlay;
 pub mod present;
+pub mod refine;
+mod refining;
 pub mod script;
 pub mod sources;
 mod stream;
@@ -51,6 +54,9 @@ pub struct ViewerOptions {
     pub volumes_dir: Option<PathBuf>,
     /// The paging flags (`--paged`, the budgets, the cache folder).
     pub paging: PagingOptions,
+    /// Progressive refinement of a still view ([`refine`]; `vkvol view --no-refine` turns it
+    /// off, and the still view is then the scene's one image, as `vkvol render` draws it).
+    pub refine: bool,
 }
 
 /// Fails with a clear message when there is no display to open a window on.

@@ -48,6 +48,8 @@ pub struct Figures {
     pub adaptive: Option<Steps>,
     /// The streamed volume's counts and the GPU budget ([`super::stream`]), if streamed.
     pub stream: Option<(crate::render::StreamStats, u64)>,
+    /// Progressive refinement's state ([`super::refine::Refinement::describe`]), when it runs.
+    pub refine: Option<String>,
 }
 
 /// The panel's own state (what is not in the scene).
@@ -245,6 +247,9 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
     }
     if let Some((stats, gpu_budget)) = &f.stream {
         super::stream::figures(ui, stats, *gpu_budget);
+    }
+    if let Some(r) = &f.refine {
+        ui.label(r).on_hover_text(super::refine::HOVER);
     }
     if let Some(l) = &panel.loading {
         ui.label(RichText::new(format!("loading {l} ...")).color(Color32::YELLOW));
