@@ -1,5 +1,5 @@
-//! `vkvol convert IN OUT`: reads any supported volume (with the same load options as `info`)
-//! and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
+//! `vkvol convert IN OUT`: reads any supported volume (with the same load options as `info`),
+//! or the volume a scene file names (a file or an analytic field), and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
 //! OUT's extension, or OME-Zarr (`.zarr`, `.ome.zarr`: [`vkvol::volume::zarr::writer`]).
 
 use std::path::{Path, PathBuf};
@@ -20,7 +20,8 @@ use super::{LoadArgs, progress};
 /// Arguments of `vkvol convert`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The volume to read (any supported format).
+    /// The volume to read (any supported format), or a scene file (`.json`): its volume, a
+    /// file or a `synthetic` field (streamed into OME-Zarr box by box at any size).
     input: PathBuf,
     /// The file to write: `.nrrd`, `.nhdr` (+ `.raw`), `.raw` (+ `.dat`), `.nii`, `.nii.gz`,
     /// `.mha` or `.mhd` (+ `.raw`).
@@ -122,15 +123,15 @@ fn convert_to_zarr(args: &Args) -> Result<()> {
         }
         _ => None,
     };
-    let source: Box<dyn BrickSource> = match streamed {
-        Some(s) => Box::new(s),
-        None => {
-            let volume = formats::load(&args.input, &options)?;
-            Box::new(MemorySource::new(
-                args.input.display().to_string(),
-                Arc::new(volume),
-            ))
+    let source: Arc<dyn BrickSource> = match (streamed, scene_input(args)?) {
+        (Some(s), _) => Arc::new(s),
+        (None, Some(scene)) if scene.volume.synthetic.is_some() => {
+            vkvol::open::open_paged_source(&scene, SCAN_BUDGET)?.source
         }
+        (None, scene) => Arc::new(MemorySource::new(
+            args.input.display().to_string(),
+            Arc::new(load_whole(args, scene.as_ref())?),
+        )),
     };
     let mut bar = progress(Instant::now());
     let what = format!("writing {}", args.output.display());
@@ -156,9 +157,28 @@ fn convert_to_zarr(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// The memory a streamed source may use for its one value-range scan (signed or float files).
+const SCAN_BUDGET: u64 = 1 << 30;
+
+/// The scene IN is, when it is one (a `.json` file, or text starting with `{`).
+fn scene_input(args: &Args) -> Result<Option<vkvol::scene::Scene>> {
+    if args.input.is_dir() || !vkvol::open::is_scene_file(&args.input) {
+        return Ok(None);
+    }
+    Ok(Some(super::load_scene(&args.input)?))
+}
+
+/// IN's volume, whole: the file, or the volume its scene names.
+fn load_whole(args: &Args, scene: Option<&vkvol::scene::Scene>) -> Result<Volume> {
+    Ok(match scene {
+        Some(scene) => vkvol::load_scene_volume(scene)?,
+        None => formats::load(&args.input, &args.load.to_options()?)?,
+    })
+}
+
 /// Runs `vkvol convert`.
 pub fn run(args: Args) -> Result<()> {
-    let options = args.load.to_options()?;
+    args.load.to_options()?;
     if !args.input.exists() {
         bail!("{}: no such file", args.input.display());
     }
@@ -182,7 +202,7 @@ pub fn run(args: Args) -> Result<()> {
             if existing.len() == 1 { "s" } else { "" }
         );
     }
-    let volume = formats::load(&args.input, &options)?;
+    let volume = load_whole(&args, scene_input(&args)?.as_ref())?;
     let endian = if args.big_endian {
         Endian::Big
     } else {

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use super::codecs;
-use super::metadata::ArrayMeta;
+use super::metadata::{ArrayMeta, Compressor};
 use super::sharding::{self, Entry};
 use super::store::{MAX_VALUE_BYTES, Range, Store};
 use crate::error::{Error, Result};
@@ -168,6 +168,21 @@ fn fetch(
     Ok(Some(bytes))
 }
 
+/// The encoded bytes of spatial chunk `g` as the store holds them (`None`: the store lacks it),
+/// for benchmarks that time the codecs apart from the reads.
+///
+/// # Errors
+/// As [`values`].
+pub fn encoded(
+    store: &dyn Store,
+    level: &Level,
+    axes: &Axes,
+    g: [u64; 3],
+    indexes: &IndexCache,
+) -> Result<Option<Vec<u8>>> {
+    fetch(store, level, &grid_index(level, axes, g), indexes)
+}
+
 /// The decoded elements of a read chunk (little- or big-endian bytes), or `None` for fill.
 fn decoded(
     store: &dyn Store,
@@ -317,6 +332,9 @@ pub fn block(
     if direct {
         let (dims, first, strides) = layout(level, axes, g);
         let count: usize = dims.iter().product();
+        if let Some(block) = whole_in_place(store, level, axes, g, indexes, precision)? {
+            return Ok(block);
+        }
         let bytes = decoded(store, level, &grid_index(level, axes, g), indexes)?;
         let endian = meta
             .chain
@@ -388,6 +406,52 @@ pub fn block(
         ),
     };
     Ok(Block { dims, voxels })
+}
+
+/// The block of chunk `g` decoded straight into its voxels, when that needs no re-cut: u8, or
+/// little-endian u16 on a little-endian host, a chunk that is one whole x-fastest block (no t or
+/// c inside it, not cut by the level's edge) and a chain [`codecs::decode_into`] takes. `None`
+/// otherwise, and for any chunk that does not decode exactly (the caller's general path then
+/// gives the message), or that the store lacks.
+fn whole_in_place(
+    store: &dyn Store,
+    level: &Level,
+    axes: &Axes,
+    g: [u64; 3],
+    indexes: &IndexCache,
+    precision: Precision,
+) -> Result<Option<Block>> {
+    let meta = &level.meta;
+    let (dims, first, strides) = layout(level, axes, g);
+    let count: usize = dims.iter().product();
+    let elements: u64 = meta.read_chunks().iter().product();
+    let chain = match &meta.chain.shard {
+        Some(s) => &s.chain,
+        None => &meta.chain,
+    };
+    let contiguous = first == 0
+        && strides == [1, dims[0], dims[0] * dims[1]]
+        && count as u64 == elements
+        && (precision == Precision::U8
+            || (chain.endian == Endian::Little && cfg!(target_endian = "little")));
+    if !contiguous || !matches!(chain.compressors.as_slice(), [] | [Compressor::Zstd(_)]) {
+        return Ok(None);
+    }
+    let Some(bytes) = fetch(store, level, &grid_index(level, axes, g), indexes)? else {
+        return Ok(None);
+    };
+    let voxels = match precision {
+        Precision::U8 => {
+            let mut v = vec![0u8; count];
+            codecs::decode_into(&chain.compressors, &bytes, &mut v).then_some(Voxels::U8(v))
+        }
+        Precision::U16 => {
+            let mut v = vec![0u16; count];
+            codecs::decode_into(&chain.compressors, &bytes, bytemuck::cast_slice_mut(&mut v))
+                .then_some(Voxels::U16(v))
+        }
+    };
+    Ok(voxels.map(|voxels| Block { dims, voxels }))
 }
 
 /// Calls `f(first element, count, x stride)` for every row of a block.

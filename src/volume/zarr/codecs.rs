@@ -1,6 +1,7 @@
 //! Chunk bytes: the bytes codecs of a [`Chain`] undone (or applied, for the writer) with every
 //! output bounded by the chunk's own size, CRC-32C, and elements read in their byte order.
 
+use std::cell::RefCell;
 use std::io::{Read, Write};
 
 use super::blosc;
@@ -66,15 +67,52 @@ pub fn decode(
                 data.truncate(body);
                 data
             }
-            Compressor::Zstd(_) => {
-                zstd::bulk::decompress(&data, max).map_err(|e| format!("zstd: {e}"))?
-            }
+            Compressor::Zstd(_) => with_zstd(|z| z.decompress(&data, max))?,
             Compressor::Gzip(_) => bounded(flate2::read::GzDecoder::new(&data[..]), max, "gzip")?,
             Compressor::Zlib(_) => bounded(flate2::read::ZlibDecoder::new(&data[..]), max, "zlib")?,
             Compressor::Blosc => blosc::decode(&data, max)?,
         };
     }
     Ok(data)
+}
+
+thread_local! {
+    /// Each thread's zstd decompression context, made once: a fresh one per chunk costs its
+    /// allocation and set-up every time.
+    static ZSTD: RefCell<Option<zstd::bulk::Decompressor<'static>>> = const { RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's zstd context; errors read `zstd: ...`.
+fn with_zstd<T>(
+    f: impl FnOnce(&mut zstd::bulk::Decompressor<'static>) -> std::io::Result<T>,
+) -> Result<T, String> {
+    ZSTD.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        if slot.is_none() {
+            *slot = Some(zstd::bulk::Decompressor::new().map_err(|e| format!("zstd: {e}"))?);
+        }
+        match slot.as_mut() {
+            Some(z) => f(z).map_err(|e| format!("zstd: {e}")),
+            None => Err("zstd: no context".into()),
+        }
+    })
+}
+
+/// Undoes `compressors` on `data` straight into `out`, which must end up exactly full: the
+/// read path's way to skip a copy. Only a lone `zstd` (or no codec) decodes in place; for any
+/// other chain, or when the decoded size is not `out.len()`, it returns `false` and leaves the
+/// caller to take [`decode`]'s path (and its messages).
+pub fn decode_into(compressors: &[Compressor], data: &[u8], out: &mut [u8]) -> bool {
+    match compressors {
+        [] if data.len() == out.len() => {
+            out.copy_from_slice(data);
+            true
+        }
+        [Compressor::Zstd(_)] => {
+            with_zstd(|z| z.decompress_to_buffer(data, &mut *out)).is_ok_and(|n| n == out.len())
+        }
+        _ => false,
+    }
 }
 
 fn bounded(reader: impl Read, max: usize, name: &str) -> Result<Vec<u8>, String> {
@@ -168,6 +206,15 @@ mod tests {
             assert_eq!(decode(&chain, enc.clone(), data.len()).unwrap(), data);
             assert!(decode(&chain, enc, data.len() - 1).is_err(), "{chain:?}");
         }
+        let z = encode(&[Compressor::Zstd(3)], data.clone()).unwrap();
+        let mut out = vec![0u8; data.len()];
+        assert!(decode_into(&[Compressor::Zstd(3)], &z, &mut out));
+        assert_eq!(out, data);
+        let mut short = vec![0u8; data.len() - 1];
+        assert!(!decode_into(&[Compressor::Zstd(3)], &z, &mut short));
+        let mut long = vec![0u8; data.len() + 1];
+        assert!(!decode_into(&[Compressor::Zstd(3)], &z, &mut long));
+        assert!(!decode_into(&[Compressor::Gzip(5)], &z, &mut out));
         let mut enc = encode(&[Compressor::Crc32c], data.clone()).unwrap();
         enc[10] ^= 1;
         assert!(decode(&[Compressor::Crc32c], enc, 10_000).is_err());

@@ -347,8 +347,20 @@ impl ZarrSource {
         Ok(if r.0 <= r.1 { r } else { (0.0, 0.0) })
     }
 
+    /// The encoded bytes of read chunk `g` (x, y, z) of `level` as stored (`None`: absent),
+    /// and the decoded size it must have: for benchmarks that time the codecs alone.
+    ///
+    /// # Errors
+    /// As [`BrickSource::read_region`].
+    pub fn encoded_chunk(&self, level: u32, g: [u64; 3]) -> Result<Option<(Vec<u8>, usize)>> {
+        let l = self.level(level)?;
+        let bytes = chunks::encoded(self.store(), l, &self.axes, g, &self.indexes)?;
+        let size = l.meta.read_chunks().iter().product::<u64>() as usize * l.meta.dtype.size();
+        Ok(bytes.map(|b| (b, size)))
+    }
+
     /// Read chunks per axis (x, y, z) of `level`.
-    fn grid(&self, level: u32) -> [u64; 3] {
+    pub fn grid(&self, level: u32) -> [u64; 3] {
         let l = &self.levels[level as usize];
         let c = l.meta.read_chunks();
         [0, 1, 2].map(|j| self.axes.space[j].map_or(1, |a| u64::from(l.dims[j]).div_ceil(c[a])))

@@ -130,8 +130,17 @@ impl Store for FileStore {
         }
         file.seek(SeekFrom::Start(offset))
             .map_err(|e| Error::io(&path, e))?;
-        let mut out = vec![0u8; len as usize];
-        file.read_exact(&mut out).map_err(|e| Error::io(&path, e))?;
+        // Read into spare capacity: zeroing the buffer first would cost as much as the copy.
+        let mut out = Vec::with_capacity(len as usize);
+        file.take(len)
+            .read_to_end(&mut out)
+            .map_err(|e| Error::io(&path, e))?;
+        if out.len() as u64 != len {
+            return Err(Error::volume(
+                &path,
+                format!("{} of {len} bytes read: the file shrank", out.len()),
+            ));
+        }
         Ok(Some(out))
     }
 
