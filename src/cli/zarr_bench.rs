@@ -51,6 +51,10 @@ pub struct Args {
     /// Where `--render` writes its images.
     #[arg(long, value_name = "DIR", default_value = ".")]
     out_dir: PathBuf,
+    /// Only serve the folder on 127.0.0.1 for this many seconds (at most 3600), printing its
+    /// URL: for `vkvol render URL` or a scene naming it.
+    #[arg(long, value_name = "SECONDS")]
+    serve_for: Option<u64>,
     /// `--render`: MiB of GPU memory for the brick pool and the rays.
     #[arg(long, value_name = "MiB", default_value_t = 512)]
     gpu_budget: u64,
@@ -75,6 +79,21 @@ pub fn run(args: Args) -> Result<()> {
         })
         .collect::<Option<_>>()
         .context("--threads: comma-separated counts in [1, 64]")?;
+    if let Some(seconds) = args.serve_for {
+        if !(1..=3600).contains(&seconds) {
+            bail!("--serve-for {seconds}: use 1 to 3600 seconds");
+        }
+        let server = Server::start(args.location.clone())?;
+        println!(
+            "serving {} at {} for {seconds} s",
+            args.location.display(),
+            server.url
+        );
+        std::thread::sleep(Duration::from_secs(seconds));
+        let (requests, bytes) = server.served();
+        println!("served {requests} requests, {:.1} MB", bytes as f64 / 1e6);
+        return Ok(());
+    }
     let server = if args.serve {
         Some(Server::start(args.location.clone())?)
     } else {
@@ -119,7 +138,9 @@ fn render(args: &Args, scene_path: &Path, server: Option<&Server>) -> Result<()>
             Arc::new(HttpStore::new(&s.url, HttpOptions::default())),
         ));
     }
-    println!("store,first image s,complete s,passes,bricks loaded,requests,MB served,CPU s,image");
+    println!(
+        "store,upload s,first image s,complete s,passes,bricks loaded,requests,MB served,CPU s,image"
+    );
     let device = vkvol::vk::Device::new(&vkvol::vk::DeviceDesc::default())?;
     for (what, store) in stores {
         let (requests0, bytes0) = server.map_or((0, 0), Server::served);
@@ -133,6 +154,7 @@ fn render(args: &Args, scene_path: &Path, server: Option<&Server>) -> Result<()>
                 gpu_bytes: total - frame_bytes,
             },
         )?;
+        let upload = started.elapsed().as_secs_f64();
         let format = OutputFormat::Rgba8;
         renderer.render_paged(&scene, format, PagedMode::Streaming { upload_bricks: 0 })?;
         let first = started.elapsed().as_secs_f64();
@@ -159,7 +181,7 @@ fn render(args: &Args, scene_path: &Path, server: Option<&Server>) -> Result<()>
             _ => ("-".into(), "-".into()),
         };
         println!(
-            "{what},{first:.3},{complete:.3},{},{loaded},{requests},{bytes},{cpu:.2},{}",
+            "{what},{upload:.3},{first:.3},{complete:.3},{},{loaded},{requests},{bytes},{cpu:.2},{}",
             exact.passes + 1,
             image.display()
         );

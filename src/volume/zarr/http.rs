@@ -12,6 +12,9 @@ use std::time::Duration;
 use super::store::{MAX_VALUE_BYTES, Range, Store};
 use crate::error::{Error, Result};
 
+/// The most bytes reserved up front for a body from its `Content-Length`.
+const RESERVE_MAX: u64 = 64 << 20;
+
 /// Timeouts and retries of an [`HttpStore`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct HttpOptions {
@@ -114,11 +117,16 @@ impl HttpStore {
         if length.is_some_and(|l| l > max) {
             return Try::Fail(format!("{} bytes, more than {max}", length.unwrap_or(0)));
         }
-        let body = resp.body_mut().with_config().limit(max).read_to_vec();
-        let mut body = match body {
-            Ok(b) => b,
-            Err(e) => return Try::Again(format!("reading the body: {e}")),
-        };
+        // Sized by the announced length (capped: a header does not choose the allocation),
+        // so the body is not regrown and copied as it arrives.
+        let mut body = Vec::with_capacity(length.unwrap_or(0).min(max).min(RESERVE_MAX) as usize);
+        let read = std::io::Read::read_to_end(
+            &mut resp.body_mut().with_config().limit(max).reader(),
+            &mut body,
+        );
+        if let Err(e) = read {
+            return Try::Again(format!("reading the body: {e}"));
+        }
         if length.is_some_and(|l| l != body.len() as u64) {
             return Try::Again(format!(
                 "body cut short: {} of {} bytes",
