@@ -8,6 +8,7 @@ use std::sync::{Arc, OnceLock};
 
 use vkvol::volume::bricks::{BrickSource, MemoryPyramid, MemorySource, Region};
 use vkvol::volume::formats::{self, LoadOptions};
+use vkvol::volume::zarr::blosc::{self, Shuffle};
 use vkvol::volume::zarr::{self, Pick, metadata::Compressor, writer};
 use vkvol::volume::{SourceInfo, SourceType, Volume, Voxels, stats};
 
@@ -263,6 +264,21 @@ fn write(volume: &Volume, out: &Path, options: &writer::WriteOptions) {
     writer::write(&source, out, options, &mut |_| {}).unwrap();
 }
 
+/// 16³ chunks (in 32³ shards for v3) of Blosc `cname` with `shuffle`.
+fn blosc_options(zarr: u8, cname: &str, shuffle: Shuffle) -> writer::WriteOptions {
+    writer::WriteOptions {
+        zarr,
+        chunk: 16,
+        shard: (zarr == 3).then_some(32),
+        codec: Some(Compressor::Blosc(blosc::Settings {
+            cname: cname.into(),
+            clevel: 5,
+            shuffle,
+        })),
+        ..Default::default()
+    }
+}
+
 #[test]
 fn vkvol_output_reads_back_in_vkvol_and_in_ome_zarr_py() {
     let volume = test_volume([70, 45, 38]);
@@ -294,6 +310,11 @@ fn vkvol_output_reads_back_in_vkvol_and_in_ome_zarr_py() {
                 codec: Some(Compressor::Gzip(3)),
                 ..Default::default()
             },
+        ),
+        ("blosc_lz4.ome.zarr", blosc_options(3, "lz4", Shuffle::Byte)),
+        (
+            "v2_blosc_zstd.ome.zarr",
+            blosc_options(2, "zstd", Shuffle::Bit),
         ),
     ];
     for (name, options) in cases {

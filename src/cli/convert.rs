@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use vkvol::volume::bricks::{BrickSource, MemorySource};
 use vkvol::volume::formats::{self, Endian};
+use vkvol::volume::zarr::blosc::{self, Shuffle};
 use vkvol::volume::zarr::metadata::Compressor;
 use vkvol::volume::zarr::{raw_slabs, writer};
 use vkvol::volume::{SourceType, Volume, Voxels, stats};
@@ -40,9 +41,13 @@ pub struct Args {
     /// OME-Zarr output: the shard side, 0 for none (default 256; Zarr v2 has none).
     #[arg(long, value_name = "N")]
     shard: Option<u32>,
-    /// OME-Zarr output: `zstd` (default), `zstd:LEVEL`, `gzip`, `zlib` (v2 only) or `none`.
+    /// OME-Zarr output: `zstd` (default), `zstd:LEVEL`, `gzip`, `zlib` (v2 only), `blosc`
+    /// (`blosc:lz4`, `blosc:zstd`, `blosc:zlib`, each with `:LEVEL`) or `none`.
     #[arg(long, value_name = "NAME")]
     codec: Option<String>,
+    /// OME-Zarr output with `--codec blosc...`: the shuffle, `byte` (default), `bit` or `none`.
+    #[arg(long, value_name = "byte|bit|none")]
+    shuffle: Option<String>,
     /// OME-Zarr output: at most N levels (default: down to SPEC §8's coarsest).
     #[arg(long, value_name = "N")]
     levels: Option<usize>,
@@ -60,6 +65,7 @@ fn is_zarr(out: &Path) -> bool {
 fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
     let codec = match args.codec.as_deref().unwrap_or("zstd") {
         "none" => None,
+        c if c == "blosc" || c.starts_with("blosc:") => Some(blosc_codec(c, args)?),
         c => {
             let (name, level) = c.split_once(':').unwrap_or((c, ""));
             let level: Option<i32> = if level.is_empty() {
@@ -75,10 +81,13 @@ fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
                 "zstd" => Compressor::Zstd(level.unwrap_or(3)),
                 "gzip" => Compressor::Gzip(level.unwrap_or(5).clamp(0, 9) as u32),
                 "zlib" => Compressor::Zlib(level.unwrap_or(5).clamp(0, 9) as u32),
-                _ => bail!("--codec {c}: use zstd, gzip, zlib or none"),
+                _ => bail!("--codec {c}: use zstd, gzip, zlib, blosc or none"),
             })
         }
     };
+    if args.shuffle.is_some() && !matches!(codec, Some(Compressor::Blosc(_))) {
+        bail!("--shuffle: only with --codec blosc");
+    }
     let shard = match (args.shard, args.zarr) {
         (Some(0), _) | (None, 2) => None,
         (Some(s), _) => Some(s),
@@ -92,6 +101,37 @@ fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
         codec,
         levels: args.levels,
     })
+}
+
+/// `--codec blosc[:CNAME[:LEVEL]]` with `--shuffle` (lz4, level 5, byte shuffle by default).
+fn blosc_codec(c: &str, args: &Args) -> Result<Compressor> {
+    let mut parts = c.split(':').skip(1);
+    let cname = parts.next().unwrap_or("lz4");
+    if !matches!(cname, "lz4" | "zstd" | "zlib") {
+        bail!("--codec {c}: blosc:lz4, blosc:zstd or blosc:zlib");
+    }
+    let clevel = match parts.next() {
+        None => 5,
+        Some(l) => l
+            .parse::<i32>()
+            .ok()
+            .filter(|l| (0..=9).contains(l))
+            .with_context(|| format!("--codec {c}: a level from 0 to 9"))?,
+    };
+    if parts.next().is_some() {
+        bail!("--codec {c}: blosc[:CNAME[:LEVEL]]");
+    }
+    let shuffle = match args.shuffle.as_deref().unwrap_or("byte") {
+        "byte" => Shuffle::Byte,
+        "bit" => Shuffle::Bit,
+        "none" => Shuffle::None,
+        other => bail!("--shuffle {other}: byte, bit or none"),
+    };
+    Ok(Compressor::Blosc(blosc::Settings {
+        cname: cname.to_string(),
+        clevel,
+        shuffle,
+    }))
 }
 
 /// `vkvol convert IN out.ome.zarr`: a raw u8/u16 file streams by slabs, every other input is

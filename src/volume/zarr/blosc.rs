@@ -1,9 +1,89 @@
-//! Blosc 1 frames, decoding only: the 16-byte header, the block offsets, per block one stream
-//! or `typesize` split streams, each LZ4, Zstandard or zlib (or stored), then the byte or bit
-//! shuffle undone. Written from the Blosc chunk-format description; blosclz and snappy frames
-//! are refused by name.
+//! Blosc 1 frames: the 16-byte header, the block offsets, per block one stream or `typesize`
+//! split streams, each LZ4, Zstandard or zlib (or stored), then the byte or bit shuffle
+//! undone. Written from the Blosc chunk-format description; blosclz and snappy frames are
+//! refused by name. The writer's side ([`encode`]) shuffles, compresses each block as one
+//! stream (`DONT_SPLIT`), stores a block that does not shrink, and stores the whole frame when
+//! compressing does not pay.
 
-use std::io::Read;
+use std::io::{Read, Write};
+
+/// Blosc's settings as the array metadata gives them: decoding reads the frame header
+/// instead, so these only describe (for `info`) and drive the writer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// The inner codec: `lz4`, `zstd`, `zlib` (written and read), `blosclz`, `snappy`, ...
+    pub cname: String,
+    /// The compression level (0 to 9; LZ4 here has one level).
+    pub clevel: i32,
+    /// The shuffle before compressing.
+    pub shuffle: Shuffle,
+}
+
+/// Blosc's shuffle filter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shuffle {
+    /// None.
+    None,
+    /// Byte shuffle: byte 0 of every element, then byte 1, ...
+    Byte,
+    /// Bit shuffle: bit planes.
+    Bit,
+}
+
+impl Shuffle {
+    /// The v3 metadata's name.
+    pub fn v3_name(self) -> &'static str {
+        match self {
+            Shuffle::None => "noshuffle",
+            Shuffle::Byte => "shuffle",
+            Shuffle::Bit => "bitshuffle",
+        }
+    }
+}
+
+impl Settings {
+    /// From a v2 `compressor` or v3 `configuration` object (absent keys: lz4, 5, shuffle).
+    pub fn from_json(v: &serde_json::Value) -> Settings {
+        let cname = v.get("cname").and_then(|c| c.as_str()).unwrap_or("lz4");
+        let shuffle = match v.get("shuffle") {
+            Some(serde_json::Value::String(s)) => match s.as_str() {
+                "noshuffle" => Shuffle::None,
+                "bitshuffle" => Shuffle::Bit,
+                _ => Shuffle::Byte,
+            },
+            Some(n) => match n.as_i64() {
+                Some(0) => Shuffle::None,
+                Some(2) => Shuffle::Bit,
+                _ => Shuffle::Byte,
+            },
+            None => Shuffle::Byte,
+        };
+        Settings {
+            cname: cname.to_string(),
+            clevel: v
+                .get("clevel")
+                .and_then(|c| c.as_i64())
+                .unwrap_or(5)
+                .clamp(0, 9) as i32,
+            shuffle,
+        }
+    }
+
+    /// The inner codec's number in the frame flags, for the codecs the writer writes.
+    fn code(&self) -> Option<u8> {
+        match self.cname.as_str() {
+            "lz4" => Some(1),
+            "zlib" => Some(3),
+            "zstd" => Some(4),
+            _ => None,
+        }
+    }
+
+    /// Whether [`encode`] writes this inner codec.
+    pub fn writable(&self) -> bool {
+        self.code().is_some()
+    }
+}
 
 const HEADER: usize = 16;
 const DOSHUFFLE: u8 = 0x01;
@@ -106,6 +186,134 @@ pub fn decode(src: &[u8], max_out: usize) -> Result<Vec<u8>, String> {
         }
     }
     Ok(out)
+}
+
+/// The largest block [`encode`] writes.
+const BLOCK: usize = 1 << 18;
+
+/// Encodes `src` (elements of `typesize` bytes) as one Blosc 1 frame.
+///
+/// # Errors
+/// A message for an inner codec the writer does not write, a `typesize` of 0 or past 255, or
+/// a failing compressor.
+pub fn encode(src: &[u8], typesize: usize, settings: &Settings) -> Result<Vec<u8>, String> {
+    let code = settings.code().ok_or_else(|| {
+        format!(
+            "blosc: the writer writes lz4, zstd or zlib, not `{}`",
+            settings.cname
+        )
+    })?;
+    if typesize == 0 || typesize > 255 || u32::try_from(src.len()).is_err() {
+        return Err(format!("blosc: typesize {typesize} or {} bytes", src.len()));
+    }
+    let mut flags = DONT_SPLIT | (code << 5);
+    flags |= match settings.shuffle {
+        Shuffle::None => 0,
+        Shuffle::Byte if typesize > 1 => DOSHUFFLE,
+        Shuffle::Byte => 0,
+        Shuffle::Bit => DOBITSHUFFLE,
+    };
+    // Blocks hold whole groups of 8 elements, so a bit shuffle covers all but the last.
+    let group = 8 * typesize;
+    let blocksize = if src.len() <= BLOCK {
+        src.len()
+    } else {
+        BLOCK / group * group
+    };
+    let header = |flags: u8, cbytes: usize| {
+        let mut h = vec![2, 1, flags, typesize as u8];
+        for v in [src.len(), blocksize, cbytes] {
+            h.extend((v as u32).to_le_bytes());
+        }
+        h
+    };
+    let stored = || {
+        let mut out = header(MEMCPYED | DONT_SPLIT, HEADER + src.len());
+        out.extend_from_slice(src);
+        out
+    };
+    if src.is_empty() {
+        return Ok(stored());
+    }
+    let nblocks = src.len().div_ceil(blocksize);
+    let mut out = header(flags, 0);
+    out.resize(HEADER + 4 * nblocks, 0);
+    let mut shuffled = vec![0u8; blocksize];
+    for (b, block) in src.chunks(blocksize).enumerate() {
+        let start = out.len() as u32;
+        out[HEADER + 4 * b..HEADER + 4 * b + 4].copy_from_slice(&start.to_le_bytes());
+        let tmp = &mut shuffled[..block.len()];
+        if flags & DOSHUFFLE != 0 {
+            shuffle(block, tmp, typesize);
+        } else if flags & DOBITSHUFFLE != 0 && (block.len() / typesize).is_multiple_of(8) {
+            // Format 2 bit-shuffles only blocks of a multiple of 8 elements (as decoding
+            // expects); any other is stored as it is.
+            bitshuffle(block, tmp, typesize);
+        } else {
+            tmp.copy_from_slice(block);
+        }
+        let packed = compress(code, settings.clevel, tmp)?;
+        let (len, body) = if packed.len() < tmp.len() {
+            (packed.len(), &packed[..])
+        } else {
+            (tmp.len(), &tmp[..])
+        };
+        out.extend((len as u32).to_le_bytes());
+        out.extend_from_slice(body);
+        if out.len() >= HEADER + src.len() {
+            return Ok(stored());
+        }
+    }
+    let cbytes = out.len() as u32;
+    out[12..16].copy_from_slice(&cbytes.to_le_bytes());
+    Ok(out)
+}
+
+/// One stream compressed by inner codec `code`.
+fn compress(code: u8, level: i32, src: &[u8]) -> Result<Vec<u8>, String> {
+    match code {
+        1 => Ok(lz4_flex::block::compress(src)),
+        3 => {
+            let mut e = flate2::write::ZlibEncoder::new(
+                Vec::new(),
+                flate2::Compression::new(level.clamp(0, 9) as u32),
+            );
+            e.write_all(src).map_err(|e| format!("blosc zlib: {e}"))?;
+            e.finish().map_err(|e| format!("blosc zlib: {e}"))
+        }
+        _ => zstd::bulk::compress(src, level).map_err(|e| format!("blosc zstd: {e}")),
+    }
+}
+
+/// Byte shuffle, the inverse of [`unshuffle`].
+fn shuffle(src: &[u8], dest: &mut [u8], typesize: usize) {
+    let n = src.len() / typesize;
+    for j in 0..typesize {
+        for i in 0..n {
+            dest[j * n + i] = src[i * typesize + j];
+        }
+    }
+    let tail = n * typesize;
+    dest[tail..].copy_from_slice(&src[tail..]);
+}
+
+/// Bit shuffle, the inverse of [`bitunshuffle`].
+fn bitshuffle(src: &[u8], dest: &mut [u8], typesize: usize) {
+    let m = (src.len() / typesize) & !7;
+    let row = m / 8;
+    dest[..m * typesize].fill(0);
+    for i in 0..m {
+        for j in 0..typesize {
+            let v = src[i * typesize + j];
+            for k in 0..8 {
+                if v >> k & 1 == 1 {
+                    dest[(j * 8 + k) * row + i / 8] |= 1 << (i % 8);
+                }
+            }
+        }
+    }
+    let tail = m * typesize;
+    dest[tail..].copy_from_slice(&src[tail..]);
 }
 
 /// Decompresses one stream into exactly `dest`.
@@ -217,6 +425,38 @@ mod tests {
         assert_eq!(decode(&frame, 1000).unwrap(), data);
         assert!(decode(&frame, 10).is_err());
         assert!(decode(&frame[..frame.len() - 3], 1000).is_err());
+    }
+
+    #[test]
+    fn encoded_frames_decode_for_every_codec_and_shuffle() {
+        // Smooth u16 data over several blocks and a short last one; and incompressible bytes.
+        let smooth: Vec<u8> = (0..(BLOCK + 1000) as u32 / 2)
+            .flat_map(|i| ((i / 7) as u16).to_le_bytes())
+            .collect();
+        let noise: Vec<u8> = (0..5000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        for cname in ["lz4", "zstd", "zlib"] {
+            for shuffle in [Shuffle::None, Shuffle::Byte, Shuffle::Bit] {
+                let settings = Settings {
+                    cname: cname.into(),
+                    clevel: 5,
+                    shuffle,
+                };
+                for data in [&smooth, &noise, &smooth[..6]] {
+                    let frame = encode(data, 2, &settings).unwrap();
+                    assert_eq!(decode(&frame, data.len()).unwrap(), *data, "{settings:?}");
+                }
+                let size = encode(&smooth, 2, &settings).unwrap().len();
+                assert!(size < smooth.len() / 3, "{settings:?}: {size} bytes");
+            }
+        }
+        let bad = Settings {
+            cname: "blosclz".into(),
+            clevel: 5,
+            shuffle: Shuffle::Byte,
+        };
+        assert!(encode(&smooth, 2, &bad).unwrap_err().contains("blosclz"));
     }
 
     #[test]

@@ -70,7 +70,7 @@ pub fn decode(
             Compressor::Zstd(_) => with_zstd(|z| z.decompress(&data, max))?,
             Compressor::Gzip(_) => bounded(flate2::read::GzDecoder::new(&data[..]), max, "gzip")?,
             Compressor::Zlib(_) => bounded(flate2::read::ZlibDecoder::new(&data[..]), max, "zlib")?,
-            Compressor::Blosc => blosc::decode(&data, max)?,
+            Compressor::Blosc(_) => blosc::decode(&data, max)?,
         };
     }
     Ok(data)
@@ -127,11 +127,16 @@ fn bounded(reader: impl Read, max: usize, name: &str) -> Result<Vec<u8>, String>
     Ok(out)
 }
 
-/// Applies `compressors` in order (the writer's side).
+/// Applies `compressors` in order (the writer's side) to elements of `typesize` bytes (what
+/// Blosc's shuffle needs).
 ///
 /// # Errors
-/// A message for a codec the writer does not produce (blosc) or a failing encoder.
-pub fn encode(compressors: &[Compressor], mut data: Vec<u8>) -> Result<Vec<u8>, String> {
+/// A message for a Blosc inner codec the writer does not produce or a failing encoder.
+pub fn encode(
+    compressors: &[Compressor],
+    mut data: Vec<u8>,
+    typesize: usize,
+) -> Result<Vec<u8>, String> {
     for c in compressors {
         data = match c {
             Compressor::Crc32c => {
@@ -154,7 +159,7 @@ pub fn encode(compressors: &[Compressor], mut data: Vec<u8>) -> Result<Vec<u8>, 
                 e.write_all(&data).map_err(|e| format!("zlib: {e}"))?;
                 e.finish().map_err(|e| format!("zlib: {e}"))?
             }
-            Compressor::Blosc => return Err("the writer does not write blosc".into()),
+            Compressor::Blosc(settings) => blosc::encode(&data, typesize, settings)?,
         };
     }
     Ok(data)
@@ -202,11 +207,11 @@ mod tests {
             vec![Compressor::Gzip(5)],
             vec![Compressor::Zlib(1), Compressor::Crc32c],
         ] {
-            let enc = encode(&chain, data.clone()).unwrap();
+            let enc = encode(&chain, data.clone(), 1).unwrap();
             assert_eq!(decode(&chain, enc.clone(), data.len()).unwrap(), data);
             assert!(decode(&chain, enc, data.len() - 1).is_err(), "{chain:?}");
         }
-        let z = encode(&[Compressor::Zstd(3)], data.clone()).unwrap();
+        let z = encode(&[Compressor::Zstd(3)], data.clone(), 1).unwrap();
         let mut out = vec![0u8; data.len()];
         assert!(decode_into(&[Compressor::Zstd(3)], &z, &mut out));
         assert_eq!(out, data);
@@ -215,7 +220,7 @@ mod tests {
         let mut long = vec![0u8; data.len() + 1];
         assert!(!decode_into(&[Compressor::Zstd(3)], &z, &mut long));
         assert!(!decode_into(&[Compressor::Gzip(5)], &z, &mut out));
-        let mut enc = encode(&[Compressor::Crc32c], data.clone()).unwrap();
+        let mut enc = encode(&[Compressor::Crc32c], data.clone(), 1).unwrap();
         enc[10] ^= 1;
         assert!(decode(&[Compressor::Crc32c], enc, 10_000).is_err());
     }

@@ -19,8 +19,8 @@ pub const MAX_SHARD_CHUNKS: u64 = 1 << 20;
 /// A bytes-to-bytes codec (v3) or compressor (v2).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Compressor {
-    /// Blosc 1 frames (the frame header says the inner codec and shuffle).
-    Blosc,
+    /// Blosc 1 frames (decoding reads the inner codec and shuffle from the frame header).
+    Blosc(super::blosc::Settings),
     /// Zstandard at a level.
     Zstd(i32),
     /// gzip (RFC 1952) at a level.
@@ -35,7 +35,12 @@ impl Compressor {
     /// The codec's name as the metadata spells it.
     pub fn name(&self) -> String {
         match self {
-            Compressor::Blosc => "blosc".into(),
+            Compressor::Blosc(b) => format!(
+                "blosc ({}, level {}, {})",
+                b.cname,
+                b.clevel,
+                b.shuffle.v3_name()
+            ),
             Compressor::Zstd(l) => format!("zstd (level {l})"),
             Compressor::Gzip(l) => format!("gzip (level {l})"),
             Compressor::Zlib(l) => format!("zlib (level {l})"),
@@ -287,7 +292,7 @@ pub(super) fn level(v: &Value, name: &str) -> i64 {
 fn v2_compressor(v: &Value, file: &str) -> Result<Compressor> {
     let id = as_str(get(v, file, "compressor", "id")?, file, "compressor.id")?;
     Ok(match id {
-        "blosc" => Compressor::Blosc,
+        "blosc" => Compressor::Blosc(super::blosc::Settings::from_json(v)),
         "zstd" => Compressor::Zstd(level(v, "level") as i32),
         "gzip" => Compressor::Gzip(level(v, "level").clamp(0, 9) as u32),
         "zlib" => Compressor::Zlib(level(v, "level").clamp(0, 9) as u32),

@@ -60,7 +60,13 @@ fn v3_chain(list: &Value, file: &str, key: &str, shape: &[u64], depth: u32) -> R
                 seen_bytes = true;
                 chain.shard = Some(Box::new(v3_shard(&config, file, &ck, shape)?));
             }
-            "blosc" if seen_bytes => chain.compressors.push(Compressor::Blosc),
+            "blosc" if seen_bytes => {
+                chain
+                    .compressors
+                    .push(Compressor::Blosc(super::blosc::Settings::from_json(
+                        &config,
+                    )))
+            }
             "zstd" if seen_bytes => chain
                 .compressors
                 .push(Compressor::Zstd(level(&config, "level") as i32)),

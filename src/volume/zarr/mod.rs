@@ -6,7 +6,7 @@
 //! bytes), [`sharding`] (shard indexes), [`store`] and [`http`] (where keys live), `chunks`
 //! (one chunk to one block), [`source`] (the image and its reads), [`writer`]. No Vulkan.
 
-mod blosc;
+pub mod blosc;
 mod chunks;
 pub mod codecs;
 mod hierarchy;

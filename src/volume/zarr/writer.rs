@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde_json::json;
 
+use super::blosc::Shuffle;
 use super::codecs;
 use super::metadata::Compressor;
 use super::sharding::{self, Entry};
@@ -82,8 +83,17 @@ impl WriteOptions {
         if self.zarr == 3 && matches!(self.codec, Some(Compressor::Zlib(_))) {
             return bad("--codec zlib: Zarr v2 only (v3 has gzip)".into());
         }
-        if matches!(self.codec, Some(Compressor::Blosc | Compressor::Crc32c)) {
-            return bad("--codec: zstd, gzip, zlib or none".into());
+        match &self.codec {
+            Some(Compressor::Crc32c) => {
+                return bad("--codec: zstd, gzip, zlib, blosc or none".into());
+            }
+            Some(Compressor::Blosc(b)) if !b.writable() => {
+                return bad(format!(
+                    "--codec blosc:{}: blosc:lz4, blosc:zstd or blosc:zlib",
+                    b.cname
+                ));
+            }
+            _ => {}
         }
         Ok(())
     }
@@ -355,7 +365,7 @@ fn encode_chunk(
         }
     }
     let chain: Vec<Compressor> = options.codec.iter().cloned().collect();
-    codecs::encode(&chain, raw).map_err(|e| Error::volume("zarr writer", e))
+    codecs::encode(&chain, raw, bpv).map_err(|e| Error::volume("zarr writer", e))
 }
 
 fn chunk_path(root: &Path, l: usize, key: [u32; 3], options: &WriteOptions) -> PathBuf {
@@ -369,8 +379,21 @@ fn chunk_path(root: &Path, l: usize, key: [u32; 3], options: &WriteOptions) -> P
     p
 }
 
-fn codec_json(codec: &Option<Compressor>, zarr: u8) -> serde_json::Value {
+fn codec_json(codec: &Option<Compressor>, zarr: u8, typesize: usize) -> serde_json::Value {
     match (codec, zarr) {
+        (Some(Compressor::Blosc(b)), 3) => json!([{"name": "blosc", "configuration": {
+            "cname": b.cname, "clevel": b.clevel, "shuffle": b.shuffle.v3_name(),
+            "typesize": typesize, "blocksize": 0
+        }}]),
+        (Some(Compressor::Blosc(b)), _) => json!({
+            "id": "blosc", "cname": b.cname, "clevel": b.clevel,
+            "shuffle": match b.shuffle {
+                Shuffle::None => 0,
+                Shuffle::Byte => 1,
+                Shuffle::Bit => 2,
+            },
+            "blocksize": 0
+        }),
         (None, 3) => json!([]),
         (None, _) => serde_json::Value::Null,
         (Some(Compressor::Zstd(l)), 3) => {
@@ -380,7 +403,7 @@ fn codec_json(codec: &Option<Compressor>, zarr: u8) -> serde_json::Value {
         (Some(Compressor::Zstd(l)), _) => json!({"id": "zstd", "level": l}),
         (Some(Compressor::Gzip(l)), _) => json!({"id": "gzip", "level": l}),
         (Some(Compressor::Zlib(l)), _) => json!({"id": "zlib", "level": l}),
-        // zlib is v2 only; check() refuses blosc and crc32c.
+        // zlib is v2 only; check() refuses crc32c.
         (Some(_), _) => serde_json::Value::Null,
     }
 }
@@ -433,7 +456,8 @@ fn write_metadata(
         if options.zarr == 3 {
             let bytes = json!({"name": "bytes", "configuration": {"endian": "little"}});
             let mut inner = vec![bytes.clone()];
-            if let serde_json::Value::Array(list) = codec_json(&options.codec, 3) {
+            if let serde_json::Value::Array(list) = codec_json(&options.codec, 3, precision.bytes())
+            {
                 inner.extend(list);
             }
             let (grid, codecs) = match options.shard {
@@ -460,7 +484,7 @@ fn write_metadata(
         } else {
             let meta = json!({
                 "zarr_format": 2, "shape": shape, "chunks": [c, c, c], "dtype": v2_type,
-                "compressor": codec_json(&options.codec, 2), "fill_value": 0, "order": "C",
+                "compressor": codec_json(&options.codec, 2, precision.bytes()), "fill_value": 0, "order": "C",
                 "filters": null, "dimension_separator": "/"
             });
             write_file(&dir.join(".zarray"), &pretty(&meta))?;
