@@ -190,10 +190,20 @@ fn decoded(
     idx: &[u64],
     indexes: &IndexCache,
 ) -> Result<Option<Vec<u8>>> {
+    match fetch(store, level, idx, indexes)? {
+        Some(bytes) => decode_fetched(store, level, idx, bytes).map(Some),
+        None => Ok(None),
+    }
+}
+
+/// The decoded elements of the read chunk at `idx` from its stored `bytes`.
+fn decode_fetched(
+    store: &dyn Store,
+    level: &Level,
+    idx: &[u64],
+    bytes: Vec<u8>,
+) -> Result<Vec<u8>> {
     let meta = &level.meta;
-    let Some(bytes) = fetch(store, level, idx, indexes)? else {
-        return Ok(None);
-    };
     let chain = match &meta.chain.shard {
         Some(s) => &s.chain,
         None => &meta.chain,
@@ -214,7 +224,7 @@ fn decoded(
             ),
         ));
     }
-    Ok(Some(out))
+    Ok(out)
 }
 
 /// The block of spatial chunk `g` (its part inside the level) as file values.
@@ -332,10 +342,14 @@ pub fn block(
     if direct {
         let (dims, first, strides) = layout(level, axes, g);
         let count: usize = dims.iter().product();
-        if let Some(block) = whole_in_place(store, level, axes, g, indexes, precision)? {
-            return Ok(block);
-        }
-        let bytes = decoded(store, level, &grid_index(level, axes, g), indexes)?;
+        let idx = grid_index(level, axes, g);
+        let bytes = match fetch(store, level, &idx, indexes)? {
+            None => None,
+            Some(stored) => match whole_in_place(level, axes, g, &stored, precision) {
+                Some(block) => return Ok(block),
+                None => Some(decode_fetched(store, level, &idx, stored)?),
+            },
+        };
         let endian = meta
             .chain
             .shard
@@ -408,19 +422,18 @@ pub fn block(
     Ok(Block { dims, voxels })
 }
 
-/// The block of chunk `g` decoded straight into its voxels, when that needs no re-cut: u8, or
-/// little-endian u16 on a little-endian host, a chunk that is one whole x-fastest block (no t or
-/// c inside it, not cut by the level's edge) and a chain [`codecs::decode_into`] takes. `None`
-/// otherwise, and for any chunk that does not decode exactly (the caller's general path then
-/// gives the message), or that the store lacks.
+/// The block of chunk `g` decoded from its `stored` bytes straight into its voxels, when that
+/// needs no re-cut: u8, or little-endian u16 on a little-endian host, a chunk that is one whole
+/// x-fastest block (no t or c inside it, not cut by the level's edge) and a chain
+/// [`codecs::decode_into`] takes. `None` otherwise, and for any chunk that does not decode
+/// exactly (the caller's general path then gives the message).
 fn whole_in_place(
-    store: &dyn Store,
     level: &Level,
     axes: &Axes,
     g: [u64; 3],
-    indexes: &IndexCache,
+    stored: &[u8],
     precision: Precision,
-) -> Result<Option<Block>> {
+) -> Option<Block> {
     let meta = &level.meta;
     let (dims, first, strides) = layout(level, axes, g);
     let count: usize = dims.iter().product();
@@ -435,23 +448,20 @@ fn whole_in_place(
         && (precision == Precision::U8
             || (chain.endian == Endian::Little && cfg!(target_endian = "little")));
     if !contiguous || !matches!(chain.compressors.as_slice(), [] | [Compressor::Zstd(_)]) {
-        return Ok(None);
+        return None;
     }
-    let Some(bytes) = fetch(store, level, &grid_index(level, axes, g), indexes)? else {
-        return Ok(None);
-    };
     let voxels = match precision {
         Precision::U8 => {
             let mut v = vec![0u8; count];
-            codecs::decode_into(&chain.compressors, &bytes, &mut v).then_some(Voxels::U8(v))
+            codecs::decode_into(&chain.compressors, stored, &mut v).then_some(Voxels::U8(v))
         }
         Precision::U16 => {
             let mut v = vec![0u16; count];
-            codecs::decode_into(&chain.compressors, &bytes, bytemuck::cast_slice_mut(&mut v))
+            codecs::decode_into(&chain.compressors, stored, bytemuck::cast_slice_mut(&mut v))
                 .then_some(Voxels::U16(v))
         }
     };
-    Ok(voxels.map(|voxels| Block { dims, voxels }))
+    voxels.map(|voxels| Block { dims, voxels })
 }
 
 /// Calls `f(first element, count, x stride)` for every row of a block.
