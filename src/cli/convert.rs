@@ -1,5 +1,5 @@
-//! `vkvol convert IN OUT`: reads any supported volume (with the same load options as `info`)
-//! and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
+//! `vkvol convert IN OUT`: reads any supported volume (with the same load options as `info`),
+//! or the volume a scene file names (a file or an analytic field), and writes it as NRRD, raw (with a QVis `.dat` header), NIfTI-1 or MetaImage, chosen by
 //! OUT's extension, or OME-Zarr (`.zarr`, `.ome.zarr`: [`vkvol::volume::zarr::writer`]).
 
 use std::path::{Path, PathBuf};
@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use vkvol::volume::bricks::{BrickSource, MemorySource};
 use vkvol::volume::formats::{self, Endian};
+use vkvol::volume::zarr::blosc::{self, Shuffle};
 use vkvol::volume::zarr::metadata::Compressor;
 use vkvol::volume::zarr::{raw_slabs, writer};
 use vkvol::volume::{SourceType, Volume, Voxels, stats};
@@ -20,7 +21,8 @@ use super::{LoadArgs, progress};
 /// Arguments of `vkvol convert`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The volume to read (any supported format).
+    /// The volume to read (any supported format), or a scene file (`.json`): its volume, a
+    /// file or a `synthetic` field (streamed into OME-Zarr box by box at any size).
     input: PathBuf,
     /// The file to write: `.nrrd`, `.nhdr` (+ `.raw`), `.raw` (+ `.dat`), `.nii`, `.nii.gz`,
     /// `.mha` or `.mhd` (+ `.raw`).
@@ -39,9 +41,13 @@ pub struct Args {
     /// OME-Zarr output: the shard side, 0 for none (default 256; Zarr v2 has none).
     #[arg(long, value_name = "N")]
     shard: Option<u32>,
-    /// OME-Zarr output: `zstd` (default), `zstd:LEVEL`, `gzip`, `zlib` (v2 only) or `none`.
+    /// OME-Zarr output: `zstd` (default), `zstd:LEVEL`, `gzip`, `zlib` (v2 only), `blosc`
+    /// (`blosc:lz4`, `blosc:zstd`, `blosc:zlib`, each with `:LEVEL`) or `none`.
     #[arg(long, value_name = "NAME")]
     codec: Option<String>,
+    /// OME-Zarr output with `--codec blosc...`: the shuffle, `byte` (default), `bit` or `none`.
+    #[arg(long, value_name = "byte|bit|none")]
+    shuffle: Option<String>,
     /// OME-Zarr output: at most N levels (default: down to SPEC §8's coarsest).
     #[arg(long, value_name = "N")]
     levels: Option<usize>,
@@ -59,6 +65,7 @@ fn is_zarr(out: &Path) -> bool {
 fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
     let codec = match args.codec.as_deref().unwrap_or("zstd") {
         "none" => None,
+        c if c == "blosc" || c.starts_with("blosc:") => Some(blosc_codec(c, args)?),
         c => {
             let (name, level) = c.split_once(':').unwrap_or((c, ""));
             let level: Option<i32> = if level.is_empty() {
@@ -74,10 +81,13 @@ fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
                 "zstd" => Compressor::Zstd(level.unwrap_or(3)),
                 "gzip" => Compressor::Gzip(level.unwrap_or(5).clamp(0, 9) as u32),
                 "zlib" => Compressor::Zlib(level.unwrap_or(5).clamp(0, 9) as u32),
-                _ => bail!("--codec {c}: use zstd, gzip, zlib or none"),
+                _ => bail!("--codec {c}: use zstd, gzip, zlib, blosc or none"),
             })
         }
     };
+    if args.shuffle.is_some() && !matches!(codec, Some(Compressor::Blosc(_))) {
+        bail!("--shuffle: only with --codec blosc");
+    }
     let shard = match (args.shard, args.zarr) {
         (Some(0), _) | (None, 2) => None,
         (Some(s), _) => Some(s),
@@ -91,6 +101,37 @@ fn zarr_options(args: &Args) -> Result<writer::WriteOptions> {
         codec,
         levels: args.levels,
     })
+}
+
+/// `--codec blosc[:CNAME[:LEVEL]]` with `--shuffle` (lz4, level 5, byte shuffle by default).
+fn blosc_codec(c: &str, args: &Args) -> Result<Compressor> {
+    let mut parts = c.split(':').skip(1);
+    let cname = parts.next().unwrap_or("lz4");
+    if !matches!(cname, "lz4" | "zstd" | "zlib") {
+        bail!("--codec {c}: blosc:lz4, blosc:zstd or blosc:zlib");
+    }
+    let clevel = match parts.next() {
+        None => 5,
+        Some(l) => l
+            .parse::<i32>()
+            .ok()
+            .filter(|l| (0..=9).contains(l))
+            .with_context(|| format!("--codec {c}: a level from 0 to 9"))?,
+    };
+    if parts.next().is_some() {
+        bail!("--codec {c}: blosc[:CNAME[:LEVEL]]");
+    }
+    let shuffle = match args.shuffle.as_deref().unwrap_or("byte") {
+        "byte" => Shuffle::Byte,
+        "bit" => Shuffle::Bit,
+        "none" => Shuffle::None,
+        other => bail!("--shuffle {other}: byte, bit or none"),
+    };
+    Ok(Compressor::Blosc(blosc::Settings {
+        cname: cname.to_string(),
+        clevel,
+        shuffle,
+    }))
 }
 
 /// `vkvol convert IN out.ome.zarr`: a raw u8/u16 file streams by slabs, every other input is
@@ -122,15 +163,15 @@ fn convert_to_zarr(args: &Args) -> Result<()> {
         }
         _ => None,
     };
-    let source: Box<dyn BrickSource> = match streamed {
-        Some(s) => Box::new(s),
-        None => {
-            let volume = formats::load(&args.input, &options)?;
-            Box::new(MemorySource::new(
-                args.input.display().to_string(),
-                Arc::new(volume),
-            ))
+    let source: Arc<dyn BrickSource> = match (streamed, scene_input(args)?) {
+        (Some(s), _) => Arc::new(s),
+        (None, Some(scene)) if scene.volume.synthetic.is_some() => {
+            vkvol::open::open_paged_source(&scene, SCAN_BUDGET)?.source
         }
+        (None, scene) => Arc::new(MemorySource::new(
+            args.input.display().to_string(),
+            Arc::new(load_whole(args, scene.as_ref())?),
+        )),
     };
     let mut bar = progress(Instant::now());
     let what = format!("writing {}", args.output.display());
@@ -156,9 +197,28 @@ fn convert_to_zarr(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// The memory a streamed source may use for its one value-range scan (signed or float files).
+const SCAN_BUDGET: u64 = 1 << 30;
+
+/// The scene IN is, when it is one (a `.json` file, or text starting with `{`).
+fn scene_input(args: &Args) -> Result<Option<vkvol::scene::Scene>> {
+    if args.input.is_dir() || !vkvol::open::is_scene_file(&args.input) {
+        return Ok(None);
+    }
+    Ok(Some(super::load_scene(&args.input)?))
+}
+
+/// IN's volume, whole: the file, or the volume its scene names.
+fn load_whole(args: &Args, scene: Option<&vkvol::scene::Scene>) -> Result<Volume> {
+    Ok(match scene {
+        Some(scene) => vkvol::load_scene_volume(scene)?,
+        None => formats::load(&args.input, &args.load.to_options()?)?,
+    })
+}
+
 /// Runs `vkvol convert`.
 pub fn run(args: Args) -> Result<()> {
-    let options = args.load.to_options()?;
+    args.load.to_options()?;
     if !args.input.exists() {
         bail!("{}: no such file", args.input.display());
     }
@@ -182,7 +242,7 @@ pub fn run(args: Args) -> Result<()> {
             if existing.len() == 1 { "s" } else { "" }
         );
     }
-    let volume = formats::load(&args.input, &options)?;
+    let volume = load_whole(&args, scene_input(&args)?.as_ref())?;
     let endian = if args.big_endian {
         Endian::Big
     } else {
