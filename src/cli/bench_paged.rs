@@ -19,14 +19,19 @@ use super::{GpuArgs, check_validation};
 /// Warm-up dispatches before each timing.
 const WARMUP: usize = 3;
 
-/// The scene as the paged passes take it: no adaptive steps, no pre-integration, gradients on
-/// the fly (what they do not support yet), at `size` x `size`.
+/// The scene as the paged passes take it: no adaptive steps, no integral-error step policy, no
+/// pre-integration, gradients on the fly (what they do not support yet), at `size` x `size`.
+/// Returns it and what was changed (each row names it under `changes`).
 fn pageable(scene: &Scene, size: u32) -> (Scene, Vec<&'static str>) {
     let mut s = scene.clone();
     let mut changed = Vec::new();
     if s.render.adaptive_error > 0.0 {
         s.render.adaptive_error = 0.0;
         changed.push("lattice");
+    }
+    if s.render.integral_error > 0.0 {
+        s.render.integral_error = 0.0;
+        changed.push("scene step (no integral_error)");
     }
     if s.render.preintegrated {
         s.render.preintegrated = false;
@@ -51,6 +56,11 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
     println!(
         "median of {repeats} dispatches after {WARMUP} warm-up ones, GPU timestamps; paged: every \
          brick resident"
+    );
+    println!(
+        "every column renders the paged form of the scene: the scene's step on the lattice \
+         (adaptive_error and integral_error cleared), post-classified, gradients on the fly; \
+         `changes` names what a row cleared"
     );
     println!(
         "{:<22} {:>5} {:>10} {:>10} {:>10} {:>8} {:>8}  changes",
