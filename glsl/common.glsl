@@ -554,3 +554,7 @@ void write_pixel(uvec2 pix, vec4 value, uint samples) {
         sample_counts[pix.y * p.width + pix.x] = samples;
     }
 }
+
+#ifdef PAGED
+#include "paging_march.glsl"
+#endif

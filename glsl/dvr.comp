@@ -6,6 +6,10 @@
 // on the fly (the sampler's or f32 weights by FLAG_EXACT_GRADIENT, a specialization constant);
 // SHADE_VOLUME reads precomputed gradients. The
 // march itself is glsl/march.glsl's; this pass composites what it visits.
+#if defined(PAGED) && defined(SHADE)
+// The paged march's segments read the gradient taps too (glsl/paging_march.glsl).
+#define PAGED_TAPS 1
+#endif
 #include "common.glsl"
 
 #if defined(SHADE) || defined(SHADE_VOLUME)
@@ -49,7 +53,8 @@ float march_density(vec3 u) {
 
 // SPEC 4b's gradient at u: central differences of the trilinear density, or the precomputed
 // voxel gradients read trilinearly and taken through the window's scale.
-vec3 sample_gradient(vec3 u) {
+// `general` (PAGED_TAPS): the sample is read the general way, not through a segment.
+vec3 sample_gradient(vec3 u, bool general) {
 #ifdef SHADE_VOLUME
     vec3 g = (scene_flags & FLAG_GRADIENT_DENSITY) != 0u ? density_texel.xyz
                                                          : gradient_texel(u).xyz;
@@ -60,15 +65,23 @@ vec3 sample_gradient(vec3 u) {
         return gradient_cells(u, p.shade_h);
     }
 #endif
+#ifdef PAGED_TAPS
+    // A sample of a segment reads its taps through the segment's slots; one read the general
+    // way, through the page tables. `general` is a constant where the march calls the visit
+    // (march_visit or march_visit_general): each call holds one path.
+    if (!general) {
+        return paged_seg_gradient(u, p.shade_h);
+    }
+#endif
     return gradient_unit(u, p.shade_h);
 #endif
 }
 
 // SPEC 4b: the lit colour of a sample classified `c` at u (distance t), or c.rgb where the
 // gradient vanishes. `grad_len` returns |g| for the gradient-opacity ramp.
-vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, out float grad_len) {
+vec3 shade(vec3 rgb, vec3 u, float t, Ray ray, bool general, out float grad_len) {
     // The clip plane does not hide gradient taps: a cut face is lit by the data's own gradient.
-    vec3 g = sample_gradient(u);
+    vec3 g = sample_gradient(u, general);
     grad_len = length(g);
     if (grad_len < MIN_GRADIENT) {
         return rgb;
@@ -105,15 +118,16 @@ float march_transmittance() {
     return 1.0 - alpha;
 }
 
-// Composites the sample (SPEC 4); true when the ray terminates.
-bool march_visit(uint k, float t, vec3 u, float d, uint len) {
+// Composites the sample (SPEC 4); true when the ray terminates. `general`: shaded, its taps are
+// read the general way (the paged march's samples outside a segment).
+bool composite(uint k, float t, vec3 u, float d, uint len, bool general) {
     if (d <= p.threshold) {
         return false;
     }
     vec4 c = classify(d);
 #ifdef SHADED
     float grad_len;
-    c.rgb = shade(c.rgb, u, t, ray, grad_len);
+    c.rgb = shade(c.rgb, u, t, ray, general, grad_len);
 #ifdef PAGED
     if (paged_stop()) {
         return true;  // a gradient tap missed: composite this sample in a later pass
@@ -139,6 +153,18 @@ bool march_visit(uint k, float t, vec3 u, float d, uint len) {
     alpha += (1.0 - alpha) * a;
     return alpha >= p.early_termination;
 }
+
+bool march_visit(uint k, float t, vec3 u, float d, uint len) {
+    return composite(k, t, u, d, len, false);
+}
+
+#ifdef PAGED
+// The paged march's visit of a sample read the general way.
+bool march_visit_general(uint k, float t, vec3 u, float d, uint len) {
+    return composite(k, t, u, d, len, true);
+}
+#define MARCH_VISIT_GENERAL march_visit_general
+#endif
 
 #ifndef ADAPTIVE
 #define MARCH_CLEAR 1

@@ -28,9 +28,9 @@
 //                                dearer read would composite is composited from it, however
 //                                the runs fall (the image does not depend on skipping)
 //
-// PAGED builds march without ADAPTIVE and the skipping flags (a ray stops at a sample and
-// resumes there, glsl/paging.glsl); a read or a visit that misses ends the march with k at its
-// sample.
+// PAGED builds its own march (below), without ADAPTIVE and the skipping flags: segments of
+// samples in one brick (glsl/paging_march.glsl), the empty bricks skipped; a read or a visit
+// that misses ends the march with k at its sample (a ray stops there and resumes, paging.glsl).
 
 #ifndef MARCH_DENSITY
 #define MARCH_DENSITY density
@@ -41,12 +41,113 @@
 #ifndef MARCH_CLEAR_MARGIN
 #define MARCH_CLEAR_MARGIN 0.0
 #endif
+
 #ifdef PAGED
-#define PAGED_STOP paged_stop()
-#else
-#define PAGED_STOP false
+#ifndef PAGED_SEG_DENSITY
+#define PAGED_SEG_DENSITY paged_seg_density
+#endif
+#ifndef MARCH_VISIT_GENERAL
+#define MARCH_VISIT_GENERAL march_visit
 #endif
 
+// The paged march: from sample k, the segment of the samples in its brick at its level, looked
+// up once (the outer loop: paged_segment), read in the inner loop with the slot's offset and
+// an exact check a sample; an empty brick's samples skipped (they add nothing: the image does
+// not change); a sample no segment takes read alone the general way. When a visit or a read
+// that misses ends the march, k is left at that sample; else at span.end. Returns the samples
+// taken.
+uint march(Ray ray, Span span, inout uint k) {
+    uint samples = 0u;
+    bool ended = false;
+    // Bounded: every pass of either loop advances k or ends the march. The general read sits
+    // outside the loop over segments: on a SIMD CPU driver a loop's body costs each pass
+    // whatever its branches take, and a march with every brick resident never needs it.
+    while (!ended && k < span.end) {
+        bool general = false;
+        while (!ended && k < span.end && march_more()) {
+            float t = sample_t(ray, k);
+            vec3 u = ray.eye_unit + t * ray.dir_unit;
+            // The sample's level (its gradient taps read it too).
+            paged_at(t);
+            paged_new_sample();
+            uint kind = paged_segment(ray, t, u, k, span.end);
+            if (kind == PAGED_SEG_GENERAL) {
+                general = true;
+                break;
+            }
+            if (kind == PAGED_SEG_EMPTY) {
+                k = paged_skip_to;
+                continue;
+            }
+            // The segment, from sample k (in it by construction).
+            bool inside = true;
+            bool first = true;
+#if defined(MARCH_CLEAR)
+            while (inside && k < span.end) {
+                float ts;
+                vec3 us;
+                float d = 0.0;
+                // DVR's lanes read on together through samples that add nothing (the vote).
+                do {
+                    ts = sample_t(ray, k);
+                    us = ray.eye_unit + ts * ray.dir_unit;
+                    inside = first || paged_in_segment(us, ts);
+                    first = false;
+                    if (!inside) {
+                        break;
+                    }
+                    d = PAGED_SEG_DENSITY(us);
+                    samples++;
+                    k++;
+                } while (k < span.end && (scene_flags & FLAG_CLEAR) != 0u
+                         && subgroup_all(d <= p.clear_below));
+                // A lane that left the segment read nothing since its last (clear) sample.
+                if (!inside) {
+                    break;
+                }
+                if (march_visit(k - 1u, ts, us, d, 1u)) {
+                    k--;
+                    ended = true;
+                    break;
+                }
+            }
+#else
+            for (; k < span.end; k++) {
+                float ts = sample_t(ray, k);
+                vec3 us = ray.eye_unit + ts * ray.dir_unit;
+                if (!first && !paged_in_segment(us, ts)) {
+                    break;
+                }
+                first = false;
+                float d = PAGED_SEG_DENSITY(us);
+                samples++;
+                if (march_visit(k, ts, us, d, 1u)) {
+                    ended = true;
+                    break;
+                }
+            }
+#endif
+        }
+        if (!general) {
+            break;
+        }
+        // Sample k the general way (its level and notes are set): a miss stops the ray at k
+        // with PAGED_EXACT (nothing visited: the next pass reads the sample again).
+        float t = sample_t(ray, k);
+        vec3 u = ray.eye_unit + t * ray.dir_unit;
+        float d = MARCH_DENSITY(u);
+        if (paged_stop()) {
+            break;
+        }
+        samples++;
+        if (MARCH_VISIT_GENERAL(k, t, u, d, 1u)) {
+            break;
+        }
+        k++;
+    }
+    return samples;
+}
+#else
 // Marches `ray` over `span` from lattice index k; returns the samples taken. When a visit ends
 // the march, k is left at that sample; else at span.end.
 uint march(Ray ray, Span span, inout uint k) {
@@ -79,24 +180,11 @@ uint march(Ray ray, Span span, inout uint k) {
             do {
                 t = sample_t(ray, k);
                 u = ray.eye_unit + t * ray.dir_unit;
-#ifdef PAGED
-                paged_at(t);
-                paged_new_sample();
-#endif
                 d = MARCH_VISIBLE ? density(u) : MARCH_DENSITY(u);
                 samples++;
                 k++;
-            } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u && !PAGED_STOP
-                     && subgroup_all(d <= p.clear_below
+            } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u && subgroup_all(d <= p.clear_below
                                      - (MARCH_VISIBLE ? MARCH_CLEAR_MARGIN : 0.0)));
-#ifdef PAGED
-            if (paged_stop()) {
-                // The sample that missed is read again in the next pass.
-                k--;
-                ended = true;
-                break;
-            }
-#endif
             if (MARCH_VISIBLE) {
                 // From the sample the lanes stopped at (read again: not counted again), the
                 // dearer read, for as long as some lane's sample adds something.
@@ -134,19 +222,7 @@ uint march(Ray ray, Span span, inout uint k) {
 #endif
             float t = sample_t(ray, k);
             vec3 u = ray.eye_unit + t * ray.dir_unit;
-#ifdef PAGED
-            // The sample's level (its gradient taps read it too); a miss stops the ray at k
-            // with PAGED_EXACT (nothing visited: the next pass reads the sample again).
-            paged_at(t);
-            paged_new_sample();
             float d = MARCH_DENSITY(u);
-            if (paged_stop()) {
-                ended = true;
-                break;
-            }
-#else
-            float d = MARCH_DENSITY(u);
-#endif
             samples++;
             // The last sample of a run may stand for fewer steps than the stride.
             if (march_visit(k, t, u, d, min(stride, run_end - k))) {
@@ -158,3 +234,4 @@ uint march(Ray ray, Span span, inout uint k) {
     }
     return samples;
 }
+#endif

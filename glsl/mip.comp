@@ -36,6 +36,8 @@ bool march_visit(uint k, float t, vec3 u, float v, uint len) {
 
 // The march hands march_visit the values before the window.
 #define MARCH_DENSITY trilinear
+// And the paged march's segments, theirs.
+#define PAGED_SEG_DENSITY paged_seg_trilinear
 
 // Short runs where MIP walks (volumes with cavities): a brick is judged against the running
 // maximum where a run starts, so runs of 4 bricks skip more than runs to the next empty brick

@@ -22,10 +22,18 @@
 const uint BRICK = 32u;
 const uint SLOT = 34u;
 const uint MAX_LEVELS = 16u;
-// Page-table entries: 0 not resident, 1 empty, else the slot + PAGE_FIRST_SLOT.
+// Page-table entries: 0 not resident, 1 empty, else the slot + PAGE_FIRST_SLOT, with PAGE_SKIP
+// where no sample in the brick adds anything but gradient taps beside it read its voxels (the
+// march skips its samples).
 const uint PAGE_MISSING = 0u;
 const uint PAGE_EMPTY = 1u;
 const uint PAGE_FIRST_SLOT = 2u;
+const uint PAGE_SKIP = 0x80000000u;
+
+// The slot of a resident entry.
+uint paged_slot(uint e) {
+    return (e & ~PAGE_SKIP) - PAGE_FIRST_SLOT;
+}
 // Paging.mode.x bits.
 const uint PAGED_EXACT = 1u;
 // Words a ray records a pass at most: page-table index + 1, with PAGED_RESIDENT for a brick it
@@ -101,9 +109,12 @@ uint paged_ray = 0u;
 uint paged_word_count = 0u;
 uint paged_last_word = 0u;
 uint paged_sample_brick = 0xffffffffu;
-// The last page-table entry looked up: a ray looks up each brick it enters once.
+// The last page-table entry looked up: a ray looks up each brick it enters once. For a
+// resident one, its slot's first texel in the atlas (the slot number divided by the atlas's
+// shape once a lookup: on a CPU driver a vector integer division is scalarised).
 uint paged_cached_index = 0xffffffffu;
 uint paged_cached_entry = 0u;
+vec3 paged_cached_origin = vec3(0.0);
 
 void load_paging() {
     uint i = pc.params_index;
@@ -166,6 +177,17 @@ void paged_new_sample() {
     }
 }
 
+// The first texel of slot s in the atlas.
+vec3 paged_slot_origin(uint s) {
+    uvec3 n = pg.slots.xyz;
+    // s / n.x and q / n.y in f32, exact for s < 2^23 (pool_slots' MAX_SLOTS): (s + 0.5) / n lies
+    // at least 0.5 / n from an integer, and one rounding errs by at most s / n 2^-24. A vector
+    // integer division is scalarised on a CPU driver.
+    uint q = uint((float(s) + 0.5) / float(n.x));
+    uint z = uint((float(q) + 0.5) / float(n.y));
+    return vec3(uvec3(s - q * n.x, q - z * n.y, z) * SLOT);
+}
+
 // The page-table entry at `index`, looked up once per brick a ray enters; a resident brick's
 // slot is stamped with the pass that read it.
 uint paged_entry(uint index) {
@@ -173,7 +195,9 @@ uint paged_entry(uint index) {
         paged_cached_index = index;
         paged_cached_entry = page_table[index];
         if (paged_cached_entry >= PAGE_FIRST_SLOT) {
-            slot_used[paged_cached_entry - PAGE_FIRST_SLOT] = pg.mode.y;
+            uint slot = paged_slot(paged_cached_entry);
+            paged_cached_origin = paged_slot_origin(slot);
+            slot_used[slot] = pg.mode.y;
             if ((pg.mode.x & PAGED_EXACT) != 0u) {
                 paged_note((index + 1u) | PAGED_RESIDENT);
             }
@@ -182,10 +206,20 @@ uint paged_entry(uint index) {
     return paged_cached_entry;
 }
 
-// The first texel of slot s in the atlas.
-vec3 paged_slot_origin(uint s) {
-    uvec3 n = pg.slots.xyz;
-    return vec3(uvec3(s % n.x, (s / n.x) % n.y, s / (n.x * n.y)) * SLOT);
+// SPEC 2's uvw of a point u in U.
+vec3 paged_uvw(vec3 u) {
+    return u * 0.5 + 0.5;
+}
+
+// The sampler's texel coordinate of uvw in a level of n voxels a side, clamped as clamp to edge
+// reads: then the eight taps are those of the unpaged filter and lie in one brick's slot.
+vec3 paged_texel(vec3 uvw, vec3 n) {
+    return clamp(uvw * n - 0.5, vec3(0.0), n - 1.0);
+}
+
+// The brick of a level with grid g holding texel coordinate x (paged_texel).
+uvec3 paged_brick_of(vec3 x, uvec3 g) {
+    return min(uvec3(x) / BRICK, g - 1u);
 }
 
 // The page-table index of brick b of a level whose first entry is `first` and grid `g`.
@@ -197,7 +231,7 @@ uint paged_index(uint first, uvec3 g, uvec3 b) {
 // finest coarser resident one where its brick is missing (asking for it). -1 in an empty brick:
 // below every value, it adds nothing in any pass (DVR: density 0 there adds nothing either).
 float paged_trilinear(vec3 u) {
-    vec3 uvw = u * 0.5 + 0.5;
+    vec3 uvw = paged_uvw(u);
     uint levels = pg.slots.w;
     uvec4 dims = paged_dims;
     uvec3 grid = paged_grid.xyz;
@@ -206,16 +240,13 @@ float paged_trilinear(vec3 u) {
             dims = level_dims(l);
             grid = level_grid(l).xyz;
         }
-        vec3 n = vec3(dims.xyz);
-        // The sampler's texel coordinate, clamped as clamp to edge reads: then the eight taps
-        // are those of the unpaged filter and lie in the brick's slot.
-        vec3 x = clamp(uvw * n - 0.5, vec3(0.0), n - 1.0);
-        uvec3 b = min(uvec3(x) / BRICK, grid - 1u);
+        vec3 x = paged_texel(uvw, vec3(dims.xyz));
+        uvec3 b = paged_brick_of(x, grid);
         uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
             // Texel x of the level is texel x - 32 b + 1 of the slot (an integer offset).
-            vec3 offset = paged_slot_origin(e - PAGE_FIRST_SLOT) + 1.0 - vec3(b * BRICK);
+            vec3 offset = paged_cached_origin + 1.0 - vec3(b * BRICK);
             vec3 s = x + offset;
             return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz,
                               0.0).r;
@@ -242,7 +273,7 @@ float paged_voxel(ivec3 i) {
         uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
-            ivec3 s = ivec3(paged_slot_origin(e - PAGE_FIRST_SLOT)) + 1 + ivec3(x - b * BRICK);
+            ivec3 s = ivec3(paged_cached_origin) + 1 + ivec3(x - b * BRICK);
             return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
         }
         if (e == PAGE_EMPTY) {
@@ -284,3 +315,4 @@ void paged_complete(uvec2 pix) {
         ray_state[i].status = RAY_DONE;
     }
 }
+

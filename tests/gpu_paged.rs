@@ -226,6 +226,7 @@ fn paged_shared_dataset_equals_unpaged() {
     };
     let volume = vkvol::volume::formats::load(&file, &Default::default()).expect("Engine loads");
     s.render.adaptive_error = 0.0;
+    s.render.integral_error = 0.0;
     if let Some(sh) = s.render.shading.as_mut() {
         // The precomputed gradient volume is a whole-volume table: paged DVR shades on the fly.
         sh.gradients = vkvol::scene::GradientSource::OnTheFly;
@@ -235,6 +236,78 @@ fn paged_shared_dataset_equals_unpaged() {
     s.camera.height = 96;
     // 256 x 256 x 128: 256 bricks at level 0, a few hundred with the coarser levels.
     check_equal("paged_engine", &s, &volume, 64);
+}
+
+/// Skipping composes with paging: each paged frame with and without empty-space skipping is
+/// the same bit for bit (the march skips the samples of empty bricks, and with gradient taps
+/// those of resident bricks it marks skipped), and skipping took fewer samples: with every
+/// brick resident, and in a pool smaller than the frame (eviction, rays stopped and resumed).
+/// Shaded DVR in the small pool is held to check_equal's bound instead: where rays stop
+/// differs with skipping, and a stopped sample is read again the general way (through the page
+/// tables), whose texel coordinates lavapipe may round an ulp apart from a segment's.
+#[test]
+fn paged_skipping_changes_no_image() {
+    let volume = straddling_volume();
+    let Some(mut r) = renderer() else { return };
+    let tf = format!(", {BANDED_TF}");
+    for (name, render, tf) in [
+        ("dvr", r#""step": 0.01"#, tf.as_str()),
+        ("shaded", r#""step": 0.01, "shading": {}"#, tf.as_str()),
+        (
+            "mip",
+            r#""mode": "mip", "step": 0.01, "threshold": 0.2"#,
+            "",
+        ),
+        (
+            "iso",
+            r#""mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45"#,
+            "",
+        ),
+    ] {
+        for pool in [SMALL_POOL, 200] {
+            let [with, without] = [true, false].map(|skip| {
+                let s = scene(&format!(
+                    r#""render": {{{render}, "empty_space_skipping": {skip}}}{tf}"#
+                ));
+                let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
+                let first = paged(&mut r, &s, source, pool, EXACT);
+                if pool == SMALL_POOL {
+                    return first;
+                }
+                // The pool holds the frame: the second finds every brick resident (one pass).
+                let again = r
+                    .render_paged(&s, OutputFormat::Rgba32f, EXACT)
+                    .expect("paged render");
+                assert_eq!(again.passes, 1, "{name}: not resident");
+                again
+            });
+            let d = max_diff(&with.rendered.frame, &without.rendered.frame);
+            let n = differing(&with.rendered.frame, &without.rendered.frame);
+            eprintln!(
+                "{name}, pool {pool}: skipping {} samples in {} passes, without {} in {}, max \
+                 diff {d:e}, {n} pixels differ",
+                with.rendered.samples, with.passes, without.rendered.samples, without.passes
+            );
+            assert!(drew(&without.rendered.frame), "{name}: nothing drawn");
+            if name == "shaded" && pool == SMALL_POOL {
+                let pixels = with.rendered.frame.pixels.len();
+                assert!(
+                    d <= 2.0 / 255.0 && n * 200 <= pixels,
+                    "{name}: {d}, {n} pixels"
+                );
+            } else {
+                assert_eq!(
+                    d, 0.0,
+                    "{name}, pool {pool}: skipping changed the paged image"
+                );
+            }
+            assert!(
+                with.rendered.samples < without.rendered.samples,
+                "{name}: nothing was skipped"
+            );
+        }
+    }
+    assert_validation_silent(r.device());
 }
 
 /// A fixed level renders that level: the unpaged image of the pyramid's level 1.

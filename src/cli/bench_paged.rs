@@ -63,8 +63,17 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
          `changes` names what a row cleared"
     );
     println!(
-        "{:<22} {:>5} {:>10} {:>10} {:>10} {:>8} {:>8}  changes",
-        "scene", "size", "unpaged", "3d", "paged", "/3d", "/unpaged"
+        "{:<22} {:>5} {:>10} {:>10} {:>10} {:>8} {:>8} {:>8} {:>8} {:>6}  changes",
+        "scene",
+        "size",
+        "unpaged",
+        "3d",
+        "paged",
+        "/3d",
+        "/unpaged",
+        "Msamp3d",
+        "Msamp_pg",
+        "passes"
     );
     for (name, scene) in scenes {
         let volume = match vkvol::load_scene_volume(scene) {
@@ -82,7 +91,8 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
             let users = renderer.time_pass(&s, pass, WARMUP, repeats)?.median_ms();
             renderer.set_volume_layout(Some(VolumeLayout::Texture3D));
             renderer.upload_volume(&volume)?;
-            let plain = renderer.time_pass(&s, pass, WARMUP, repeats)?.median_ms();
+            let plain_timing = renderer.time_pass(&s, pass, WARMUP, repeats)?;
+            let plain = plain_timing.median_ms();
             renderer.set_volume_layout(None);
             let source = Arc::new(MemoryPyramid::new(name.clone(), volume.clone()));
             let pages = vkvol::render::pool::PageLayout::new(source.levels())
@@ -101,15 +111,18 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
             // The first frame loads what the view needs; the next ones find it resident.
             renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
             let mut ms = Vec::with_capacity(repeats);
+            let (mut passes, mut samples) = (0, 0);
             for i in 0..WARMUP + repeats {
                 let out = renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
                 if i >= WARMUP {
                     ms.push(out.rendered.gpu_ms);
+                    passes = passes.max(out.passes);
+                    samples = out.rendered.samples;
                 }
             }
             let paged = percentile(&ms, 0.5);
             println!(
-                "{:<22} {:>5} {:>8.2}ms {:>8.2}ms {:>8.2}ms {:>7.2}x {:>7.2}x  {}",
+                "{:<22} {:>5} {:>8.2}ms {:>8.2}ms {:>8.2}ms {:>7.2}x {:>7.2}x {:>8.2} {:>8.2} {:>6}  {}",
                 name,
                 size,
                 users,
@@ -117,6 +130,9 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
                 paged,
                 paged / plain,
                 paged / users,
+                plain_timing.samples as f64 / 1e6,
+                samples as f64 / 1e6,
+                passes,
                 changed.join(", ")
             );
         }

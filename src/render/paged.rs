@@ -11,7 +11,9 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use super::pool::{self, PAGE_EMPTY, PAGE_FIRST_SLOT, PAGE_MISSING, PageLayout, SlotPool};
+use super::pool::{
+    self, PAGE_EMPTY, PAGE_FIRST_SLOT, PAGE_MISSING, PAGE_SKIP, PageLayout, SlotPool,
+};
 use super::{Pass, Renderer, VolumeLayout};
 use crate::error::{Error, Result};
 use crate::scene::Scene;
@@ -25,6 +27,10 @@ use crate::volume::bricks::{BrickSource, Precision};
 /// Free slots a pool needs beside the coarsest level: a sample's eight taps and a few more, so
 /// that any frame completes (`paged_frame.rs`: rays stop at a missing brick and resume).
 pub const MIN_FREE_SLOTS: u32 = 16;
+
+/// Slots a pool holds at most: `paged_slot_origin` (`glsl/paging.glsl`) divides slot numbers in
+/// f32, exact below 2^23.
+const MAX_SLOTS: u32 = 1 << 23;
 
 /// What the machine lends a paged volume on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -163,6 +169,9 @@ pub(super) struct PagedVolume {
     /// What decides which bricks are empty now (`None`: none are, as for passes whose gradient
     /// taps read any brick).
     empty_key: Option<super::skipping::MaskKey>,
+    /// For passes with gradient taps, what decides which resident bricks the march skips
+    /// ([`PAGE_SKIP`]: their voxels stay for the taps of the bricks beside them).
+    skip_key: Option<super::skipping::MaskKey>,
     /// The pass counter the slot-use stamps compare against.
     pub(super) pass: u32,
     pub(super) dims: [u32; 3],
@@ -198,7 +207,7 @@ pub fn pool_slots(
     // A slot costs its texels and its use stamp (4 bytes).
     let fit = budget.gpu_bytes.saturating_sub(tables) / (per_slot + 4);
     let side = u64::from(max_dim / pool::SLOT);
-    let mut slots = fit.min(side.pow(3)).min(u64::from(u32::MAX)) as u32;
+    let mut slots = fit.min(side.pow(3)).min(u64::from(MAX_SLOTS)) as u32;
     // The atlas is a near-cube of slots and may hold more than asked: what it allocates must
     // fit the budget too (a cube root's rounding, at most a few hundred slots).
     let allocated = |n: u32| {
@@ -353,6 +362,7 @@ impl Renderer {
             info_placeholder,
             ranges: HashMap::new(),
             empty_key: None,
+            skip_key: None,
             pass: 0,
             stats: PagedStats {
                 slots,
@@ -465,14 +475,20 @@ impl PagingPlaceholders {
 impl PagedVolume {
     /// What the paged pass of `scene` may treat as empty: the unpaged skipping's rule, for
     /// passes that read no gradient taps (a tap may land in an empty brick and needs its data).
+    /// With taps (iso, shaded DVR), the rule marks resident bricks to skip instead
+    /// ([`PAGE_SKIP`]): a hit's refinement and taps may read any brick.
     pub(super) fn set_empty_rule(&mut self, scene: &Scene, pass: Pass, lut: &Lut) -> Result<()> {
         let taps = pass == Pass::Iso || scene.render.shading.is_some();
-        let key = (scene.render.empty_space_skipping && !taps)
+        let key = scene
+            .render
+            .empty_space_skipping
             .then(|| super::skipping::MaskKey::new(scene, pass, lut, self.dims, self.extent));
-        if key == self.empty_key {
+        let (empty, skip) = if taps { (None, key) } else { (key, None) };
+        if empty == self.empty_key && skip == self.skip_key {
             return Ok(());
         }
-        self.empty_key = key;
+        self.empty_key = empty;
+        self.skip_key = skip;
         let known: Vec<u32> = self.ranges.keys().copied().collect();
         for &i in &known {
             self.entries[i as usize] = self.entry(i);
@@ -482,7 +498,12 @@ impl PagedVolume {
 
     /// Whether brick `index` adds nothing under the current rule.
     pub(super) fn is_empty(&self, index: u32) -> bool {
-        let (Some(key), Some(&range)) = (&self.empty_key, self.ranges.get(&index)) else {
+        self.adds_nothing(self.empty_key.as_ref(), index)
+    }
+
+    /// Whether brick `index` adds nothing under `key` (none: it may add something).
+    fn adds_nothing(&self, key: Option<&super::skipping::MaskKey>, index: u32) -> bool {
+        let (Some(key), Some(&range)) = (key, self.ranges.get(&index)) else {
             return false;
         };
         let grid = super::skipping::BrickGrid {
@@ -498,9 +519,14 @@ impl PagedVolume {
         if self.is_empty(index) {
             PAGE_EMPTY
         } else {
+            let skip = if self.adds_nothing(self.skip_key.as_ref(), index) {
+                PAGE_SKIP
+            } else {
+                0
+            };
             self.slots
                 .slot_of(index)
-                .map_or(PAGE_MISSING, |s| s + PAGE_FIRST_SLOT)
+                .map_or(PAGE_MISSING, |s| (s + PAGE_FIRST_SLOT) | skip)
         }
     }
 

@@ -18,6 +18,9 @@ pub const PAGE_MISSING: u32 = 0;
 pub const PAGE_EMPTY: u32 = 1;
 /// Page-table entry of the brick in slot `s`: `s + PAGE_FIRST_SLOT`.
 pub const PAGE_FIRST_SLOT: u32 = 2;
+/// With a slot's entry: no sample in the brick adds anything, but gradient taps from the
+/// bricks beside it read its voxels (the march skips its samples; its slot stays).
+pub const PAGE_SKIP: u32 = 0x8000_0000;
 
 /// One level's place in the page tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
