@@ -242,9 +242,11 @@ fn paged_shared_dataset_equals_unpaged() {
 /// the same bit for bit (the march skips the samples of empty bricks, and with gradient taps
 /// those of resident bricks it marks skipped), and skipping took fewer samples: with every
 /// brick resident, and in a pool smaller than the frame (eviction, rays stopped and resumed).
-/// Shaded DVR in the small pool is held to check_equal's bound instead: where rays stop
-/// differs with skipping, and a stopped sample is read again the general way (through the page
-/// tables), whose texel coordinates lavapipe may round an ulp apart from a segment's.
+/// In the small pool DVR, MIP and iso are equal bit for bit. Shaded DVR there, and every mode
+/// with every brick resident, are held to check_equal's bound instead: in the small pool where
+/// rays stop differs with skipping, and a stopped sample is read again the general way (through
+/// the page tables), whose texel coordinates lavapipe may round an ulp apart from a segment's;
+/// with every brick resident, DVR's bricks sit in other slots (below).
 #[test]
 fn paged_skipping_changes_no_image() {
     let volume = straddling_volume();
@@ -289,11 +291,14 @@ fn paged_skipping_changes_no_image() {
                 with.rendered.samples, with.passes, without.rendered.samples, without.passes
             );
             assert!(drew(&without.rendered.frame), "{name}: nothing drawn");
-            if name == "shaded" && pool == SMALL_POOL {
+            if name == "shaded" || pool != SMALL_POOL {
+                // DVR's empty bricks take no slot with skipping: the others sit in other slots,
+                // and a sample's atlas coordinate (x + the slot's offset) rounds with the slot's
+                // place: 1 pixel of 7680 off by 2.5e-3 (docs/perf.md §13, second round).
                 let pixels = with.rendered.frame.pixels.len();
                 assert!(
                     d <= 2.0 / 255.0 && n * 200 <= pixels,
-                    "{name}: {d}, {n} pixels"
+                    "{name}, pool {pool}: {d}, {n} pixels"
                 );
             } else {
                 assert_eq!(
