@@ -23,8 +23,9 @@ pub struct Args {
     steps: String,
     /// Comma-separated methods: plain, corrected, preintegrated, preintegrated2 (CPU only),
     /// plain-jitter, corrected-jitter, preintegrated-jitter, integral-1 and integral-4
-    /// (`render.integral_error` 1/255 and 4/255 from each step; DVR scenes); iso-r0, iso-r4,
-    /// iso-exact (iso).
+    /// (`render.integral_error` 1/255 and 4/255 from each step; DVR scenes), accumulate-N
+    /// (the mean of N blue-noise jittered corrected frames, N in 1..=1024, timed as N
+    /// frames; DVR scenes); iso-r0, iso-r4, iso-exact (iso).
     #[arg(long, default_value = "plain,corrected,preintegrated")]
     methods: String,
     /// Output folder (created if missing).

@@ -163,6 +163,9 @@ pub fn order_cap(o: &OrderFit, boundaries: Boundaries) -> String {
             "none: it chooses its own step (the study's step is where its search starts)"
                 .to_string()
         }
+        Method::Accumulate(_) => "the Riemann sum's, as `corrected-jitter`; its frames \
+             average the jitter's noise away, not the step's bias"
+            .to_string(),
         Method::IsoR0 | Method::IsoR4 | Method::IsoExact => "-".to_string(),
     };
     if o.fit.is_none() {

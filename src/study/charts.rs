@@ -62,6 +62,11 @@ fn color(method: Method) -> RGBColor {
         RGBColor(0, 0, 0),
         RGBColor(90, 90, 90),
     ];
+    if let Method::Accumulate(n) = method {
+        // Teal getting darker as N doubles, so that the family reads as one.
+        let k = n.max(1).ilog2().min(10) as u8;
+        return RGBColor(0, 200 - 14 * k, 170 - 10 * k);
+    }
     let i = Method::ALL.iter().position(|m| *m == method).unwrap_or(0);
     PALETTE[i % PALETTE.len()]
 }

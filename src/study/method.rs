@@ -4,6 +4,7 @@
 //! (opacity correction, pre-integration, jitter; for isosurfaces the refinement and the gradient
 //! filter), so every method can also be written as a scene file.
 
+use std::borrow::Cow;
 use std::fmt;
 use std::str::FromStr;
 
@@ -12,6 +13,9 @@ use crate::scene::{GradientFilter, Mode, OpacityCorrection, Scene};
 
 /// The reference step a method uses when the scene has no opacity correction of its own.
 pub const DEFAULT_REFERENCE_STEP: f64 = 0.01;
+
+/// The most frames an `accumulate-N` method averages.
+pub const MAX_ACCUMULATE: u32 = 1024;
 
 /// One method of a study.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -36,6 +40,10 @@ pub enum Method {
     Integral1,
     /// The same at 4/255.
     Integral4,
+    /// The mean of N frames of `CorrectedJitter` with blue noise, frame `i` reading its noise
+    /// at [`FrameOffset::frame`](crate::scene::jitter::FrameOffset::frame)`(i)` (progressive
+    /// refinement, `vkvol render --accumulate N`); its time is N frames'.
+    Accumulate(u32),
     /// Isosurface, no refinement, the sampler's gradient.
     IsoR0,
     /// Isosurface, 4 bisection halvings, the sampler's gradient.
@@ -45,7 +53,8 @@ pub enum Method {
 }
 
 impl Method {
-    /// Every method, in chart order.
+    /// Every method with a fixed name, in chart order (`accumulate-N` takes any N in
+    /// `1..=`[`MAX_ACCUMULATE`]).
     pub const ALL: [Method; 12] = [
         Method::Plain,
         Method::Corrected,
@@ -62,8 +71,8 @@ impl Method {
     ];
 
     /// The method's name on the command line and in files.
-    pub fn name(self) -> &'static str {
-        match self {
+    pub fn name(self) -> Cow<'static, str> {
+        Cow::Borrowed(match self {
             Method::Plain => "plain",
             Method::Corrected => "corrected",
             Method::Preintegrated => "preintegrated",
@@ -76,6 +85,15 @@ impl Method {
             Method::IsoR0 => "iso-r0",
             Method::IsoR4 => "iso-r4",
             Method::IsoExact => "iso-exact",
+            Method::Accumulate(n) => return Cow::Owned(format!("accumulate-{n}")),
+        })
+    }
+
+    /// The frames the method averages (1 for every method but `accumulate-N`).
+    pub fn frames(self) -> u32 {
+        match self {
+            Method::Accumulate(n) => n,
+            _ => 1,
         }
     }
 
@@ -170,6 +188,13 @@ impl Method {
             Method::PlainJitter => (None, false, true),
             Method::CorrectedJitter => (corrected, false, true),
             Method::PreintegratedJitter => (corrected, true, true),
+            Method::Accumulate(_) => {
+                s.render.opacity_correction = corrected;
+                s.render.preintegrated = false;
+                s.render.jitter = crate::scene::Jitter::BlueNoise;
+                s.validate()?;
+                return Ok(s);
+            }
             Method::Integral1 | Method::Integral4 => {
                 s.render.integral_error = self.integral_error().unwrap_or(0.0);
                 (corrected, false, false)
@@ -195,7 +220,7 @@ impl Method {
 
 impl fmt::Display for Method {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+        f.write_str(&self.name())
     }
 }
 
@@ -203,6 +228,15 @@ impl FromStr for Method {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Method> {
+        if let Some(n) = s.strip_prefix("accumulate-") {
+            return match n.parse::<u32>() {
+                Ok(n) if (1..=MAX_ACCUMULATE).contains(&n) => Ok(Method::Accumulate(n)),
+                _ => Err(Error::scene(
+                    "methods",
+                    format!("`{s}`: accumulate-N takes N in [1, {MAX_ACCUMULATE}]"),
+                )),
+            };
+        }
         Method::ALL
             .into_iter()
             .find(|m| m.name() == s)
@@ -210,7 +244,10 @@ impl FromStr for Method {
                 let names: Vec<_> = Method::ALL.iter().map(|m| m.name()).collect();
                 Error::scene(
                     "methods",
-                    format!("unknown method `{s}`; known: {}", names.join(", ")),
+                    format!(
+                        "unknown method `{s}`; known: {}, accumulate-N",
+                        names.join(", ")
+                    ),
                 )
             })
     }

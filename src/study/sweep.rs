@@ -17,9 +17,10 @@ use std::time::Instant;
 use super::method::{Method, ground_truth_scene};
 use super::metrics::{Metrics, measure};
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Accumulation, Frame};
 use crate::reference::{self, ExactDesc, SegmentModel};
-use crate::render::{OutputFormat, Pass, Renderer};
+use crate::render::{OutputFormat, Pass, Renderer, Timing};
+use crate::scene::jitter::FrameOffset;
 use crate::scene::{Mode, Scene};
 use crate::volume::Volume;
 
@@ -160,8 +161,8 @@ impl Floor {
     }
 }
 
-/// The [`Floor`] of each GPU method, measured at the smallest step (CPU-only methods have
-/// none).
+/// The [`Floor`] of each GPU method, measured at the smallest step (CPU-only and
+/// accumulated methods have none).
 ///
 /// # Errors
 /// [`Error::Scene`] when a method does not fit the scene.
@@ -172,7 +173,8 @@ pub fn floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec<Floor>
     };
     for r in runs
         .iter()
-        .filter(|r| r.step == min_step && !r.method.cpu_only())
+        // An accumulated mean has no one-frame reference to hold it to.
+        .filter(|r| r.step == min_step && !r.method.cpu_only() && r.method.frames() == 1)
     {
         let s = r.method.apply(scene, r.step)?;
         let cpu = reference::render(&s, volume);
@@ -230,6 +232,10 @@ pub fn run(
                 });
                 continue;
             }
+            if method.frames() > 1 {
+                runs.push(accumulated(renderer, &s, method, step, desc, truth)?);
+                continue;
+            }
             let pass = Pass::for_scene(&s);
             let rendered = renderer.render_pass(&s, pass, OutputFormat::Rgba32f)?;
             let timing = renderer.time_pass(&s, pass, desc.warmup, desc.repeats.max(1))?;
@@ -248,6 +254,50 @@ pub fn run(
     }
     progress(total, total, "done");
     Ok(runs)
+}
+
+/// `method`'s mean of N frames of `scene` (already the method's), frame `i` reading its noise
+/// at [`FrameOffset::frame`]`(i)`, accumulated in f64. Its time is N times one jittered
+/// frame's, timed as every run is (the frames differ only in where they read the noise), and
+/// its samples are the sum over the frames.
+fn accumulated(
+    renderer: &mut Renderer,
+    scene: &Scene,
+    method: Method,
+    step: f64,
+    desc: &SweepDesc,
+    truth: &Frame,
+) -> Result<Run> {
+    let n = method.frames();
+    let pass = Pass::for_scene(scene);
+    let mut sum = Accumulation::default();
+    let mut samples = 0;
+    let mut frames = || -> Result<Timing> {
+        for i in 0..n {
+            renderer.set_frame_offset(FrameOffset::frame(i));
+            let one = renderer.render_pass(scene, pass, OutputFormat::Rgba32f)?;
+            sum.add(&one.frame);
+            samples += one.samples;
+        }
+        renderer.set_frame_offset(FrameOffset::frame(1));
+        renderer.time_pass(scene, pass, desc.warmup, desc.repeats.max(1))
+    };
+    let timing = frames();
+    renderer.set_frame_offset(FrameOffset::NONE);
+    let timing = timing?;
+    let frame = sum.mean();
+    let frames = f64::from(n);
+    Ok(Run {
+        method,
+        step,
+        gpu_ms: frames * timing.median_ms(),
+        gpu_ms_p10: frames * timing.p10_ms(),
+        gpu_ms_p90: frames * timing.p90_ms(),
+        samples,
+        samples_per_s: timing.samples_per_second(),
+        metrics: measure(&frame, truth),
+        frame,
+    })
 }
 
 #[cfg(test)]
