@@ -63,9 +63,15 @@ fn color(method: Method) -> RGBColor {
         RGBColor(90, 90, 90),
     ];
     if let Method::Accumulate(n) = method {
-        // Teal getting darker as N doubles, so that the family reads as one.
-        let k = n.max(1).ilog2().min(10) as u8;
-        return RGBColor(0, 200 - 14 * k, 170 - 10 * k);
+        // Gold through green to indigo as N grows by 4x, so that the family reads as one.
+        const RAMP: [RGBColor; 5] = [
+            RGBColor(230, 171, 2),
+            RGBColor(102, 166, 30),
+            RGBColor(27, 158, 119),
+            RGBColor(0, 90, 140),
+            RGBColor(70, 20, 120),
+        ];
+        return RAMP[(n.max(1).ilog2().div_ceil(2) as usize).min(RAMP.len() - 1)];
     }
     let i = Method::ALL.iter().position(|m| *m == method).unwrap_or(0);
     PALETTE[i % PALETTE.len()]
@@ -462,7 +468,7 @@ fn rmse_vs_time<DB: DrawingBackend>(
     let mut chart = builder.build_cartesian_2d(x, y).map_err(e)?;
     let mut mesh = chart.configure_mesh();
     if text {
-        mesh.x_desc("GPU time per frame, median (ms, log scale)")
+        mesh.x_desc("GPU time per image, median (ms, log scale; accumulate-N: N frames)")
             .x_labels(10)
             .x_label_formatter(&log_label)
             .y_desc("RMSE against ground truth (log scale)")

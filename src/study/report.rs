@@ -292,6 +292,15 @@ pub fn summary(runs: &[Run], d: &SummaryDesc<'_>) -> String {
              float (RGBA32F) images.\n",
             d.size.0, d.size.1, d.device, d.truth.step, d.truth.seconds
         );
+    } else if d.truth.error.is_none() {
+        let _ = writeln!(
+            t,
+            "{}x{} pixels on {}. Ground truth: the CPU reference (f64) Riemann sum at step \
+             {:.6} with opacity correction, no jitter ({:.1} s): the scene is shaded, which the \
+             adaptive quadrature does not do, so this stands in for the converged image and \
+             states no error of its own. Errors are over RGB of float (RGBA32F) images.\n",
+            d.size.0, d.size.1, d.device, d.truth.step, d.truth.seconds
+        );
     } else {
         let _ = writeln!(
             t,

@@ -4,7 +4,8 @@
 //! For DVR the ground truth is the ray integral the corrected and pre-integrated methods
 //! converge to, by adaptive quadrature ([`reference::render_exact`]: pieces between voxel-centre
 //! planes, RK4 refined from `min_step / truth_divisor` until two refinements agree), with its
-//! own error estimate ([`GroundTruth::error`]). For isosurfaces it is the f64 reference at
+//! own error estimate ([`GroundTruth::error`]). For shaded DVR (which the quadrature does not
+//! shade) and isosurfaces it is the f64 reference at
 //! `min_step / truth_divisor` (8 at least) with 8 halvings ([`ground_truth_scene`]). The plain
 //! method does not converge to either: its opacity per unit length grows with the sample
 //! count, so as its step shrinks it converges to a more opaque image. The study shows that as
@@ -119,7 +120,9 @@ pub fn ground_truth(
 ) -> Result<GroundTruth> {
     let truth_scene = ground_truth_scene(scene, min_step, divisor)?;
     let start = Instant::now();
-    if scene.render.mode == Mode::Dvr {
+    // The adaptive quadrature does not shade: a shaded scene's truth is the f64 Riemann sum
+    // at the fine step, as for isosurfaces.
+    if scene.render.mode == Mode::Dvr && scene.render.shading.is_none() {
         let desc = ExactDesc {
             initial_step: truth_scene.render.step,
             tolerance: TRUTH_TOLERANCE,
