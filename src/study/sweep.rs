@@ -321,4 +321,23 @@ mod tests {
         assert!(log_steps(0.1, 0.01, 3).is_err());
         assert!(log_steps(0.01, 0.1, 0).is_err());
     }
+
+    /// The quadrature does not shade: a shaded scene's truth is the shaded f64 Riemann sum at
+    /// the fine step, and differs from the unshaded quadrature's.
+    #[test]
+    fn a_shaded_truth_is_shaded() {
+        let mut scene = Scene::builtin_default();
+        scene.camera.width = 16;
+        scene.camera.height = 16;
+        scene.render.shading = Some(crate::scene::Shading::default());
+        let volume = crate::load_scene_volume(&scene).unwrap();
+        let truth = ground_truth(&scene, &volume, 0.02, 8.0).unwrap();
+        assert!(truth.error.is_none());
+        let fine = ground_truth_scene(&scene, 0.02, 8.0).unwrap();
+        let shaded = reference::render(&fine, &volume);
+        assert_eq!(measure(&truth.frame, &shaded).rmse, 0.0);
+        scene.render.shading = None;
+        let unshaded = ground_truth(&scene, &volume, 0.02, 8.0).unwrap();
+        assert!(measure(&truth.frame, &unshaded.frame).rmse > 1e-3);
+    }
 }
