@@ -4,7 +4,8 @@
 //! For DVR the ground truth is the ray integral the corrected and pre-integrated methods
 //! converge to, by adaptive quadrature ([`reference::render_exact`]: pieces between voxel-centre
 //! planes, RK4 refined from `min_step / truth_divisor` until two refinements agree), with its
-//! own error estimate ([`GroundTruth::error`]). For isosurfaces it is the f64 reference at
+//! own error estimate ([`GroundTruth::error`]). For shaded DVR (which the quadrature does not
+//! shade) and isosurfaces it is the f64 reference at
 //! `min_step / truth_divisor` (8 at least) with 8 halvings ([`ground_truth_scene`]). The plain
 //! method does not converge to either: its opacity per unit length grows with the sample
 //! count, so as its step shrinks it converges to a more opaque image. The study shows that as
@@ -17,9 +18,10 @@ use std::time::Instant;
 use super::method::{Method, ground_truth_scene};
 use super::metrics::{Metrics, measure};
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Accumulation, Frame};
 use crate::reference::{self, ExactDesc, SegmentModel};
-use crate::render::{OutputFormat, Pass, Renderer};
+use crate::render::{OutputFormat, Pass, Renderer, Timing};
+use crate::scene::jitter::FrameOffset;
 use crate::scene::{Mode, Scene};
 use crate::volume::Volume;
 
@@ -118,7 +120,9 @@ pub fn ground_truth(
 ) -> Result<GroundTruth> {
     let truth_scene = ground_truth_scene(scene, min_step, divisor)?;
     let start = Instant::now();
-    if scene.render.mode == Mode::Dvr {
+    // The adaptive quadrature does not shade: a shaded scene's truth is the f64 Riemann sum
+    // at the fine step, as for isosurfaces.
+    if scene.render.mode == Mode::Dvr && scene.render.shading.is_none() {
         let desc = ExactDesc {
             initial_step: truth_scene.render.step,
             tolerance: TRUTH_TOLERANCE,
@@ -160,8 +164,8 @@ impl Floor {
     }
 }
 
-/// The [`Floor`] of each GPU method, measured at the smallest step (CPU-only methods have
-/// none).
+/// The [`Floor`] of each GPU method, measured at the smallest step (CPU-only and
+/// accumulated methods have none).
 ///
 /// # Errors
 /// [`Error::Scene`] when a method does not fit the scene.
@@ -172,7 +176,8 @@ pub fn floors(runs: &[Run], scene: &Scene, volume: &Volume) -> Result<Vec<Floor>
     };
     for r in runs
         .iter()
-        .filter(|r| r.step == min_step && !r.method.cpu_only())
+        // An accumulated mean has no one-frame reference to hold it to.
+        .filter(|r| r.step == min_step && !r.method.cpu_only() && r.method.frames() == 1)
     {
         let s = r.method.apply(scene, r.step)?;
         let cpu = reference::render(&s, volume);
@@ -230,6 +235,10 @@ pub fn run(
                 });
                 continue;
             }
+            if method.frames() > 1 {
+                runs.push(accumulated(renderer, &s, method, step, desc, truth)?);
+                continue;
+            }
             let pass = Pass::for_scene(&s);
             let rendered = renderer.render_pass(&s, pass, OutputFormat::Rgba32f)?;
             let timing = renderer.time_pass(&s, pass, desc.warmup, desc.repeats.max(1))?;
@@ -250,6 +259,50 @@ pub fn run(
     Ok(runs)
 }
 
+/// `method`'s mean of N frames of `scene` (already the method's), frame `i` reading its noise
+/// at [`FrameOffset::frame`]`(i)`, accumulated in f64. Its time is N times one jittered
+/// frame's, timed as every run is (the frames differ only in where they read the noise), and
+/// its samples are the sum over the frames.
+fn accumulated(
+    renderer: &mut Renderer,
+    scene: &Scene,
+    method: Method,
+    step: f64,
+    desc: &SweepDesc,
+    truth: &Frame,
+) -> Result<Run> {
+    let n = method.frames();
+    let pass = Pass::for_scene(scene);
+    let mut sum = Accumulation::default();
+    let mut samples = 0;
+    let mut frames = || -> Result<Timing> {
+        for i in 0..n {
+            renderer.set_frame_offset(FrameOffset::frame(i));
+            let one = renderer.render_pass(scene, pass, OutputFormat::Rgba32f)?;
+            sum.add(&one.frame);
+            samples += one.samples;
+        }
+        renderer.set_frame_offset(FrameOffset::frame(1));
+        renderer.time_pass(scene, pass, desc.warmup, desc.repeats.max(1))
+    };
+    let timing = frames();
+    renderer.set_frame_offset(FrameOffset::NONE);
+    let timing = timing?;
+    let frame = sum.mean();
+    let frames = f64::from(n);
+    Ok(Run {
+        method,
+        step,
+        gpu_ms: frames * timing.median_ms(),
+        gpu_ms_p10: frames * timing.p10_ms(),
+        gpu_ms_p90: frames * timing.p90_ms(),
+        samples,
+        samples_per_s: timing.samples_per_second(),
+        metrics: measure(&frame, truth),
+        frame,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -267,5 +320,24 @@ mod tests {
         assert!(log_steps(0.0, 0.1, 3).is_err());
         assert!(log_steps(0.1, 0.01, 3).is_err());
         assert!(log_steps(0.01, 0.1, 0).is_err());
+    }
+
+    /// The quadrature does not shade: a shaded scene's truth is the shaded f64 Riemann sum at
+    /// the fine step, and differs from the unshaded quadrature's.
+    #[test]
+    fn a_shaded_truth_is_shaded() {
+        let mut scene = Scene::builtin_default();
+        scene.camera.width = 16;
+        scene.camera.height = 16;
+        scene.render.shading = Some(crate::scene::Shading::default());
+        let volume = crate::load_scene_volume(&scene).unwrap();
+        let truth = ground_truth(&scene, &volume, 0.02, 8.0).unwrap();
+        assert!(truth.error.is_none());
+        let fine = ground_truth_scene(&scene, 0.02, 8.0).unwrap();
+        let shaded = reference::render(&fine, &volume);
+        assert_eq!(measure(&truth.frame, &shaded).rmse, 0.0);
+        scene.render.shading = None;
+        let unshaded = ground_truth(&scene, &volume, 0.02, 8.0).unwrap();
+        assert!(measure(&truth.frame, &unshaded.frame).rmse > 1e-3);
     }
 }
