@@ -231,11 +231,15 @@ impl Gpu {
         matches!(self.transfer, TransferPath::Blit(_))
     }
 
-    /// Uploads a volume (the frames in flight only read the target, never the volume).
+    /// Uploads a volume, once the frames in flight (whose marches sample the old one) finished.
     ///
     /// # Errors
     /// As [`Renderer::upload_volume`].
     pub fn upload_volume(&mut self, volume: &Volume) -> Result<()> {
+        // The frames in flight sample the old volume: it goes once they have finished.
+        self.wait_all()?;
+        self.pending = None;
+        self.pending_index = None;
         self.renderer.upload_volume(volume)
     }
 
