@@ -52,6 +52,7 @@ const uint FLAG_COUNT = 16384u;
 const uint FLAG_CELL_GRADIENT = 32768u;
 const uint FLAG_GRADIENT_DENSITY = 65536u;
 const uint FLAG_BLUE_NOISE = 131072u;
+const uint FLAG_REGIONS = 262144u;  // read by ADAPTIVE builds only (adaptive_stride)
 
 // Binding 12: the blue-noise tile (src/scene/jitter.rs), R32_SFLOAT 64 x 64, read texel by
 // texel with FLAG_BLUE_NOISE (SPEC 3's "blue_noise").
@@ -464,6 +465,17 @@ uint adaptive_stride(vec2 info, uint n, float transmittance, inout float spent) 
     for (uint m = MAX_STRIDE; m > 1u; m /= 2u) {
         float fm = float(m);
         float per_sample = min((fm - 1.0) * info.x, info.y * fm * (fm - 1.0) * 0.5);
+#ifdef ADAPTIVE
+        if ((scene_flags & FLAG_REGIONS) != 0u) {
+            // Per-region steps against the integral (SPEC 3c, docs/studies/README.md): each
+            // brick on its own, the longest stride whose bound per lattice step, at the ray's
+            // transmittance, is within p.adaptive_error (a threshold the probes chose).
+            if (per_sample * transmittance <= p.adaptive_error * fm) {
+                return m;
+            }
+            continue;
+        }
+#endif
         float cost = per_sample * float((n + m - 1u) / m) * transmittance;
         if (spent + cost <= p.adaptive_error) {
             spent += cost;

@@ -201,7 +201,7 @@ fn integral_error_prints_its_step_and_the_estimate() {
             String::from_utf8_lossy(&run.stderr)
         );
         assert!(
-            stdout.contains("integral_error 1.02/255: step ") && stdout.contains(" probes"),
+            stdout.contains("integral_error 1.02/255: ") && stdout.contains(" probes"),
             "{side:?}: {stdout}"
         );
         assert!(

@@ -15,6 +15,8 @@ mod common;
 
 use common::{Tolerance, assert_close, assert_validation_silent, renderer};
 use vkvol::frame::{Frame, compare};
+use vkvol::policy::integral::{COST_SHARE, Steps};
+use vkvol::policy::skipping::AdaptivePolicy;
 use vkvol::reference::{self, ExactDesc, Reference};
 use vkvol::render::OutputFormat;
 use vkvol::scene::{Mode, Scene, steps};
@@ -137,6 +139,19 @@ fn truth(scene: &Scene, volume: &Volume) -> Frame {
     exact.frame
 }
 
+/// The samples `scene`'s full image takes at `steps` on the reference's per-brick walk (a
+/// threshold of nothing for a uniform step: the same walk, so both skip the same empty bricks).
+fn samples(scene: &Scene, volume: &Volume, steps: Steps) -> u64 {
+    let steps = Steps {
+        threshold: steps.threshold.max(1e-12),
+        ..steps
+    };
+    let s = steps::with_steps(scene, steps);
+    let reference = Reference::with_adaptive_policy(&s, volume, AdaptivePolicy::Always);
+    reference.render();
+    reference.samples()
+}
+
 /// `(rmse, p99)` of `image` against `truth`.
 fn error(image: &Frame, truth: &Frame) -> (f64, f64) {
     let d = compare(image, truth, f64::INFINITY).expect("same size");
@@ -147,6 +162,9 @@ fn error(image: &Frame, truth: &Frame) -> (f64, f64) {
 fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
     let mut meets = 0;
     let mut cheaper = 0;
+    let mut fewer = 0;
+    let mut compared = 0;
+    let mut regions = 0;
     let mut failures = Vec::new();
     let mut estimates = 0;
     for case in cases() {
@@ -192,6 +210,36 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
         if best.is_some_and(|b| choice.step >= b) {
             cheaper += 1;
         }
+        // Samples against the best uniform step's and against the uniform step the search
+        // started the per-brick choice from, DVR (the per-brick walk counts them).
+        if let (Mode::Dvr, Some(b)) = (scene.render.mode, best) {
+            let chosen = Steps {
+                step: choice.step,
+                threshold: choice.threshold,
+            };
+            let ours = samples(&scene, &volume, chosen);
+            let theirs = samples(&scene, &volume, Steps::uniform(b));
+            eprintln!(
+                "{}: threshold {:.2e}, {ours} samples against the best uniform step's {theirs} \
+                 ({:.2}x)",
+                case.name,
+                choice.threshold,
+                ours as f64 / theirs as f64
+            );
+            compared += 1;
+            fewer += usize::from(ours < theirs);
+            if choice.threshold > 0.0 {
+                regions += 1;
+                let (probe, uniform) = choice.samples;
+                if probe as f64 > COST_SHARE * uniform as f64 {
+                    failures.push(format!(
+                        "{}: per-brick strides took {probe} samples on the probe against the \
+                         uniform step's {uniform}",
+                        case.name
+                    ));
+                }
+            }
+        }
         // --estimate-error at uniform steps where the error is well above the truth's: within
         // a factor of 2 of the error against the truth.
         for h in [0.02, 0.01] {
@@ -219,9 +267,21 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
     }
     eprintln!(
         "{meets} of 9 scenes meet the bound; {cheaper} took a step at least as long as the \
-         longest uniform step of the ladder that meets it; {estimates} estimates checked"
+         longest uniform step of the ladder that meets it; {regions} of {compared} DVR scenes \
+         took per-brick strides, {fewer} fewer samples than that step; {estimates} estimates \
+         checked"
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+    // Measured: per-brick strides on 2 of 8 DVR scenes (smooth field and clip plane, 0.58x
+    // and 0.59x the best uniform step's samples), one uniform step on the rest (the smooth
+    // sphere's also under the best's); the issue's goal, fewer on most, is not met (see
+    // docs/studies/README.md). These floors hold what was measured, and fail where per-brick
+    // strides never trigger.
+    assert!(
+        regions >= 2 && fewer >= 3,
+        "per-brick strides on {regions} of {compared} DVR scenes, fewer samples than the best \
+         uniform step on {fewer}"
+    );
 }
 
 /// GPU and reference agree within the DVR tolerance (each on its own probes: f32 moves the
@@ -246,12 +306,16 @@ fn integral_error_on_the_gpu_matches_the_reference() {
         let gpu = r.render(&scene, OutputFormat::Rgba32f).expect("render");
         assert!(gpu.samples > 0, "{}: the GPU took no samples", case.name);
         eprintln!(
-            "{}: CPU step {:.5}, GPU step {:.5}",
-            case.name, cpu_choice.step, gpu_choice.step
+            "{}: CPU step {:.5} threshold {:.2e}, GPU step {:.5} threshold {:.2e}",
+            case.name, cpu_choice.step, cpu_choice.threshold, gpu_choice.step, gpu_choice.threshold
         );
+        // One uniform step each: the same within f32. Per-brick strides: the lattice and
+        // threshold may differ by a rung where two candidates are close (each judged within
+        // the bound), so the images are held to each other and to the truth.
         let ratio = gpu_choice.step / cpu_choice.step;
+        let uniform = gpu_choice.threshold == 0.0 && cpu_choice.threshold == 0.0;
         assert!(
-            (0.9..=1.1).contains(&ratio),
+            !uniform || (0.9..=1.1).contains(&ratio),
             "{}: GPU step {:.5}, CPU {:.5}",
             case.name,
             gpu_choice.step,

@@ -14,19 +14,39 @@
 //!
 //! # The choice
 //!
-//! One step for the frame, uniform along every ray (per-region steps are not done here). From
-//! `render.step`, the estimate at the step gives the step predicted to meet the targets
-//! (`E` times [`RMSE_SHARE`], `4 E` times [`P99_SHARE`]) at the fitted order,
-//! `h' = h (target / estimate)^(1/p)` bounded to [`MAX_SHRINK`] and [`MAX_GROWTH`] per move;
-//! it is estimated in turn (two more probes, `h'` and `h'/2`, at the order already fitted),
-//! and so on for at most [`MAX_MOVES`] moves; once a step met the targets and a longer one
-//! failed, a prediction outside that bracket is replaced by its geometric middle, and the
-//! search ends when the bracket is within [`BRACKET`]. The longest step whose estimate met the targets
-//! is taken; where none did, the shortest estimated. DVR's steps keep the scene's opacity
-//! correction (SPEC §3c asks for it), so every step converges to the same integral.
+//! First one step for the frame, uniform along every ray. From `render.step`, the estimate at
+//! the step gives the step predicted to meet the targets (`E` times [`RMSE_SHARE`], `4 E`
+//! times [`P99_SHARE`]) at the fitted order, `h' = h (target / estimate)^(1/p)` bounded to
+//! [`MAX_SHRINK`] and [`MAX_GROWTH`] per move; it is estimated in turn (two more probes, `h'`
+//! and `h'/2`, at the order already fitted), and so on for at most [`MAX_MOVES`] moves; once a
+//! step met the targets and a longer one failed, a prediction outside that bracket is replaced
+//! by its geometric middle, and the search ends when the bracket is within [`BRACKET`]. The
+//! longest step whose estimate met the targets is taken; where none did, the shortest
+//! estimated. DVR's steps keep the scene's opacity correction (SPEC §3c asks for it), so every
+//! step converges to the same integral.
+//!
+//! # Per-region steps (DVR)
+//!
+//! One step spends the whole frame's accuracy on its worst region. Where the scene allows it
+//! (DVR), the uniform step `h` is then the start of a per-brick choice: SPEC §3b's per-brick
+//! strides (`policy::skipping`'s bricks, `adaptive_stride` in `glsl/common.glsl`) over a
+//! lattice at `h`, `h/√2` or `h/2` ([`LATTICES`]), each brick taking on its own the longest stride (1, 2, 4 or 8
+//! lattice steps) whose bound per lattice step, at the ray's transmittance, is within a
+//! threshold `τ` (`scene::steps`). A brick's bound is the TF's slope times the field's change
+//! along the ray (under lighting, or where the threshold may cut a sample off, the spread of
+//! its contributions), so sharp bands and surfaces keep the lattice and smooth, clear or
+//! hidden bricks take up to 8 lattice steps a sample. Those bounds are worst cases; against
+//! the integral (SPEC §3c allows estimates) they only rank the bricks, and `τ` is searched:
+//! `τ = 2^(j - 8) E`, `j` in `0..=`[`MAX_THRESHOLD_POWER`], by bisection, each candidate drawn
+//! as a probe and judged by Richardson as the uniform step is: its RMSE and p99 against the
+//! extrapolated image `I_{h/2} + (I_{h/2} - I_h) / (2^p - 1)` of the finest pair of uniform
+//! probes (for the uniform step itself that is exactly its Richardson estimate). The candidate
+//! meeting the targets with the fewest samples is taken where it takes at most [`COST_SHARE`]
+//! of the samples of the uniform step (counted on the same per-brick walk at a threshold of
+//! nothing, so both counts skip the same empty bricks); else the uniform step.
 //!
 //! The GPU and the f64 reference decide alike ([`choose`], each on its own probes, which
-//! `scene::steps` makes). No scenes here: a probe is a step and the frame drawn at it.
+//! `scene::steps` makes). No scenes here: a probe is its [`Steps`] and the frame drawn.
 
 use crate::error::Result;
 use crate::frame::{Frame, compare};
@@ -56,6 +76,47 @@ pub const MAX_SHRINK: f64 = 1.0 / 16.0;
 /// The shortest step taken, as a share of `render.step` (bounds the probes' and the frame's
 /// samples).
 pub const MIN_SHARE: f64 = 1.0 / 64.0;
+
+/// The per-brick thresholds tried are `2^(j - 8) E` for `j` up to this (`16 E` per step lets
+/// nearly every non-empty brick take the longest stride; on the test scenes the samples fall
+/// steeply within a factor of 4 of the threshold, so the ladder is in factors of 2).
+pub const MAX_THRESHOLD_POWER: i32 = 12;
+/// The lattices the per-brick strides are tried over, as shares of the uniform step.
+pub const LATTICES: [f64; 3] = [1.0, std::f64::consts::FRAC_1_SQRT_2, 0.5];
+/// The per-brick choice is taken where it takes at most this share of the uniform step's
+/// samples: its walk visits every brick, which costs beside the samples (`policy::skipping`).
+pub const COST_SHARE: f64 = 0.8;
+/// The threshold that stands for none: the per-brick walk at the lattice, for counting.
+const NO_THRESHOLD: f64 = 1e-12;
+
+/// What a probe draws.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Steps {
+    /// The lattice step (world units).
+    pub step: f64,
+    /// The per-brick threshold per lattice step (output units, see the module); `0`: the
+    /// lattice itself, uniform along every ray.
+    pub threshold: f64,
+}
+
+impl Steps {
+    /// The lattice at `step`.
+    pub fn uniform(step: f64) -> Steps {
+        Steps {
+            step,
+            threshold: 0.0,
+        }
+    }
+}
+
+/// A probe drawn: the frame and the samples it took.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Probe {
+    /// The frame (RGBA32F).
+    pub frame: Frame,
+    /// The samples its rays took.
+    pub samples: u64,
+}
 
 /// An image's estimated error against the integral.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,8 +152,13 @@ impl Estimate {
 /// What [`choose`] took.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Choice {
-    /// The step (world units).
+    /// The step (world units): uniform, or the lattice the per-brick strides walk.
     pub step: f64,
+    /// The per-brick threshold (`0`: the uniform step; see the module).
+    pub threshold: f64,
+    /// Samples of the chosen steps' probe, and of the uniform step's on the same walk (both
+    /// `0` where no per-brick choice was tried).
+    pub samples: (u64, u64),
     /// Its estimated error.
     pub estimate: Estimate,
     /// Whether the estimate met the targets (else the shortest step estimated).
@@ -128,20 +194,38 @@ pub fn estimate(coarse: &Frame, half: &Frame, quarter: Option<&Frame>, order: f6
     }
 }
 
-/// Probe frames by step, drawn by `render` and kept.
-struct Probes<'a, F> {
-    render: &'a mut F,
-    frames: Vec<(f64, Frame)>,
+/// The Richardson extrapolation of the images at steps `h` (`coarse`) and `h/2` (`half`) at
+/// `order`: `half + (half - coarse) / (2^p - 1)`, an estimate of the integral itself.
+pub fn extrapolate(coarse: &Frame, half: &Frame, order: f64) -> Frame {
+    let k = 1.0 / (2f64.powf(order) - 1.0);
+    let mut out = half.clone();
+    for (o, c) in out.pixels.iter_mut().zip(&coarse.pixels) {
+        for i in 0..4 {
+            o[i] = (f64::from(o[i]) + (f64::from(o[i]) - f64::from(c[i])) * k) as f32;
+        }
+    }
+    out
 }
 
-impl<F: FnMut(f64) -> Result<Frame>> Probes<'_, F> {
-    fn at(&mut self, step: f64) -> Result<Frame> {
-        if let Some((_, f)) = self.frames.iter().find(|(s, _)| *s == step) {
-            return Ok(f.clone());
+/// Probes by their steps, drawn by `render` and kept.
+struct Probes<'a, F> {
+    render: &'a mut F,
+    drawn: Vec<(Steps, Probe)>,
+}
+
+impl<F: FnMut(Steps) -> Result<Probe>> Probes<'_, F> {
+    fn draw(&mut self, steps: Steps) -> Result<Probe> {
+        if let Some((_, p)) = self.drawn.iter().find(|(s, _)| *s == steps) {
+            return Ok(p.clone());
         }
-        let frame = (self.render)(step)?;
-        self.frames.push((step, frame.clone()));
-        Ok(frame)
+        let probe = (self.render)(steps)?;
+        self.drawn.push((steps, probe.clone()));
+        Ok(probe)
+    }
+
+    /// The frame of the lattice at `step`.
+    fn at(&mut self, step: f64) -> Result<Frame> {
+        Ok(self.draw(Steps::uniform(step))?.frame)
     }
 }
 
@@ -149,10 +233,10 @@ impl<F: FnMut(f64) -> Result<Frame>> Probes<'_, F> {
 ///
 /// # Errors
 /// What `render` returns.
-pub fn estimate_at(step: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> Result<Estimate> {
+pub fn estimate_at(step: f64, mut render: impl FnMut(Steps) -> Result<Probe>) -> Result<Estimate> {
     let mut probes = Probes {
         render: &mut render,
-        frames: Vec::new(),
+        drawn: Vec::new(),
     };
     let (a, b, c) = (
         probes.at(step)?,
@@ -162,16 +246,117 @@ pub fn estimate_at(step: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> R
     Ok(estimate(&a, &b, Some(&c), MIN_ORDER))
 }
 
-/// The step for a bound `e` (output units) from the start step `h0` (see the module), on
-/// probes `render(step)` draws.
+/// The steps for a bound `e` (output units) from the start step `h0` (see the module), on
+/// probes `render(steps)` draws; per-brick strides are tried where `bricks` (DVR).
 ///
 /// # Errors
 /// What `render` returns.
-pub fn choose(e: f64, h0: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> Result<Choice> {
+pub fn choose(
+    e: f64,
+    h0: f64,
+    bricks: bool,
+    mut render: impl FnMut(Steps) -> Result<Probe>,
+) -> Result<Choice> {
     let mut probes = Probes {
         render: &mut render,
-        frames: Vec::new(),
+        drawn: Vec::new(),
     };
+    let uniform = choose_uniform(e, h0, &mut probes)?;
+    if !bricks || !uniform.met {
+        return Ok(Choice {
+            probes: probes.drawn.len(),
+            ..uniform
+        });
+    }
+    let regions = choose_regions(e, &uniform, &mut probes)?;
+    Ok(Choice {
+        probes: probes.drawn.len(),
+        ..regions.unwrap_or(uniform)
+    })
+}
+
+/// The per-brick choice over the uniform step `uniform` (see the module), `None` where none
+/// meets the targets at [`COST_SHARE`] of its samples.
+fn choose_regions<F: FnMut(Steps) -> Result<Probe>>(
+    e: f64,
+    uniform: &Choice,
+    probes: &mut Probes<'_, F>,
+) -> Result<Option<Choice>> {
+    // The integral's estimate: the finest pair of uniform probes, extrapolated.
+    let finest = probes
+        .drawn
+        .iter()
+        .filter(|(s, _)| s.threshold == 0.0)
+        .map(|(s, _)| s.step)
+        .filter(|&h| {
+            probes
+                .drawn
+                .iter()
+                .any(|(s, _)| s.threshold == 0.0 && s.step == h / 2.0)
+        })
+        .fold(f64::INFINITY, f64::min);
+    if !finest.is_finite() {
+        return Ok(None);
+    }
+    let order = uniform.estimate.order;
+    let truth = extrapolate(&probes.at(finest)?, &probes.at(finest / 2.0)?, order);
+    let judge = |p: &Probe| {
+        let d = compare(&p.frame, &truth, f64::INFINITY).unwrap_or_default();
+        Estimate {
+            rmse: d.rmse,
+            p99: d.p99,
+            order,
+        }
+    };
+    let h = uniform.step;
+    let base = probes
+        .draw(Steps {
+            step: h,
+            threshold: NO_THRESHOLD,
+        })?
+        .samples;
+    let mut best: Option<Choice> = None;
+    for lattice in LATTICES.map(|share| h * share) {
+        // The largest threshold power that meets the targets lies in [lo, hi), or there is none.
+        let (mut lo, mut hi) = (0, MAX_THRESHOLD_POWER + 1);
+        let mut met: Option<(Steps, Estimate, u64)> = None;
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            let steps = Steps {
+                step: lattice,
+                threshold: 2f64.powi(mid - 8) * e,
+            };
+            let probe = probes.draw(steps)?;
+            let est = judge(&probe);
+            if est.meets(e) {
+                met = Some((steps, est, probe.samples));
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        if let Some((steps, estimate, samples)) = met
+            && best.is_none_or(|b| samples < b.samples.0)
+        {
+            best = Some(Choice {
+                step: steps.step,
+                threshold: steps.threshold,
+                samples: (samples, base),
+                estimate,
+                met: true,
+                probes: 0,
+            });
+        }
+    }
+    Ok(best.filter(|b| b.samples.0 as f64 <= COST_SHARE * base as f64))
+}
+
+/// The uniform step (see the module) on `probes`.
+fn choose_uniform<F: FnMut(Steps) -> Result<Probe>>(
+    e: f64,
+    h0: f64,
+    probes: &mut Probes<'_, F>,
+) -> Result<Choice> {
     let (a, b, c) = (probes.at(h0)?, probes.at(h0 / 2.0)?, probes.at(h0 / 4.0)?);
     let first = estimate(&a, &b, Some(&c), MIN_ORDER);
     let order = first.order;
@@ -232,9 +417,11 @@ pub fn choose(e: f64, h0: f64, mut render: impl FnMut(f64) -> Result<Frame>) -> 
     };
     Ok(Choice {
         step,
+        threshold: 0.0,
+        samples: (0, 0),
         estimate,
         met: ok,
-        probes: probes.frames.len(),
+        probes: probes.drawn.len(),
     })
 }
 
@@ -243,11 +430,86 @@ mod tests {
     use super::*;
 
     /// A flat 16x16 frame off the "integral" 0.5 by `c h^p`.
-    fn model(c: f64, p: f64) -> impl FnMut(f64) -> Result<Frame> {
-        move |step: f64| {
-            let v = (0.5 + c * step.powf(p)) as f32;
-            Ok(Frame::filled(16, 16, [v, v, v, 1.0]))
+    fn model(c: f64, p: f64) -> impl FnMut(Steps) -> Result<Probe> {
+        move |s: Steps| {
+            let v = (0.5 + c * s.step.powf(p)) as f32;
+            Ok(Probe {
+                frame: Frame::filled(16, 16, [v, v, v, 1.0]),
+                samples: (1.0 / s.step) as u64,
+            })
         }
+    }
+
+    /// As [`model`], the per-brick strides adding `k t` to the error at threshold `t` and
+    /// taking `1 / (1 + t / e)` of the lattice's samples; the steps drawn are logged.
+    fn regions(
+        c: f64,
+        p: f64,
+        k: f64,
+        log: &mut Vec<Steps>,
+    ) -> impl FnMut(Steps) -> Result<Probe> + '_ {
+        let e = 1.0 / 255.0;
+        move |s: Steps| {
+            log.push(s);
+            let v = (0.5 + c * s.step.powf(p) + k * s.threshold) as f32;
+            let saved = if s.threshold > 0.0 {
+                1.0 + s.threshold / e
+            } else {
+                1.0
+            };
+            Ok(Probe {
+                frame: Frame::filled(16, 16, [v, v, v, 1.0]),
+                samples: (1e6 / s.step / saved) as u64,
+            })
+        }
+    }
+
+    #[test]
+    fn per_brick_strides_are_taken_at_the_largest_threshold_that_meets_the_targets() {
+        let e = 1.0 / 255.0;
+        // Second order, error 50 h^2; strides add 0.1 of error per unit of threshold:
+        // thresholds 2^(j - 8) E add 2^(j - 8) 3.9e-4 (j = 12: 6.3e-3, over the target).
+        let mut log = Vec::new();
+        let choice = choose(e, 0.01, true, regions(50.0, 2.0, 0.1, &mut log)).unwrap();
+        let uniform = choose(e, 0.01, false, model(50.0, 2.0)).unwrap();
+        assert!(choice.met && choice.threshold > 0.0, "{choice:?}");
+        assert!(
+            choice.estimate.rmse <= RMSE_SHARE * e,
+            "{:?}",
+            choice.estimate
+        );
+        // The uniform step's error is 50 h^2 <= 0.7 E; what is left for the strides is
+        // 0.7 E - 50 h^2, and the next threshold up (2x) must not have fitted.
+        let left = RMSE_SHARE * e - 50.0 * choice.step.powi(2);
+        assert!(0.1 * choice.threshold <= left + 1e-9, "{choice:?}");
+        assert!(0.1 * 2.0 * choice.threshold > left);
+        assert!(choice.samples.0 as f64 <= COST_SHARE * choice.samples.1 as f64);
+        assert!(
+            LATTICES
+                .iter()
+                .any(|&share| choice.step == uniform.step * share)
+        );
+        // The uniform search's probes are all drawn before the first per-brick one.
+        let first = log.iter().position(|s| s.threshold > 0.0).unwrap();
+        assert!(log[first..].iter().all(|s| s.threshold > 0.0));
+        // Strides that err by a lot at any threshold leave the uniform step.
+        let choice = choose(e, 0.01, true, regions(50.0, 2.0, 1e4, &mut Vec::new())).unwrap();
+        assert_eq!((choice.threshold, choice.step), (0.0, uniform.step));
+        // Without bricks (MIP), no per-brick probe is drawn.
+        let mut log = Vec::new();
+        let choice = choose(e, 0.01, false, regions(50.0, 2.0, 0.1, &mut log)).unwrap();
+        assert_eq!(choice.threshold, 0.0);
+        assert!(log.iter().all(|s| s.threshold == 0.0));
+    }
+
+    #[test]
+    fn the_extrapolation_removes_the_leading_error_term() {
+        let at = |h: f64| {
+            let v = (0.5 + 3.0 * h * h) as f32;
+            Frame::filled(2, 2, [v, v, v, 1.0])
+        };
+        let r = extrapolate(&at(0.02), &at(0.01), 2.0);
+        assert!((f64::from(r.pixels[0][0]) - 0.5).abs() < 1e-6);
     }
 
     #[test]
@@ -269,17 +531,17 @@ mod tests {
     fn the_choice_meets_the_target_at_about_the_longest_step() {
         // Error 2 h (first order): E = 1/255 with the shares needs h <= 0.7 E / 2 ~ 1.37e-3.
         let e = 1.0 / 255.0;
-        let choice = choose(e, 0.01, model(2.0, 1.0)).unwrap();
+        let choice = choose(e, 0.01, false, model(2.0, 1.0)).unwrap();
         let limit = RMSE_SHARE * e / 2.0;
         assert!(choice.met, "{choice:?}");
         assert!(choice.step <= limit * (1.0 + 1e-9), "{choice:?}");
         assert!(choice.step >= 0.5 * limit, "{choice:?}");
         // Second order, error 50 h^2: the limit is sqrt(0.7 E / 50) ~ 7.5e-3.
-        let choice = choose(e, 0.01, model(50.0, 2.0)).unwrap();
+        let choice = choose(e, 0.01, false, model(50.0, 2.0)).unwrap();
         let limit = (RMSE_SHARE * e / 50.0).sqrt();
         assert!(choice.met && choice.step <= limit * (1.0 + 1e-9) && choice.step >= 0.5 * limit);
         // A scene already far inside grows its step.
-        let choice = choose(e, 0.01, model(1e-3, 2.0)).unwrap();
+        let choice = choose(e, 0.01, false, model(1e-3, 2.0)).unwrap();
         assert!(choice.met && choice.step > 0.01, "{choice:?}");
     }
 }

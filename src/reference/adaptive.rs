@@ -11,6 +11,15 @@ use glam::DVec3;
 
 use super::{Ray, Reference};
 use crate::policy::skipping::{BRICK_SIDE, BUDGET_PER_ERROR, BrickGrid, EMPTY, stride_cost};
+use crate::scene::steps;
+
+/// The bound per lattice step of one sample standing for `m` (`stride_cost` of one sample,
+/// over `m`), in f32 as the shader.
+fn per_step(info: [f32; 2], m: u64) -> f64 {
+    let fm = m as f32;
+    let per_sample = ((fm - 1.0) * info[0]).min(info[1] * fm * (fm - 1.0) * 0.5);
+    f64::from(per_sample) / f64::from(fm)
+}
 
 /// The longest stride an adaptive sample may take, in lattice steps (as the shader).
 const MAX_STRIDE: u64 = 8;
@@ -60,6 +69,14 @@ impl Reference<'_> {
     fn stride(&self, info: [f32; 2], n: u64, transmittance: f64, spent: &mut f64) -> u64 {
         let e = self.scene.render.adaptive_error * BUDGET_PER_ERROR;
         let mut m = MAX_STRIDE;
+        if steps::regions(self.scene) {
+            // Per-region steps against the integral (SPEC §3c): each brick on its own, the
+            // longest stride whose bound per lattice step is within the threshold `e`.
+            while m > 1 && per_step(info, m) * transmittance > e {
+                m /= 2;
+            }
+            return m;
+        }
         while m > 1 {
             let cost = stride_cost(info, m, n) * transmittance;
             if *spent + cost <= e {
@@ -80,6 +97,7 @@ impl Reference<'_> {
         let mut alpha = 0.0;
         let mut spent = 0.0;
         let mut k = first;
+        let mut samples = 0;
         while k < end {
             let (b, brick_end) = self.brick_at(bricks, ray, self.lattice_t(ray, k));
             let past = self
@@ -98,6 +116,7 @@ impl Reference<'_> {
                 let d = self.field.density(u);
                 let len = m.min(past - k);
                 k += m;
+                samples += 1;
                 if d <= r.threshold {
                     continue;
                 }
@@ -112,11 +131,13 @@ impl Reference<'_> {
                 }
                 alpha += (1.0 - alpha) * a;
                 if alpha >= r.early_termination {
+                    self.count(samples);
                     return self.output(color, alpha);
                 }
             }
             k = past;
         }
+        self.count(samples);
         self.output(color, alpha)
     }
 }

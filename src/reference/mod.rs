@@ -41,6 +41,7 @@ use crate::scene::{Classification, Mode, Scene, steps};
 use crate::transfer::Lut;
 use crate::transfer::preint::PreintTable;
 use crate::volume::Volume;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Everything a reference render reads.
 pub struct Reference<'a> {
@@ -61,6 +62,8 @@ pub struct Reference<'a> {
     lod: Option<levels::LevelChoice<'a>>,
     /// Where this frame reads its jitter noise ([`FrameOffset::NONE`]: the scene's image).
     frame_offset: FrameOffset,
+    /// Samples the DVR rays rendered so far took ([`Reference::samples`]).
+    samples: AtomicU64,
 }
 
 /// One ray through the unit cube: `u(t) = eye_unit + t dir_unit`, `t` in world units.
@@ -126,6 +129,7 @@ impl<'a> Reference<'a> {
             view: View::new(scene, volume.extent()),
             lod: None,
             frame_offset: FrameOffset::NONE,
+            samples: AtomicU64::new(0),
         }
     }
 
@@ -140,6 +144,17 @@ impl<'a> Reference<'a> {
     pub fn with_analytic_field(mut self, kind: crate::volume::synthetic::FieldKind) -> Self {
         self.field = Field::analytic(self.field.volume(), self.scene.volume.window, kind);
         self
+    }
+
+    /// Samples the DVR rays rendered so far took: on the per-brick walk (SPEC §3b) every
+    /// sample it reads, on the lattice every visible sample above the threshold.
+    pub fn samples(&self) -> u64 {
+        self.samples.load(Ordering::Relaxed)
+    }
+
+    /// Adds one ray's samples to [`Reference::samples`].
+    fn count(&self, n: u64) {
+        self.samples.fetch_add(n, Ordering::Relaxed);
     }
 
     /// Renders the whole image.
@@ -306,7 +321,9 @@ impl<'a> Reference<'a> {
             .filter(|&e| e != 1.0);
         let mut color = [0.0; 3];
         let mut alpha = 0.0;
+        let mut samples = 0;
         self.march(ray, |t, u, d| {
+            samples += 1;
             let c = self.lit(self.classify(d), u, t, ray);
             if c[3] == 0.0 {
                 // A clear sample adds exactly 0 to colour and opacity.
@@ -323,6 +340,7 @@ impl<'a> Reference<'a> {
             alpha += (1.0 - alpha) * a;
             alpha < r.early_termination
         });
+        self.count(samples);
         self.output(color, alpha)
     }
 
@@ -355,7 +373,7 @@ pub fn render_with_adaptive_policy(
     policy: AdaptivePolicy,
 ) -> Frame {
     if let Some(choice) = integral_choice(scene, volume) {
-        return Reference::new(&steps::stepped(scene, choice.step), volume).render();
+        return integral_frame(scene, volume, &choice);
     }
     let reference = Reference::with_adaptive_policy(scene, volume, policy);
     if policy == AdaptivePolicy::WherePays && reference.bricks.is_none() {
@@ -374,17 +392,38 @@ pub fn integral_choice(scene: &Scene, volume: &Volume) -> Option<integral::Choic
         return None;
     }
     let r = &scene.render;
+    let bricks = steps::regions_apply(scene);
     // The reference renders without failing.
-    integral::choose(r.integral_error, r.step, probe_at(scene, volume)).ok()
+    integral::choose(r.integral_error, r.step, bricks, probe_at(scene, volume)).ok()
 }
 
-/// Draws `scene`'s probes at a step on this reference.
+/// `scene`'s image at the steps its `integral_error` chose (`choice`): the per-brick walk
+/// runs wherever a threshold is set, as on the probes that judged it.
+pub fn integral_frame(scene: &Scene, volume: &Volume, choice: &integral::Choice) -> Frame {
+    let steps = integral::Steps {
+        step: choice.step,
+        threshold: choice.threshold,
+    };
+    let chosen = steps::with_steps(scene, steps);
+    Reference::with_adaptive_policy(&chosen, volume, AdaptivePolicy::Always).render()
+}
+
+/// Draws `scene`'s probes at steps on this reference (the per-brick walk always on where a
+/// probe sets a threshold), with their sample counts.
 fn probe_at<'a>(
     scene: &'a Scene,
     volume: &'a Volume,
-) -> impl FnMut(f64) -> crate::error::Result<Frame> + 'a {
+) -> impl FnMut(integral::Steps) -> crate::error::Result<integral::Probe> + 'a {
     let size = integral::probe_size(scene.camera.width, scene.camera.height);
-    move |step| Ok(Reference::new(&steps::probe(scene, step, size), volume).render())
+    move |s| {
+        let probe = steps::probe(scene, s, size);
+        let reference = Reference::with_adaptive_policy(&probe, volume, AdaptivePolicy::Always);
+        let frame = reference.render();
+        Ok(integral::Probe {
+            frame,
+            samples: reference.samples(),
+        })
+    }
 }
 
 /// The estimated error against the integral of `scene`'s image, at its own step or the one

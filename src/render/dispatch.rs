@@ -294,25 +294,16 @@ impl Renderer {
             ));
         }
         self.update_lut(scene)?;
-        // Steps against the integral (SPEC §3c): the step its probes chose.
-        let chosen;
-        let scene = match self.integral_scene(scene)? {
-            Some(s) => {
-                chosen = s;
-                &chosen
-            }
-            None => scene,
+        // Steps against the integral (SPEC §3c): the steps its probes chose, drawn as chosen
+        // (a per-brick budget there runs the per-brick walk). Elsewhere, where the per-brick
+        // scheme does not run, the stride its probes accept (SPEC §3b; `stride.rs`), else the
+        // lattice: the `adaptive_error = 0` image.
+        let chosen = self.integral_scene(scene)?;
+        let lattice = match chosen {
+            Some(_) => None,
+            None => self.users_lattice(scene, pass)?,
         };
-        // Where the per-brick scheme does not run, the stride its probes accept (SPEC §3b;
-        // `stride.rs`), else the lattice: the `adaptive_error = 0` image.
-        let lattice;
-        let scene = match self.users_lattice(scene, pass)? {
-            Some(s) => {
-                lattice = s;
-                &lattice
-            }
-            None => scene,
-        };
+        let scene = chosen.as_ref().or(lattice.as_ref()).unwrap_or(scene);
         let mask = self.update_mask(scene, pass)?;
         let variant = super::Variant::for_scene(scene, pass, layout);
         if variant.shade == Some(super::ShadePath::Volume) {
@@ -334,6 +325,9 @@ impl Renderer {
         if pass == Pass::Dvr && scene.render.adaptive_error > 0.0 {
             // Adaptive steps walk every brick, skipping or not: the walk reads their variation.
             params.flags |= params::FLAG_SKIP | params::FLAG_ADAPTIVE;
+            if crate::scene::steps::regions(scene) {
+                params.flags |= params::FLAG_REGIONS;
+            }
         } else if scene.render.empty_space_skipping && pass.skips() && empty_fraction > 0.0 {
             // Walking every run pays only where `walks` says; elsewhere DVR and MIP skip the
             // empty bricks at a ray's two ends only (one walk each, no runs).

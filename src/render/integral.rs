@@ -3,10 +3,11 @@
 //! choice for the last scene it was made for. Owns nothing but that choice.
 
 use super::dispatch::{Finish, no_target, same_but_camera};
+use super::params::FLAG_COUNT;
+use super::skipping::AdaptivePolicy;
 use super::{OutputFormat, Pass, Renderer};
 use crate::error::Result;
-use crate::frame::Frame;
-use crate::policy::integral::{self, Choice, Estimate};
+use crate::policy::integral::{self, Choice, Estimate, Probe, Steps};
 use crate::scene::{Scene, steps};
 
 impl Renderer {
@@ -29,8 +30,9 @@ impl Renderer {
         let pass = Pass::for_scene(scene);
         let size = integral::probe_size(scene.camera.width, scene.camera.height);
         let r = &scene.render;
-        let choice = integral::choose(r.integral_error, r.step, |step| {
-            self.probe(&steps::probe(scene, step, size), pass)
+        let bricks = steps::regions_apply(scene);
+        let choice = integral::choose(r.integral_error, r.step, bricks, |s| {
+            self.probe(&steps::probe(scene, s, size), pass)
         })?;
         self.integral_choice = Some((scene.clone(), choice));
         Ok(Some(choice))
@@ -48,28 +50,49 @@ impl Renderer {
         }
         let pass = Pass::for_scene(scene);
         let size = integral::probe_size(scene.camera.width, scene.camera.height);
-        integral::estimate_at(scene.render.step, |step| {
-            self.probe(&steps::probe(scene, step, size), pass)
+        integral::estimate_at(scene.render.step, |s| {
+            self.probe(&steps::probe(scene, s, size), pass)
         })
     }
 
-    /// The scene a frame of `scene` draws where it asks for steps against the integral.
+    /// The scene a frame of `scene` draws where it asks for steps against the integral: the
+    /// chosen lattice, with the chosen per-brick threshold (drawn with the per-brick walk on,
+    /// [`Renderer::per_brick`]).
     pub(super) fn integral_scene(&mut self, scene: &Scene) -> Result<Option<Scene>> {
-        Ok(self
-            .integral_choice(scene)?
-            .map(|c| steps::stepped(scene, c.step)))
+        Ok(self.integral_choice(scene)?.map(|c| {
+            steps::with_steps(
+                scene,
+                Steps {
+                    step: c.step,
+                    threshold: c.threshold,
+                },
+            )
+        }))
     }
 
-    /// One probe: `scene` with `pass` in the probe target, read back as RGBA32F.
-    fn probe(&mut self, scene: &Scene, pass: Pass) -> Result<Frame> {
+    /// Runs `f` with the per-brick walk on wherever a DVR scene sets `adaptive_error` (SPEC
+    /// §3b's scheme itself, as `integral_error`'s probes judged it), then restores the policy.
+    pub(super) fn per_brick<T>(&mut self, f: impl FnOnce(&mut Renderer) -> T) -> T {
+        let policy = std::mem::replace(&mut self.adaptive_policy, AdaptivePolicy::Always);
+        let out = f(self);
+        self.adaptive_policy = policy;
+        out
+    }
+
+    /// One probe: `scene` with `pass` in the probe target, read back as RGBA32F with its
+    /// sample count.
+    fn probe(&mut self, scene: &Scene, pass: Pass) -> Result<Probe> {
         self.swap_probe_target();
-        let frame = self
-            .prepare(scene, pass, OutputFormat::Rgba32f, 0)
-            .and_then(|prepared| {
-                self.run(&prepared, Finish::ReadBack)?;
-                self.target.as_ref().ok_or_else(no_target)?.frame()
-            });
+        let probe = self.per_brick(|r| {
+            let prepared = r.prepare(scene, pass, OutputFormat::Rgba32f, FLAG_COUNT)?;
+            r.run(&prepared, Finish::ReadBack)?;
+            let target = r.target.as_ref().ok_or_else(no_target)?;
+            Ok(Probe {
+                frame: target.frame()?,
+                samples: target.samples()?,
+            })
+        });
         self.swap_probe_target();
-        frame
+        probe
     }
 }

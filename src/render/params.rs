@@ -57,6 +57,10 @@ pub const FLAG_GRADIENT_DENSITY: u32 = 65536;
 /// With `FLAG_JITTER`: the offsets come from the blue-noise tile (binding 12) instead of
 /// interleaved gradient noise (`render.jitter: "blue_noise"`).
 pub const FLAG_BLUE_NOISE: u32 = 131072;
+/// With `FLAG_ADAPTIVE`: per-region steps against the integral (SPEC §3c, `scene::steps`):
+/// each brick takes the longest stride whose bound per lattice step is within
+/// `adaptive_error`, on its own, instead of spending a ray's budget.
+pub const FLAG_REGIONS: u32 = 262144;
 
 /// Whether the gradient volume's fourth channel (f16, `gradients.comp`) carries `voxel_bits`
 /// data closely enough to sample densities from: an 8-bit value k / 255 is within 2^-12 of its
