@@ -401,6 +401,11 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
         .changed()
     {
         r.adaptive_error = if adaptive { 1.0 / 255.0 } else { 0.0 };
+        if adaptive {
+            // Not both (SPEC 3c): inside the renderer both set means per-region steps
+            // against the integral (`scene::steps::regions`).
+            r.integral_error = 0.0;
+        }
     }
     if r.adaptive_error > 0.0 {
         slider(
