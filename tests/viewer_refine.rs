@@ -9,9 +9,9 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::sync::OnceLock;
+use std::process::Command;
 
+use common::viewer::{have_display, load, path, vkvol_ok};
 use vkvol::frame::{Frame, compare};
 
 /// The tolerance of the viewer's mean against `--accumulate`: both are the same frames' mean,
@@ -20,63 +20,9 @@ use vkvol::frame::{Frame, compare};
 const MEAN_MAX: f64 = 1.0 / 255.0 + 1e-6;
 const MEAN_RMSE: f64 = 0.1 / 255.0;
 
-fn have_display() -> bool {
-    if std::env::var("VKVOL_SKIP_VIEWER").is_ok_and(|v| v == "1") {
-        eprintln!("skipping viewer test: VKVOL_SKIP_VIEWER=1");
-        return false;
-    }
-    let display = std::env::var_os("DISPLAY").is_some_and(|d| !d.is_empty());
-    assert!(
-        display,
-        "the viewer tests need an X display: run `xvfb-run -a cargo test --test viewer_refine`, \
-         or set VKVOL_SKIP_VIEWER=1 to skip them"
-    );
-    static KEEPER: OnceLock<x11rb::rust_connection::RustConnection> = OnceLock::new();
-    KEEPER.get_or_init(|| {
-        x11rb::rust_connection::RustConnection::connect(None)
-            .unwrap_or_else(|e| panic!("cannot connect to the X display ({e})"))
-            .0
-    });
-    true
-}
-
+/// A fresh folder for one test's files, with the scene written in it.
 fn workdir(name: &str) -> (PathBuf, PathBuf) {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join("viewer_refine")
-        .join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("test folder");
-    let scene = dir.join("scene.json");
-    std::fs::write(&scene, common::VIEWER_SCENE).expect("scene file");
-    (dir, scene)
-}
-
-fn vkvol_ok(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
-        .args(args)
-        .output()
-        .expect("run vkvol");
-    eprintln!(
-        "vkvol {}\n{}{}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "vkvol {} failed:\n{}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 test path")
-}
-
-fn load(p: &Path) -> Frame {
-    Frame::load_png(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    common::viewer::workdir("viewer_refine", name)
 }
 
 /// Runs the viewer on `scene` with refinement on and the scripted `inputs`.

@@ -78,7 +78,7 @@ pub fn cell_gradient_fits(h: f64, dims: [u32; 3]) -> bool {
 }
 
 /// Every flag by its name in `glsl/common.glsl` (a test holds the shader's values to these).
-pub const FLAGS: [(&str, u32); 18] = [
+pub const FLAGS: [(&str, u32); 19] = [
     ("FLAG_CLIP", FLAG_CLIP),
     ("FLAG_JITTER", FLAG_JITTER),
     ("FLAG_TF", FLAG_TF),
@@ -97,6 +97,7 @@ pub const FLAGS: [(&str, u32); 18] = [
     ("FLAG_CELL_GRADIENT", FLAG_CELL_GRADIENT),
     ("FLAG_GRADIENT_DENSITY", FLAG_GRADIENT_DENSITY),
     ("FLAG_BLUE_NOISE", FLAG_BLUE_NOISE),
+    ("FLAG_REGIONS", FLAG_REGIONS),
 ];
 
 /// DVR: the density at or under which a sample adds nothing: `threshold`, or (with `tf`) the

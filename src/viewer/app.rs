@@ -335,28 +335,46 @@ impl App {
         // Counted once the image settles, not every frame: the frame copies the counts and
         // `Gpu::samples` has them once it finished.
         let count = wanted == self.scene;
-        match r.gpu.render(&wanted, count) {
+        let rendered = r.gpu.render(&wanted, count);
+        self.took_render(rendered, &wanted, &wanted, count)?;
+        self.shown = Some(wanted);
+        Ok(())
+    }
+
+    /// Takes what a render of `frame` (drawn for `wanted`, which may be cheaper than the scene
+    /// while interacting) gave: its figures, or a scene error in the panel; other errors go up.
+    pub(super) fn took_render(
+        &mut self,
+        rendered: Result<()>,
+        frame: &Scene,
+        wanted: &Scene,
+        count: bool,
+    ) -> Result<()> {
+        match rendered {
             Ok(()) => {
                 self.panel.error = None;
                 self.failed = None;
                 self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                let Some(r) = self.running.as_mut() else {
+                    return Ok(());
+                };
                 // A frame that asks for adaptive steps decided them while it was prepared.
-                self.panel.figures.adaptive = stride::applies(&wanted)
+                self.panel.figures.adaptive = stride::applies(frame)
                     .then(|| r.gpu.adaptive_steps().map(|(_, steps)| steps))
                     .flatten();
                 if count {
                     r.gpu.samples = None;
                 }
+                Ok(())
             }
             Err(e @ Error::Scene { .. }) => {
                 eprintln!("vkvol view: {e}");
                 self.panel.error = Some(e.to_string());
                 self.failed = Some(e.to_string());
+                Ok(())
             }
-            Err(e) => return Err(e),
+            Err(e) => Err(e),
         }
-        self.shown = Some(wanted);
-        Ok(())
     }
 
     /// One frame: the overlay's UI, a render if needed, the blit and present. With `capture`,

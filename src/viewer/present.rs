@@ -296,9 +296,22 @@ impl Gpu {
     pub fn render(&mut self, scene: &Scene, count_samples: bool) -> Result<()> {
         self.wait_all()?;
         self.pending_index = None;
-        match self.renderer.prepare_for_target(scene, count_samples) {
+        let prepared = self.renderer.prepare_for_target(scene, count_samples);
+        self.hold_prepared(prepared, count_samples, None)
+    }
+
+    /// Keeps a prepared march for the next frame to record (frame `index` of the refinement,
+    /// if it is one); after an error that is not the scene's, there is no target to show.
+    fn hold_prepared(
+        &mut self,
+        prepared: Result<Prepared>,
+        count_samples: bool,
+        index: Option<u32>,
+    ) -> Result<()> {
+        match prepared {
             Ok(prepared) => {
                 self.pending = Some((prepared, count_samples));
+                self.pending_index = index;
                 Ok(())
             }
             Err(e @ Error::Scene { .. }) => Err(e),
@@ -331,19 +344,7 @@ impl Gpu {
             .renderer
             .prepare_for_target_as(scene, count, OutputFormat::Rgba32f);
         self.renderer.set_frame_offset(FrameOffset::NONE);
-        match prepared {
-            Ok(prepared) => {
-                self.pending = Some((prepared, count));
-                self.pending_index = Some(index);
-                Ok(())
-            }
-            Err(e @ Error::Scene { .. }) => Err(e),
-            Err(e) => {
-                self.target = None;
-                self.pending = None;
-                Err(e)
-            }
-        }
+        self.hold_prepared(prepared, count, Some(index))
     }
 
     /// The refinement frame last submitted and the largest change it made to the mean, once

@@ -10,7 +10,6 @@ use super::input::Wait;
 use super::refine::frame_scene;
 use super::script::{Command, append_line};
 use crate::error::{Error, Result};
-use crate::render::stride;
 use crate::scene::Scene;
 
 /// How long `settle` and `estimate` wait.
@@ -65,26 +64,8 @@ impl App {
         let frame = frame_scene(&wanted);
         // The first frame counts its samples, as the settled frame does without refinement.
         let count = index == 0 && wanted == self.scene;
-        match r.gpu.render_accumulated(&frame, index, count) {
-            Ok(()) => {
-                self.panel.error = None;
-                self.failed = None;
-                self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
-                // A frame that asks for adaptive steps decided them while it was prepared.
-                self.panel.figures.adaptive = stride::applies(&frame)
-                    .then(|| r.gpu.adaptive_steps().map(|(_, steps)| steps))
-                    .flatten();
-                if count {
-                    r.gpu.samples = None;
-                }
-            }
-            Err(e @ Error::Scene { .. }) => {
-                eprintln!("vkvol view: {e}");
-                self.panel.error = Some(e.to_string());
-                self.failed = Some(e.to_string());
-            }
-            Err(e) => return Err(e),
-        }
+        let rendered = r.gpu.render_accumulated(&frame, index, count);
+        self.took_render(rendered, &frame, &wanted, count)?;
         self.panel.figures.refine = Some(self.refine.describe());
         self.shown = Some(wanted);
         Ok(())

@@ -13,6 +13,8 @@ use vkvol::scene::Scene;
 use vkvol::vk::{Device, DeviceDesc};
 use vkvol::volume::{Volume, Voxels};
 
+pub mod viewer;
+
 /// The shared renderer, built by the first test that asks and torn down by the last one out.
 static RENDERER: Mutex<Option<Renderer>> = Mutex::new(None);
 /// Tests holding or waiting for the shared renderer.
