@@ -1,9 +1,10 @@
-"""Tables from /tmp/charts/sweep: per volume and mode, each renderer's fastest row within RMSE 1/255
-and p99 4/255 of its own converged image; int4 (integral_error 0.004) also against vkvol's."""
+"""Tables from a sweep folder (argument 1, default /tmp/charts/sweep): per volume and mode, each
+renderer's fastest row within RMSE 1/255 and p99 4/255 of its own converged image; int4
+(integral_error 0.004) also against vkvol's. Run from the repository root, beside ../shared."""
 import importlib.util, os, re, sys
-spec = importlib.util.spec_from_file_location("sweep", "/work/shared/peers/sweep.py")
+spec = importlib.util.spec_from_file_location("sweep", "../shared/peers/sweep.py")
 sw = importlib.util.module_from_spec(spec); spec.loader.exec_module(sw)
-D = "/tmp/charts/sweep"
+D = sys.argv[1] if len(sys.argv) > 1 else "/tmp/charts/sweep"
 vols = ["vismale", "engine", "lobster", "daisy", "bucky"]
 out = []
 for mode in ["dvr", "shade"]:
