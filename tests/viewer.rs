@@ -319,6 +319,23 @@ fn view_paged(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output
     (out, frame)
 }
 
+/// `vkvol render SCENE --paged` (validation on) into `dir`: the exact paged image.
+fn render_paged(dir: &Path, scene: &Path) -> Frame {
+    let rendered = dir.join("render.png");
+    let cache = dir.join("cache");
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(scene),
+        "--paged",
+        "--cache-dir",
+        path(&cache),
+        "-o",
+        path(&rendered),
+    ]);
+    load(&rendered)
+}
+
 #[test]
 fn a_paged_volume_streams_to_the_exact_paged_render() {
     if !have_display() {
@@ -336,19 +353,7 @@ fn a_paged_volume_streams_to_the_exact_paged_render() {
         lines.iter().any(|l| l["complete"] == "true"),
         "the stream did not complete in 40 frames"
     );
-    let rendered = dir.join("render.png");
-    let cache = dir.join("cache");
-    vkvol_ok(&[
-        "--validate",
-        "render",
-        path(&scene),
-        "--paged",
-        "--cache-dir",
-        path(&cache),
-        "-o",
-        path(&rendered),
-    ]);
-    let d = compare(&view, &load(&rendered), 1.0 / 255.0).expect("same size");
+    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
     assert!(
         d.max_abs <= 1.0 / 255.0 + 1e-6,
         "the complete streamed frame differs from `vkvol render --paged`: {d}"
@@ -380,19 +385,7 @@ fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
         &format!("\"step\": 0.02, \"lod\": {coarsen}"),
     );
     std::fs::write(&coarse, text).expect("scene");
-    let rendered = dir.join("render.png");
-    let cache = dir.join("cache");
-    vkvol_ok(&[
-        "--validate",
-        "render",
-        path(&coarse),
-        "--paged",
-        "--cache-dir",
-        path(&cache),
-        "-o",
-        path(&rendered),
-    ]);
-    let d = compare(&view, &load(&rendered), 1.0 / 255.0).expect("same size");
+    let d = compare(&view, &render_paged(&dir, &coarse), 1.0 / 255.0).expect("same size");
     assert!(
         d.max_abs <= 1.0 / 255.0 + 1e-6,
         "the coarsened frame differs from `vkvol render` at lod {coarsen}: {d}"

@@ -299,19 +299,7 @@ impl Volume {
 /// # Errors
 /// [`Error::Volume`] naming `name`.
 pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
-    if dims.contains(&0) {
-        return Err(Error::volume(
-            name,
-            format!(
-                "dimensions {}x{}x{} contain a zero",
-                dims[0], dims[1], dims[2]
-            ),
-        ));
-    }
-    // Three u32 factors can pass u64: multiply checked, and treat an overflow as over the limit.
-    let count = dims
-        .iter()
-        .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)));
+    let count = nonzero_product(name, dims)?;
     let Some(count) = count.filter(|&c| c <= MAX_VOXELS) else {
         let count = count.map_or_else(|| "more than 2^64".to_string(), |c| c.to_string());
         return Err(Error::volume(
@@ -331,6 +319,12 @@ pub fn checked_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
 /// # Errors
 /// [`Error::Volume`] naming `name` for a zero dimension or an overflow.
 pub fn paged_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
+    nonzero_product(name, dims)?.ok_or_else(|| Error::volume(name, "voxel count overflows 64 bits"))
+}
+
+/// `nx * ny * nz`, `None` past u64 (three u32 factors can pass it); an error for a zero
+/// dimension.
+fn nonzero_product(name: &str, dims: [u32; 3]) -> Result<Option<u64>> {
     if dims.contains(&0) {
         return Err(Error::volume(
             name,
@@ -340,9 +334,9 @@ pub fn paged_voxel_count(name: &str, dims: [u32; 3]) -> Result<u64> {
             ),
         ));
     }
-    dims.iter()
-        .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d)))
-        .ok_or_else(|| Error::volume(name, "voxel count overflows 64 bits"))
+    Ok(dims
+        .iter()
+        .try_fold(1u64, |acc, &d| acc.checked_mul(u64::from(d))))
 }
 
 #[cfg(test)]
