@@ -29,7 +29,7 @@
 //                                the runs fall (the image does not depend on skipping)
 //
 // PAGED builds its own march (below), without ADAPTIVE and the skipping flags: segments of
-// samples in one brick (glsl/paging_march.glsl), the empty bricks skipped; a read or a visit
+// samples in one brick (glsl/paging_march.glsl), the empty bricks and 16^3 cells skipped; a read or a visit
 // that misses ends the march with k at its sample (a ray stops there and resumes, paging.glsl).
 
 #ifndef MARCH_DENSITY
@@ -50,12 +50,12 @@
 #define MARCH_VISIT_GENERAL march_visit
 #endif
 
-// The paged march: from sample k, the segment of the samples in its brick at its level, looked
-// up once (the outer loop: paged_segment), read in the inner loop with the slot's offset and
-// an exact check a sample; an empty brick's samples skipped (they add nothing: the image does
-// not change); a sample no segment takes read alone the general way. When a visit or a read
-// that misses ends the march, k is left at that sample; else at span.end. Returns the samples
-// taken.
+// The paged march: from sample k, the segment of its brick at its level, looked up once (the
+// outer loop: paged_segment), its run of samples in the brick's cells that may add something
+// read in the inner loop with the slot's offset alone; the samples of an empty brick or cell
+// skipped (they add nothing: the image does not change); a sample no segment takes read alone
+// the general way. When a visit or a read that misses ends the march, k is left at that
+// sample; else at span.end. Returns the samples taken.
 uint march(Ray ray, Span span, inout uint k) {
     uint samples = 0u;
     bool ended = false;
@@ -79,32 +79,23 @@ uint march(Ray ray, Span span, inout uint k) {
                 k = paged_skip_to;
                 continue;
             }
-            // The segment, from sample k (in it by construction).
-            bool inside = true;
-            bool first = true;
+            // The run, from its first sample on, read with the slot's offset alone.
+            k = paged_run_start;
+            uint run_end = paged_run_end;
 #if defined(MARCH_CLEAR)
-            while (inside && k < span.end) {
+            while (k < run_end) {
                 float ts;
                 vec3 us;
-                float d = 0.0;
+                float d;
                 // DVR's lanes read on together through samples that add nothing (the vote).
                 do {
                     ts = sample_t(ray, k);
                     us = ray.eye_unit + ts * ray.dir_unit;
-                    inside = first || paged_in_segment(us, ts);
-                    first = false;
-                    if (!inside) {
-                        break;
-                    }
                     d = PAGED_SEG_DENSITY(us);
                     samples++;
                     k++;
-                } while (k < span.end && (scene_flags & FLAG_CLEAR) != 0u
+                } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u
                          && subgroup_all(d <= p.clear_below));
-                // A lane that left the segment read nothing since its last (clear) sample.
-                if (!inside) {
-                    break;
-                }
                 if (march_visit(k - 1u, ts, us, d, 1u)) {
                     k--;
                     ended = true;
@@ -112,13 +103,9 @@ uint march(Ray ray, Span span, inout uint k) {
                 }
             }
 #else
-            for (; k < span.end; k++) {
+            for (; k < run_end; k++) {
                 float ts = sample_t(ray, k);
                 vec3 us = ray.eye_unit + ts * ray.dir_unit;
-                if (!first && !paged_in_segment(us, ts)) {
-                    break;
-                }
-                first = false;
                 float d = PAGED_SEG_DENSITY(us);
                 samples++;
                 if (march_visit(k, ts, us, d, 1u)) {

@@ -4,11 +4,13 @@
 //
 // The volume is a pyramid of levels cut into bricks of BRICK^3 voxels. A resident brick sits in
 // a slot of the pool, binding 0's 3D texture (the atlas, in the data's precision): SLOT^3 texels
-// holding the brick's voxels from 32 b - 1 to 32 b + 32 per axis (a one-voxel apron, clamped at
+// holding the brick's voxels from 32 b - 2 to 32 b + 33 per axis (a two-voxel apron, clamped at
 // the level's edge). A sample's eight taps lie inside its brick's slot, so the sampler's trilinear
-// filter in the slot is the unpaged filter. A page-table entry per brick (binding 15, all levels
-// one after another) says: not resident, empty (no sample in it can add anything: nothing to
-// fetch) or the slot it is in.
+// filter in the slot is the unpaged filter; the second apron voxel keeps the march's segments
+// (paging_march.glsl) and their gradient taps inside one slot. A page-table entry per brick
+// (binding 15, all levels one after another) says: not resident, empty (no sample in it can add
+// anything: nothing to fetch) or the slot it is in, with which of its eight 16^3 cells can add
+// something.
 //
 // A sample whose brick is not resident asks for it (up to PAGED_WORDS per ray a pass, binding
 // 16: naga's GLSL front end has no atomics, so each ray writes its own words and the host
@@ -20,19 +22,25 @@
 // taps across a border) gets them all.
 
 const uint BRICK = 32u;
-const uint SLOT = 34u;
+const uint APRON = 2u;
+const uint SLOT = 36u;  // BRICK + 2 APRON
 const uint MAX_LEVELS = 16u;
-// Page-table entries: 0 not resident, 1 empty, else the slot + PAGE_FIRST_SLOT, with PAGE_SKIP
-// where no sample in the brick adds anything but gradient taps beside it read its voxels (the
-// march skips its samples).
+// Page-table entries: 0 not resident, 1 empty, else the slot + PAGE_FIRST_SLOT (the low
+// PAGE_CELL_SHIFT bits), with PAGE_SKIP where no sample in the brick adds anything but gradient
+// taps beside it read its voxels (the march skips its samples), and in bits PAGE_CELL_SHIFT to
+// PAGE_CELL_SHIFT + 7 bit x + 2 y + 4 z set where cell (x, y, z) of the brick (16^3 voxels, the
+// unpaged skipping's bricks) may add something (the march skips the others).
 const uint PAGE_MISSING = 0u;
 const uint PAGE_EMPTY = 1u;
 const uint PAGE_FIRST_SLOT = 2u;
 const uint PAGE_SKIP = 0x80000000u;
+const uint PAGE_CELL_SHIFT = 23u;
+const uint PAGE_SLOT_BITS = (1u << PAGE_CELL_SHIFT) - 1u;
+const uint CELL = 16u;
 
 // The slot of a resident entry.
 uint paged_slot(uint e) {
-    return (e & ~PAGE_SKIP) - PAGE_FIRST_SLOT;
+    return (e & PAGE_SLOT_BITS) - PAGE_FIRST_SLOT;
 }
 // Paging.mode.x bits.
 const uint PAGED_EXACT = 1u;
@@ -245,8 +253,8 @@ float paged_trilinear(vec3 u) {
         uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
-            // Texel x of the level is texel x - 32 b + 1 of the slot (an integer offset).
-            vec3 offset = paged_cached_origin + 1.0 - vec3(b * BRICK);
+            // Texel x of the level is texel x - 32 b + 2 of the slot (an integer offset).
+            vec3 offset = paged_cached_origin + float(APRON) - vec3(b * BRICK);
             vec3 s = x + offset;
             return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz,
                               0.0).r;
@@ -273,7 +281,7 @@ float paged_voxel(ivec3 i) {
         uint index = paged_index(dims.w, grid, b);
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
-            ivec3 s = ivec3(paged_cached_origin) + 1 + ivec3(x - b * BRICK);
+            ivec3 s = ivec3(paged_cached_origin) + int(APRON) + ivec3(x - b * BRICK);
             return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
         }
         if (e == PAGE_EMPTY) {

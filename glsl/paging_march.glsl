@@ -3,22 +3,31 @@
 // paging.glsl and the lattice helpers; PAGED_TAPS (shaded DVR) adds the gradient taps.
 
 // Segments: the march looks a brick up once where a ray enters it (paged_segment, in the
-// march's outer loop) and reads the lattice samples that follow in the same brick at the same
-// level with its slot's offset and nothing else (paged_seg_*, the inner loop): on a SIMD CPU
-// driver every instruction of a loop's body runs each iteration whatever its branches take, so
-// the page tables stay out of the per-sample loop. Each sample is checked exactly (its brick
-// recomputed from its own texel coordinate as a read computes it, its distance against where
-// its level ends): a sample that fails starts the next segment. A sample no segment can take
-// (a missing brick, a tap out of reach) is read the general way (paged_trilinear), alone.
-const uint PAGED_SEG_SLOT = 0u;     // a resident brick: a segment from the sample on
-const uint PAGED_SEG_EMPTY = 1u;    // an empty brick: skip to paged_skip_to
+// march's outer loop), walks the brick's eight 16^3 cells along the ray (paged_walk: those that
+// add nothing are skipped, as the unpaged march skips its 16^3 bricks), and reads the run of
+// lattice samples that follows in the brick's cells that may add something, up to where the
+// level ends, with the slot's offset and nothing else (the inner loop: on a SIMD CPU driver
+// every instruction of a loop's body runs each iteration whatever its branches take, so neither
+// the page tables nor a check stays in the per-sample loop).
+//
+// Samples are given to bricks and cells by the ray's distances to their faces, not by each
+// sample's own texel coordinate, so a sample a rounding away from a face may fall on either
+// side. Both sides are exact: a segment's faces lie half a texel below the bricks' (cell c of a
+// level spans texel coordinates [16 c - 0.5, 16 c + 15.5)), so a sample given to a brick is at
+// least half a texel (less a rounding) inside its slot's two-voxel apron, its eight taps are in
+// the slot, and they are in its cell's one-voxel apron, over which the host judged the cell
+// (src/render/paged_load.rs). A sample no segment can take (a missing brick, gradient taps out
+// of reach) is read the general way (paged_trilinear), alone.
+const uint PAGED_SEG_SLOT = 0u;     // a resident brick: a run of samples from paged_run_start
+const uint PAGED_SEG_EMPTY = 1u;    // nothing to read: skip to paged_skip_to
 const uint PAGED_SEG_GENERAL = 2u;  // read this sample the general way
 // The segment's brick (at the current sample's level), the offset from the level's texel
-// coordinate to the atlas's, and the distance its level holds to (exclusive).
+// coordinate to the atlas's, and its run of lattice samples [paged_run_start, paged_run_end).
 uvec3 paged_seg_brick = uvec3(0u);
 vec3 paged_seg_offset = vec3(0.0);
-float paged_seg_t_end = 0.0;
-// Past an empty brick: the lattice index its samples end at.
+uint paged_run_start = 0u;
+uint paged_run_end = 0u;
+// Past a brick or cells that add nothing: the lattice index their samples end at.
 uint paged_skip_to = 0u;
 
 // Where the current sample's level ends along the ray: the distance from which SPEC 8's rule
@@ -32,6 +41,17 @@ float paged_level_end() {
     // floor(log2(t x / v0)) + bias >= L + 1 from t = v0 / x 2^ceil(L + 1 - bias) on.
     float next = ceil(float(paged_level + 1u) - pg.lod.z);
     return pg.lod.y / pg.lod.x * exp2(next) * (1.0 - 1.0 / 1024.0);
+}
+
+// The first lattice index at or past distance t, at most `end`.
+uint paged_index_past(Ray ray, float t, uint end) {
+    return min(lattice_index(ceil((t - ray.t_enter) / p.step - ray.jitter)), end);
+}
+
+// The segment's brick of texel coordinate x in a level with grid g (its faces half a texel
+// below the bricks').
+uvec3 paged_seg_brick_of(vec3 x, uvec3 g) {
+    return min(uvec3((x + 0.5) * (1.0 / float(BRICK))), g - 1u);
 }
 
 // The value at u through the segment's slot (the inner loop's read): paged_trilinear's texel
@@ -49,17 +69,70 @@ float paged_seg_density(vec3 u) {
     return window(paged_seg_trilinear(u));
 }
 
+// The walk through brick paged_seg_brick's cells from sample k (texel coordinate x), whose
+// bits `cells` say which may add something: the run of samples [paged_run_start, paged_run_end)
+// from the first such cell to the next that adds nothing, the brick's exit or `end`, whichever
+// comes first; false (paged_run_end past the brick, or at `end`) where no cell on the way may
+// add anything. Sample k is in its own cell however its distance rounds; the run ends are
+// found from the cells' faces (a 3D DDA of at most four cells).
+bool paged_walk(Ray ray, vec3 x, uint k, uint end, uint cells) {
+    vec3 n = vec3(paged_dims.xyz);
+    uvec3 last = 2u * paged_grid.xyz - 1u;
+    uvec3 c = min(uvec3((x + 0.5) * (1.0 / float(CELL))), last);
+    bvec3 up = greaterThan(ray.dir_unit, vec3(0.0));
+    uvec3 upi = uvec3(up);
+    // Cell c's faces in U: texel coordinate 16 c - 0.5 is u = 32 c / n - 1. The outer cells
+    // reach past the box, which the ray's span ends at.
+    vec3 face = 2.0 * float(CELL) * vec3(c + upi) / n - 1.0;
+    vec3 t_next = (face - ray.eye_unit) / ray.dir_unit;
+    bvec3 open = bvec3(uvec3(equal(ray.dir_unit, vec3(0.0)))
+                       | (upi & uvec3(equal(c, last)))
+                       | ((1u - upi) & uvec3(equal(c, uvec3(0u)))));
+    t_next = mix(t_next, vec3(3.0e38), open);
+    // From one face to the next: 32 / n in U.
+    vec3 dt = 2.0 * float(CELL) / (n * abs(ray.dir_unit));
+    uvec3 local = c & 1u;
+    paged_run_start = k;
+    uint run_end = k;
+    bool run = false;
+    for (uint i = 0u; i < 4u; i++) {
+        float cell_end = min(min(t_next.x, t_next.y), t_next.z);
+        uint past = max(paged_index_past(ray, cell_end, end), min(k + 1u, end));
+        // A cell the ray only grazes between two samples holds none of them.
+        if (past > run_end) {
+            bool adds = ((cells >> (local.x + 2u * local.y + 4u * local.z)) & 1u) != 0u;
+            if (run && !adds) {
+                break;  // the run ends where the next cell that adds nothing begins
+            }
+            if (!adds) {
+                paged_run_start = past;
+            }
+            run = run || adds;
+            run_end = past;
+        }
+        // Into the next cell through the face(s) the ray meets first; out of the brick where
+        // that face is the brick's.
+        bvec3 cross = equal(t_next, vec3(cell_end));
+        uvec3 crossed = uvec3(cross);
+        if (any(bvec3(crossed & uvec3(equal(local, upi))))) {
+            break;
+        }
+        local ^= crossed;
+        t_next += mix(vec3(0.0), dt, cross);
+    }
+    paged_run_end = run_end;
+    return run;
+}
+
 #ifdef PAGED_TAPS
 // Gradient taps (SPEC 4b's central differences at offset h = p.shade_h): a tap moves along one
-// axis, into the segment's brick or a face neighbour's, whose slots the segment looks up too:
-// per axis 1 where the neighbour above (below) is resident, and the offsets of their slots. A
-// tap reads the slot of the brick it lies in, as paged_trilinear reads it. (Reading a tap in
-// the apron through the segment's own slot instead, and looking up only the neighbours above,
-// was slower on Engine: at its h of 1.28 texels the taps below leave the apron, and those
-// samples are read the general way.) A sample with a tap past a neighbour is read the general
-// way.
-uvec3 paged_up_ok = uvec3(0u);
-uvec3 paged_down_ok = uvec3(0u);
+// axis. Where h is under 1.5 texels of the level (less a margin), every tap of a sample given
+// to the segment lies in its slot (the sample is half a texel inside the two-voxel apron).
+// Further, up to a brick, a tap reads the slot of the brick it lies in (by the segment's faces),
+// the segment's or a face neighbour's, whose slots the segment then looks up too: the offsets
+// of their slots per axis above (below). A segment whose taps reach further, or a neighbour
+// that is not resident, is read the general way.
+const float PAGED_TAP_MARGIN = 0.125;
 vec3 paged_up_x = vec3(0.0);
 vec3 paged_up_y = vec3(0.0);
 vec3 paged_up_z = vec3(0.0);
@@ -67,20 +140,51 @@ vec3 paged_down_x = vec3(0.0);
 vec3 paged_down_y = vec3(0.0);
 vec3 paged_down_z = vec3(0.0);
 
-// 1 and the offset of brick nb's slot where `exists` and it is resident (stamped as read);
-// else 0.
-uint paged_neighbour(bool exists, uvec3 nb, out vec3 offset) {
-    offset = vec3(0.0);
-    if (!exists) {
-        return 0u;
+// Looks up the neighbours' slots the segment's taps may read (every offset the segment's own
+// where they stay in its slot); false where one is not resident.
+bool paged_tap_neighbours() {
+    uvec3 b = paged_seg_brick;
+    uvec3 g = paged_grid.xyz;
+    vec3 reach = 0.5 * p.shade_h * vec3(paged_dims.xyz);
+    vec3 o = paged_seg_offset;
+    paged_up_x = o;
+    paged_up_y = o;
+    paged_up_z = o;
+    paged_down_x = o;
+    paged_down_y = o;
+    paged_down_z = o;
+    if (any(greaterThanEqual(reach, vec3(float(BRICK) - PAGED_TAP_MARGIN)))) {
+        return false;
     }
-    uint e = page_table[paged_index(paged_dims.w, paged_grid.xyz, nb)];
-    if (e < PAGE_FIRST_SLOT) {
-        return 0u;
+    // A loop whose count is 0 where the taps stay in the slot: on a SIMD CPU driver it costs one
+    // masked pass, where the six lookups written out would cost six.
+    bool far = any(greaterThanEqual(reach, vec3(1.5 - PAGED_TAP_MARGIN)));
+    bool ok = true;
+    for (uint i = 0u; i < (far ? 6u : 0u); i++) {
+        // i < 3: the neighbour above along axis i; else the one below along axis i - 3.
+        uint a = i < 3u ? i : i - 3u;
+        uvec3 axis = uvec3(equal(uvec3(a), uvec3(0u, 1u, 2u)));
+        bool above = i < 3u;
+        uint ba = b.x * axis.x + b.y * axis.y + b.z * axis.z;
+        uint ga = g.x * axis.x + g.y * axis.y + g.z * axis.z;
+        // At the level's edge the taps clamp into the brick: no neighbour is read.
+        bool exists = above ? ba + 1u < ga : ba > 0u;
+        uvec3 nb = above ? b + axis : b - axis;
+        uint e = exists ? page_table[paged_index(paged_dims.w, g, nb)] : 0u;
+        vec3 offset = o;
+        if (exists && e >= PAGE_FIRST_SLOT) {
+            slot_used[paged_slot(e)] = pg.mode.y;
+            offset = paged_slot_origin(paged_slot(e)) + float(APRON) - vec3(nb * BRICK);
+        }
+        ok = ok && (!exists || e >= PAGE_FIRST_SLOT);
+        paged_up_x = i == 0u ? offset : paged_up_x;
+        paged_up_y = i == 1u ? offset : paged_up_y;
+        paged_up_z = i == 2u ? offset : paged_up_z;
+        paged_down_x = i == 3u ? offset : paged_down_x;
+        paged_down_y = i == 4u ? offset : paged_down_y;
+        paged_down_z = i == 5u ? offset : paged_down_z;
     }
-    slot_used[paged_slot(e)] = pg.mode.y;
-    offset = paged_slot_origin(paged_slot(e)) + 1.0 - vec3(nb * BRICK);
-    return 1u;
+    return ok;
 }
 
 // The taps' texel coordinates at u, per axis: component a of tp (tm) is the tap u + h e_a's
@@ -91,19 +195,6 @@ void paged_tap_texels(vec3 u, float h, out vec3 tp, out vec3 tm) {
     tm = paged_texel(paged_uvw(u - vec3(h)), n);
 }
 
-// Whether every tap of the sample at u lies in the segment's brick or a resident neighbour.
-// A tap's brick is never below the sample's above, nor above it below (h > 0), so the unsigned
-// differences are 0 or 1 where it holds.
-bool paged_taps_covered(vec3 u) {
-    vec3 tp;
-    vec3 tm;
-    paged_tap_texels(u, p.shade_h, tp, tm);
-    uvec3 g = paged_grid.xyz;
-    uvec3 b = paged_seg_brick;
-    return all(lessThanEqual(paged_brick_of(tp, g) - b, paged_up_ok))
-        && all(lessThanEqual(b - paged_brick_of(tm, g), paged_down_ok));
-}
-
 // gradient_unit at u (h = p.shade_h) through the segment's slots: the same taps and filter.
 vec3 paged_seg_gradient(vec3 u, float h) {
     vec3 x = paged_texel(paged_uvw(u), vec3(paged_dims.xyz));
@@ -111,8 +202,8 @@ vec3 paged_seg_gradient(vec3 u, float h) {
     vec3 tm;
     paged_tap_texels(u, h, tp, tm);
     uvec3 g = paged_grid.xyz;
-    bvec3 up = notEqual(paged_brick_of(tp, g), paged_seg_brick);
-    bvec3 down = notEqual(paged_brick_of(tm, g), paged_seg_brick);
+    bvec3 up = notEqual(paged_seg_brick_of(tp, g), paged_seg_brick);
+    bvec3 down = notEqual(paged_seg_brick_of(tm, g), paged_seg_brick);
     vec3 o = paged_seg_offset;
     float px = paged_seg_read(vec3(tp.x, x.y, x.z), up.x ? paged_up_x : o);
     float mx = paged_seg_read(vec3(tm.x, x.y, x.z), down.x ? paged_down_x : o);
@@ -125,81 +216,31 @@ vec3 paged_seg_gradient(vec3 u, float h) {
 }
 #endif
 
-// Whether the sample at u (distance t) lies in the segment's brick at its level.
-bool paged_in_brick(vec3 u, float t) {
-    vec3 x = paged_texel(paged_uvw(u), vec3(paged_dims.xyz));
-    return all(equal(paged_brick_of(x, paged_grid.xyz), paged_seg_brick))
-        && t < paged_seg_t_end;
-}
-
-// Whether the sample at u (distance t) belongs to the current segment: in its brick, and its
-// taps in reach.
-bool paged_in_segment(vec3 u, float t) {
-#ifdef PAGED_TAPS
-    return paged_in_brick(u, t) && paged_taps_covered(u);
-#else
-    return paged_in_brick(u, t);
-#endif
-}
-
-// Past the empty (or skipped) segment's brick from sample k (in it): the lattice index where its samples
-// end, found from the brick's faces and checked on the last one skipped (k + 1 where that
-// fails twice: only the sample known in it is skipped).
-uint paged_brick_exit(Ray ray, uint k, uint end) {
-    vec3 n = vec3(paged_dims.xyz);
-    uvec3 b = paged_seg_brick;
-    uvec3 last = paged_grid.xyz - 1u;
-    bvec3 up = greaterThan(ray.dir_unit, vec3(0.0));
-    // Brick b holds texel coordinates [32 b, 32 b + 32) (the outer ones reach past the box,
-    // which the ray's span ends at): in U, u = 2 (x + 0.5) / n - 1.
-    vec3 face_x = vec3(b * BRICK) + mix(vec3(0.0), vec3(float(BRICK)), up);
-    vec3 face = 2.0 * (face_x + 0.5) / n - 1.0;
-    vec3 t_face = (face - ray.eye_unit) / ray.dir_unit;
-    bvec3 open = bvec3(uvec3(equal(ray.dir_unit, vec3(0.0)))
-                       | (uvec3(up) & uvec3(equal(b, last)))
-                       | (uvec3(not(up)) & uvec3(equal(b, uvec3(0u)))));
-    t_face = mix(t_face, vec3(3.0e38), open);
-    float t_exit = min(min(t_face.x, t_face.y), t_face.z);
-    uint past = min(lattice_index(ceil((t_exit - ray.t_enter) / p.step - ray.jitter)), end);
-    for (uint i = 0u; i < 2u && past > k + 1u; i++) {
-        float t = sample_t(ray, past - 1u);
-        if (paged_in_brick(ray.eye_unit + t * ray.dir_unit, t)) {
-            return past;
-        }
-        past--;
-    }
-    return k + 1u;
-}
-
 // The segment of the sample at u (distance t, lattice index k < end) at its level (paged_at):
-// PAGED_SEG_SLOT with the segment set (the sample and its taps in it), PAGED_SEG_EMPTY with
-// paged_skip_to past its brick (empty, or resident and skipped), or PAGED_SEG_GENERAL.
+// PAGED_SEG_SLOT with the segment and its run set (paged_walk), PAGED_SEG_EMPTY with
+// paged_skip_to past what adds nothing (an empty brick, a resident one skipped, or its cells on
+// the ray's way to the brick's exit or its level's end), or PAGED_SEG_GENERAL.
 uint paged_segment(Ray ray, float t, vec3 u, uint k, uint end) {
     vec3 x = paged_texel(paged_uvw(u), vec3(paged_dims.xyz));
     uvec3 g = paged_grid.xyz;
-    uvec3 b = paged_brick_of(x, g);
+    uvec3 b = paged_seg_brick_of(x, g);
     uint e = paged_entry(paged_index(paged_dims.w, g, b));
     paged_seg_brick = b;
-    paged_seg_t_end = paged_level_end();
-    if (e == PAGE_EMPTY || (e & PAGE_SKIP) != 0u) {
-        paged_skip_to = paged_brick_exit(ray, k, end);
+    bool resident = e >= PAGE_FIRST_SLOT;
+    uint cells = resident && (e & PAGE_SKIP) == 0u ? (e >> PAGE_CELL_SHIFT) & 0xffu : 0u;
+    // Samples before the level's end (sample k is at its level by paged_at).
+    uint level_end = max(paged_index_past(ray, paged_level_end(), end), k + 1u);
+    bool run = paged_walk(ray, x, k, level_end, cells);
+    if (e == PAGE_EMPTY || (resident && !run)) {
+        paged_skip_to = paged_run_end;
         return PAGED_SEG_EMPTY;
     }
-    if (e < PAGE_FIRST_SLOT) {
+    if (!resident) {
         return PAGED_SEG_GENERAL;
     }
-    paged_seg_offset = paged_cached_origin + 1.0 - vec3(b * BRICK);
+    paged_seg_offset = paged_cached_origin + float(APRON) - vec3(b * BRICK);
 #ifdef PAGED_TAPS
-    if ((scene_flags & FLAG_EXACT_GRADIENT) != 0u) {
-        return PAGED_SEG_GENERAL;
-    }
-    paged_up_ok = uvec3(paged_neighbour(b.x < g.x - 1u, b + uvec3(1u, 0u, 0u), paged_up_x),
-                        paged_neighbour(b.y < g.y - 1u, b + uvec3(0u, 1u, 0u), paged_up_y),
-                        paged_neighbour(b.z < g.z - 1u, b + uvec3(0u, 0u, 1u), paged_up_z));
-    paged_down_ok = uvec3(paged_neighbour(b.x > 0u, b - uvec3(1u, 0u, 0u), paged_down_x),
-                          paged_neighbour(b.y > 0u, b - uvec3(0u, 1u, 0u), paged_down_y),
-                          paged_neighbour(b.z > 0u, b - uvec3(0u, 0u, 1u), paged_down_z));
-    if (!paged_taps_covered(u)) {
+    if ((scene_flags & FLAG_EXACT_GRADIENT) != 0u || !paged_tap_neighbours()) {
         return PAGED_SEG_GENERAL;
     }
 #endif

@@ -50,7 +50,8 @@ fn straddling_volume() -> Volume {
 /// The GPU budget of a pool of `slots` slots of `bytes` per voxel (tables under 64 KiB).
 fn budget(slots: u32, bytes: u64) -> PoolBudget {
     PoolBudget {
-        gpu_bytes: u64::from(slots) * 34u64.pow(3) * bytes + (64 << 10),
+        gpu_bytes: u64::from(slots) * u64::from(vkvol::render::pool::SLOT).pow(3) * bytes
+            + (64 << 10),
     }
 }
 
@@ -394,7 +395,7 @@ fn a_budget_under_the_coarsest_level_is_refused() {
         .upload_paged(
             pyramid,
             PoolBudget {
-                gpu_bytes: u64::from(MIN_FREE_SLOTS) * 34u64.pow(3),
+                gpu_bytes: u64::from(MIN_FREE_SLOTS) * u64::from(vkvol::render::pool::SLOT).pow(3),
             },
         )
         .expect_err("refused")

@@ -50,7 +50,7 @@ fn shells(dims: [u32; 3]) -> Arc<dyn BrickSource> {
 
 fn budget(slots: u32) -> PoolBudget {
     PoolBudget {
-        gpu_bytes: u64::from(slots) * 34u64.pow(3) + (64 << 10),
+        gpu_bytes: u64::from(slots) * u64::from(vkvol::render::pool::SLOT).pow(3) + (64 << 10),
     }
 }
 
@@ -269,7 +269,7 @@ fn the_coarsest_level_is_never_evicted() {
 fn the_bricks_read_stay_within_the_host_budget() {
     let Some(mut r) = renderer() else { return };
     let source = shells([128, 96, 80]);
-    let brick = 34u64.pow(3);
+    let brick = u64::from(vkvol::render::pool::SLOT).pow(3);
     let options = StreamOptions {
         host_bytes: 3 * brick,
         upload_per_frame: 2,
@@ -323,7 +323,8 @@ impl BrickSource for Stalling {
     fn read_region(&self, region: &Region, out: &mut Voxels) -> vkvol::Result<()> {
         let last = self.levels().len() as u32 - 1;
         if region.level < last {
-            if ((region.origin[0] + 1) / 32) % 2 == 0 {
+            let apron = i64::from(vkvol::render::pool::APRON);
+            if ((region.origin[0] + apron) / 32) % 2 == 0 {
                 let (lock, cond) = &*self.release;
                 let mut go = lock.lock().unwrap();
                 while !*go {

@@ -97,7 +97,8 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
             let source = Arc::new(MemoryPyramid::new(name.clone(), volume.clone()));
             let pages = vkvol::render::pool::PageLayout::new(source.levels())
                 .ok_or_else(|| anyhow::anyhow!("{name}: too many levels to page"))?;
-            let slot = 34u64.pow(3) * source.precision().bytes() as u64;
+            let slot =
+                u64::from(vkvol::render::pool::SLOT).pow(3) * source.precision().bytes() as u64;
             let pixels = u64::from(size) * u64::from(size);
             let budget = PoolBudget {
                 gpu_bytes: u64::from(pages.entries + vkvol::render::MIN_FREE_SLOTS) * slot

@@ -1,5 +1,5 @@
 //! Paged volumes on the GPU (SPEC §8): the brick pool (one 3D texture atlas in the data's own
-//! precision, [`pool::SLOT`]³ texels a slot: a brick and its one-voxel apron), the page tables
+//! precision, [`pool::SLOT`]³ texels a slot: a brick and its two-voxel apron), the page tables
 //! (one storage buffer, every level's bricks one after another, [`pool::PageLayout`]), the
 //! per-ray request words and slot-use stamps the shaders write (`glsl/paging.glsl`), and the
 //! loads: requested bricks read through the [`BrickSource`] on worker threads and copied into
@@ -12,7 +12,8 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use super::pool::{
-    self, PAGE_EMPTY, PAGE_FIRST_SLOT, PAGE_MISSING, PAGE_SKIP, PageLayout, SlotPool,
+    self, PAGE_CELL_SHIFT, PAGE_EMPTY, PAGE_FIRST_SLOT, PAGE_MISSING, PAGE_SKIP, PageLayout,
+    SlotPool,
 };
 use super::{Pass, Renderer, VolumeLayout};
 use crate::error::{Error, Result};
@@ -29,8 +30,9 @@ use crate::volume::bricks::{BrickSource, Precision};
 pub const MIN_FREE_SLOTS: u32 = 16;
 
 /// Slots a pool holds at most: `paged_slot_origin` (`glsl/paging.glsl`) divides slot numbers in
-/// f32, exact below 2^23.
-const MAX_SLOTS: u32 = 1 << 23;
+/// f32, exact below 2^23, and an entry holds the slot + [`PAGE_FIRST_SLOT`] below
+/// [`PAGE_CELL_SHIFT`].
+const MAX_SLOTS: u32 = (1 << PAGE_CELL_SHIFT) - PAGE_FIRST_SLOT;
 
 /// What the machine lends a paged volume on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -166,8 +168,10 @@ pub(super) struct PagedVolume {
     /// unpaged passes do not exist (the paged passes run without their flags).
     ranges_placeholder: Buffer,
     info_placeholder: Image,
-    /// Per brick read, its (min, max) normalized value with the apron.
+    /// Per brick read, its (min, max) normalized value with a one-voxel apron.
     pub(super) ranges: HashMap<u32, [f32; 2]>,
+    /// Per brick read and not empty, its cells' ranges (`paged_load::cell_ranges`).
+    pub(super) cells: HashMap<u32, [[f32; 2]; 8]>,
     /// What decides which bricks are empty now (`None`: none are, as for passes whose gradient
     /// taps read any brick).
     empty_key: Option<super::skipping::MaskKey>,
@@ -363,6 +367,7 @@ impl Renderer {
             ranges_placeholder,
             info_placeholder,
             ranges: HashMap::new(),
+            cells: HashMap::new(),
             empty_key: None,
             skip_key: None,
             pass: 0,
@@ -508,12 +513,18 @@ impl PagedVolume {
         let (Some(key), Some(&range)) = (key, self.ranges.get(&index)) else {
             return false;
         };
-        let grid = super::skipping::BrickGrid {
-            dims: [1, 1, 1],
-            ranges: vec![range],
-            slopes: vec![0.0],
+        empty_ranges(key, &[range]) & 1 != 0
+    }
+
+    /// The bits of brick `index`'s cells that may add something under the rule (skipping
+    /// the brick's samples, [`PAGE_EMPTY`] or [`PAGE_SKIP`]): bit `x + 2 y + 4 z` for cell
+    /// (x, y, z); all where nothing is skipped or its cells are not known.
+    fn cell_bits(&self, index: u32) -> u32 {
+        let key = self.empty_key.as_ref().or(self.skip_key.as_ref());
+        let (Some(key), Some(cells)) = (key, self.cells.get(&index)) else {
+            return 0xff;
         };
-        grid.brick_info(key)[0] == super::skipping::EMPTY
+        !empty_ranges(key, cells) & 0xff
     }
 
     /// The page-table entry brick `index` takes now.
@@ -526,9 +537,10 @@ impl PagedVolume {
             } else {
                 0
             };
+            let cells = self.cell_bits(index) << PAGE_CELL_SHIFT;
             self.slots
                 .slot_of(index)
-                .map_or(PAGE_MISSING, |s| (s + PAGE_FIRST_SLOT) | skip)
+                .map_or(PAGE_MISSING, |s| (s + PAGE_FIRST_SLOT) | cells | skip)
         }
     }
 
@@ -552,6 +564,20 @@ impl PagedVolume {
         }
         Ok(())
     }
+}
+
+/// Bit i set where `ranges[i]` adds nothing under `key` (the unpaged skipping's rule).
+fn empty_ranges(key: &super::skipping::MaskKey, ranges: &[[f32; 2]]) -> u32 {
+    let grid = super::skipping::BrickGrid {
+        dims: [ranges.len() as u32, 1, 1],
+        ranges: ranges.to_vec(),
+        slopes: vec![0.0; ranges.len()],
+    };
+    grid.brick_info(key)
+        .iter()
+        .enumerate()
+        .filter(|(_, info)| **info == super::skipping::EMPTY)
+        .fold(0, |bits, (i, _)| bits | 1 << i)
 }
 
 /// The module-name layout of the paged passes.

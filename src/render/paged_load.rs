@@ -64,6 +64,8 @@ impl PagedVolume {
                 self.entries[index as usize] = PAGE_EMPTY;
                 changed.push(index);
             } else {
+                self.cells
+                    .insert(index, cell_ranges(&voxels, self.source.precision()));
                 wanted.push(index);
                 data.insert(index, voxels);
             }
@@ -127,7 +129,7 @@ impl PagedVolume {
 }
 
 /// Reads the slots' boxes of `bricks` through `source` on worker threads: per brick its index,
-/// its voxels and their (min, max) normalized value.
+/// its voxels and the (min, max) normalized value of the brick with a one-voxel apron.
 fn read_bricks(
     source: &dyn BrickSource,
     pages: &PageLayout,
@@ -161,26 +163,70 @@ fn read_bricks(
 }
 
 /// Reads the slot's box of brick `index` (a page-table index) through `source`: its voxels and
-/// their (min, max) normalized value.
+/// the (min, max) normalized value of the brick with a one-voxel apron (the voxels the samples
+/// given to it read; the outer apron is for gradient taps).
 pub(super) fn read_brick(
     source: &dyn BrickSource,
     pages: &PageLayout,
     index: u32,
 ) -> Result<(u32, Voxels, [f32; 2])> {
-    let scale = match source.precision() {
-        Precision::U8 => 1.0 / 255.0,
-        Precision::U16 => 1.0 / 65535.0,
-    };
+    let scale = scale_of(source.precision());
     let region = pages
         .region(index)
         .ok_or_else(|| Error::volume(source.name(), format!("no brick {index} to page")))?;
     let mut voxels = source.precision().buffer(0);
     source.read_region(&region, &mut voxels)?;
-    let (lo, hi) = match &voxels {
-        Voxels::U8(v) => min_max(v.iter().map(|&x| u32::from(x))),
-        Voxels::U16(v) => min_max(v.iter().map(|&x| u32::from(x))),
-    };
-    Ok((index, voxels, [lo as f32 * scale, hi as f32 * scale]))
+    // The brick with a one-voxel apron: the voxels a sample given to it reads (its taps).
+    let inner = [pool::APRON as usize - 1; 3];
+    let side = (pool::BRICK + 2) as usize;
+    let range = box_range(&voxels, inner, [side; 3], scale);
+    Ok((index, voxels, range))
+}
+
+/// The scale from a voxel of `precision` to its normalized value.
+fn scale_of(precision: Precision) -> f32 {
+    match precision {
+        Precision::U8 => 1.0 / 255.0,
+        Precision::U16 => 1.0 / 65535.0,
+    }
+}
+
+/// The (min, max) normalized value over the box from `origin`, `size` texels a side, of a slot's
+/// voxels (`pool::SLOT`^3, x fastest), `scale` the normalized value of 1.
+fn box_range(voxels: &Voxels, origin: [usize; 3], size: [usize; 3], scale: f32) -> [f32; 2] {
+    let slot = pool::SLOT as usize;
+    let mut lo = u32::MAX;
+    let mut hi = 0u32;
+    for z in origin[2]..origin[2] + size[2] {
+        for y in origin[1]..origin[1] + size[1] {
+            let at = origin[0] + slot * (y + slot * z);
+            let row = at..at + size[0];
+            let (l, h) = match voxels {
+                Voxels::U8(v) => min_max(v[row].iter().map(|&x| u32::from(x))),
+                Voxels::U16(v) => min_max(v[row].iter().map(|&x| u32::from(x))),
+            };
+            lo = lo.min(l);
+            hi = hi.max(h);
+        }
+    }
+    [lo as f32 * scale, hi as f32 * scale]
+}
+
+/// Per cell of a brick (bit `x + 2 y + 4 z`, [`pool::CELL`]^3 voxels), the (min, max)
+/// normalized value of its voxels with a one-voxel apron, from the slot's voxels: what the
+/// march's samples given to the cell read.
+pub(super) fn cell_ranges(voxels: &Voxels, precision: Precision) -> [[f32; 2]; 8] {
+    let scale = scale_of(precision);
+    let (cell, apron) = (pool::CELL as usize, pool::APRON as usize);
+    std::array::from_fn(|i| {
+        let c = [i & 1, (i >> 1) & 1, i >> 2];
+        box_range(
+            voxels,
+            c.map(|c| c * cell + apron - 1),
+            [cell + 2; 3],
+            scale,
+        )
+    })
 }
 
 fn min_max(values: impl Iterator<Item = u32>) -> (u32, u32) {

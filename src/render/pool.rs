@@ -7,8 +7,14 @@ use crate::volume::bricks::Region;
 
 /// Interior voxels per brick side.
 pub const BRICK: u32 = 32;
-/// Texels per slot side: the brick and a one-voxel apron on each side.
-pub const SLOT: u32 = BRICK + 2;
+/// Voxels of apron on each side of a slot: two, so that the march's segments and their
+/// gradient taps stay in one slot (`glsl/paging_march.glsl`).
+pub const APRON: u32 = 2;
+/// Texels per slot side: the brick and its apron on each side.
+pub const SLOT: u32 = BRICK + 2 * APRON;
+/// Voxels per cell side: a brick's eighth, the unpaged skipping's brick, judged on its own for
+/// the march to skip (a resident entry's [`PAGE_CELL_SHIFT`] bits).
+pub const CELL: u32 = BRICK / 2;
 /// Levels the paging parameters hold at most (`MAX_LEVELS` in `glsl/paging.glsl`): a level-0
 /// side of 2^20 voxels.
 pub const MAX_LEVELS: usize = 16;
@@ -21,6 +27,9 @@ pub const PAGE_FIRST_SLOT: u32 = 2;
 /// With a slot's entry: no sample in the brick adds anything, but gradient taps from the
 /// bricks beside it read its voxels (the march skips its samples; its slot stays).
 pub const PAGE_SKIP: u32 = 0x8000_0000;
+/// With a slot's entry, from this bit on: bit `x + 2 y + 4 z` set where cell (x, y, z) of the
+/// brick may add something (the march skips the others). The slot number sits below.
+pub const PAGE_CELL_SHIFT: u32 = 23;
 
 /// One level's place in the page tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,12 +91,12 @@ impl PageLayout {
     }
 
     /// The box a slot holds for page-table index `index`: the brick and its apron, from voxel
-    /// `32 b - 1` (clamped to the level's edge by the source's read).
+    /// `32 b - 2` (clamped to the level's edge by the source's read).
     pub fn region(&self, index: u32) -> Option<Region> {
         let (level, b) = self.brick(index)?;
         Some(Region {
             level,
-            origin: b.map(|v| i64::from(v) * i64::from(BRICK) - 1),
+            origin: b.map(|v| i64::from(v) * i64::from(BRICK) - i64::from(APRON)),
             size: [SLOT; 3],
         })
     }
@@ -235,7 +244,7 @@ mod tests {
         assert_eq!(layout.brick(4), Some((0, [1, 1, 0])));
         assert_eq!(layout.brick(9), None);
         let r = layout.region(4).unwrap();
-        assert_eq!((r.level, r.origin, r.size), (0, [31, 31, -1], [34; 3]));
+        assert_eq!((r.level, r.origin, r.size), (0, [30, 30, -2], [36; 3]));
         assert_eq!(layout.level_indices(1), 6..8);
     }
 
