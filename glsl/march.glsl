@@ -79,7 +79,8 @@ uint march(Ray ray, Span span, inout uint k) {
                 k = paged_skip_to;
                 continue;
             }
-            // The run, from its first sample on, read with the slot's offset alone.
+            // The run, from its first sample on, read with the slot's offset alone (with the
+            // cells between that add nothing: one segment a brick).
             k = paged_run_start;
             uint run_end = paged_run_end;
 #if defined(MARCH_CLEAR)
@@ -114,6 +115,8 @@ uint march(Ray ray, Span span, inout uint k) {
                 }
             }
 #endif
+            // Past the brick's cells after the run, which add nothing.
+            k = ended ? k : paged_skip_to;
         }
         if (!general) {
             break;

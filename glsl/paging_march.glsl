@@ -18,16 +18,17 @@
 // the slot, and they are in its cell's one-voxel apron, over which the host judged the cell
 // (src/render/paged_load.rs). A sample no segment can take (a missing brick, gradient taps out
 // of reach) is read the general way (paged_trilinear), alone.
-const uint PAGED_SEG_SLOT = 0u;     // a resident brick: a run of samples from paged_run_start
+const uint PAGED_SEG_SLOT = 0u;     // a resident brick: a run of samples, then paged_skip_to
 const uint PAGED_SEG_EMPTY = 1u;    // nothing to read: skip to paged_skip_to
 const uint PAGED_SEG_GENERAL = 2u;  // read this sample the general way
 // The segment's brick (at the current sample's level), the offset from the level's texel
-// coordinate to the atlas's, and its run of lattice samples [paged_run_start, paged_run_end).
+// coordinate to the atlas's, and its run of lattice samples [paged_run_start, paged_run_end)
+// (those after it up to paged_skip_to add nothing).
 uvec3 paged_seg_brick = uvec3(0u);
 vec3 paged_seg_offset = vec3(0.0);
 uint paged_run_start = 0u;
 uint paged_run_end = 0u;
-// Past a brick or cells that add nothing: the lattice index their samples end at.
+// Past the brick (or where its level ends): the lattice index its samples end at.
 uint paged_skip_to = 0u;
 
 // Where the current sample's level ends along the ray: the distance from which SPEC 8's rule
@@ -70,11 +71,12 @@ float paged_seg_density(vec3 u) {
 }
 
 // The walk through brick paged_seg_brick's cells from sample k (texel coordinate x), whose
-// bits `cells` say which may add something: the run of samples [paged_run_start, paged_run_end)
-// from the first such cell to the next that adds nothing, the brick's exit or `end`, whichever
-// comes first; false (paged_run_end past the brick, or at `end`) where no cell on the way may
-// add anything. Sample k is in its own cell however its distance rounds; the run ends are
-// found from the cells' faces (a 3D DDA of at most four cells).
+// bits `cells` say which may add something: the run of samples [paged_run_start,
+// paged_run_end) from the first such cell on the ray's way to the last (the cells between are
+// read: one segment a brick), and paged_skip_to past the brick's exit or at `end`, whichever
+// comes first; false where no cell on the way may add anything. Sample k is in its own cell
+// however its distance rounds; the other ends are found from the cells' faces (a 3D DDA of at
+// most four cells).
 bool paged_walk(Ray ray, vec3 x, uint k, uint end, uint cells) {
     vec3 n = vec3(paged_dims.xyz);
     uvec3 last = 2u * paged_grid.xyz - 1u;
@@ -92,23 +94,22 @@ bool paged_walk(Ray ray, vec3 x, uint k, uint end, uint cells) {
     // From one face to the next: 32 / n in U.
     vec3 dt = 2.0 * float(CELL) / (n * abs(ray.dir_unit));
     uvec3 local = c & 1u;
+    // Samples before `seen` are given to the cells walked so far.
+    uint seen = k;
     paged_run_start = k;
-    uint run_end = k;
+    paged_run_end = k;
     bool run = false;
     for (uint i = 0u; i < 4u; i++) {
         float cell_end = min(min(t_next.x, t_next.y), t_next.z);
-        uint past = max(paged_index_past(ray, cell_end, end), min(k + 1u, end));
+        uint past = max(paged_index_past(ray, cell_end, end), k + 1u);
         // A cell the ray only grazes between two samples holds none of them.
-        if (past > run_end) {
-            bool adds = ((cells >> (local.x + 2u * local.y + 4u * local.z)) & 1u) != 0u;
-            if (run && !adds) {
-                break;  // the run ends where the next cell that adds nothing begins
+        if (past > seen) {
+            if (((cells >> (local.x + 2u * local.y + 4u * local.z)) & 1u) != 0u) {
+                paged_run_start = run ? paged_run_start : seen;
+                paged_run_end = past;
+                run = true;
             }
-            if (!adds) {
-                paged_run_start = past;
-            }
-            run = run || adds;
-            run_end = past;
+            seen = past;
         }
         // Into the next cell through the face(s) the ray meets first; out of the brick where
         // that face is the brick's.
@@ -120,7 +121,7 @@ bool paged_walk(Ray ray, vec3 x, uint k, uint end, uint cells) {
         local ^= crossed;
         t_next += mix(vec3(0.0), dt, cross);
     }
-    paged_run_end = run_end;
+    paged_skip_to = seen;
     return run;
 }
 
@@ -232,7 +233,6 @@ uint paged_segment(Ray ray, float t, vec3 u, uint k, uint end) {
     uint level_end = max(paged_index_past(ray, paged_level_end(), end), k + 1u);
     bool run = paged_walk(ray, x, k, level_end, cells);
     if (e == PAGE_EMPTY || (resident && !run)) {
-        paged_skip_to = paged_run_end;
         return PAGED_SEG_EMPTY;
     }
     if (!resident) {

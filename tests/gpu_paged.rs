@@ -57,10 +57,7 @@ fn budget(slots: u32, bytes: u64) -> PoolBudget {
 
 /// The unpaged image of `volume` in a plain 3D texture (the paged pool's filter).
 fn unpaged(r: &mut Renderer, scene: &Scene, volume: &Volume) -> Frame {
-    r.set_volume_layout(Some(VolumeLayout::Texture3D));
-    r.upload_volume(volume).expect("upload");
-    let out = r.render(scene, OutputFormat::Rgba32f).expect("render");
-    r.set_volume_layout(None);
+    let out = unpaged_rendered(r, scene, volume);
     assert_validation_silent(r.device());
     out.frame
 }
@@ -512,4 +509,70 @@ fn the_unpaged_renderer_refuses_other_levels() {
         .to_string();
     assert!(err.contains("render.lod"), "{err}");
     assert_validation_silent(r.device());
+}
+
+/// Skipping the 16³ cells of resident bricks that add nothing (the page entries' cell bits)
+/// changes no image: every mode with every brick resident, cells skipped against whole bricks
+/// only, bit for bit (the bricks sit in the same slots), with fewer samples where some cell is
+/// skipped. Iso's unpaged march walks every 16³ brick too: there the paged march takes about
+/// the unpaged samples (their faces lie half a texel apart, so a few samples at the faces fall
+/// the other way).
+#[test]
+fn skipping_cells_inside_bricks_changes_no_image() {
+    let volume = straddling_volume();
+    let Some(mut r) = renderer() else { return };
+    let tf = format!(", {BANDED_TF}");
+    for (name, render, tf) in [
+        ("dvr", r#""step": 0.01"#, tf.as_str()),
+        ("shaded", r#""step": 0.01, "shading": {}"#, tf.as_str()),
+        (
+            "mip",
+            r#""mode": "mip", "step": 0.01, "threshold": 0.2"#,
+            "",
+        ),
+        (
+            "iso",
+            r#""mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45"#,
+            "",
+        ),
+    ] {
+        let s = scene(&format!(r#""render": {{{render}}}{tf}"#));
+        let plain = unpaged_rendered(&mut r, &s, &volume);
+        let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
+        paged(&mut r, &s, source, 200, EXACT);
+        let [cells, bricks] = [true, false].map(|on| {
+            r.set_paged_cell_skipping(on).expect("cell skipping");
+            let out = r
+                .render_paged(&s, OutputFormat::Rgba32f, EXACT)
+                .expect("paged render");
+            assert_eq!(out.passes, 1, "{name}: not resident");
+            out
+        });
+        let d = max_diff(&cells.rendered.frame, &bricks.rendered.frame);
+        eprintln!(
+            "{name}: cells skipped {} samples, whole bricks only {}, unpaged {}, max diff {d:e}",
+            cells.rendered.samples, bricks.rendered.samples, plain.samples
+        );
+        assert!(drew(&cells.rendered.frame), "{name}: nothing drawn");
+        assert_eq!(d, 0.0, "{name}: skipping cells changed the image");
+        assert!(
+            cells.rendered.samples < bricks.rendered.samples,
+            "{name}: no cell was skipped"
+        );
+        if name == "iso" {
+            let (a, b) = (cells.rendered.samples as f64, plain.samples as f64);
+            assert!((a - b).abs() <= 0.05 * b, "iso: {a} samples, unpaged {b}");
+        }
+        r.set_paged_cell_skipping(true).expect("cell skipping");
+    }
+    assert_validation_silent(r.device());
+}
+
+/// The unpaged render of `volume` in a plain 3D texture, with its sample count.
+fn unpaged_rendered(r: &mut Renderer, scene: &Scene, volume: &Volume) -> vkvol::render::Rendered {
+    r.set_volume_layout(Some(VolumeLayout::Texture3D));
+    r.upload_volume(volume).expect("upload");
+    let out = r.render(scene, OutputFormat::Rgba32f).expect("render");
+    r.set_volume_layout(None);
+    out
 }

@@ -178,6 +178,9 @@ pub(super) struct PagedVolume {
     /// For passes with gradient taps, what decides which resident bricks the march skips
     /// ([`PAGE_SKIP`]: their voxels stay for the taps of the bricks beside them).
     skip_key: Option<super::skipping::MaskKey>,
+    /// Whether the march skips a resident brick's 16^3 cells that add nothing (else only whole
+    /// bricks): [`Renderer::set_paged_cell_skipping`].
+    cell_skipping: bool,
     /// The pass counter the slot-use stamps compare against.
     pub(super) pass: u32,
     pub(super) dims: [u32; 3],
@@ -370,6 +373,7 @@ impl Renderer {
             cells: HashMap::new(),
             empty_key: None,
             skip_key: None,
+            cell_skipping: true,
             pass: 0,
             stats: PagedStats {
                 slots,
@@ -460,6 +464,23 @@ impl Renderer {
         Ok(())
     }
 
+    /// Whether the paged march skips the 16³ cells of a resident brick that add nothing (the
+    /// default), or only whole bricks: the image is the same (tests and measurements compare
+    /// the two). Without a paged volume, nothing to do.
+    ///
+    /// # Errors
+    /// When the page tables cannot be written.
+    pub fn set_paged_cell_skipping(&mut self, on: bool) -> Result<()> {
+        let Some(paged) = self.paged.as_mut() else {
+            return Ok(());
+        };
+        if paged.cell_skipping != on {
+            paged.cell_skipping = on;
+            paged.rewrite_known()?;
+        }
+        Ok(())
+    }
+
     /// The paged volume's counts, if one is uploaded.
     pub fn paged_stats(&self) -> Option<&PagedStats> {
         self.paged.as_ref().map(|p| &p.stats)
@@ -496,6 +517,11 @@ impl PagedVolume {
         }
         self.empty_key = empty;
         self.skip_key = skip;
+        self.rewrite_known()
+    }
+
+    /// Writes the entries of every brick read again, under the current rule.
+    fn rewrite_known(&mut self) -> Result<()> {
         let known: Vec<u32> = self.ranges.keys().copied().collect();
         for &i in &known {
             self.entries[i as usize] = self.entry(i);
@@ -521,7 +547,8 @@ impl PagedVolume {
     /// (x, y, z); all where nothing is skipped or its cells are not known.
     fn cell_bits(&self, index: u32) -> u32 {
         let key = self.empty_key.as_ref().or(self.skip_key.as_ref());
-        let (Some(key), Some(cells)) = (key, self.cells.get(&index)) else {
+        let (Some(key), Some(cells), true) = (key, self.cells.get(&index), self.cell_skipping)
+        else {
             return 0xff;
         };
         !empty_ranges(key, cells) & 0xff
