@@ -186,6 +186,35 @@ fn paged_shaded_dvr_equals_unpaged() {
     check_equal("paged_dvr_shaded", &s, &straddling_volume(), SMALL_POOL);
 }
 
+/// Gradient taps 3.2 texels out (h = 0.05 over 128 voxels), past the slot's apron: the segments
+/// read them through the face neighbours' slots (or, where one is missing, the general way),
+/// in the small pool and with every brick resident.
+#[test]
+fn paged_shaded_dvr_with_far_taps_equals_unpaged() {
+    let s = scene(&format!(
+        r#""render": {{"step": 0.01, "shading": {{"gradient_h": 0.05}}}}, {BANDED_TF}"#
+    ));
+    let volume = straddling_volume();
+    check_equal("paged_dvr_far_taps", &s, &volume, SMALL_POOL);
+    let Some(mut r) = renderer() else { return };
+    let want = unpaged(&mut r, &s, &volume);
+    let source = Arc::new(MemoryPyramid::new("far taps", Arc::new(volume)));
+    paged(&mut r, &s, source, 200, EXACT);
+    let got = r
+        .render_paged(&s, OutputFormat::Rgba32f, EXACT)
+        .expect("paged render");
+    assert_eq!(got.passes, 1, "not resident");
+    let d = max_diff(&got.rendered.frame, &want);
+    let n = differing(&got.rendered.frame, &want);
+    eprintln!("far taps, every brick resident: max diff {d:.2e}, {n} pixels differ");
+    let pixels = want.pixels.len();
+    assert!(
+        d <= 2.0 / 255.0 && n * 200 <= pixels,
+        "far taps: {d}, {n} pixels"
+    );
+    assert_validation_silent(r.device());
+}
+
 #[test]
 fn paged_mip_equals_unpaged() {
     let s = scene(r#""render": {"mode": "mip", "step": 0.01, "threshold": 0.2}"#);
