@@ -490,8 +490,9 @@ uint adaptive_stride(vec2 info, uint n, float transmittance, inout float spent) 
 // test: those up to the next empty brick, looking at most RUN_BRICKS non-empty bricks ahead (the
 // whole span without skipping). A brick adds nothing when the mask says so, or (MIP) when its
 // maximum density cannot beat `floor_d`, the ray's running maximum (-1 for other passes). With
-// adaptive steps a run is one brick and `stride` its step in lattice steps (else 1), chosen for
-// the ray's transmittance on entering it and its error budget spent so far (`spent`). Skipped samples would add exactly nothing, so the
+// adaptive steps a run is one brick (per-region steps: the bricks of one stride) and `stride`
+// its step in lattice steps (else 1), chosen for the ray's transmittance on entering it and its
+// error budget spent so far (`spent`). Skipped samples would add exactly nothing, so the
 // image does not change. While k < span.end the result is > k, so a caller's loop always
 // advances; it never exceeds span.end. A run spans at most `max_bricks` non-empty bricks.
 uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittance,
@@ -535,7 +536,15 @@ uint next_run(Ray ray, inout uint k, Span span, float floor_d, float transmittan
             } else {
                 run_bricks++;
                 if (adaptive) {
-                    stride = adaptive_stride(info.xy, past - run_end, transmittance, spent);
+                    uint m = adaptive_stride(info.xy, past - run_end, transmittance, spent);
+                    // Per-region steps (max_bricks > 1): a run of the longest stride goes on
+                    // through the bricks that take it at the transmittance on entering the
+                    // run (it only falls, so each would take it on its own too); any other
+                    // stride is a run of one brick, judged at its own entry.
+                    if (run_bricks > 1u && (m != MAX_STRIDE || stride != MAX_STRIDE)) {
+                        break;
+                    }
+                    stride = m;
                 }
                 if (run_bricks >= max_bricks) {
                     return past;

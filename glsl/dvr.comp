@@ -166,9 +166,8 @@ bool march_visit_general(uint k, float t, vec3 u, float d, uint len) {
 #define MARCH_VISIT_GENERAL march_visit_general
 #endif
 
-#ifndef ADAPTIVE
+// Adaptive builds too: a clear sample adds nothing whatever it stands for.
 #define MARCH_CLEAR 1
-#endif
 #include "march.glsl"
 
 void main() {

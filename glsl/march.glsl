@@ -38,6 +38,12 @@
 #ifndef MARCH_VISIBLE
 #define MARCH_VISIBLE false
 #endif
+// Lattice steps between a run's samples: its stride under ADAPTIVE (next_run), else 1.
+#ifdef ADAPTIVE
+#define MARCH_STRIDE stride
+#else
+#define MARCH_STRIDE 1u
+#endif
 #ifndef MARCH_CLEAR_MARGIN
 #define MARCH_CLEAR_MARGIN 0.0
 #endif
@@ -160,8 +166,10 @@ uint march(Ray ray, Span span, inout uint k) {
     float spent = 0.0;
     bool ended = false;
 #ifdef ADAPTIVE
-    // A run is one brick: its stride is chosen for it.
-    const uint run_bricks = 1u;
+    // A run is one brick, its stride chosen for it; per-region steps run on through the bricks
+    // of the same stride (next_run), which saves the walk's setup per brick (lavapipe: Engine's
+    // preset at integral_error 1/255, ...).
+    uint run_bricks = (scene_flags & FLAG_REGIONS) != 0u ? RUN_BRICKS : 1u;
 #elif defined(PASS_RUN_BRICKS)
     const uint run_bricks = PASS_RUN_BRICKS;
 #else
@@ -173,6 +181,8 @@ uint march(Ray ray, Span span, inout uint k) {
         uint run_end = next_run(ray, k, span, march_floor(), march_transmittance(), run_bricks,
                                 spent, stride);
 #if defined(MARCH_CLEAR)
+        // S: the lattice steps between samples (the brick's stride under ADAPTIVE; the last
+        // sample of a run stands for what is left of it).
         while (k < run_end) {
             float t;
             vec3 u;
@@ -182,13 +192,13 @@ uint march(Ray ray, Span span, inout uint k) {
                 u = ray.eye_unit + t * ray.dir_unit;
                 d = MARCH_VISIBLE ? density(u) : MARCH_DENSITY(u);
                 samples++;
-                k++;
+                k += MARCH_STRIDE;
             } while (k < run_end && (scene_flags & FLAG_CLEAR) != 0u && subgroup_all(d <= p.clear_below
                                      - (MARCH_VISIBLE ? MARCH_CLEAR_MARGIN : 0.0)));
             if (MARCH_VISIBLE) {
                 // From the sample the lanes stopped at (read again: not counted again), the
                 // dearer read, for as long as some lane's sample adds something.
-                k--;
+                k -= MARCH_STRIDE;
                 bool again = true;
                 do {
                     t = sample_t(ray, k);
@@ -196,11 +206,11 @@ uint march(Ray ray, Span span, inout uint k) {
                     d = MARCH_DENSITY(u);
                     samples += again ? 0u : 1u;
                     again = false;
-                    if (march_visit(k, t, u, d, 1u)) {
+                    if (march_visit(k, t, u, d, min(MARCH_STRIDE, run_end - k))) {
                         ended = true;
                         break;
                     }
-                    k++;
+                    k += MARCH_STRIDE;
                 } while (k < run_end && ((scene_flags & FLAG_CLEAR) == 0u
                                          || !subgroup_all(d <= p.clear_below)));
                 if (ended) {
@@ -208,8 +218,9 @@ uint march(Ray ray, Span span, inout uint k) {
                 }
                 continue;
             }
-            if (march_visit(k - 1u, t, u, d, 1u)) {
-                k--;
+            uint last = k - MARCH_STRIDE;
+            if (march_visit(last, t, u, d, min(MARCH_STRIDE, run_end - last))) {
+                k = last;
                 ended = true;
                 break;
             }
@@ -230,6 +241,11 @@ uint march(Ray ray, Span span, inout uint k) {
                 break;
             }
         }
+#endif
+#ifdef ADAPTIVE
+        // The next run starts where this one ends, not where the stride overshot it: the
+        // last sample stood for the lattice steps up to run_end only.
+        k = ended ? k : min(k, run_end);
 #endif
     }
     return samples;

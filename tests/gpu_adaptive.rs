@@ -59,6 +59,9 @@ fn scenes() -> Vec<(&'static str, Scene)> {
             "sphere_faint_clip",
             sphere(r#"}, "clip": {"enabled": true, "plane": [0.2, 0.1, 1.0, -0.2]"#),
         ),
+        // The threshold cuts the TF where it is not 0: steps across it jump (their bound
+        // carries the contribution just above it).
+        ("sphere_faint_threshold", sphere(r#", "threshold": 0.5"#)),
         (
             "sphere_faint_shaded",
             sphere(

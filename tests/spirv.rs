@@ -105,7 +105,7 @@ fn every_pass_reads_its_flags_as_a_specialization_constant() {
     assert!(checked >= 8, "only {checked} pass modules found");
 }
 
-/// The DVR passes on the lattice vote across the subgroup (`build.rs` makes the vote from the
+/// The DVR passes (on the lattice and adaptive) vote across the subgroup (`build.rs` makes the vote from the
 /// calls of `subgroup_all`), declaring the capabilities it needs; the other passes do not vote.
 /// `without_votes`, the module for a device without votes, has neither vote nor capability, and
 /// spirv-val accepts it (where spirv-tools is installed, as CI installs it).
@@ -136,7 +136,8 @@ fn the_lattice_dvr_passes_vote_and_the_module_without_votes_is_valid() {
         let words = ash::util::read_spv(&mut std::io::Cursor::new(bytes)).expect(name);
         let (calls, capable) = votes(&words);
         let dvr = name.starts_with("dvr-") || name.starts_with("dvr.");
-        let expected = dvr && !name.contains("adaptive");
+        // Adaptive DVR votes too: its runs read on through clear samples as the lattice's.
+        let expected = dvr;
         assert_eq!(calls > 0, expected, "{name}: {calls} votes");
         assert_eq!(capable, expected, "{name}: the vote capability");
         if !expected {

@@ -269,6 +269,25 @@ impl MaskKey {
 }
 
 impl MaskKey {
+    /// The largest contribution (premultiplied, each output channel, and alpha, for one
+    /// lattice step) a sample just above the threshold can make: what a step that crosses the
+    /// threshold can jump by. LUT(d) at `x = d N - 0.5` interpolates entries `floor(x)` and
+    /// `floor(x) + 1`; one more entry on each side covers a sampler's rounding of `x`.
+    fn threshold_jump(&self) -> f64 {
+        let n = LUT_SIZE as f64;
+        let at = (self.threshold * n - 0.5).clamp(0.0, n - 1.0).floor() as usize;
+        let entries = &self.rgba[at.saturating_sub(1)..(at + 3).min(self.rgba.len())];
+        entries
+            .iter()
+            .map(|e| {
+                let a = self.corrected(e[3]);
+                (0..3).fold(a, |q, i| {
+                    q.max((e[i] * self.lit.hi[i] + self.lit.add[i]) * a * self.out_scale[i])
+                })
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// The steepest rise of a contribution per unit of density between the LUT entries
     /// `entries` (consecutive, `1 / N` apart): between two entries colour and opacity are both
     /// linear, so their product rises by at most `|dc| a_max + c_max |da|` per entry.
@@ -418,6 +437,7 @@ impl BrickGrid {
         let density = window_map(key.window);
         // A density step of the field per texel of travel, in density units.
         let density_per_value = f64::from((1.0 / (key.window[1] - key.window[0])) as f32);
+        let threshold_jump = key.threshold_jump();
         self.ranges
             .iter()
             .zip(&self.slopes)
@@ -430,13 +450,15 @@ impl BrickGrid {
                 let d_low = density(v_min);
                 let may_vanish = d_low <= key.threshold;
                 let d_min = d_low.max(key.threshold);
-                // Crossing the threshold is a jump, and lighting follows the normals: then only
-                // the variation bounds a step.
-                let per_step = |lut_slope: f64| -> f32 {
-                    if may_vanish || key.lit_by_normals || key.alpha_to_zero {
+                // Lighting follows the normals, which the grid does not bound: then only the
+                // variation bounds a step. Crossing the threshold is a jump of at most the
+                // contribution just above it (`jump`), added to each step's change.
+                let per_step = |lut_slope: f64, jump: f64| -> f32 {
+                    if key.lit_by_normals || key.alpha_to_zero {
                         return UNBOUNDED as f32;
                     }
-                    let s = lut_slope * f64::from(slope) * density_per_value * key.texels_per_step;
+                    let s = lut_slope * f64::from(slope) * density_per_value * key.texels_per_step
+                        + if may_vanish { jump } else { 0.0 };
                     s.min(UNBOUNDED) as f32
                 };
                 let only_threshold = matches!(key.pass, Pass::Mip | Pass::Iso | Pass::Ceiling);
@@ -451,7 +473,8 @@ impl BrickGrid {
                     let rise = if d_max > d_min { rise } else { 0.0 };
                     return [
                         key.variation([d_min; 3], [d_max; 3], [d_min, d_max], may_vanish),
-                        per_step(rise),
+                        // (not bounded at the threshold: gray's jump is left unbounded)
+                        per_step(rise, UNBOUNDED),
                     ];
                 }
                 // LUT(d) interpolates entries floor(x) and floor(x) + 1 at x = d N - 0.5; one
@@ -479,7 +502,7 @@ impl BrickGrid {
                         ],
                         may_vanish,
                     ),
-                    per_step(key.lut_slope(entries)),
+                    per_step(key.lut_slope(entries), threshold_jump),
                 ]
             })
             .collect()
@@ -596,6 +619,41 @@ mod tests {
         scene.render.threshold = 0.0;
         scene.transfer_function = TransferFunction::default();
         assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 0, 0]);
+    }
+
+    #[test]
+    fn a_step_across_the_threshold_is_bounded_by_the_contribution_just_above_it() {
+        // One brick straddling the threshold 0.5, neighbouring voxels 0.1 apart.
+        let grid = BrickGrid {
+            dims: [1, 1, 1],
+            ranges: vec![[0.3, 0.9]],
+            slopes: vec![0.1],
+        };
+        let mut scene = Scene::builtin_default();
+        scene.render.adaptive_error = 1.0 / 255.0;
+        scene.render.threshold = 0.5;
+        // Transparent up to the threshold: crossing it jumps by (almost) nothing, and the
+        // slope bounds the step.
+        scene.transfer_function = opaque_above_half();
+        let k = key(&scene, Pass::Dvr);
+        let smooth = grid.brick_info(&k)[0][1];
+        assert!(k.threshold_jump() < 0.02, "{}", k.threshold_jump());
+        assert!(smooth > 0.0 && f64::from(smooth) < UNBOUNDED, "{smooth}");
+        // The identity ramp is half opaque at the threshold: a step across it may jump by
+        // that much, on top of the slope.
+        scene.transfer_function = TransferFunction::default();
+        let k = key(&scene, Pass::Dvr);
+        let jump = k.threshold_jump();
+        assert!(jump >= k.corrected(0.49), "{jump}");
+        assert!(
+            f64::from(grid.brick_info(&k)[0][1]) >= jump,
+            "{:?}",
+            grid.brick_info(&k)
+        );
+        // Under lighting the normals are not bounded: still only the variation.
+        scene.render.shading = Some(Default::default());
+        let lit = grid.brick_info(&key(&scene, Pass::Dvr))[0][1];
+        assert_eq!(f64::from(lit), UNBOUNDED);
     }
 
     #[test]

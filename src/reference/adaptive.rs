@@ -5,7 +5,9 @@
 //! `glsl/common.glsl` has the bound; `policy::skipping` builds the bricks' variation and slope);
 //! each sample's opacity is corrected for the lattice steps it stands for (the last of a brick
 //! may stand for fewer than m). Lattice indices are assigned to bricks by the sample's position,
-//! as the shader does in f32.
+//! as the shader does in f32. Per-region steps (SPEC §3c) at the longest stride run on through
+//! the bricks that take it, as the shader's `next_run` does (the samples keep their stride
+//! across the faces; the strides are those of one brick at a time).
 
 use glam::DVec3;
 
@@ -23,6 +25,9 @@ fn per_step(info: [f32; 2], m: u64) -> f64 {
 
 /// The longest stride an adaptive sample may take, in lattice steps (as the shader).
 const MAX_STRIDE: u64 = 8;
+
+/// The most non-empty bricks one run of per-region steps spans (the shader's `RUN_BRICKS`).
+const RUN_BRICKS: u32 = 64;
 
 /// The grid and the per-brick info an adaptive render walks.
 pub(super) struct Bricks {
@@ -98,6 +103,7 @@ impl Reference<'_> {
         let mut spent = 0.0;
         let mut k = first;
         let mut samples = 0;
+        let regions = steps::regions(self.scene);
         while k < end {
             let (b, brick_end) = self.brick_at(bricks, ray, self.lattice_t(ray, k));
             let past = self
@@ -110,6 +116,23 @@ impl Reference<'_> {
                 continue;
             }
             let m = self.stride(info, past - k, 1.0 - alpha, &mut spent);
+            // Per-region steps at the longest stride run on through the bricks that take it
+            // at the transmittance on entering the run (as `next_run`).
+            let mut past = past;
+            let mut run = 1;
+            while regions && m == MAX_STRIDE && past < end && run < RUN_BRICKS {
+                let (b, brick_end) = self.brick_at(bricks, ray, self.lattice_t(ray, past));
+                let next = self
+                    .lattice_k_at_or_after(ray, brick_end)
+                    .clamp(0.0, end as f64) as u64;
+                let next = next.max(past + 1).min(end);
+                let info = bricks.info[b];
+                if info == EMPTY || self.stride(info, next - past, 1.0 - alpha, &mut spent) != m {
+                    break;
+                }
+                past = next;
+                run += 1;
+            }
             while k < past {
                 let t = self.lattice_t(ray, k);
                 let u: DVec3 = ray.eye_unit + t * ray.dir_unit;
