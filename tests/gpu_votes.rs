@@ -9,7 +9,7 @@ mod common;
 use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
-use vkvol::render::skipping::VotePolicy;
+use vkvol::render::skipping::{AdaptivePolicy, VotePolicy};
 
 /// Opacity 0 up to 0.35, so many samples add nothing; then bands.
 const BANDED_TF: &str = r#""transfer_function": {"points": [
@@ -54,6 +54,17 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
                 r#", {BANDED_TF}, "render": {{"step": 0.02, "shading": {{{SHADING}, "gradients": "precomputed", "gradient_opacity": [0.5, 2.0]}}}}"#
             ),
         ),
+        // Adaptive steps (SPEC 3b) read on through clear samples at their stride.
+        (
+            "adaptive",
+            format!(r#", {BANDED_TF}, "render": {{"step": 0.01, "adaptive_error": 0.004}}"#),
+        ),
+        (
+            "adaptive_shaded_precomputed",
+            format!(
+                r#", {BANDED_TF}, "render": {{"step": 0.01, "adaptive_error": 0.004, "shading": {{{SHADING}, "gradients": "precomputed"}}}}"#
+            ),
+        ),
         (
             "no_skipping",
             format!(r#", {BANDED_TF}, "render": {{"step": 0.02, "empty_space_skipping": false}}"#),
@@ -77,6 +88,13 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
         }
         let volume16 = vkvol::load_scene_volume(&scene).expect("volume");
         let volume8 = common::eight_bit(&volume16);
+        // The adaptive scenes take their strides whether or not they pay.
+        let adaptive = if name.starts_with("adaptive") {
+            AdaptivePolicy::Always
+        } else {
+            AdaptivePolicy::WherePays
+        };
+        r.set_adaptive_policy(adaptive);
         for (bits, volume) in [("16", &volume16), ("8", &volume8)] {
             let label = format!("{name}_{bits}bit");
             r.set_vote_policy(VotePolicy::Always);
@@ -95,9 +113,10 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
                 // 8-bit data meets a hard threshold through lavapipe's 8-bit filter weights,
                 // which flips samples beyond this tolerance; the module without the vote is
                 // held to the reference there by the other GPU tests, and the vote matches it.
-                let cpu = reference::render(&scene, volume);
+                let cpu = reference::render_with_adaptive_policy(&scene, volume, adaptive);
                 assert_close(&label, &voted.frame, &cpu, TEXTURE_FILTER);
             }
         }
+        r.set_adaptive_policy(AdaptivePolicy::WherePays);
     }
 }

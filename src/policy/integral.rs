@@ -33,8 +33,8 @@
 //! lattice at `h`, `h/√2` or `h/2` ([`LATTICES`]), each brick taking on its own the longest stride (1, 2, 4 or 8
 //! lattice steps) whose bound per lattice step, at the ray's transmittance, is within a
 //! threshold `τ` (`scene::steps`). A brick's bound is the TF's slope times the field's change
-//! along the ray (under lighting, or where the threshold may cut a sample off, the spread of
-//! its contributions), so sharp bands and surfaces keep the lattice and smooth, clear or
+//! along the ray, plus the jump where the threshold may cut a sample off (under lighting the
+//! spread of its contributions alone), so sharp bands and surfaces keep the lattice and smooth, clear or
 //! hidden bricks take up to 8 lattice steps a sample. Those bounds are worst cases; against
 //! the integral (SPEC §3c allows estimates) they only rank the bricks, and `τ` is searched:
 //! `τ = 2^(j - 8) E`, `j` in `0..=`[`MAX_THRESHOLD_POWER`], by bisection, each candidate drawn

@@ -13,7 +13,9 @@
 //!   how much one lattice sample's premultiplied contribution (each output channel, and alpha)
 //!   can differ from another's inside it, and its **slope**, how much it can change from one
 //!   lattice sample to the next (the TF's steepest rise over the brick's range times the field's
-//!   largest neighbour difference times the texels one step crosses). `adaptive_stride` in
+//!   largest neighbour difference times the texels one step crosses, plus, where the range
+//!   reaches the threshold, the contribution just above it; under lighting or gradient opacity
+//!   none, the variation alone bounds a step). `adaptive_stride` in
 //!   `glsl/common.glsl` turns them into how many lattice steps one sample may stand for, where
 //!   [`adaptive_pays`] says the scheme can save enough to pay for its walk (else the lattice).
 

@@ -37,8 +37,9 @@ pub const FLAG_GRADIENT_OPACITY: u32 = 2048;
 /// With `FLAG_SKIP`: skip only the empty bricks before a ray's first non-empty one, then march
 /// the rest of the ray as one run (set by the renderer where few bricks are empty).
 pub const FLAG_SKIP_ENTRY: u32 = 4096;
-/// DVR on the lattice: lanes vote to read on together through samples that add nothing (set by
-/// the renderer where enough of the non-empty bricks hold such densities to pay for the vote).
+/// DVR (on the lattice and with adaptive steps): lanes vote to read on together through samples
+/// that add nothing (set by the renderer where enough of the non-empty bricks hold such
+/// densities to pay for the vote).
 pub const FLAG_CLEAR: u32 = 8192;
 /// The frame writes each pixel's sample count to binding 4 (set by the renderer only for a
 /// frame whose counts are read: without it the passes store nothing there).
