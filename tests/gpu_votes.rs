@@ -10,6 +10,13 @@ use common::{TEXTURE_FILTER, assert_close, gpu_render, renderer, small_scene};
 use vkvol::frame::compare;
 use vkvol::reference;
 use vkvol::render::skipping::{AdaptivePolicy, VotePolicy};
+use vkvol::scene::Scene;
+
+/// Opacity 0 up to 0.35, then a faint ramp: clear samples to vote on, and smooth bricks that
+/// take long adaptive strides.
+const FAINT_TF: &str = r#""transfer_function": {"points": [
+    {"d": 0.0, "rgba": [0.5, 0.5, 0.5, 0]}, {"d": 0.35, "rgba": [0.5, 0.5, 0.5, 0]},
+    {"d": 0.6, "rgba": [0.2, 0.4, 1.0, 0.02]}, {"d": 1.0, "rgba": [1.0, 0.8, 0.5, 0.06]}]}"#;
 
 /// Opacity 0 up to 0.35, so many samples add nothing; then bands.
 const BANDED_TF: &str = r#""transfer_function": {"points": [
@@ -57,12 +64,12 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
         // Adaptive steps (SPEC 3b) read on through clear samples at their stride.
         (
             "adaptive",
-            format!(r#", {BANDED_TF}, "render": {{"step": 0.01, "adaptive_error": 0.004}}"#),
+            format!(r#", {FAINT_TF}, "render": {{"step": 0.01, "adaptive_error": 0.02}}"#),
         ),
         (
             "adaptive_shaded_precomputed",
             format!(
-                r#", {BANDED_TF}, "render": {{"step": 0.01, "adaptive_error": 0.004, "shading": {{{SHADING}, "gradients": "precomputed"}}}}"#
+                r#", {FAINT_TF}, "render": {{"step": 0.01, "adaptive_error": 0.02, "shading": {{{SHADING}, "gradients": "precomputed"}}}}"#
             ),
         ),
         (
@@ -80,7 +87,16 @@ fn voting_changes_no_pixel_on_any_dvr_specialization() {
         eprintln!("this device has no subgroup votes: both renders run the module without them");
     }
     for (name, extra) in &scenes {
-        let mut scene = small_scene(extra, 64, 64);
+        let mut scene = if name.starts_with("adaptive") {
+            // A smooth field, where most bricks take long strides.
+            let text = format!(
+                r#"{{"volume": {{"synthetic": {{"kind": "sphere", "n": 48}}}},
+                    "camera": {{"eye": [1.4, 1.1, 2.9], "width": 64, "height": 64}} {extra}}}"#
+            );
+            Scene::from_json(&text, ".".into()).expect("test scene parses")
+        } else {
+            small_scene(extra, 64, 64)
+        };
         if *name == "no_skipping" {
             // The camera inside the volume.
             scene.camera.eye = [0.1, 0.2, 0.3];
