@@ -93,12 +93,21 @@ fn adaptive_gpu_matches_its_reference() {
     for (name, scene) in scenes() {
         let adaptive = with_error(&scene, LEVEL);
         let volume = vkvol::load_scene_volume(&adaptive).unwrap();
-        let cpu =
-            reference::render_with_adaptive_policy(&adaptive, &volume, AdaptivePolicy::Always);
+        let walk =
+            reference::Reference::with_adaptive_policy(&adaptive, &volume, AdaptivePolicy::Always);
+        let cpu = walk.render();
         let Some(mut r) = renderer() else { return };
         r.set_adaptive_policy(AdaptivePolicy::Always);
         let gpu = gpu_render(&mut r, &adaptive, &volume);
         r.set_adaptive_policy(AdaptivePolicy::WherePays);
+        // The same walk takes the same samples (up to f32 rounding at the bricks' faces): a
+        // run that started where its last stride overshot would take fewer.
+        let (g, c) = (gpu.samples as f64, walk.samples() as f64);
+        eprintln!("adaptive_{name}: samples GPU {g} reference {c}");
+        assert!(
+            (g - c).abs() <= 2e-3 * c,
+            "adaptive_{name}: samples GPU {g}, reference {c}"
+        );
         assert_close(
             &format!("adaptive_{name}"),
             &gpu.frame,

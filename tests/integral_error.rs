@@ -322,6 +322,22 @@ fn integral_error_on_the_gpu_matches_the_reference() {
             cpu_choice.step
         );
         assert_close(case.name, &gpu.frame, &cpu, tol);
+        if gpu_choice.threshold > 0.0 {
+            // The same per-brick walk takes the same samples (up to f32 rounding at the
+            // bricks' faces): a run that started where its last stride overshot would take
+            // fewer.
+            let steps = Steps {
+                step: gpu_choice.step,
+                threshold: gpu_choice.threshold,
+            };
+            let (g, c) = (gpu.samples as f64, samples(&scene, &volume, steps) as f64);
+            eprintln!("{}: samples GPU {g}, reference {c}", case.name);
+            assert!(
+                (g - c).abs() <= 2e-3 * c,
+                "{}: samples GPU {g}, reference {c}",
+                case.name
+            );
+        }
         let (rmse, p99) = error(&gpu.frame, &truth(&scene, &volume));
         assert!(
             rmse <= E && p99 <= 4.0 * E,
