@@ -10,7 +10,8 @@
 //!    workers as the new queue (coarse levels first; what an older frame asked and no one
 //!    started is dropped).
 //!
-//! Reads and the bricks waiting for upload stay within [`StreamOptions::host_bytes`]. A read
+//! The readers run at a lower priority than the frame (nice 10 on Linux). Reads and the bricks
+//! waiting for upload stay within [`StreamOptions::host_bytes`]. A read
 //! running past [`StreamOptions::stall_after`] counts as stalled, one that failed is retried
 //! after [`StreamOptions::retry_after`]: their samples keep reading coarser levels meanwhile.
 //!
@@ -56,6 +57,30 @@ impl Default for StreamOptions {
             workers: std::thread::available_parallelism().map_or(2, |n| n.get().clamp(2, 8)),
             stall_after: Duration::from_secs(2),
             retry_after: Duration::from_secs(5),
+        }
+    }
+}
+
+impl StreamOptions {
+    /// The default options with the bricks' host bytes derived from a host budget of
+    /// `host_budget` for `source`. What the bricks need is bounded by what frames can use: the
+    /// workers' reads in flight plus two frames' uploads ([`StreamOptions::upload_per_frame`]:
+    /// the batch being uploaded and the next, which the workers read meanwhile); a brick that
+    /// the next frame does not ask for is dropped, so more would only hold memory. While the
+    /// view streams, nothing else in the budget is held at the same time: the level build and a
+    /// file's min/max scan finish when the pyramid opens, and the pinned coarsest level's read
+    /// when the pool is made. A budget under that share gives the bricks what it leaves beside
+    /// the coarsest level, one brick at least.
+    pub fn for_host_budget(host_budget: u64, source: &dyn BrickSource) -> StreamOptions {
+        let options = StreamOptions::default();
+        let brick = super::paged::slot_bytes(source.precision());
+        let useful = (options.workers as u64 + 2 * options.upload_per_frame as u64) * brick;
+        let coarsest = source.levels().last().map_or(0, |d| {
+            d.iter().map(|&n| u64::from(n)).product::<u64>() * source.precision().bytes() as u64
+        });
+        StreamOptions {
+            host_bytes: useful.min(host_budget.saturating_sub(coarsest)).max(brick),
+            ..options
         }
     }
 }
@@ -393,6 +418,7 @@ fn worker(
     brick_bytes: u64,
     wake: &(dyn Fn() + Send + Sync),
 ) {
+    lower_priority();
     loop {
         let index = {
             let mut w = shared.lock();
@@ -421,6 +447,18 @@ fn worker(
         w.done.push((index, read));
         drop(w);
         wake();
+    }
+}
+
+/// Lowers the calling reader thread's scheduling priority (nice 10), so that reads never
+/// starve the frame: on a CPU device (lavapipe) the ray march runs on the same cores, and the
+/// viewer's first image must not wait behind the bricks its first frame asked for.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority only reads its arguments; on Linux, PRIO_PROCESS with 0 names the
+    // calling thread (a nice value is per thread there). A failure leaves the priority as is.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
     }
 }
 

@@ -19,6 +19,7 @@ use super::ViewerOptions;
 use super::input::{Drag, Soak, Step, Wait};
 use super::loader::{Loader, volume_key};
 use super::present::{Drawn, Gpu, OverlayFrame};
+use super::scale::{RenderScale, lod_bias_for, scaled};
 use super::script::Command;
 use super::ui::{self, Panel};
 use crate::error::{Error, Result};
@@ -92,17 +93,26 @@ pub(super) struct App {
     /// The settled view's error estimate, and the volume it reads.
     pub estimator: super::refine::Estimator,
     pub volume: Option<Arc<crate::volume::Volume>>,
+    /// The render scale ([`super::scale`]).
+    pub scale: RenderScale,
+    /// Render at full scale whatever the view does (a screenshot's frame).
+    pub full_scale: bool,
+    /// When the viewer started, and whether its first image was presented (logged under
+    /// `VKVOL_VIEW_TIMES=1`).
+    pub started: Instant,
+    pub first_image: bool,
     pub result: Result<()>,
 }
 
 /// Runs the event loop until the window closes or a headless run ends.
 pub(super) fn run(options: ViewerOptions, commands: Vec<Command>) -> Result<()> {
+    let started = Instant::now();
     let event_loop = EventLoop::<UserEvent>::with_user_event()
         .build()
         .map_err(|e| Error::Viewer(format!("cannot open the display: {e}")))?;
     event_loop.set_control_flow(ControlFlow::Wait);
     let proxy = Arc::new(Mutex::new(event_loop.create_proxy()));
-    let mut app = App::new(options, commands, proxy)?;
+    let mut app = App::new(options, commands, proxy, started)?;
     let ran = event_loop.run_app(&mut app);
     app.textures.clear();
     ran.map_err(|e| Error::Viewer(format!("event loop: {e}")))?;
@@ -114,6 +124,7 @@ impl App {
         options: ViewerOptions,
         commands: Vec<Command>,
         proxy: Arc<Mutex<EventLoopProxy<UserEvent>>>,
+        started: Instant,
     ) -> Result<App> {
         let scene = match &options.open {
             Some(path) => super::input::open_scene(path)?,
@@ -132,7 +143,7 @@ impl App {
         let mut panel = Panel::new(super::sources::list_sources(&volumes_dir, &scenes_dir));
         panel.visible = !options.hide_overlay;
         panel.selected = super::sources::find(&panel.sources, &scene);
-        let stream = super::stream::Stream::new(proxy.clone());
+        let stream = super::stream::Stream::new(proxy.clone(), started);
         let estimated = proxy.clone();
         let estimator = super::refine::Estimator::new(move || {
             let proxy = estimated.lock().unwrap_or_else(|e| e.into_inner());
@@ -169,6 +180,10 @@ impl App {
             refine: Default::default(),
             estimator,
             volume: None,
+            scale: RenderScale::from_env(),
+            full_scale: false,
+            started,
+            first_image: false,
             result: Ok(()),
         };
         app.request_volume();
@@ -252,18 +267,39 @@ impl App {
         self.drag.is_some() || self.last_wheel.is_some_and(|t| t.elapsed() < WHEEL_SETTLE)
     }
 
-    /// The scene to render now: the full scene, or a cheaper one while interacting.
-    pub(super) fn render_scene(&self) -> Scene {
+    /// The scene to render now: the full scene at the render scale ([`super::scale`]: reduced
+    /// while moving, and while a streamed still view sharpens; full scale where the window
+    /// cannot show a smaller image, or for a screenshot), within the ray state the GPU budget
+    /// holds for a streamed view, and with the doubled step while moving if asked.
+    pub(super) fn render_scene(&mut self) -> Scene {
         let mut s = self.scene.clone();
-        if self.interacting() {
-            let can_scale = self.running.as_ref().is_some_and(|r| r.gpu.can_scale());
-            if self.panel.interactive_half_res && can_scale {
-                s.camera.width = (s.camera.width / 2).max(1);
-                s.camera.height = (s.camera.height / 2).max(1);
+        let moving = self.interacting();
+        let can_scale = self.panel.dynamic_resolution
+            && self.running.as_ref().is_some_and(|r| r.gpu.can_scale());
+        let divisor = if self.full_scale {
+            self.scale.full(&s);
+            1
+        } else if can_scale {
+            let streaming = self.streaming();
+            self.scale.decide(&s, moving, streaming)
+        } else {
+            self.scale.decide(&s, false, false)
+        };
+        s.camera.width = scaled(s.camera.width, divisor);
+        s.camera.height = scaled(s.camera.height, divisor);
+        if self.streaming() {
+            if !moving
+                && divisor > 1
+                && matches!(s.render.lod_policy(), crate::policy::lod::Lod::Auto { .. })
+            {
+                // A still streamed view sharpening: its reduced frames fetch the bricks of the
+                // full-scale frame ([`super::scale`]).
+                s.render.lod_bias = lod_bias_for(s.render.lod_bias, divisor);
             }
-            if self.panel.interactive_double_step {
-                s.render.step = (s.render.step * 2.0).min(10.0);
-            }
+            self.fit_ray_state(&mut s);
+        }
+        if moving && self.panel.interactive_double_step {
+            s.render.step = (s.render.step * 2.0).min(10.0);
         }
         s
     }
@@ -420,6 +456,7 @@ impl App {
         let bg = self.scene.background;
         let background = [bg[0] as f32, bg[1] as f32, bg[2] as f32, 1.0];
         let visible = self.panel.visible;
+        let (streaming, area) = (self.streaming(), self.render_area());
         let Some(r) = self.running.as_mut() else {
             return Ok(None);
         };
@@ -430,11 +467,19 @@ impl App {
         });
         let (drawn, captured) = r.gpu.draw(size, left, background, overlay, capture)?;
         let times = r.gpu.times;
+        let has_image = r.gpu.has_image();
         let figures = &mut self.panel.figures;
         if times.march_ms.is_some() {
             figures.march_ms = times.march_ms;
             figures.march_wall_ms = times.march_frame_fence_ms;
         }
+        // A frame drawn whole (unpaged) costs its march; a streamed frame was measured as it
+        // was drawn (`render_streamed`).
+        if let (Some(ms), false) = (times.march_ms, streaming) {
+            let (w, h) = figures.render_size;
+            self.scale.measured(ms, u64::from(w) * u64::from(h), true);
+        }
+        figures.scale = Some((self.scale.divisor, area, self.scale.target_ms));
         figures.frame_ms = [times.blit_ms, times.overlay_ms]
             .into_iter()
             .map_while(|t| t)
@@ -454,11 +499,12 @@ impl App {
                         eprintln!(
                             "vkvol view: frame present_to_present_ms={wall_ms:.1} \
                              march_gpu_ms={} march_submit_to_fence_ms={} blit_gpu_ms={} \
-                             overlay_gpu_ms={} render={w}x{h}",
+                             overlay_gpu_ms={} render={w}x{h} scale={}",
                             ms(times.march_ms),
                             ms(times.march_frame_fence_ms),
                             ms(times.blit_ms),
                             ms(times.overlay_ms),
+                            RenderScale::describe(self.scale.divisor),
                         );
                     }
                     let fps = 1.0 / now.duration_since(t).as_secs_f64().max(1e-6);
@@ -466,6 +512,17 @@ impl App {
                     *f = if *f == 0.0 { fps } else { 0.8 * *f + 0.2 * fps };
                 }
                 self.last_present = Some(now);
+                if has_image && !self.first_image {
+                    self.first_image = true;
+                    if self.log_times {
+                        let (w, h) = self.panel.figures.render_size;
+                        eprintln!(
+                            "vkvol view: first image t_ms={:.0} render={w}x{h} scale={}",
+                            self.started.elapsed().as_secs_f64() * 1e3,
+                            RenderScale::describe(self.scale.divisor),
+                        );
+                    }
+                }
                 self.presented();
             }
             Drawn::Retry => r.window.request_redraw(),

@@ -333,7 +333,11 @@ impl App {
     pub fn screenshot(&mut self, path: &Path) -> Result<()> {
         self.drag = None;
         self.last_wheel = None;
-        self.render_if_needed()?;
+        // The screenshot is of the scene at full scale, streamed or not.
+        self.full_scale = true;
+        let rendered = self.render_if_needed();
+        self.full_scale = false;
+        rendered?;
         if let Some(e) = &self.failed {
             return Err(Error::Viewer(format!("the scene cannot be rendered: {e}")));
         }

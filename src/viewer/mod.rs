@@ -5,7 +5,8 @@
 //! image and an egui overlay on top, with two frames in flight ([`present`]); orbit, pan and zoom ([`camera`]);
 //! the controls ([`ui`], [`tf_editor`]); background volume loading ([`loader`]); scripted input
 //! for tests ([`script`]); progressive refinement of a still view ([`refine`]: the running
-//! mean of jittered frames until it settles). The window redraws only when something changed
+//! mean of jittered frames until it settles); dynamic resolution ([`scale`]: the render scale
+//! from the measured cost of recent frames, small first for a streamed view). The window redraws only when something changed
 //! (`ControlFlow::Wait`) or the mean is still refining, so an idle viewer uses no CPU. `VKVOL_VIEW_TIMES=1` prints each presented frame's times to
 //! stderr: present to present (wall clock) and, of the most recently finished frame, the GPU
 //! times of the ray march, blit and overlay and the march frame's submit-to-fence time.
@@ -18,6 +19,7 @@ mod overlay;
 pub mod present;
 pub mod refine;
 mod refining;
+mod scale;
 pub mod script;
 pub mod sources;
 mod stream;

@@ -220,6 +220,11 @@ impl Gpu {
         })
     }
 
+    /// Whether a rendered image is shown (else frames clear the render area).
+    pub fn has_image(&self) -> bool {
+        self.target.is_some() || self.pending.is_some()
+    }
+
     /// The device root (for its validation log).
     pub fn device(&self) -> &Arc<Device> {
         &self.device

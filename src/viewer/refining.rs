@@ -16,9 +16,10 @@ use crate::scene::Scene;
 const SETTLE_TIMEOUT: Duration = Duration::from_secs(120);
 
 impl App {
-    /// Whether this frame refines: refinement is on, and the view is still.
+    /// Whether this frame refines: refinement is on, the view is still, and it is drawn at
+    /// full scale ([`super::scale`]).
     pub(super) fn refines(&self) -> bool {
-        self.options.refine && !self.interacting()
+        self.options.refine && !self.interacting() && self.scale.divisor == 1
     }
 
     /// Draws the next frame of the refinement of `wanted` (the still view), after taking the

@@ -21,6 +21,7 @@ use super::loader::volume_key;
 use crate::error::{Error, Result};
 use crate::policy::lod::Lod;
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
+use crate::scene::Scene;
 use crate::volume::bricks::BrickSource;
 use crate::volume::budget::{self, Budgets};
 use crate::volume::pyramid::{Pyramid, PyramidOptions, default_cache_dir};
@@ -58,11 +59,16 @@ pub(super) struct Stream {
     frames: u64,
     /// The budgets in bytes, for the overlay.
     gpu_budget: u64,
+    /// Pixels whose ray state (the request words and state of
+    /// [`PAGED_BYTES_PER_PIXEL`]) the GPU budget holds beside the pool (0: no paged volume).
+    reserved_pixels: u64,
+    /// The render size the reservation last capped a frame to, if it did.
+    capped: Option<(u32, u32)>,
 }
 
 impl Stream {
     /// Streaming state waking the event loop through `proxy`.
-    pub fn new(proxy: Arc<Mutex<EventLoopProxy<UserEvent>>>) -> Stream {
+    pub fn new(proxy: Arc<Mutex<EventLoopProxy<UserEvent>>>, started: Instant) -> Stream {
         Stream {
             wake: Arc::new(move |event| {
                 // A closed event loop cannot be woken: the viewer is exiting anyway.
@@ -74,9 +80,11 @@ impl Stream {
             active: None,
             complete: false,
             log: std::env::var_os("VKVOL_STREAM_LOG").is_some_and(|v| v == "1"),
-            started: Instant::now(),
+            started,
             frames: 0,
             gpu_budget: 0,
+            reserved_pixels: 0,
+            capped: None,
         }
     }
 }
@@ -201,17 +209,15 @@ impl App {
         let Some(r) = self.running.as_mut() else {
             return Ok(());
         };
-        let frame = u64::from(w) * u64::from(h) * PAGED_BYTES_PER_PIXEL;
+        let reserved = ray_state_pixels(budgets.gpu_bytes, w, h);
         let budget = PoolBudget {
-            gpu_bytes: budgets.gpu_bytes.saturating_sub(frame),
+            gpu_bytes: budgets
+                .gpu_bytes
+                .saturating_sub(reserved * PAGED_BYTES_PER_PIXEL),
         };
         self.stream.active = None;
         r.gpu.upload_paged(source.clone(), budget)?;
-        // A share of the host budget for bricks in flight; the rest is the levels' and caches'.
-        let options = StreamOptions {
-            host_bytes: (budgets.host_bytes / 8).max(1 << 20),
-            ..StreamOptions::default()
-        };
+        let options = StreamOptions::for_host_budget(budgets.host_bytes, source.as_ref());
         let wake = self.stream.wake.clone();
         let streamer = Streamer::new(source, options, Arc::new(move || wake(UserEvent::Bricks)))?;
         eprintln!(
@@ -219,6 +225,11 @@ impl App {
             self.stream.started.elapsed().as_secs_f64() * 1e3
         );
         self.stream.gpu_budget = budgets.gpu_bytes;
+        self.stream.reserved_pixels = reserved;
+        // Another volume's frame costs say nothing of this one's: its first frame is the
+        // smallest.
+        self.scale = super::scale::RenderScale::new(self.scale.target_ms);
+        self.stream.capped = None;
         self.stream.active = Some((key.clone(), streamer));
         self.stream.complete = false;
         self.loaded_key = Some(key);
@@ -250,20 +261,28 @@ impl App {
         else {
             return Ok(true);
         };
+        let began = Instant::now();
         match r.gpu.render_stream(&wanted, streamer) {
             Ok(f) => {
+                // The streamed frame is marched and waited for here: its wall time is its cost.
+                let ms = began.elapsed().as_secs_f64() * 1e3;
+                let (w, h) = (wanted.camera.width, wanted.camera.height);
+                self.scale
+                    .measured(ms, u64::from(w) * u64::from(h), f.complete);
                 self.panel.error = None;
                 self.failed = None;
-                self.panel.figures.render_size = (wanted.camera.width, wanted.camera.height);
+                self.panel.figures.render_size = (w, h);
                 self.stream.complete = f.complete;
                 self.stream.frames += 1;
                 if self.stream.log {
                     let s = &f.stats;
                     eprintln!(
-                        "vkvol view: stream frame={} t_ms={:.0} requested={} queued={} \
-                         resident={} loaded={} coarsen={} stalled={} complete={}",
+                        "vkvol view: stream frame={} t_ms={:.0} frame_ms={ms:.0} render={w}x{h} \
+                         scale={} requested={} queued={} resident={} loaded={} coarsen={} \
+                         stalled={} complete={}",
                         self.stream.frames,
                         self.stream.started.elapsed().as_secs_f64() * 1e3,
+                        super::scale::RenderScale::describe(self.scale.divisor),
                         s.requested,
                         s.queued,
                         s.resident,
@@ -276,7 +295,8 @@ impl App {
                 let mut stats = f.stats;
                 stats.host_budget = stats.host_budget.max(1);
                 self.panel.figures.stream = Some((stats, self.stream.gpu_budget));
-                if f.again {
+                // Complete at a reduced scale while still: the next frame sharpens.
+                if f.again || (self.scale.sharpens_next() && self.drag.is_none()) {
                     r.window.request_redraw();
                 }
             }
@@ -290,6 +310,34 @@ impl App {
         }
         self.shown = Some(wanted);
         Ok(true)
+    }
+
+    /// Caps the streamed frame `s` to the pixels whose ray state the GPU budget holds (a window
+    /// made larger than the one the volume opened in), keeping its aspect; the overlay and
+    /// stderr say so. The blit scales it onto the render area.
+    pub(super) fn fit_ray_state(&mut self, s: &mut Scene) {
+        let (w, h) = (s.camera.width, s.camera.height);
+        let max = self.stream.reserved_pixels;
+        let Some((cw, ch)) = capped_size(w, h, max) else {
+            self.stream.capped = None;
+            self.panel.figures.ray_state_cap = None;
+            return;
+        };
+        s.camera.width = cw;
+        s.camera.height = ch;
+        let mib = |px: u64| px as f64 * PAGED_BYTES_PER_PIXEL as f64 / f64::from(1 << 20);
+        let text = format!(
+            "a {w}x{h} frame needs {:.1} MiB of ray state, the GPU budget holds {:.1} MiB \
+             beside the pool: drawn at {cw}x{ch} and scaled up (a larger --gpu-budget, or \
+             opening the volume in this window, draws it whole)",
+            mib(u64::from(w) * u64::from(h)),
+            mib(max)
+        );
+        if self.stream.capped != Some((cw, ch)) {
+            eprintln!("vkvol view: {text}");
+        }
+        self.stream.capped = Some((cw, ch));
+        self.panel.figures.ray_state_cap = Some(text);
     }
 
     /// A read finished: draw again (the frame uploads it).
@@ -325,6 +373,35 @@ impl App {
             _ => ControlFlow::WaitUntil(at),
         }
     }
+}
+
+/// The pixels of ray state a paged view reserves beside the pool in a GPU budget of
+/// `gpu_bytes`, opened in a `w` x `h` render area: the area, or a sixteenth of the budget if
+/// that is more (room for a larger window; what it holds past that is capped, see
+/// [`capped_size`]).
+pub fn ray_state_pixels(gpu_bytes: u64, w: u32, h: u32) -> u64 {
+    let area = u64::from(w) * u64::from(h);
+    area.max(gpu_bytes / 16 / PAGED_BYTES_PER_PIXEL).max(1)
+}
+
+/// A `w` x `h` frame shrunk to at most `max` pixels with its aspect, or `None` when it fits.
+pub fn capped_size(w: u32, h: u32, max: u64) -> Option<(u32, u32)> {
+    let pixels = u64::from(w) * u64::from(h);
+    if max == 0 || pixels <= max {
+        return None;
+    }
+    let k = (max as f64 / pixels as f64).sqrt();
+    let mut cw = ((f64::from(w) * k).floor() as u32).max(1);
+    let mut ch = ((f64::from(h) * k).floor() as u32).max(1);
+    // The square root's rounding: at most a step or two.
+    while u64::from(cw) * u64::from(ch) > max && cw.max(ch) > 1 {
+        if cw >= ch {
+            cw -= 1;
+        } else {
+            ch -= 1;
+        }
+    }
+    Some((cw, ch))
 }
 
 fn mib(bytes: u64) -> String {

@@ -46,6 +46,11 @@ pub struct Figures {
     pub render_size: (u32, u32),
     /// The adaptive steps the last render took, where its scene asked for them (SPEC 3b).
     pub adaptive: Option<Steps>,
+    /// The render scale's divisor of each side, the render area it divides, and the frame-time
+    /// target in ms ([`super::scale`]).
+    pub scale: Option<(u32, (u32, u32), f64)>,
+    /// Why the render is smaller than the scale asks: the ray state the GPU budget holds.
+    pub ray_state_cap: Option<String>,
     /// The streamed volume's counts and the GPU budget ([`super::stream`]), if streamed.
     pub stream: Option<(crate::render::StreamStats, u64)>,
     /// Progressive refinement's state ([`super::refine::Refinement::describe`]), when it runs.
@@ -66,8 +71,9 @@ pub struct Panel {
     pub error: Option<String>,
     /// The figures.
     pub figures: Figures,
-    /// Render at half resolution while dragging or zooming.
-    pub interactive_half_res: bool,
+    /// Dynamic resolution ([`super::scale`]): a reduced render scale while moving and while a
+    /// streamed view sharpens.
+    pub dynamic_resolution: bool,
     /// Double the step while dragging or zooming.
     pub interactive_double_step: bool,
     /// Keep the light at the eye.
@@ -101,7 +107,7 @@ impl Panel {
             loading: None,
             error: None,
             figures: Figures::default(),
-            interactive_half_res: true,
+            dynamic_resolution: true,
             interactive_double_step: false,
             light_follows_camera: false,
             save_path: "scene.json".into(),
@@ -226,6 +232,22 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
             actions.push(Action::CountSamples);
         }
     });
+    if let Some((divisor, (w, h), target)) = f.scale {
+        ui.label(format!(
+            "render scale {} ({}x{} of {w}x{h}), frame target {target:.0} ms",
+            super::scale::RenderScale::describe(divisor),
+            f.render_size.0,
+            f.render_size.1
+        ))
+        .on_hover_text(
+            "Dynamic resolution: while the view moves, the scale whose measured cost fits the \
+             frame-time target (VKVOL_VIEW_FRAME_MS); a streamed view starts at the smallest and \
+             halves the divisor each time a frame at it is complete, up to full scale",
+        );
+    }
+    if let Some(cap) = &f.ray_state_cap {
+        ui.label(RichText::new(cap).color(Color32::YELLOW));
+    }
     if let Some((n, w, h)) = f.samples {
         ui.label(format!(
             "{n} samples per frame ({:.1} per pixel)",
@@ -428,9 +450,11 @@ fn render_section(ui: &mut Ui, scene: &mut Scene, panel: &mut Panel) {
         );
     }
     ui.horizontal(|ui| {
-        ui.checkbox(&mut panel.interactive_half_res, "half res while moving")
+        ui.checkbox(&mut panel.dynamic_resolution, "dynamic resolution")
             .on_hover_text(
-                "Render at half resolution while dragging or zooming, refine when still",
+                "While dragging or zooming, render at the scale (1, 1/2, 1/4, 1/8 of each side) \
+                 whose measured cost fits the frame-time target; a streamed view starts small \
+                 and sharpens to full scale while still. Off: always full scale",
             );
         ui.checkbox(&mut panel.interactive_double_step, "2x step while moving")
             .on_hover_text("Double the step while dragging or zooming, refine when still");
