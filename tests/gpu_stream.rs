@@ -3,7 +3,9 @@
 //! image of that level; frames sharpen to the exact paged image of the same level choice; a
 //! pool far under the working set coarsens the view instead of looping, and keeps its coarsest
 //! level; the bricks read stay within the host budget; reads that stall or fail are drawn from
-//! coarser levels and counted, and no frame waits on them.
+//! coarser levels and counted, and no frame waits on them. Driven by the viewer's render scale
+//! (`viewer/scale.rs`), a still view starts at 1/8 of each side and sharpens, every frame drawn,
+//! to the exact full-scale image.
 
 mod common;
 
@@ -17,6 +19,7 @@ use vkvol::render::{
     Streamer,
 };
 use vkvol::scene::{LodSetting, Scene};
+use vkvol::viewer::scale::{RenderScale, lod_bias_for, scaled};
 use vkvol::volume::bricks::{BrickSource, MemoryPyramid, Precision, Region};
 use vkvol::volume::{SourceInfo, Voxels};
 
@@ -384,5 +387,115 @@ fn stalled_and_failed_reads_are_drawn_from_coarser_levels() {
     *release.0.lock().unwrap() = true;
     release.1.notify_all();
     drop(streamer);
+    assert_validation_silent(r.device());
+}
+
+/// `scene` at the viewer's render scale `divisor` ([`vkvol::viewer::scale`]), reading the
+/// levels of the full-scale frame under `"auto"` as a still streamed view's reduced frames do.
+fn at_scale(scene: &Scene, divisor: u32) -> Scene {
+    let mut s = scene.clone();
+    s.camera.width = scaled(scene.camera.width, divisor);
+    s.camera.height = scaled(scene.camera.height, divisor);
+    if matches!(scene.render.lod, LodSetting::Named(_)) {
+        s.render.lod_bias = lod_bias_for(scene.render.lod_bias, divisor);
+    }
+    s
+}
+
+#[test]
+fn a_streamed_view_starts_small_and_sharpens_to_the_exact_full_scale_image() {
+    let Some(mut r) = renderer() else { return };
+    let source = shells([128, 96, 80]);
+    let slots = 200;
+    for lod in ["0", r#""auto""#] {
+        let s = scene(lod);
+        let full = exact(&mut r, &source, slots, &s);
+        r.upload_paged(source.clone(), budget(slots))
+            .expect("upload");
+        let mut streamer =
+            Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
+        // The viewer's controller, as it drives a still streamed view.
+        let mut scale = RenderScale::new(100.0);
+        let mut sizes = Vec::new();
+        let mut last = None;
+        for n in 0..4000 {
+            let divisor = scale.decide(&s, false, true);
+            let shown = at_scale(&s, divisor);
+            let began = Instant::now();
+            let f = r
+                .render_stream(&shown, OutputFormat::Rgba32f, &mut streamer)
+                .expect("streamed frame");
+            let (w, h) = (f.rendered.frame.width, f.rendered.frame.height);
+            scale.measured(
+                began.elapsed().as_secs_f64() * 1e3,
+                u64::from(w) * u64::from(h),
+                f.complete,
+            );
+            assert_eq!((w, h), (shown.camera.width, shown.camera.height));
+            // Every frame, at every scale and across each change of scale, is drawn.
+            assert!(
+                drew(&f.rendered.frame),
+                "{lod}: frame {n} at 1/{divisor} was not drawn"
+            );
+            if sizes.last() != Some(&(divisor, w, h)) {
+                sizes.push((divisor, w, h));
+            }
+            if f.complete && divisor == 1 {
+                last = Some((f, n + 1));
+                break;
+            }
+            if !f.again {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        let (done, frames) = last.expect("the view reached full scale, complete");
+        let d = max_diff(&done.rendered.frame, &full);
+        eprintln!(
+            "lod {lod}: scales {sizes:?}, complete at full scale after {frames} frames, {d:.2e}"
+        );
+        assert_eq!(sizes[0].0, 8, "{lod}: the first frame is the smallest");
+        assert_eq!((sizes[0].1, sizes[0].2), (8, 6));
+        assert!(
+            sizes.windows(2).all(|p| p[1].0 < p[0].0),
+            "{lod}: a still view only sharpens: {sizes:?}"
+        );
+        assert_eq!(done.rendered.frame.width, 64);
+        assert!(d <= SAME, "{lod}: the complete full-scale frame: {d}");
+        drop(streamer);
+        assert_validation_silent(r.device());
+    }
+}
+
+#[test]
+fn reduced_frames_of_a_still_auto_view_ask_for_the_full_frames_bricks() {
+    let Some(mut r) = renderer() else { return };
+    let source = shells([128, 96, 80]);
+    let s = scene(r#""auto""#);
+    let levels_asked = |r: &mut Renderer, shown: &Scene| {
+        r.upload_paged(source.clone(), budget(200)).expect("upload");
+        let mut streamer =
+            Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
+        let f = r
+            .render_stream(shown, OutputFormat::Rgba32f, &mut streamer)
+            .expect("frame");
+        f.stats.levels_asked
+    };
+    let full = levels_asked(&mut r, &s);
+    let mut plain = s.clone();
+    plain.camera.width /= 4;
+    plain.camera.height /= 4;
+    let small = levels_asked(&mut r, &plain);
+    let compensated = levels_asked(&mut r, &at_scale(&s, 4));
+    eprintln!("levels asked: full {full:#b}, 1/4 {small:#b}, 1/4 with the bias {compensated:#b}");
+    assert_ne!(full, 0);
+    assert_ne!(
+        small, full,
+        "a quarter-size frame reads coarser levels by itself"
+    );
+    assert_eq!(
+        compensated.trailing_zeros(),
+        full.trailing_zeros(),
+        "the finest level asked"
+    );
     assert_validation_silent(r.device());
 }

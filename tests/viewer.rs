@@ -353,6 +353,25 @@ fn a_paged_volume_streams_to_the_exact_paged_render() {
         lines.iter().any(|l| l["complete"] == "true"),
         "the stream did not complete in 40 frames"
     );
+    // Dynamic resolution: the first frame is the smallest (1/8 of each side), the still view
+    // only sharpens, and its complete frame is at full scale.
+    let divisor = |l: &std::collections::HashMap<String, String>| -> u32 {
+        l["scale"]
+            .strip_prefix("1/")
+            .map_or(1, |d| d.parse().expect("scale"))
+    };
+    assert_eq!(
+        (lines[0]["scale"].as_str(), lines[0]["render"].as_str()),
+        ("1/8", "20x15")
+    );
+    assert!(
+        lines.windows(2).all(|p| divisor(&p[1]) <= divisor(&p[0])),
+        "a still view went coarser: {lines:?}"
+    );
+    let done = lines
+        .iter()
+        .find(|l| l["complete"] == "true" && l["scale"] == "1");
+    assert_eq!(done.map(|l| l["render"].as_str()), Some("160x120"));
     let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
     assert!(
         d.max_abs <= 1.0 / 255.0 + 1e-6,
@@ -389,5 +408,48 @@ fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
     assert!(
         d.max_abs <= 1.0 / 255.0 + 1e-6,
         "the coarsened frame differs from `vkvol render` at lod {coarsen}: {d}"
+    );
+}
+
+#[test]
+fn a_window_larger_than_the_ray_state_reservation_is_drawn_within_it() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged-resize");
+    // A 3 MiB budget reserves the 160 x 120 area's ray state (above a sixteenth of the
+    // budget); a window 4 times larger would take 4 times that.
+    let script = dir.join("script.txt");
+    std::fs::write(&script, "frames 10\nresize 320 240\nframes 30\n").expect("script");
+    let (out, view) = view_paged(
+        &dir,
+        &scene,
+        &["--gpu-budget", "3", "--script", path(&script)],
+        "1",
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("a 320x240 frame needs 5.9 MiB of ray state, the GPU budget holds 1.5 MiB"),
+        "no message for the capped frame: {stderr}"
+    );
+    let lines = stream_lines(&out);
+    let pixels = |l: &std::collections::HashMap<String, String>| -> u64 {
+        let (w, h) = l["render"].split_once('x').expect("render size");
+        w.parse::<u64>().expect("width") * h.parse::<u64>().expect("height")
+    };
+    assert!(
+        lines.iter().all(|l| pixels(l) <= 160 * 120),
+        "a frame past the reservation: {lines:?}"
+    );
+    let last = lines.last().expect("a streamed frame");
+    assert_eq!(
+        (last["render"].as_str(), last["complete"].as_str()),
+        ("160x120", "true")
+    );
+    // The screenshot is the capped frame: the exact paged image of the scene at that size.
+    assert_eq!((view.width, view.height), (160, 120));
+    assert!(
+        object_pixels(&view) > 500,
+        "the capped frame shows the volume"
     );
 }

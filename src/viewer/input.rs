@@ -341,7 +341,7 @@ impl App {
         if let Some(e) = &self.failed {
             return Err(Error::Viewer(format!("the scene cannot be rendered: {e}")));
         }
-        if self.shown.as_ref() != Some(&self.scene) {
+        if self.shown.as_ref() != Some(&self.scene) && !self.shows_capped() {
             return Err(Error::Viewer(
                 "no image of the current scene to write (still loading, or a render error)".into(),
             ));

@@ -19,7 +19,7 @@ mod overlay;
 pub mod present;
 pub mod refine;
 mod refining;
-mod scale;
+pub mod scale;
 pub mod script;
 pub mod sources;
 mod stream;

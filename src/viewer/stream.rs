@@ -340,6 +340,18 @@ impl App {
         self.panel.figures.ray_state_cap = Some(text);
     }
 
+    /// Whether the image shown is the scene's streamed frame at full scale, capped to the
+    /// ray-state reservation ([`App::fit_ray_state`]): what a screenshot of it writes.
+    pub(super) fn shows_capped(&self) -> bool {
+        let (Some((cw, ch)), Some(shown)) = (self.stream.capped, self.shown.as_ref()) else {
+            return false;
+        };
+        let mut s = self.scene.clone();
+        s.camera.width = cw;
+        s.camera.height = ch;
+        *shown == s
+    }
+
     /// A read finished: draw again (the frame uploads it).
     pub(super) fn bricks_arrived(&mut self) {
         if self.streaming()
