@@ -573,6 +573,34 @@ mod tests {
     }
 
     #[test]
+    fn the_bricks_host_share_is_what_frames_use_within_the_budget() {
+        let source = MemoryPyramid::new(
+            "sphere",
+            Arc::new(
+                crate::volume::synthetic::generate(
+                    crate::voxel::FieldKind::Sphere,
+                    [64; 3],
+                    [1.0; 3],
+                )
+                .expect("sphere"),
+            ),
+        );
+        let brick = super::super::paged::slot_bytes(source.precision());
+        let workers = StreamOptions::default().workers as u64;
+        let big = StreamOptions::for_host_budget(1 << 30, &source);
+        assert_eq!(big.host_bytes, (workers + 2 * 256) * brick);
+        // A small budget gives what it leaves beside the coarsest level, one brick at least.
+        let coarsest = source
+            .levels()
+            .last()
+            .map_or(0, |d| d.iter().product::<u32>()) as u64
+            * source.precision().bytes() as u64;
+        let small = StreamOptions::for_host_budget(coarsest + 5 * brick, &source);
+        assert_eq!(small.host_bytes, 5 * brick);
+        assert_eq!(StreamOptions::for_host_budget(1, &source).host_bytes, brick);
+    }
+
+    #[test]
     fn a_still_view_coarsens_once_and_a_new_view_that_fits_refines() {
         let mut s = streamer();
         let a = Scene::default();

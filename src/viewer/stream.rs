@@ -479,3 +479,25 @@ pub fn figures(ui: &mut Ui, stats: &StreamStats, gpu_budget: u64) {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ray_state_is_reserved_for_the_area_or_a_sixteenth_of_the_budget() {
+        // 512 MiB: a sixteenth holds 419430 pixels, more than 512 x 512.
+        assert_eq!(ray_state_pixels(512 << 20, 512, 512), 419_430);
+        assert_eq!(ray_state_pixels(3 << 20, 160, 120), 160 * 120);
+    }
+
+    #[test]
+    fn a_frame_past_the_reservation_is_capped_with_its_aspect() {
+        assert_eq!(capped_size(160, 120, 160 * 120), None);
+        assert_eq!(capped_size(320, 240, 160 * 120), Some((160, 120)));
+        let (w, h) = capped_size(1000, 333, 12345).expect("capped");
+        assert!(u64::from(w) * u64::from(h) <= 12345);
+        assert!((f64::from(w) / f64::from(h) - 1000.0 / 333.0).abs() < 0.05);
+        assert_eq!(capped_size(5, 5, 1), Some((1, 1)));
+    }
+}
