@@ -20,6 +20,7 @@ pub mod present;
 pub mod refine;
 mod refining;
 pub mod scale;
+mod scaling;
 pub mod script;
 pub mod sources;
 mod stream;
