@@ -333,11 +333,15 @@ impl App {
     pub fn screenshot(&mut self, path: &Path) -> Result<()> {
         self.drag = None;
         self.last_wheel = None;
-        self.render_if_needed()?;
+        // The screenshot is of the scene at full scale, streamed or not.
+        self.full_scale = true;
+        let rendered = self.render_if_needed();
+        self.full_scale = false;
+        rendered?;
         if let Some(e) = &self.failed {
             return Err(Error::Viewer(format!("the scene cannot be rendered: {e}")));
         }
-        if self.shown.as_ref() != Some(&self.scene) {
+        if self.shown.as_ref() != Some(&self.scene) && !self.shows_capped() {
             return Err(Error::Viewer(
                 "no image of the current scene to write (still loading, or a render error)".into(),
             ));
