@@ -145,6 +145,11 @@ fn a_long_session_stays_flat_and_frees_everything() {
     let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
         .args(["--validate", "view", path(&dir.join("a.json"))])
         .args(["--frames", "1", "--script", path(&script_file)])
+        // A moving view renders at the scale its measured cost fits (src/viewer/scale.rs),
+        // which would vary from lap to lap; a target no frame fits makes it the coarsest, 1/8,
+        // every time: each lap then resizes the image between full and 1/8 scale, and every
+        // lap ends zooming (at 1/8).
+        .env("VKVOL_VIEW_FRAME_MS", "0.001")
         .output()
         .expect("run vkvol");
     let wall = started.elapsed();

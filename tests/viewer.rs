@@ -417,14 +417,15 @@ fn a_window_larger_than_the_ray_state_reservation_is_drawn_within_it() {
         return;
     }
     let (dir, scene) = workdir("paged-resize");
-    // A 3 MiB budget reserves the 160 x 120 area's ray state (above a sixteenth of the
-    // budget); a window 4 times larger would take 4 times that.
+    // A 4 MiB budget reserves the 160 x 120 area's ray state (above a sixteenth of the
+    // budget) and leaves the pool the 17 slots of 36^3 it needs; a window 4 times larger would
+    // take 4 times that.
     let script = dir.join("script.txt");
     std::fs::write(&script, "frames 10\nresize 320 240\nframes 30\n").expect("script");
     let (out, view) = view_paged(
         &dir,
         &scene,
-        &["--gpu-budget", "3", "--script", path(&script)],
+        &["--gpu-budget", "4", "--script", path(&script)],
         "1",
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
