@@ -265,6 +265,26 @@ fn paged_shared_dataset_equals_unpaged() {
     check_equal("paged_engine", &s, &volume, 64);
 }
 
+/// The four modes the skipping tests compare: name, the `render` keys, and the transfer
+/// function's JSON to follow them (DVR's banded one, or none).
+fn skipping_modes() -> [(&'static str, &'static str, String); 4] {
+    let tf = format!(", {BANDED_TF}");
+    [
+        ("dvr", r#""step": 0.01"#, tf.clone()),
+        ("shaded", r#""step": 0.01, "shading": {}"#, tf),
+        (
+            "mip",
+            r#""mode": "mip", "step": 0.01, "threshold": 0.2"#,
+            String::new(),
+        ),
+        (
+            "iso",
+            r#""mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45"#,
+            String::new(),
+        ),
+    ]
+}
+
 /// Skipping composes with paging: each paged frame with and without empty-space skipping is
 /// the same bit for bit (the march skips the samples of empty bricks, and with gradient taps
 /// those of resident bricks it marks skipped), and skipping took fewer samples: with every
@@ -278,21 +298,7 @@ fn paged_shared_dataset_equals_unpaged() {
 fn paged_skipping_changes_no_image() {
     let volume = straddling_volume();
     let Some(mut r) = renderer() else { return };
-    let tf = format!(", {BANDED_TF}");
-    for (name, render, tf) in [
-        ("dvr", r#""step": 0.01"#, tf.as_str()),
-        ("shaded", r#""step": 0.01, "shading": {}"#, tf.as_str()),
-        (
-            "mip",
-            r#""mode": "mip", "step": 0.01, "threshold": 0.2"#,
-            "",
-        ),
-        (
-            "iso",
-            r#""mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45"#,
-            "",
-        ),
-    ] {
+    for (name, render, tf) in skipping_modes() {
         for pool in [SMALL_POOL, 200] {
             let [with, without] = [true, false].map(|skip| {
                 let s = scene(&format!(
@@ -550,21 +556,7 @@ fn the_unpaged_renderer_refuses_other_levels() {
 fn skipping_cells_inside_bricks_changes_no_image() {
     let volume = straddling_volume();
     let Some(mut r) = renderer() else { return };
-    let tf = format!(", {BANDED_TF}");
-    for (name, render, tf) in [
-        ("dvr", r#""step": 0.01"#, tf.as_str()),
-        ("shaded", r#""step": 0.01, "shading": {}"#, tf.as_str()),
-        (
-            "mip",
-            r#""mode": "mip", "step": 0.01, "threshold": 0.2"#,
-            "",
-        ),
-        (
-            "iso",
-            r#""mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45"#,
-            "",
-        ),
-    ] {
+    for (name, render, tf) in skipping_modes() {
         let s = scene(&format!(r#""render": {{{render}}}{tf}"#));
         let plain = unpaged_rendered(&mut r, &s, &volume);
         let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
