@@ -8,7 +8,7 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{assert_validation_silent, renderer, small_scene};
+use common::{assert_validation_silent, drew, max_diff, renderer, small_scene};
 use vkvol::frame::Frame;
 use vkvol::render::{
     MIN_FREE_SLOTS, OutputFormat, PagedMode, PagedRendered, PoolBudget, Renderer, VolumeLayout,
@@ -85,17 +85,6 @@ const SMALL_POOL: u32 = 1 + MIN_FREE_SLOTS;
 
 const EXACT: PagedMode = PagedMode::Exact { max_passes: 2000 };
 
-/// The largest channel difference between two frames; NaN (the poison) counts as infinite.
-fn max_diff(a: &Frame, b: &Frame) -> f32 {
-    assert_eq!((a.width, a.height), (b.width, b.height));
-    a.pixels
-        .iter()
-        .zip(&b.pixels)
-        .flat_map(|(p, q)| (0..4).map(move |c| (p[c] - q[c]).abs()))
-        .map(|d| if d.is_nan() { f32::INFINITY } else { d })
-        .fold(0.0, f32::max)
-}
-
 /// Pixels that differ beyond 1e-6 in some channel.
 fn differing(a: &Frame, b: &Frame) -> usize {
     a.pixels
@@ -108,14 +97,6 @@ fn differing(a: &Frame, b: &Frame) -> usize {
             })
         })
         .count()
-}
-
-/// Some pixel differs from the background: the pass drew something.
-fn drew(frame: &Frame) -> bool {
-    frame
-        .pixels
-        .iter()
-        .any(|p| p[3] > 0.0 && p.iter().all(|c| c.is_finite()))
 }
 
 /// Paged at `lod: 0` in a pool of `pool` slots (the frame reads far more) against unpaged: the same image. lavapipe's 8-bit filter weights can round

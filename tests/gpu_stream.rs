@@ -12,7 +12,7 @@ mod common;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{assert_validation_silent, renderer, small_scene};
+use common::{assert_validation_silent, drew, max_diff, renderer, small_scene};
 use vkvol::frame::Frame;
 use vkvol::render::{
     MIN_FREE_SLOTS, OutputFormat, PagedMode, PoolBudget, Renderer, StreamFrame, StreamOptions,
@@ -80,20 +80,6 @@ fn at_level(scene: &Scene, level: u32) -> Scene {
     let mut s = scene.clone();
     s.render.lod = LodSetting::Level(level);
     s
-}
-
-fn max_diff(a: &Frame, b: &Frame) -> f32 {
-    a.pixels
-        .iter()
-        .zip(&b.pixels)
-        .flat_map(|(p, q)| (0..4).map(move |c| (p[c] - q[c]).abs()))
-        .map(|d| if d.is_nan() { f32::INFINITY } else { d })
-        .fold(0.0, f32::max)
-}
-
-/// Drawn: finite everywhere and not empty.
-fn drew(f: &Frame) -> bool {
-    f.pixels.iter().all(|p| p.iter().all(|c| c.is_finite())) && f.pixels.iter().any(|p| p[3] > 0.0)
 }
 
 /// lavapipe's 8-bit filter weights may round one texel coordinate differently: far under

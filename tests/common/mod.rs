@@ -216,6 +216,23 @@ pub fn changed_pixels(a: &Frame, b: &Frame) -> usize {
         .count()
 }
 
+/// The largest channel difference between two frames (the same size); NaN (the poison)
+/// counts as infinite.
+pub fn max_diff(a: &Frame, b: &Frame) -> f32 {
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    a.pixels
+        .iter()
+        .zip(&b.pixels)
+        .flat_map(|(p, q)| (0..4).map(move |c| (p[c] - q[c]).abs()))
+        .map(|d| if d.is_nan() { f32::INFINITY } else { d })
+        .fold(0.0, f32::max)
+}
+
+/// Drawn: finite everywhere and not empty (the GPU wrote something).
+pub fn drew(f: &Frame) -> bool {
+    f.pixels.iter().all(|p| p.iter().all(|c| c.is_finite())) && f.pixels.iter().any(|p| p[3] > 0.0)
+}
+
 /// A `dims` 8-bit volume of `data` (x fastest), unit spacing.
 pub fn u8_volume(name: &str, dims: [u32; 3], data: Vec<u8>) -> Volume {
     use vkvol::volume::{SourceInfo, SourceType};
