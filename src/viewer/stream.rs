@@ -325,13 +325,13 @@ impl App {
         };
         s.camera.width = cw;
         s.camera.height = ch;
-        let mib = |px: u64| px as f64 * PAGED_BYTES_PER_PIXEL as f64 / f64::from(1 << 20);
+        let state_mib = |px: u64| px as f64 * PAGED_BYTES_PER_PIXEL as f64 / f64::from(1 << 20);
         let text = format!(
             "a {w}x{h} frame needs {:.1} MiB of ray state, the GPU budget holds {:.1} MiB \
              beside the pool: drawn at {cw}x{ch} and scaled up (a larger --gpu-budget, or \
              opening the volume in this window, draws it whole)",
-            mib(u64::from(w) * u64::from(h)),
-            mib(max)
+            state_mib(u64::from(w) * u64::from(h)),
+            state_mib(max)
         );
         if self.stream.capped != Some((cw, ch)) {
             eprintln!("vkvol view: {text}");
