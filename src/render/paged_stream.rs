@@ -69,8 +69,9 @@ impl StreamOptions {
     /// the next frame does not ask for is dropped, so more would only hold memory. While the
     /// view streams, nothing else in the budget is held at the same time: the level build and a
     /// file's min/max scan finish when the pyramid opens, and the pinned coarsest level's read
-    /// when the pool is made. A budget under that share gives the bricks what it leaves beside
-    /// the coarsest level, one brick at least.
+    /// when the pool is made; the source's chunk cache ([`BrickSource::cache_bytes`]) is held
+    /// throughout. A budget under that share gives the bricks what it leaves beside the
+    /// coarsest level and the chunk cache, one brick at least.
     pub fn for_host_budget(host_budget: u64, source: &dyn BrickSource) -> StreamOptions {
         let options = StreamOptions::default();
         let brick = super::paged::slot_bytes(source.precision());
@@ -79,7 +80,13 @@ impl StreamOptions {
             d.iter().map(|&n| u64::from(n)).product::<u64>() * source.precision().bytes() as u64
         });
         StreamOptions {
-            host_bytes: useful.min(host_budget.saturating_sub(coarsest)).max(brick),
+            host_bytes: useful
+                .min(
+                    host_budget
+                        .saturating_sub(coarsest)
+                        .saturating_sub(source.cache_bytes()),
+                )
+                .max(brick),
             ..options
         }
     }

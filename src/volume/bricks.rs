@@ -114,6 +114,13 @@ pub trait BrickSource: Send + Sync {
     /// [`Error::Volume`] naming the source when the level is not one it holds, the region is
     /// empty, or the read fails (a file truncated while open, a server that stops answering).
     fn read_region(&self, region: &Region, out: &mut Voxels) -> Result<()>;
+
+    /// The most host bytes the source's own cache (decoded chunks kept between reads) holds: a
+    /// share of the host budget it was opened under, which the bricks in flight and the level
+    /// builds leave to it. 0 for a source that keeps nothing between reads.
+    fn cache_bytes(&self) -> u64 {
+        0
+    }
 }
 
 /// A volume already in memory, as every unpaged render has it: one level, reads copied out of

@@ -21,6 +21,9 @@ pub const HOST_ENV: &str = "VKVOL_HOST_BUDGET_MIB";
 const FALLBACK_HOST: u64 = 2 << 30;
 /// Bytes per MiB.
 const MIB: u64 = 1 << 20;
+/// The most a source's cache of decoded chunks (the OME-Zarr chunk cache) holds, whatever the
+/// host budget: 256 MiB.
+pub const MAX_CHUNK_CACHE: u64 = 256 << 20;
 
 /// The memory a paged volume may take, in bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -62,6 +65,14 @@ impl Budgets {
             host_bytes: pick(host_mib, "--host-budget", HOST_ENV, default_host_bytes())?,
         })
     }
+}
+
+/// The share of a host budget of `host_bytes` that a source's cache of decoded chunks may hold
+/// (the OME-Zarr chunk cache, [`crate::volume::bricks::BrickSource::cache_bytes`]): a quarter,
+/// at most [`MAX_CHUNK_CACHE`]. The cache lives inside the budget: the bricks in flight and
+/// the level builds take the budget less this share.
+pub fn chunk_cache_share(host_bytes: u64) -> u64 {
+    (host_bytes / 4).min(MAX_CHUNK_CACHE)
 }
 
 /// Half of the machine's RAM (MemTotal in `/proc/meminfo`), or 2 GiB when it cannot be read.
@@ -191,6 +202,14 @@ mod tests {
         assert_eq!(b.host_bytes, 1 << 30);
         let e = Budgets::resolve(Some(0), None, 7).unwrap_err().to_string();
         assert!(e.contains("--gpu-budget"), "{e}");
+    }
+
+    #[test]
+    fn the_chunk_cache_is_a_quarter_of_the_host_budget_at_most_256_mib() {
+        assert_eq!(chunk_cache_share(16 << 20), 4 << 20);
+        assert_eq!(chunk_cache_share(1 << 30), MAX_CHUNK_CACHE);
+        assert_eq!(chunk_cache_share(12 << 30), MAX_CHUNK_CACHE);
+        assert_eq!(chunk_cache_share(3), 0);
     }
 
     #[test]

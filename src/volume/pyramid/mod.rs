@@ -240,12 +240,16 @@ impl Pyramid {
         if pyramid.dims.len() == held {
             return Ok(pyramid);
         }
-        let side = brick_side(options.host_budget, pyramid.desc.precision).ok_or_else(|| {
+        // The source's chunk cache holds its share of the budget while the levels build.
+        let build_budget = options
+            .host_budget
+            .saturating_sub(pyramid.source.cache_bytes());
+        let side = brick_side(build_budget, pyramid.desc.precision).ok_or_else(|| {
             Error::volume(
                 pyramid.source.name(),
                 format!(
-                    "the host budget ({} bytes) cannot hold one brick of the level build: \
-                     raise --host-budget",
+                    "the host budget ({} bytes) cannot hold one brick of the level build \
+                     beside the source's chunk cache: raise --host-budget",
                     options.host_budget
                 ),
             )
@@ -541,6 +545,10 @@ impl BrickSource for Pyramid {
 
     fn info(&self) -> &SourceInfo {
         self.source.info()
+    }
+
+    fn cache_bytes(&self) -> u64 {
+        self.source.cache_bytes()
     }
 
     fn read_region(&self, region: &Region, out: &mut Voxels) -> Result<()> {

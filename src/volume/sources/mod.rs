@@ -38,7 +38,9 @@ pub struct Opened {
 }
 
 /// Opens the paged source `key` names: a [`FieldSource`] for a field, a [`FileSource`] for a
-/// file. `host_budget` bounds the memory of the one scan mapped data need.
+/// file, a [`crate::volume::zarr::ZarrSource`] for OME-Zarr. `host_budget` bounds the memory
+/// of the one scan mapped data need, and an OME-Zarr source's chunk cache holds its share of
+/// it ([`crate::volume::budget::chunk_cache_share`]).
 ///
 /// # Errors
 /// As [`FieldSource::new`] and [`FileSource::open`].
@@ -55,6 +57,9 @@ pub fn open(key: &VolumeKey, host_budget: u64) -> Result<Opened> {
             let pick = zarr_pick(options);
             let location = path.to_string_lossy();
             let source = crate::volume::zarr::open(&location, &pick)?;
+            // The chunk cache lives inside the host budget, as its share.
+            let share = crate::volume::budget::chunk_cache_share(host_budget);
+            source.set_cache_budget(usize::try_from(share).unwrap_or(usize::MAX));
             Ok(Opened {
                 identity: zarr_identity(path, &pick),
                 source: Arc::new(source),

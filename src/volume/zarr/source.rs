@@ -17,8 +17,10 @@ use crate::error::{Error, Result};
 use crate::volume::bricks::{BrickSource, Precision, Region};
 use crate::volume::{SourceInfo, SourceType, Voxels};
 
-/// The default chunk-cache budget: 256 MiB of decoded blocks.
-pub const DEFAULT_CACHE_BYTES: usize = 256 << 20;
+/// The chunk-cache budget of a source opened outside any host budget (benchmarks, whole
+/// loads): 256 MiB of decoded blocks. A paged source takes its share of the host budget
+/// instead ([`crate::volume::budget::chunk_cache_share`]).
+pub const DEFAULT_CACHE_BYTES: usize = crate::volume::budget::MAX_CHUNK_CACHE as usize;
 /// Levels up to this many voxels are scanned whole for a float or signed value range; larger
 /// ones take the range of the coarsest level the file holds.
 pub const SCAN_VOXELS: u64 = 1 << 27;
@@ -264,7 +266,8 @@ impl ZarrSource {
         Ok(source)
     }
 
-    /// Sets the chunk cache's byte budget (and empties it).
+    /// Sets the chunk cache's byte budget (and empties it): what
+    /// [`BrickSource::cache_bytes`] reports from then on.
     pub fn set_cache_budget(&self, bytes: usize) {
         if let Ok(mut c) = self.cache.lock() {
             c.blocks.clear();
@@ -459,6 +462,10 @@ impl BrickSource for ZarrSource {
         &self.info
     }
 
+    fn cache_bytes(&self) -> u64 {
+        self.cache.lock().map_or(0, |c| c.budget as u64)
+    }
+
     fn read_region(&self, region: &Region, out: &mut Voxels) -> Result<()> {
         let l = self.level(region.level)?;
         if region.count() == 0 {
@@ -482,10 +489,16 @@ impl BrickSource for ZarrSource {
         let keys: Vec<[u64; 3]> = (sz.0..=sz.1)
             .flat_map(|z| (sy.0..=sy.1).flat_map(move |y| (sx.0..=sx.1).map(move |x| [x, y, z])))
             .collect();
-        let blocks: Vec<Arc<Block>> = keys
-            .par_iter()
-            .map(|g| self.block(region.level, *g))
-            .collect::<Result<_>>()?;
+        // A reader on a thread of its own (a streaming worker) fetches the chunks in parallel.
+        // Inside the thread pool (callers reading many bricks at once) they are fetched in
+        // turn: a nested parallel fetch lets a waiting thread take another brick's read and
+        // hold its chunks too, without bound, beside the chunk cache's share of the budget.
+        let fetch = |g: &[u64; 3]| self.block(region.level, *g);
+        let blocks: Vec<Arc<Block>> = if rayon::current_thread_index().is_some() {
+            keys.iter().map(fetch).collect::<Result<_>>()?
+        } else {
+            keys.par_iter().map(fetch).collect::<Result<_>>()?
+        };
         // Runs along x inside one chunk with consecutive offsets copy as slices; a clamped
         // edge repeats its voxel as runs of one.
         let mut runs: Vec<(u64, usize, usize)> = Vec::new();
