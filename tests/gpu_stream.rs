@@ -486,3 +486,57 @@ fn reduced_frames_of_a_still_auto_view_ask_for_the_full_frames_bricks() {
     );
     assert_validation_silent(r.device());
 }
+
+/// The viewer's dynamic resolution changes the frame's size at each step (1, 1/2, 1/4, 1/8 of
+/// each side). The rays' request and state buffers, reserved once for the full-scale frame (as
+/// the viewer does when the volume opens), serve every scale: the census of Vulkan objects
+/// made while the scale goes back and forth holds no buffer but the output target's, which
+/// each size remakes (its image and three buffers: the sample counts and two readbacks). The
+/// full-scale frame after the round trip is the one before it.
+#[test]
+fn changing_the_render_scale_allocates_no_ray_buffer() {
+    use vkvol::vk::census;
+    let Some(mut r) = renderer() else { return };
+    let source = shells([128, 96, 80]);
+    let s = scene("0");
+    r.upload_paged(source.clone(), budget(200)).expect("upload");
+    r.reserve_frame_buffers(u64::from(s.camera.width) * u64::from(s.camera.height))
+        .expect("reserve");
+    let mut streamer =
+        Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
+    // The first full frame, complete: every brick the view reads is resident, so nothing is
+    // uploaded (no staging buffer) while the scale changes.
+    let (first, _) = stream_until_complete(&mut r, &mut streamer, &s, 4000);
+    let before = census::made();
+    let divisors = [2, 4, 8, 4, 2, 1, 8, 1, 4, 1];
+    let mut last = None;
+    for divisor in divisors {
+        let shown = at_scale(&s, divisor);
+        let f = r
+            .render_stream(&shown, OutputFormat::Rgba32f, &mut streamer)
+            .expect("streamed frame");
+        assert!(drew(&f.rendered.frame), "the frame at 1/{divisor}");
+        assert_eq!(f.rendered.frame.width, shown.camera.width);
+        last = Some(f);
+    }
+    let made = census::made();
+    let (buffers, images) = (made.buffers - before.buffers, made.images - before.images);
+    eprintln!(
+        "{} scale changes made {images} images, {buffers} buffers, {} allocations",
+        divisors.len(),
+        made.allocations - before.allocations
+    );
+    assert_eq!(images, divisors.len() as i64, "one output image per size");
+    assert_eq!(
+        buffers,
+        3 * images,
+        "buffers made beyond the output targets' three per image: the ray buffers were \
+         reallocated"
+    );
+    let last = last.expect("frames");
+    assert!(last.complete);
+    let d = max_diff(&last.rendered.frame, &first.rendered.frame);
+    assert!(d <= SAME, "the full-scale frame after the round trip: {d}");
+    drop(streamer);
+    assert_validation_silent(r.device());
+}

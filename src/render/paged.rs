@@ -430,13 +430,30 @@ impl Renderer {
         }
     }
 
-    /// Makes the request and state buffers hold `pixels` rays and binds them.
+    /// Allocates the rays' request and state buffers for frames of up to `pixels` now (the
+    /// full-scale frame of the render area): a view whose frames change size (the viewer's
+    /// dynamic resolution, 1 to 1/8 of each side) then reuses them at every scale instead of
+    /// reallocating at each step. Without a paged volume, nothing to do.
+    ///
+    /// # Errors
+    /// As the allocation of the buffers.
+    pub fn reserve_frame_buffers(&mut self, pixels: u64) -> Result<()> {
+        self.ensure_frame_buffers(pixels)
+    }
+
+    /// Makes the request and state buffers hold at least `pixels` rays and binds them: buffers
+    /// that hold as many already are reused (a smaller frame leaves the rest unread: every
+    /// pass clears the requests whole), larger ones are allocated for `pixels`.
     pub(super) fn ensure_frame_buffers(&mut self, pixels: u64) -> Result<()> {
         let Some(paged) = self.paged.as_mut() else {
             return Ok(());
         };
         let want = pixels * (REQUESTS_PER_RAY as u64) * 4;
-        if paged.requests.as_ref().is_none_or(|r| r.size != want) {
+        let held =
+            |b: &Option<Buffer>, per_pixel: u64| b.as_ref().map_or(0, |b| b.size / per_pixel);
+        let rays = held(&paged.requests, (REQUESTS_PER_RAY as u64) * 4)
+            .min(held(&paged.states, RAY_STATE_BYTES));
+        if rays < pixels {
             paged.requests = None;
             paged.states = None;
             paged.requests = Some(storage(

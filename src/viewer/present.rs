@@ -262,6 +262,16 @@ impl Gpu {
         self.renderer.upload_paged(source, budget)
     }
 
+    /// Allocates the paged volume's ray buffers for frames of up to `pixels` (as
+    /// [`Renderer::reserve_frame_buffers`]): every scale of the streamed view reuses them.
+    ///
+    /// # Errors
+    /// As [`Renderer::reserve_frame_buffers`].
+    pub fn reserve_frame_buffers(&mut self, pixels: u64) -> Result<()> {
+        self.wait_all()?;
+        self.renderer.reserve_frame_buffers(pixels)
+    }
+
     /// Renders a streamed frame of `scene` into the target in its own submission, after the
     /// frames in flight (which blit the old image); the next [`Gpu::draw`] shows it.
     ///

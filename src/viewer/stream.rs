@@ -217,6 +217,9 @@ impl App {
         };
         self.stream.active = None;
         r.gpu.upload_paged(source.clone(), budget)?;
+        // The full-scale frame's rays, once: every render scale (and a smaller window) reuses
+        // them; a window grown past them allocates again, within the reservation.
+        r.gpu.reserve_frame_buffers(u64::from(w) * u64::from(h))?;
         let options = StreamOptions::for_host_budget(budgets.host_bytes, source.as_ref());
         let wake = self.stream.wake.clone();
         let streamer = Streamer::new(source, options, Arc::new(move || wake(UserEvent::Bricks)))?;

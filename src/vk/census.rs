@@ -70,6 +70,9 @@ const KINDS: usize = Kind::Allocation as usize + 1;
 const ZERO: AtomicI64 = AtomicI64::new(0);
 static LIVE: [AtomicI64; KINDS] = [ZERO; KINDS];
 static ALLOCATED_BYTES: AtomicI64 = ZERO;
+/// Objects and allocation bytes made since the process started, whatever was destroyed since.
+static MADE: [AtomicI64; KINDS] = [ZERO; KINDS];
+static MADE_BYTES: AtomicI64 = ZERO;
 
 // Relaxed is enough: each counter is only ever added to, and a snapshot makes no claim about
 // the order of changes on other threads (module docs).
@@ -77,6 +80,7 @@ static ALLOCATED_BYTES: AtomicI64 = ZERO;
 /// Counts one `kind` created.
 pub(crate) fn created(kind: Kind) {
     LIVE[kind as usize].fetch_add(1, Ordering::Relaxed);
+    MADE[kind as usize].fetch_add(1, Ordering::Relaxed);
 }
 
 /// Counts one `kind` destroyed.
@@ -88,6 +92,7 @@ pub(crate) fn destroyed(kind: Kind) {
 pub(crate) fn allocated(bytes: u64) {
     created(Kind::Allocation);
     ALLOCATED_BYTES.fetch_add(bytes as i64, Ordering::Relaxed);
+    MADE_BYTES.fetch_add(bytes as i64, Ordering::Relaxed);
 }
 
 /// Counts an allocation of `bytes` freed.
@@ -179,7 +184,20 @@ impl Census {
 
 /// The counters now.
 pub fn snapshot() -> Census {
-    let n = |k: Kind| LIVE[k as usize].load(Ordering::Relaxed);
+    read(&LIVE, &ALLOCATED_BYTES)
+}
+
+/// Every object and allocation made since the process started, destroyed since or not (the
+/// bytes: all those ever allocated): two readings bracket what a stretch of work created, where
+/// [`snapshot`] shows only what it left alive (a buffer freed and made again each frame keeps
+/// the live counts flat).
+pub fn made() -> Census {
+    read(&MADE, &MADE_BYTES)
+}
+
+/// `counters` and `bytes` as a census.
+fn read(counters: &[AtomicI64; KINDS], bytes: &AtomicI64) -> Census {
+    let n = |k: Kind| counters[k as usize].load(Ordering::Relaxed);
     Census {
         devices: n(Kind::Device),
         buffers: n(Kind::Buffer),
@@ -199,7 +217,7 @@ pub fn snapshot() -> Census {
         swapchains: n(Kind::Swapchain),
         surfaces: n(Kind::Surface),
         allocations: n(Kind::Allocation),
-        allocated_bytes: ALLOCATED_BYTES.load(Ordering::Relaxed),
+        allocated_bytes: bytes.load(Ordering::Relaxed),
     }
 }
 
