@@ -271,8 +271,17 @@ impl Pyramid {
         };
         std::fs::create_dir_all(&dir).map_err(unwritable)?;
         std::fs::write(dir.join("source.txt"), format!("{identity}\n")).map_err(unwritable)?;
+        // Per level, the output box: whole rows of `side` x `side` where the budget holds them
+        // (few, long reads and writes), else `side`³.
+        let boxes: Vec<[u32; 3]> = (held..pyramid.dims.len())
+            .map(|l| build_box(pyramid.dims[l], side, build_budget, pyramid.desc.precision))
+            .collect();
         let bricks: Vec<usize> = (held..pyramid.dims.len())
-            .map(|l| grid(pyramid.dims[l], side).iter().product::<u32>() as usize)
+            .map(|l| {
+                boxes_of(pyramid.dims[l], boxes[l - held])
+                    .iter()
+                    .product::<u32>() as usize
+            })
             .collect();
         let total: usize = bricks.iter().sum();
         let mut done = 0;
@@ -303,7 +312,7 @@ impl Pyramid {
                 Err(None) => {}
             }
             let file = pyramid
-                .build(&path, header, side, &mut |k| {
+                .build(&path, header, boxes[l - held], &mut |k| {
                     progress(
                         done + k,
                         total,
@@ -332,13 +341,14 @@ impl Pyramid {
     }
 
     /// Builds level `header.level` from the one before into `path` (through a temporary file
-    /// renamed at the end), `side`³ output voxels per brick, bricks in parallel one z-layer at
-    /// a time; `progress(k)` after each layer with the bricks done so far.
+    /// renamed at the end), `side` (x, y, z) output voxels per box, boxes in parallel one
+    /// z-layer at a time; `progress(k)` after each layer with the boxes done so far. A box as
+    /// wide as the level writes each of its planes in one call.
     fn build(
         &self,
         path: &Path,
         mut header: Header,
-        side: u32,
+        side: [u32; 3],
         progress: &mut dyn FnMut(usize),
     ) -> Result<File> {
         let l = header.level as usize;
@@ -359,7 +369,7 @@ impl Pyramid {
             .map_err(|e| Error::io(&tmp, e))?;
         file.set_len(HEADER + bytes)
             .map_err(|e| Error::io(&tmp, e))?;
-        let g = grid(dims, side);
+        let g = boxes_of(dims, side);
         let mut done = 0;
         for bz in 0..g[2] {
             let layer: Vec<[u32; 3]> = (0..g[1])
@@ -367,8 +377,8 @@ impl Pyramid {
                 .collect();
             layer.par_iter().try_for_each(|&b| -> Result<()> {
                 // Output voxels [o, o + size) read input voxels [2 o, 2 (o + size)) that exist.
-                let o = b.map(|v| v * side);
-                let size = [0, 1, 2].map(|a| side.min(dims[a] - o[a]));
+                let o = [0, 1, 2].map(|a| b[a] * side[a]);
+                let size = [0, 1, 2].map(|a| side[a].min(dims[a] - o[a]));
                 let in_size = [0, 1, 2].map(|a| (2 * size[a]).min(from[a] - 2 * o[a]));
                 let region = Region {
                     level: header.level - 1,
@@ -380,9 +390,13 @@ impl Pyramid {
                 let (out_size, out) = halve(in_size, &input);
                 debug_assert_eq!(out_size, size);
                 let bytes = out.to_le_bytes();
-                let row = (size[0] as u64 * bpv) as usize;
-                for (i, chunk) in bytes.chunks_exact(row).enumerate() {
-                    let (y, z) = (i as u64 % u64::from(size[1]), i as u64 / u64::from(size[1]));
+                // Rows, or whole planes where the box spans the level's rows (consecutive in
+                // the file).
+                let rows = if size[0] == dims[0] { size[1] } else { 1 };
+                let run = (u64::from(size[0] * rows) * bpv) as usize;
+                for (i, chunk) in bytes.chunks_exact(run).enumerate() {
+                    let i = i as u64 * u64::from(rows);
+                    let (y, z) = (i % u64::from(size[1]), i / u64::from(size[1]));
                     let at = ((u64::from(o[2]) + z) * u64::from(dims[1]) + u64::from(o[1]) + y)
                         * u64::from(dims[0])
                         + u64::from(o[0]);
@@ -512,6 +526,25 @@ fn minmax(values: impl Iterator<Item = u16>) -> [u16; 2] {
 /// Bricks per axis of a `dims` level in bricks of `side`.
 fn grid(dims: [u32; 3], side: u32) -> [u32; 3] {
     dims.map(|n| n.div_ceil(side))
+}
+
+/// Boxes per axis of a `dims` level in boxes of `side` (x, y, z).
+fn boxes_of(dims: [u32; 3], side: [u32; 3]) -> [u32; 3] {
+    [0, 1, 2].map(|a| dims[a].div_ceil(side[a]))
+}
+
+/// The output box of a level build of a `dims` level at brick side `side` (from
+/// [`brick_side`]) under `host_budget`: the level's whole rows by `side` x `side` when that
+/// working set, on every worker thread, fits a quarter of the budget as [`brick_side`]'s does;
+/// else `side`³.
+fn build_box(dims: [u32; 3], side: u32, host_budget: u64, precision: Precision) -> [u32; 3] {
+    let threads = rayon::current_num_threads() as u64;
+    let out = u64::from(dims[0].max(side)) * u64::from(side).pow(2) * precision.bytes() as u64;
+    if threads * (8 * out * 2 + out * 3) <= host_budget / 4 {
+        [dims[0].max(1), side, side]
+    } else {
+        [side; 3]
+    }
 }
 
 /// The output brick side of a level build under `host_budget`: the largest power of two from
