@@ -286,7 +286,8 @@ fn stream_lines(out: &Output) -> Vec<std::collections::HashMap<String, String>> 
 }
 
 /// `vkvol view --paged` of `scene` with `extra` flags, logging its streamed frames; the
-/// screenshot after `frames` frames.
+/// screenshot after `frames` frames (`--frames`), or once complete (a value `until N`:
+/// `--until-complete N`).
 fn view_paged(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output, Frame) {
     let shot = dir.join("view.png");
     let cache = dir.join("cache");
@@ -298,8 +299,11 @@ fn view_paged(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output
         "--cache-dir",
         path(&cache),
         "--no-overlay",
-        "--frames",
-        frames,
+        match frames.strip_prefix("until ") {
+            Some(_) => "--until-complete",
+            None => "--frames",
+        },
+        frames.trim_start_matches("until "),
         "--screenshot",
         path(&shot),
     ];
@@ -378,6 +382,50 @@ fn a_paged_volume_streams_to_the_exact_paged_render() {
         "the complete streamed frame differs from `vkvol render --paged`: {d}"
     );
     assert!(object_pixels(&view) > 500, "the scene shows the volume");
+}
+
+/// `--until-complete N` ends a streamed view at its first complete full-scale frame (a script
+/// can wait for it), and fails, naming the flag, when N frames were not enough.
+#[test]
+fn until_complete_ends_the_view_when_it_completes() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged-until");
+    let (out, view) = view_paged(&dir, &scene, &[], "until 400");
+    let lines = stream_lines(&out);
+    let last = lines.last().expect("a streamed frame");
+    eprintln!("{} streamed frames, the last: {last:?}", lines.len());
+    assert_eq!(
+        (last["complete"].as_str(), last["scale"].as_str()),
+        ("true", "1"),
+        "the run ended before the view was complete"
+    );
+    assert_eq!(
+        lines
+            .iter()
+            .filter(|l| l["complete"] == "true" && l["scale"] == "1")
+            .count(),
+        1,
+        "the run went on past the complete frame: {lines:?}"
+    );
+    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the complete streamed frame differs from `vkvol render --paged`: {d}"
+    );
+    let cache = dir.join("cache");
+    let run = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(["view", path(&scene), "--paged", "--cache-dir", path(&cache)])
+        .args(["--until-complete", "1"])
+        .output()
+        .expect("run vkvol");
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "one frame completed a streamed view");
+    assert!(
+        stderr.contains("not complete after 1 frames (--until-complete 1)"),
+        "{stderr}"
+    );
 }
 
 #[test]

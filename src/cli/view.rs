@@ -17,6 +17,11 @@ pub struct Args {
     /// Present N frames (after the volume is shown and the script has run), then exit.
     #[arg(long, value_name = "N")]
     frames: Option<u32>,
+    /// Present until the view is complete (a streamed volume: every brick its full-scale frame
+    /// reads is resident, at full scale; a volume held whole: its image shown), then exit; fail
+    /// if it is not after N frames (after the volume is shown and the script has run).
+    #[arg(long, value_name = "N", conflicts_with = "frames")]
+    until_complete: Option<u32>,
     /// On exit, write the rendered image (the pixels `vkvol render` gives) as PNG.
     #[arg(long, value_name = "PNG")]
     screenshot: Option<PathBuf>,
@@ -68,9 +73,10 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         script.push('\n');
         script.push_str(line);
     }
-    let headless = args.frames.is_some() || args.screenshot.is_some();
+    let headless =
+        args.frames.is_some() || args.until_complete.is_some() || args.screenshot.is_some();
     let refine = args.refine || !(args.no_refine || headless || !script.trim().is_empty());
-    let frames = match (args.frames, headless) {
+    let frames = match (args.frames.or(args.until_complete), headless) {
         (Some(n), _) => Some(n),
         // A screenshot without a frame count: one frame is enough.
         (None, true) => Some(1),
@@ -79,6 +85,7 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     viewer::run(ViewerOptions {
         open: args.file,
         frames,
+        until_complete: args.until_complete.is_some(),
         screenshot: args.screenshot,
         screenshot_window: args.screenshot_window,
         script,

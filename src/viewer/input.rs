@@ -469,7 +469,17 @@ impl App {
                 return;
             }
         }
-        if self.frames_left == Some(0) {
+        if self.options.until_complete && self.frames_left.is_some() && self.view_complete() {
+            self.finish(event_loop);
+        } else if self.frames_left == Some(0) {
+            if self.options.until_complete {
+                let n = self.options.frames.unwrap_or(0);
+                let e = format!(
+                    "the view was not complete after {n} frames (--until-complete {n}): raise it"
+                );
+                self.fail(event_loop, Error::Viewer(e));
+                return;
+            }
             self.finish(event_loop);
         } else if self.frames_left.is_some() {
             self.redraw();

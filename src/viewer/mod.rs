@@ -40,6 +40,9 @@ pub struct ViewerOptions {
     pub open: Option<PathBuf>,
     /// Present this many frames (after the volume is shown and the script is done), then exit.
     pub frames: Option<u32>,
+    /// End the run as soon as the view is complete (see `vkvol view --until-complete`), `frames` being at
+    /// most how many frames that may take: the run fails when they are presented first.
+    pub until_complete: bool,
     /// On exit, write the storage image (the same pixels `vkvol render` writes) here.
     pub screenshot: Option<PathBuf>,
     /// On exit, write the presented window image (with the overlay, if shown) here.

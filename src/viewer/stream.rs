@@ -242,6 +242,26 @@ impl App {
         Ok(())
     }
 
+    /// Whether the view is complete (`vkvol view --until-complete`): for a streamed volume,
+    /// the frame shown is the scene's at full scale and read every brick it wanted; for a
+    /// volume held whole, its image is shown.
+    pub(super) fn view_complete(&self) -> bool {
+        if !self.streaming() {
+            return self.shown.is_some() && self.stream.opening.is_none();
+        }
+        // The full-scale frame: the scene's size, or its cap within the ray-state reservation.
+        let full = self
+            .stream
+            .capped
+            .unwrap_or((self.scene.camera.width, self.scene.camera.height));
+        self.stream.complete
+            && self.scale.divisor == 1
+            && self
+                .shown
+                .as_ref()
+                .is_some_and(|s| (s.camera.width, s.camera.height) == full)
+    }
+
     /// Whether the volume on the GPU is the streamed one.
     pub(super) fn streaming(&self) -> bool {
         self.stream
