@@ -200,6 +200,10 @@ impl Grid<'_> {
             Ok(())
         };
         let mut buf = precision.buffer(region.count());
+        // Each output x's voxel in a row, clamped to the edge: the same for every row.
+        let xs: Vec<usize> = (0..i64::from(region.size[0]))
+            .map(|x| (clamp(region.origin[0] + x, self.dims[0]) - xa) as usize)
+            .collect();
         let mut loaded = None;
         for z in 0..i64::from(region.size[2]) {
             let vz = clamp(region.origin[2] + z, self.dims[2]);
@@ -210,12 +214,9 @@ impl Grid<'_> {
             for y in 0..i64::from(region.size[1]) {
                 let vy = clamp(region.origin[1] + y, self.dims[1]);
                 let row = &values[(vy - ya) as usize * row_len..][..row_len];
-                for x in 0..i64::from(region.size[0]) {
-                    let v = row[(clamp(region.origin[0] + x, self.dims[0]) - xa) as usize];
-                    match &mut buf {
-                        Voxels::U8(b) => b.push(v as u8),
-                        Voxels::U16(b) => b.push(v),
-                    }
+                match &mut buf {
+                    Voxels::U8(b) => b.extend(xs.iter().map(|&i| row[i] as u8)),
+                    Voxels::U16(b) => b.extend(xs.iter().map(|&i| row[i])),
                 }
             }
         }
