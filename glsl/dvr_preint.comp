@@ -5,7 +5,9 @@
 // The two ends of the ray's visible interval (the box entry and exit, or where the clip plane
 // cuts the ray) are points too where the lattice does not land on them, and the partial
 // segments to them are integrated over their own length, so the whole visible interval is
-// integrated (src/reference/preint.rs does the same in f64).
+// integrated (src/reference/preint.rs does the same in f64). The empty bricks at the ray's two
+// ends are skipped (occupied_span, with the pass's own mask); the segments at the skipped
+// samples' ends are composited (close_gap), so the image does not change.
 #include "common.glsl"
 
 // Binding 8: the pre-integration table, RGBA32F premultiplied colour and opacity of one
@@ -73,8 +75,11 @@ bool visible_interval(Ray ray, out float v0, out float v1) {
     return v0 < v1;
 }
 
-vec3 acc = vec3(0.0);
-float alpha = 0.0;
+// The ray's state (private to an invocation; main() sets it first).
+vec3 acc;
+float alpha;
+Ray ray;
+uint samples;
 
 // Composites one segment's premultiplied colour and opacity; true once early termination
 // ends the ray.
@@ -84,13 +89,78 @@ bool composite(vec4 s) {
     return alpha >= p.early_termination;
 }
 
+// The front: the point the next segment starts from, lattice sample k_front, or the interval's
+// entry point (k_front = the first sample - 1, front_is_entry) where the lattice misses it.
+bool have_front;
+bool front_is_entry;
+int k_front;
+float t_front;
+float d_front;
+
+// The segment from the front to lattice sample k (distance t, density d), which becomes the
+// front; true once early termination ends the ray. The threshold applies to segments: both
+// ends at or below it add nothing.
+bool segment_to(uint k, float t, float d) {
+    bool ends = false;
+    if (have_front && max(d_front, d) > p.threshold) {
+        // Only the segment from the entry point is a partial one.
+        vec4 s;
+        if (front_is_entry) {
+            s = partial_segment(d_front, d, (t - t_front) / p.step);
+        } else {
+            s = segment(d_front, d);
+        }
+        ends = composite(s);
+    }
+    have_front = true;
+    front_is_entry = false;
+    k_front = int(k);
+    t_front = t;
+    d_front = d;
+    return ends;
+}
+
+// Lattice sample k's distance and density (counted).
+float read_sample(uint k, out float t) {
+    t = sample_t(ray, k);
+    samples++;
+    return density(ray.eye_unit + t * ray.dir_unit);
+}
+
+// Before sample k (k > first): brings the front to sample k - 1 where empty-space skipping
+// left samples out between them. The skipped samples lie in bricks where the TF is 0 over the
+// whole range (the pre-integrated pass's mask, policy::skipping), and two consecutive ones in
+// neighbouring bricks, whose ranges share the apron's voxels: the linear density between them
+// stays where the TF is 0, so those segments add nothing. The two at the gap's ends may: the
+// one from the front to the first skipped sample is composited, and sample k - 1 becomes the
+// front of the one to k. True once early termination ends the ray.
+bool close_gap(uint k) {
+    if (have_front && k_front + 1 == int(k)) {
+        return false;
+    }
+    if (have_front) {
+        uint k1 = uint(k_front + 1);
+        float t1;
+        float d1 = read_sample(k1, t1);
+        if (segment_to(k1, t1, d1)) {
+            return true;
+        }
+        if (k1 + 1u == k) {
+            return false;
+        }
+    }
+    float t0;
+    float d0 = read_sample(k - 1u, t0);
+    have_front = false;
+    return segment_to(k - 1u, t0, d0);
+}
+
 void main() {
     load_params();
     uvec2 pix = gl_GlobalInvocationID.xy;
     if (outside_image(pix)) {
         return;
     }
-    Ray ray;
     if (!setup_ray(pix, ray)) {
         write_pixel(pix, vec4(p.background.rgb, 0.0), 0u);
         return;
@@ -102,38 +172,59 @@ void main() {
         return;
     }
     Span span = visible_span(ray);
-    uint samples = 0u;
-    // The point before the next sample: the interval's entry unless the first sample lies on it.
-    float t_front = v0;
-    float d_front = 0.0;
-    bool have_front = false;
+    acc = vec3(0.0);
+    alpha = 0.0;
+    samples = 0u;
+    have_front = false;
+    front_is_entry = false;
+    // The front starts at the interval's entry unless the first sample lies on it.
     float t_first = span.first < span.end ? sample_t(ray, span.first) : v1;
     if (t_first > v0) {
         d_front = density(ray.eye_unit + v0 * ray.dir_unit);
         samples++;
+        t_front = v0;
+        k_front = int(span.first) - 1;
         have_front = true;
+        front_is_entry = true;
     }
     bool ended = false;
-    for (uint k = span.first; k < span.end; k++) {
-        float t = sample_t(ray, k);
-        float d = density(ray.eye_unit + t * ray.dir_unit);
-        samples++;
-        // The threshold applies to segments: both ends at or below it add nothing.
-        if (have_front && max(d_front, d) > p.threshold) {
-            // Only the first sample's segment (from the entry point) is a partial one.
-            vec4 s = k == span.first ? partial_segment(d_front, d, (t - t_front) / p.step)
-                                     : segment(d_front, d);
-            if (composite(s)) {
-                ended = true;
-                break;
-            }
-        }
-        d_front = d;
-        t_front = t;
-        have_front = true;
+    // Empty-space skipping at the ray's two ends (FLAG_SKIP_ENTRY, occupied_span); close_gap
+    // composites the segments at the skipped samples' ends.
+    Span occupied = span;
+    if ((scene_flags & FLAG_SKIP_ENTRY) != 0u) {
+        occupied = occupied_span(ray, span);
     }
-    // The exit segment, from the last point to the interval's exit, when the lattice ran past
-    // it (not when max_steps ended the ray).
+    uint k = occupied.first;
+    if (k < occupied.end) {
+        if (k > span.first) {
+            ended = close_gap(k);
+        } else {
+            // The ray's first sample: the segment from the entry point is a partial one.
+            float t;
+            float d = read_sample(k, t);
+            ended = segment_to(k, t, d);
+            k++;
+        }
+    }
+    // The run's segments, one table lookup each (nothing else in the loop's body: on a SIMD
+    // CPU driver a loop's body costs each pass whatever its branches take).
+    float front = d_front;
+    for (; !ended && k < occupied.end; k++) {
+        float d = density(ray.eye_unit + sample_t(ray, k) * ray.dir_unit);
+        samples++;
+        if (max(front, d) > p.threshold && composite(segment(front, d))) {
+            ended = true;
+        }
+        front = d;
+    }
+    if (k > occupied.first) {
+        d_front = front;
+        k_front = int(k) - 1;
+        t_front = sample_t(ray, k - 1u);
+    }
+    if (!ended && span.end > span.first) {
+        ended = close_gap(span.end);
+    }
     if (!ended && have_front && span.end < p.max_steps && v1 > t_front) {
         float d = density(ray.eye_unit + v1 * ray.dir_unit);
         samples++;

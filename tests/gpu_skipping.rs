@@ -65,6 +65,31 @@ fn every_pass_gives_the_same_image() {
                 "clip": {{"enabled": true, "plane": [1, 0.3, 0, -0.1]}}}}"#
             ),
         ),
+        (
+            "dvr_preint",
+            format!(r#"{{{SPHERE}, {CORE_TF}, "render": {{"preintegrated": true}}}}"#),
+        ),
+        (
+            "dvr_preint_jitter_clip",
+            format!(
+                r#"{{{SPHERE}, {CORE_TF}, "render": {{"jitter": true, "step": 0.013,
+                "preintegrated": true, "opacity_correction": {{"reference_step": 0.01}}}},
+                "clip": {{"enabled": true, "plane": [1, 0.3, 0, -0.1]}}}}"#
+            ),
+        ),
+        (
+            // Visible only below the threshold: a segment with one end above it integrates
+            // the TF between its ends, so the bricks reaching from 0.1 to 0.5 are not empty
+            // for pre-integration (they are for the point samples of DVR).
+            "dvr_preint_below_threshold",
+            format!(
+                r#"{{{SPHERE}, "transfer_function": {{"points": [{{"d": 0, "rgba": [0, 0, 0, 0]}},
+                {{"d": 0.1, "rgba": [0, 0, 0, 0]}}, {{"d": 0.2, "rgba": [1, 0.5, 0.2, 0.6]}},
+                {{"d": 0.3, "rgba": [0, 0, 0, 0]}}, {{"d": 1, "rgba": [0, 0, 0, 0]}}]}},
+                "render": {{"preintegrated": true,
+                "threshold": 0.5}}}}"#
+            ),
+        ),
         ("dvr_gray_threshold", format!(r#"{{{SPHERE}, "render": {{"classification": "gray", "threshold": 0.6}}}}"#)),
         ("mip_threshold", format!(r#"{{{SPHERE}, "render": {{"mode": "mip", "threshold": 0.55}}}}"#)),
         ("iso_refined", format!(r#"{{{SPHERE}, "render": {{"mode": "iso", "threshold": 0.6, "classification": "gray"}}, "iso": {{"refine_steps": 4}}}}"#)),
@@ -85,7 +110,7 @@ fn every_pass_gives_the_same_image() {
             return;
         };
         // Half the sphere's radius is transparent: a good share of samples must go.
-        if !name.starts_with("dvr_rotated") {
+        if !name.starts_with("dvr_rotated") && !name.ends_with("below_threshold") {
             assert!(
                 on * 10 < off * 9,
                 "{name}: skipping saved under 10% ({off} -> {on})"

@@ -42,8 +42,9 @@ impl Pass {
     }
 
     /// Whether the pass can skip empty bricks. The ceiling samples everything by definition;
-    /// pre-integration reads segments that may reach from a visible brick into an empty one.
+    /// pre-integration composites the segments at a skipped run's two ends (its own mask:
+    /// `policy::skipping`).
     pub fn skips(self) -> bool {
-        matches!(self, Pass::Dvr | Pass::Mip | Pass::Iso)
+        matches!(self, Pass::Dvr | Pass::DvrPreint | Pass::Mip | Pass::Iso)
     }
 }

@@ -445,11 +445,22 @@ impl BrickGrid {
             .zip(&self.slopes)
             .map(|(&[v_min, v_max], &slope)| {
                 let d_max = density(v_max);
+                let d_low = density(v_min);
+                if key.pass == Pass::DvrPreint {
+                    // A segment integrates the TF over the densities between its ends, below
+                    // the threshold too where one end is above it: empty only where the TF is
+                    // 0 over the whole range, one more LUT entry each side for the table's
+                    // bilinear nodes (1 / 512 apart) past the range.
+                    let (first, last) = lut_entries(d_low, d_max, 2);
+                    if prefix[last + 1] - prefix[first] == 0.0 {
+                        return EMPTY;
+                    }
+                    return [UNBOUNDED as f32; 2];
+                }
                 // Samples at or below the threshold add nothing, in every pass.
                 if d_max <= key.threshold {
                     return EMPTY;
                 }
-                let d_low = density(v_min);
                 let may_vanish = d_low <= key.threshold;
                 let d_min = d_low.max(key.threshold);
                 // Lighting follows the normals, which the grid does not bound: then only the
@@ -481,11 +492,7 @@ impl BrickGrid {
                 }
                 // LUT(d) interpolates entries floor(x) and floor(x) + 1 at x = d N - 0.5; one
                 // more entry below covers a sampler that rounds x down by a sub-texel step.
-                let n = LUT_SIZE as f64;
-                let first =
-                    ((d_min * n - 0.5).clamp(0.0, n - 1.0).floor() as usize).saturating_sub(1);
-                let last =
-                    ((d_max * n - 0.5).clamp(0.0, n - 1.0).floor() as usize + 1).min(LUT_SIZE - 1);
+                let (first, last) = lut_entries(d_min, d_max, 1);
                 if prefix[last + 1] - prefix[first] == 0.0 {
                     return EMPTY;
                 }
@@ -509,6 +516,17 @@ impl BrickGrid {
             })
             .collect()
     }
+}
+
+/// The LUT entries `[first, last]` a density in `[d_min, d_max]` can read: LUT(d)
+/// interpolates entries `floor(x)` and `floor(x) + 1` at `x = d N - 0.5`, and `margin` entries
+/// below and `margin - 1` above that cover a sampler rounding `x` (1), or a lookup a little
+/// past the range (2: the pre-integration table's nodes).
+fn lut_entries(d_min: f64, d_max: f64, margin: usize) -> (usize, usize) {
+    let n = LUT_SIZE as f64;
+    let first = ((d_min * n - 0.5).clamp(0.0, n - 1.0).floor() as usize).saturating_sub(margin);
+    let last = ((d_max * n - 0.5).clamp(0.0, n - 1.0).floor() as usize + margin).min(LUT_SIZE - 1);
+    (first, last)
 }
 
 #[cfg(test)]
@@ -621,6 +639,21 @@ mod tests {
         scene.render.threshold = 0.0;
         scene.transfer_function = TransferFunction::default();
         assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 0, 0]);
+        // Pre-integration: a segment from a brick below the threshold integrates the TF
+        // between its ends, so only a range where the TF is 0 throughout is empty.
+        scene.transfer_function = opaque_above_half();
+        scene.render.threshold = 0.35;
+        assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 1, 0]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::DvrPreint)), vec![1, 1, 0]);
+        let point = |d, a| crate::transfer::Point { d, rgba: [a; 4] };
+        scene.transfer_function = TransferFunction::Points(vec![
+            point(0.0, 0.0),
+            point(0.15, 0.0),
+            point(0.2, 0.5),
+            point(0.25, 0.0),
+        ]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::Dvr)), vec![1, 1, 1]);
+        assert_eq!(empties(&grid, &key(&scene, Pass::DvrPreint)), vec![1, 0, 1]);
     }
 
     #[test]

@@ -54,12 +54,14 @@ const MIN_ENCLOSED_MIP: f64 = 0.01;
 /// `glsl/common.glsl`). DVR never walks on the lattice: since its lanes read on together
 /// through samples that add nothing (the vote, docs/perf.md §9), a walk costs more than the
 /// samples it leaves out, on every scene measured (docs/perf.md §12: Engine, Daisy, Lobster,
-/// aneurism, brain, dti-b0 and the teapot 4-13% faster at the ends only, the rest even). MIP
+/// aneurism, brain, dti-b0 and the teapot 4-13% faster at the ends only, the rest even).
+/// Pre-integration neither (it has no vote, but walking was no faster on Engine, Lobster and
+/// aneurism at 512²: docs/studies/README.md, issue 28's fourth round). MIP
 /// walks where cavities make it pay; iso walks wherever a brick is empty (it stops at its first
 /// hit).
 fn walks(pass: Pass, mask: &super::upload::MaskStats) -> bool {
     match pass {
-        Pass::Dvr => false,
+        Pass::Dvr | Pass::DvrPreint => false,
         Pass::Mip => mask.enclosed_fraction > MIN_ENCLOSED_MIP,
         _ => true,
     }
@@ -333,7 +335,7 @@ impl Renderer {
             // empty bricks at a ray's two ends only (one walk each, no runs).
             if walks(pass, &mask) {
                 params.flags |= params::FLAG_SKIP;
-            } else if matches!(pass, Pass::Dvr | Pass::Mip) {
+            } else if matches!(pass, Pass::Dvr | Pass::Mip | Pass::DvrPreint) {
                 params.flags |= params::FLAG_SKIP_ENTRY;
             }
         }
