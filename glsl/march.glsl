@@ -76,7 +76,7 @@ uint march(Ray ray, Span span, inout uint k) {
             // The sample's level (its gradient taps read it too).
             paged_at(t);
             paged_new_sample();
-            uint kind = paged_segment(ray, t, u, k, span.end);
+            uint kind = paged_segment(ray, u, k, span.end);
             if (kind == PAGED_SEG_GENERAL) {
                 general = true;
                 break;
@@ -98,6 +98,7 @@ uint march(Ray ray, Span span, inout uint k) {
                 do {
                     ts = sample_t(ray, k);
                     us = ray.eye_unit + ts * ray.dir_unit;
+                    paged_seg_pick(k);
                     d = PAGED_SEG_DENSITY(us);
                     samples++;
                     k++;
@@ -113,6 +114,7 @@ uint march(Ray ray, Span span, inout uint k) {
             for (; k < run_end; k++) {
                 float ts = sample_t(ray, k);
                 vec3 us = ray.eye_unit + ts * ray.dir_unit;
+                paged_seg_pick(k);
                 float d = PAGED_SEG_DENSITY(us);
                 samples++;
                 if (march_visit(k, ts, us, d, 1u)) {

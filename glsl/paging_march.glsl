@@ -28,6 +28,19 @@ uvec3 paged_seg_brick = uvec3(0u);
 vec3 paged_seg_offset = vec3(0.0);
 uint paged_run_start = 0u;
 uint paged_run_end = 0u;
+// A segment's run goes on through the bricks after its own (paged_seg_extend, up to
+// PAGED_SEG_BRICKS in all): from lattice index paged_seg_switch[i] on, its samples are read with
+// brick i + 1's offset paged_seg_offsets[i] (brick 0's is paged_seg_offset); switches past the
+// run's end are not reached. The inner loop picks the current sample's offset (paged_seg_pick)
+// into paged_sample_offset.
+const uint PAGED_SEG_BRICKS = 4u;
+uint paged_seg_switch1 = 0u;
+uint paged_seg_switch2 = 0u;
+uint paged_seg_switch3 = 0u;
+vec3 paged_seg_offset1 = vec3(0.0);
+vec3 paged_seg_offset2 = vec3(0.0);
+vec3 paged_seg_offset3 = vec3(0.0);
+vec3 paged_sample_offset = vec3(0.0);
 // Past the brick (or where its level ends): the lattice index its samples end at.
 uint paged_skip_to = 0u;
 
@@ -62,8 +75,15 @@ float paged_seg_read(vec3 x, vec3 offset) {
     return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz, 0.0).r;
 }
 
+// Sample k's offset (k in the segment's run): its brick's.
+void paged_seg_pick(uint k) {
+    paged_sample_offset = k < paged_seg_switch1 ? paged_seg_offset
+        : k < paged_seg_switch2 ? paged_seg_offset1
+        : k < paged_seg_switch3 ? paged_seg_offset2 : paged_seg_offset3;
+}
+
 float paged_seg_trilinear(vec3 u) {
-    return paged_seg_read(paged_texel(paged_uvw(u), vec3(paged_dims.xyz)), paged_seg_offset);
+    return paged_seg_read(paged_texel(paged_uvw(u), vec3(paged_dims.xyz)), paged_sample_offset);
 }
 
 float paged_seg_density(vec3 u) {
@@ -134,6 +154,8 @@ bool paged_walk(Ray ray, vec3 x, uint k, uint end, uint cells) {
 // of their slots per axis above (below). A segment whose taps reach further, or a neighbour
 // that is not resident, is read the general way.
 const float PAGED_TAP_MARGIN = 0.125;
+// Whether the segment's taps may leave its slot (then its run is one brick's).
+bool paged_seg_far = false;
 vec3 paged_up_x = vec3(0.0);
 vec3 paged_up_y = vec3(0.0);
 vec3 paged_up_z = vec3(0.0);
@@ -160,6 +182,7 @@ bool paged_tap_neighbours() {
     // A loop whose count is 0 where the taps stay in the slot: on a SIMD CPU driver it costs one
     // masked pass, where the six lookups written out would cost six.
     bool far = any(greaterThanEqual(reach, vec3(1.5 - PAGED_TAP_MARGIN)));
+    paged_seg_far = far;
     bool ok = true;
     for (uint i = 0u; i < (far ? 6u : 0u); i++) {
         // i < 3: the neighbour above along axis i; else the one below along axis i - 3.
@@ -202,10 +225,16 @@ vec3 paged_seg_gradient(vec3 u, float h) {
     vec3 tp;
     vec3 tm;
     paged_tap_texels(u, h, tp, tm);
-    uvec3 g = paged_grid.xyz;
-    bvec3 up = notEqual(paged_seg_brick_of(tp, g), paged_seg_brick);
-    bvec3 down = notEqual(paged_seg_brick_of(tm, g), paged_seg_brick);
-    vec3 o = paged_seg_offset;
+    // Near taps lie in the sample's slot (of either brick of the run); far ones (a run of one
+    // brick) in the slot of the brick each lies in.
+    bvec3 up = bvec3(false);
+    bvec3 down = bvec3(false);
+    if (paged_seg_far) {
+        uvec3 g = paged_grid.xyz;
+        up = notEqual(paged_seg_brick_of(tp, g), paged_seg_brick);
+        down = notEqual(paged_seg_brick_of(tm, g), paged_seg_brick);
+    }
+    vec3 o = paged_sample_offset;
     float px = paged_seg_read(vec3(tp.x, x.y, x.z), up.x ? paged_up_x : o);
     float mx = paged_seg_read(vec3(tm.x, x.y, x.z), down.x ? paged_down_x : o);
     float py = paged_seg_read(vec3(x.x, tp.y, x.z), up.y ? paged_up_y : o);
@@ -217,32 +246,108 @@ vec3 paged_seg_gradient(vec3 u, float h) {
 }
 #endif
 
-// The segment of the sample at u (distance t, lattice index k < end) at its level (paged_at):
-// PAGED_SEG_SLOT with the segment and its run set (paged_walk), PAGED_SEG_EMPTY with
-// paged_skip_to past what adds nothing (an empty brick, a resident one skipped, or its cells on
-// the ray's way to the brick's exit or its level's end), or PAGED_SEG_GENERAL.
-uint paged_segment(Ray ray, float t, vec3 u, uint k, uint end) {
+// Samples a segment's run may read past its bricks' last cells that may add something (they add
+// nothing) rather than end there.
+const uint PAGED_SEG_GAP = 8u;
+
+// Runs the segment's run on through the resident bricks after its own while the samples that
+// add nothing between its runs stay within PAGED_SEG_GAP: every sample keeps the brick and
+// offset a segment of its own would give it (the next brick's samples start at the first past
+// this one's exit, where its own segment would start), and those read between the runs lie in
+// cells that add nothing (a brick with no such cell on the ray's way is read through whole).
+// The march sets up one segment for several bricks: on a SIMD CPU driver, fewer setups and
+// longer runs that the lanes share. The segment ends after the last run; its bricks' cells
+// after that are skipped.
+void paged_seg_extend(Ray ray, uint level_end) {
+    paged_seg_switch1 = 0xffffffffu;
+    paged_seg_switch2 = 0xffffffffu;
+    paged_seg_switch3 = 0xffffffffu;
+    uvec3 g = paged_grid.xyz;
+    uint run_start = paged_run_start;
+    uint run_end = paged_run_end;
+    for (uint i = 1u; i < PAGED_SEG_BRICKS; i++) {
+        uint k = paged_skip_to;
+        if (k >= level_end || k - run_end > PAGED_SEG_GAP) {
+            break;
+        }
+        vec3 x = paged_texel(paged_uvw(ray.eye_unit + sample_t(ray, k) * ray.dir_unit),
+                             vec3(paged_dims.xyz));
+        uvec3 b = paged_seg_brick_of(x, g);
+        uint e = paged_entry(paged_index(paged_dims.w, g, b));
+        if (e < PAGE_FIRST_SLOT || (e & PAGE_SKIP) != 0u) {
+            break;
+        }
+        bool run = paged_walk(ray, x, k, level_end, (e >> PAGE_CELL_SHIFT) & 0xffu);
+        if (run && paged_run_start - run_end > PAGED_SEG_GAP) {
+            // The next segment starts there (its lookup is cached).
+            paged_skip_to = k;
+            break;
+        }
+        run_end = run ? paged_run_end : run_end;
+        vec3 offset = paged_cached_origin + float(APRON) - vec3(b * BRICK);
+        paged_seg_switch1 = i == 1u ? k : paged_seg_switch1;
+        paged_seg_switch2 = i == 2u ? k : paged_seg_switch2;
+        paged_seg_switch3 = i == 3u ? k : paged_seg_switch3;
+        paged_seg_offset1 = i == 1u ? offset : paged_seg_offset1;
+        paged_seg_offset2 = i == 2u ? offset : paged_seg_offset2;
+        paged_seg_offset3 = i == 3u ? offset : paged_seg_offset3;
+    }
+    paged_run_start = run_start;
+    paged_run_end = run_end;
+}
+
+// Bricks a segment's lookup skips at most before it gives up (PAGED_SEG_EMPTY): those the ray
+// crosses that add nothing are skipped in one loop, without a pass of the march's for each.
+const uint PAGED_SKIP_BRICKS = 8u;
+
+// The segment of sample k < end (point u) at its level (paged_at), or of the first sample past
+// the bricks after it that add nothing (k is moved there; within its level and
+// PAGED_SKIP_BRICKS bricks): PAGED_SEG_SLOT with the segment and its run set (paged_walk),
+// PAGED_SEG_EMPTY with paged_skip_to past what adds nothing (empty bricks, resident ones
+// skipped, or their cells on the ray's way to a brick's exit or its level's end), or
+// PAGED_SEG_GENERAL (sample k read the general way).
+uint paged_segment(Ray ray, vec3 u, inout uint k, uint end) {
     vec3 x = paged_texel(paged_uvw(u), vec3(paged_dims.xyz));
     uvec3 g = paged_grid.xyz;
-    uvec3 b = paged_seg_brick_of(x, g);
-    uint e = paged_entry(paged_index(paged_dims.w, g, b));
-    paged_seg_brick = b;
-    bool resident = e >= PAGE_FIRST_SLOT;
-    uint cells = resident && (e & PAGE_SKIP) == 0u ? (e >> PAGE_CELL_SHIFT) & 0xffu : 0u;
     // Samples before the level's end (sample k is at its level by paged_at).
     uint level_end = max(paged_index_past(ray, paged_level_end(), end), k + 1u);
-    bool run = paged_walk(ray, x, k, level_end, cells);
-    if (e == PAGE_EMPTY || (resident && !run)) {
-        return PAGED_SEG_EMPTY;
+    uvec3 b = uvec3(0u);
+    uint e = PAGE_EMPTY;
+    for (uint i = 0u; i < PAGED_SKIP_BRICKS; i++) {
+        b = paged_seg_brick_of(x, g);
+        e = paged_entry(paged_index(paged_dims.w, g, b));
+        bool resident = e >= PAGE_FIRST_SLOT;
+        uint cells = resident && (e & PAGE_SKIP) == 0u ? (e >> PAGE_CELL_SHIFT) & 0xffu : 0u;
+        bool run = paged_walk(ray, x, k, level_end, cells);
+        if (!resident && e != PAGE_EMPTY) {
+            return PAGED_SEG_GENERAL;
+        }
+        if (run) {
+            break;
+        }
+        if (i + 1u >= PAGED_SKIP_BRICKS || paged_skip_to >= level_end) {
+            return PAGED_SEG_EMPTY;
+        }
+        // The next brick's first sample, as a pass of the march would take it.
+        k = paged_skip_to;
+        paged_new_sample();
+        x = paged_texel(paged_uvw(ray.eye_unit + sample_t(ray, k) * ray.dir_unit),
+                        vec3(paged_dims.xyz));
     }
-    if (!resident) {
-        return PAGED_SEG_GENERAL;
-    }
+    paged_seg_brick = b;
     paged_seg_offset = paged_cached_origin + float(APRON) - vec3(b * BRICK);
+    paged_seg_switch1 = 0xffffffffu;
+    paged_seg_switch2 = 0xffffffffu;
+    paged_seg_switch3 = 0xffffffffu;
 #ifdef PAGED_TAPS
     if ((scene_flags & FLAG_EXACT_GRADIENT) != 0u || !paged_tap_neighbours()) {
         return PAGED_SEG_GENERAL;
     }
+    if (!paged_seg_far) {
+        paged_seg_extend(ray, level_end);
+    }
+#else
+    paged_seg_extend(ray, level_end);
 #endif
     return PAGED_SEG_SLOT;
 }
