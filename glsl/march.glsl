@@ -85,8 +85,8 @@ uint march(Ray ray, Span span, inout uint k) {
                 k = paged_skip_to;
                 continue;
             }
-            // The run, from its first sample on, read with the slot's offset alone (with the
-            // cells between that add nothing: one segment a brick).
+            // The run, from its first sample on, each sample read with its brick's slot offset
+            // alone (paged_seg_pick; the cells between that add nothing are read too).
             k = paged_run_start;
             uint run_end = paged_run_end;
 #if defined(MARCH_CLEAR)

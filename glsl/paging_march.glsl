@@ -8,7 +8,13 @@
 // lattice samples that follows in the brick's cells that may add something, up to where the
 // level ends, with the slot's offset and nothing else (the inner loop: on a SIMD CPU driver
 // every instruction of a loop's body runs each iteration whatever its branches take, so neither
-// the page tables nor a check stays in the per-sample loop).
+// the page tables nor a check stays in the per-sample loop). One lookup skips the bricks after
+// it that add nothing (up to PAGED_SKIP_BRICKS), and one segment's run goes on through the
+// resident bricks after its own (up to PAGED_SEG_BRICKS, paged_seg_extend), the inner loop
+// choosing each sample's offset by its lattice index: lanes of a SIMD group pay a segment's
+// setup together, so fewer, longer segments keep them together (Engine shaded on lavapipe:
+// 0.27 M segment setups and 0.44 M shading passes per 512^2 frame before, 0.33 M after, against
+// the unpaged march's 0.30 M).
 //
 // Samples are given to bricks and cells by the ray's distances to their faces, not by each
 // sample's own texel coordinate, so a sample a rounding away from a face may fall on either
@@ -29,10 +35,10 @@ vec3 paged_seg_offset = vec3(0.0);
 uint paged_run_start = 0u;
 uint paged_run_end = 0u;
 // A segment's run goes on through the bricks after its own (paged_seg_extend, up to
-// PAGED_SEG_BRICKS in all): from lattice index paged_seg_switch[i] on, its samples are read with
-// brick i + 1's offset paged_seg_offsets[i] (brick 0's is paged_seg_offset); switches past the
-// run's end are not reached. The inner loop picks the current sample's offset (paged_seg_pick)
-// into paged_sample_offset.
+// PAGED_SEG_BRICKS in all): from lattice index paged_seg_switch<i> on, its samples are read with
+// the offset of its brick i, paged_seg_offset<i> (brick 0's is paged_seg_offset); a switch past
+// the run's end (0xffffffff where there is no brick i) is not reached. The inner loop picks the
+// current sample's offset (paged_seg_pick) into paged_sample_offset.
 const uint PAGED_SEG_BRICKS = 4u;
 uint paged_seg_switch1 = 0u;
 uint paged_seg_switch2 = 0u;
@@ -93,7 +99,7 @@ float paged_seg_density(vec3 u) {
 // The walk through brick paged_seg_brick's cells from sample k (texel coordinate x), whose
 // bits `cells` say which may add something: the run of samples [paged_run_start,
 // paged_run_end) from the first such cell on the ray's way to the last (the cells between are
-// read: one segment a brick), and paged_skip_to past the brick's exit or at `end`, whichever
+// read: one segment a brick, or several with paged_seg_extend), and paged_skip_to past the brick's exit or at `end`, whichever
 // comes first; false where no cell on the way may add anything. Sample k is in its own cell
 // however its distance rounds; the other ends are found from the cells' faces (a 3D DDA of at
 // most four cells).
@@ -259,9 +265,6 @@ const uint PAGED_SEG_GAP = 8u;
 // longer runs that the lanes share. The segment ends after the last run; its bricks' cells
 // after that are skipped.
 void paged_seg_extend(Ray ray, uint level_end) {
-    paged_seg_switch1 = 0xffffffffu;
-    paged_seg_switch2 = 0xffffffffu;
-    paged_seg_switch3 = 0xffffffffu;
     uvec3 g = paged_grid.xyz;
     uint run_start = paged_run_start;
     uint run_end = paged_run_end;
