@@ -8,7 +8,7 @@
 use std::collections::{BTreeSet, HashSet};
 
 use super::dispatch::{cmd_poison, cmd_read_back, no_target};
-use super::paged::{PAGED_EXACT, PagingParams, REQUESTS_PER_RAY, WORD_RESIDENT};
+use super::paged::{PAGED_EXACT, PagingParams, RAY_STATE_BYTES, REQUESTS_PER_RAY, WORD_RESIDENT};
 use super::params::{self, Params, VolumeShape};
 use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, pool};
 use crate::error::{Error, Result};
@@ -135,7 +135,8 @@ impl Renderer {
             self.run_paged_pass(pipeline, groups, passes == 1)?;
             gpu_ms += self.timestamps.read_intervals_ms(2)?[0];
             let paged = self.paged.as_mut().ok_or_else(no_paged)?;
-            let asked = read_requests(paged)?;
+            let rays = self.target.as_ref().map_or(0, frame_rays);
+            let asked = read_requests(paged, rays)?;
             levels_used |= mark_slot_use(paged)?;
             requested = asked.missing.clone();
             if requested.is_empty() {
@@ -236,11 +237,14 @@ impl Renderer {
         };
         let timestamps = &self.timestamps;
         let pipeline = &self.pipelines[pipeline].1;
+        let rays = frame_rays(target);
         self.commands.submit_and_wait(|cmd| {
             cmd.reset_timestamps(timestamps);
+            // The buffers are held for the largest frame (reserve_frame_buffers); a smaller one
+            // uses only its own rays' words (the ray index is y * width + x).
             if first {
                 cmd_poison(cmd, target, true);
-                cmd.fill_buffer(states, 0);
+                cmd.fill_buffer_start(states, rays * RAY_STATE_BYTES, 0);
             } else {
                 // The last pass left the image for its read-back; the next writes more pixels.
                 cmd.image_barrier(
@@ -253,7 +257,7 @@ impl Renderer {
                     access::COMPUTE_WRITE,
                 );
             }
-            cmd.fill_buffer(requests, 0);
+            cmd.fill_buffer_start(requests, rays * REQUEST_BYTES_PER_RAY, 0);
             // The fills (and the last pass's writes of states and counts) before this pass's
             // reads and writes.
             cmd.memory_barrier(access::TRANSFER_WRITE, access::COMPUTE_WRITE);
@@ -307,9 +311,21 @@ impl Asked {
     }
 }
 
-fn read_requests(paged: &super::paged::PagedVolume) -> Result<Asked> {
+/// The rays of the frame `target` holds: the words of the ray buffers it uses.
+fn frame_rays(target: &super::target::Target) -> u64 {
+    u64::from(target.width) * u64::from(target.height)
+}
+
+/// A ray's request words, in bytes.
+const REQUEST_BYTES_PER_RAY: u64 = 4 * REQUESTS_PER_RAY as u64;
+
+/// The requests of the frame's `rays` (the buffer may be held for a larger frame: the words
+/// past them are not this frame's).
+fn read_requests(paged: &super::paged::PagedVolume, rays: u64) -> Result<Asked> {
     let requests = paged.requests.as_ref().ok_or_else(no_paged)?;
     let bytes = requests.mapped().ok_or_else(not_mapped)?;
+    let used = usize::try_from(rays * REQUEST_BYTES_PER_RAY).unwrap_or(usize::MAX);
+    let bytes = &bytes[..used.min(bytes.len())];
     let entries = paged.pages.entries;
     let mut asked = Asked {
         missing: BTreeSet::new(),

@@ -351,10 +351,24 @@ impl<'a> Cmd<'a> {
 
     /// Records filling the whole of `buffer` with the 32-bit `value`.
     pub fn fill_buffer(self, buffer: &Buffer, value: u32) {
-        // SAFETY: recording; the buffer is live (borrowed).
+        self.fill_buffer_start(buffer, vk::WHOLE_SIZE, value);
+    }
+
+    /// Records filling the first `bytes` of `buffer` (a multiple of 4, or `vk::WHOLE_SIZE`;
+    /// clamped to the buffer) with the 32-bit `value`.
+    pub fn fill_buffer_start(self, buffer: &Buffer, bytes: vk::DeviceSize, value: u32) {
+        let size = if bytes >= buffer.size {
+            vk::WHOLE_SIZE
+        } else {
+            bytes & !3
+        };
+        if size == 0 {
+            return;
+        }
+        // SAFETY: recording; the buffer is live (borrowed) and the range lies inside it.
         unsafe {
             self.dev
-                .cmd_fill_buffer(self.raw, buffer.raw, 0, vk::WHOLE_SIZE, value)
+                .cmd_fill_buffer(self.raw, buffer.raw, 0, size, value)
         };
     }
 
