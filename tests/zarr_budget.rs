@@ -1,7 +1,10 @@
-//! The OME-Zarr chunk cache lives inside the host budget (issue 26): a paged render of an
-//! OME-Zarr image many times the budget, written by vkvol's own writer (`vkvol convert` of a
-//! synthetic field), peaks (the summary's `peak host`, VmHWM) within the budget above the
-//! render of a tiny image under the same budgets, and draws the image the field itself draws.
+//! A paged render holds the host budget (issue 26), measured as the summary's `peak host`
+//! (VmHWM) above the render of a tiny volume under the same budgets:
+//! - the OME-Zarr chunk cache lives inside it: an OME-Zarr image many times the budget, written
+//!   by vkvol's own writer (`vkvol convert` of a synthetic field), draws the image the field
+//!   itself draws;
+//! - the exact render's loads read and stage their bricks in batches the host budget holds,
+//!   however large the GPU budget (its pool) is.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -46,9 +49,14 @@ const GPU_MIB: f64 = 8.0;
 /// Renders `scene` paged under the budgets (validation on); the peak resident MiB the summary
 /// line reports.
 fn render(scene: &Path, out: &Path, cache: &Path) -> f64 {
+    render_under(scene, out, cache, GPU_MIB).0
+}
+
+/// `render` with a GPU budget of `gpu_mib`; also the summary line.
+fn render_under(scene: &Path, out: &Path, cache: &Path, gpu_mib: f64) -> (f64, String) {
     let run = vkvol()
         .args(["--validate", "render", "--paged", "--gpu-budget"])
-        .arg(GPU_MIB.to_string())
+        .arg(gpu_mib.to_string())
         .arg("--host-budget")
         .arg(HOST_MIB.to_string())
         .arg("--cache-dir")
@@ -80,9 +88,22 @@ fn render(scene: &Path, out: &Path, cache: &Path) -> f64 {
         Some(&["(budget", &format!("{HOST_MIB:.1}"), "MiB),"][..]),
         "{line}"
     );
-    words[0]
+    let peak = words[0]
         .parse()
-        .unwrap_or_else(|_| panic!("no number after `peak host`: {line}"))
+        .unwrap_or_else(|_| panic!("no number after `peak host`: {line}"));
+    (peak, line.to_string())
+}
+
+/// The bricks a summary line says were loaded and not empty (those that took a slot).
+fn bricks_placed(line: &str) -> u32 {
+    // "..., N bricks loaded (M empty), ..."
+    let number = |before: &str, after: &str| -> u32 {
+        let head = line.split(after).next().unwrap_or_default();
+        let word = head.rsplit(before).next().unwrap_or_default().trim();
+        word.parse()
+            .unwrap_or_else(|_| panic!("no count before `{after}`: {line}"))
+    };
+    number(", ", " bricks loaded") - number("(", " empty)")
 }
 
 /// `vkvol convert` of `scene`'s volume to the OME-Zarr image `out` (the project's writer).
@@ -116,9 +137,9 @@ fn a_zarr_render_holds_its_chunk_cache_inside_the_host_budget() {
     let png = |name: &str| dir.join(name);
     let base = render(&tiny_scene, &png("tiny.png"), &cache);
     let peak = render(&big_scene, &png("zarr.png"), &cache);
-    // The exact render's pool, its staging and the batch of bricks read for it are each sized
-    // by the GPU budget, and on lavapipe the GPU's memory is the host's: the host budget and
-    // three times the GPU budget above what the tiny volume's render holds.
+    // On lavapipe the GPU's memory is the host's: the pool (the GPU budget) counts, and so do
+    // the driver's copies of what the loads stage. The host budget and three times the GPU
+    // budget above what the tiny volume's render holds (measured: 28-30 MiB above it).
     let bound = HOST_MIB + 3.0 * GPU_MIB;
     println!(
         "the 384³ zarr render peaks {:.1} MiB above the 32³ one ({peak} against {base} MiB); \
@@ -143,6 +164,47 @@ fn a_zarr_render_holds_its_chunk_cache_inside_the_host_budget() {
     assert!(
         a.pixels == b.pixels,
         "the zarr render differs from the field's"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_exact_render_loads_within_the_host_budget_under_a_larger_gpu_budget() {
+    if gpu_skipped() {
+        return;
+    }
+    let dir = temp_dir("batches");
+    let field = |n: u32| format!(r#"{{"synthetic": {{"kind": "marschner_lobb", "n": {n}}}}}"#);
+    // 384³ 16-bit: 1728 bricks at level 0 (157 MiB in 36³ slots), more than a 128 MiB pool
+    // holds: a load of every free slot's brick at once would hold over 100 MiB read and as
+    // much staged.
+    let big = scene(&dir, "field.json", &field(384));
+    let tiny = scene(&dir, "tiny.json", &field(32));
+    let cache = dir.join("cache");
+    const POOL_MIB: f64 = 128.0;
+    let (base, _) = render_under(&tiny, &dir.join("tiny.png"), &cache, POOL_MIB);
+    let (peak, line) = render_under(&big, &dir.join("big.png"), &cache, POOL_MIB);
+    // On lavapipe the pool is host memory too, and its pages count once a brick is copied
+    // into them: the host budget and the slots the bricks took (36³ 16-bit voxels each, none
+    // evicted: the pool holds them all) above what the tiny volume's render holds. A load of
+    // every brick one pass asks for at once holds about 20 MiB more.
+    let slot_mib = (36.0f64 * 36.0 * 36.0 * 2.0) / (1024.0 * 1024.0);
+    let bound = HOST_MIB + f64::from(bricks_placed(&line)) * slot_mib;
+    println!(
+        "the 384³ render under --gpu-budget {POOL_MIB} peaks {:.1} MiB above the 32³ one \
+         ({peak} against {base} MiB); bound {bound:.1} MiB",
+        peak - base
+    );
+    assert!(
+        peak - base <= bound,
+        "the 384³ render peaks {:.1} MiB above the 32³ one ({peak} against {base} MiB): more \
+         than the host budget {HOST_MIB} MiB + the slots its bricks took",
+        peak - base
+    );
+    let a = vkvol::frame::Frame::load_png(&dir.join("big.png")).unwrap();
+    assert!(
+        a.pixels.iter().any(|p| p[3] > 0.0),
+        "the 384³ image is empty"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

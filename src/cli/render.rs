@@ -527,6 +527,9 @@ fn render_paged(
     )
     .map_err(|e| anyhow!("--gpu-budget: {e}"))?;
     let mut renderer = Renderer::new(&device)?;
+    // The loads hold their bricks twice (read, staged) in host memory: half of what the
+    // source's own cache leaves of the host budget, the rest for the process and the image.
+    renderer.set_paged_host_bytes(host_budget.saturating_sub(source.cache_bytes()) / 2);
     renderer.upload_paged(source, budget)?;
     let mode = vkvol::render::PagedMode::Exact {
         max_passes: MAX_PASSES,

@@ -327,6 +327,9 @@ pub struct Renderer {
     /// The last scene `render.integral_error` chose a step for, and the choice
     /// ([`Renderer::integral_choice`]).
     integral_choice: Option<(Scene, crate::policy::integral::Choice)>,
+    /// Host bytes one load of the paged exact render may hold: the bricks read and their
+    /// staging copy ([`Renderer::set_paged_host_bytes`]; `u64::MAX`: no bound).
+    paged_host_bytes: u64,
     /// Set while the viewer prepares a frame of a moving view ([`Renderer::prepare_for_target`]
     /// without counts): `stride_choice` then holds for any camera on its scene.
     view_moving: bool,
@@ -462,6 +465,7 @@ impl Renderer {
             probe_target: None,
             stride_choice: None,
             integral_choice: None,
+            paged_host_bytes: u64::MAX,
             view_moving: false,
             _sampler: sampler,
             timestamps: TimestampPool::new(device, 2)?,

@@ -181,12 +181,20 @@ pub(super) struct PagedVolume {
     /// Whether the march skips a resident brick's 16^3 cells that add nothing (else only whole
     /// bricks): [`Renderer::set_paged_cell_skipping`].
     cell_skipping: bool,
+    /// Bricks one load reads and stages at a time (`Renderer::set_paged_host_bytes`).
+    pub(super) load_batch: usize,
     /// The pass counter the slot-use stamps compare against.
     pub(super) pass: u32,
     pub(super) dims: [u32; 3],
     pub(super) extent: [f64; 3],
     pub(super) voxel_bits: u32,
     pub(super) stats: PagedStats,
+}
+
+/// Bricks a load may read and stage at once within `host_bytes`: each holds its voxels twice,
+/// as read and in the staging buffer. At least one, so that every load moves on.
+fn load_batch(host_bytes: u64, precision: Precision) -> usize {
+    usize::try_from(host_bytes / (2 * slot_bytes(precision))).map_or(usize::MAX, |n| n.max(1))
 }
 
 /// The box half-extents of a volume of `dims` voxels of `spacing` (`Volume::extent`).
@@ -374,6 +382,7 @@ impl Renderer {
             empty_key: None,
             skip_key: None,
             cell_skipping: true,
+            load_batch: load_batch(self.paged_host_bytes, precision),
             pass: 0,
             stats: PagedStats {
                 slots,
@@ -496,6 +505,14 @@ impl Renderer {
             paged.rewrite_known()?;
         }
         Ok(())
+    }
+
+    /// Bounds the host memory the paged exact render's loads hold at once (the bricks read
+    /// and their staging copy) by `bytes`, for the volumes uploaded after it: a load of more
+    /// bricks reads and places them in batches. Without it a load holds up to the pool's free
+    /// slots, which the GPU budget sizes.
+    pub fn set_paged_host_bytes(&mut self, bytes: u64) {
+        self.paged_host_bytes = bytes;
     }
 
     /// The paged volume's counts, if one is uploaded.

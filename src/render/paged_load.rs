@@ -26,7 +26,6 @@ impl PagedVolume {
         pin: bool,
         keep: &std::collections::HashSet<u32>,
     ) -> Result<usize> {
-        let started = std::time::Instant::now();
         // Bricks whose range is known and empty need no read; the rest are read at once, at
         // most what the pool can place.
         let room = self.slots.slots() as usize - self.slots.pinned();
@@ -36,9 +35,16 @@ impl PagedVolume {
             .filter(|&b| !self.ranges.contains_key(&b) || !self.is_empty(b))
             .take(room)
             .collect();
-        let read = read_bricks(self.source.as_ref(), &self.pages, &to_read)?;
-        self.stats.load_seconds += started.elapsed().as_secs_f64();
-        self.place_read(device, commands, read, pin, keep)
+        // In batches that the host budget holds (read, then staged: `load_batch`), so a GPU
+        // budget larger than the host's never brings a pool's worth of bricks into host memory.
+        let mut changed = 0;
+        for batch in to_read.chunks(self.load_batch.max(1)) {
+            let started = std::time::Instant::now();
+            let read = read_bricks(self.source.as_ref(), &self.pages, batch)?;
+            self.stats.load_seconds += started.elapsed().as_secs_f64();
+            changed += self.place_read(device, commands, read, pin, keep)?;
+        }
+        Ok(changed)
     }
 
     /// Takes bricks read already (per brick its index, voxels and range, as [`read_brick`]
