@@ -74,12 +74,12 @@ fn lap(k: u32, dir: &Path, stats: &Path) -> String {
          minimize\nframes {f}\nrestore\nframes {f}\n\
          open {b}\nframes {f}\ntf 1 0.5 {alpha}\nframes {f}\n\
          resize 200 150\nframes {f}\nresize 1 1\nframes {f}\n\
-         open {a}\nresize 560 200\nframes {f}\nwheel -1\nframes 1\n\
+         open {a}\nresize 560 200\nframes {f}\nwheel -1\nstill\n\
          stats {s} lap-{k}\n"
     )
 }
 
-/// Frames in one lap: its 13 `frames` steps of [`FRAMES_PER_STEP`] and one `frames 1`, and
+/// Frames in one lap: its 13 `frames` steps of [`FRAMES_PER_STEP`] and the `still` one, and
 /// the frame each input step waits for (two for the drag: one dragging, one after release).
 fn frames_per_lap() -> u64 {
     13 * u64::from(FRAMES_PER_STEP) + 1 + 15
@@ -147,8 +147,11 @@ fn a_long_session_stays_flat_and_frees_everything() {
         .args(["--frames", "1", "--script", path(&script_file)])
         // A moving view renders at the scale its measured cost fits (src/viewer/scale.rs),
         // which would vary from lap to lap; a target no frame fits makes it the coarsest, 1/8,
-        // every time: each lap then resizes the image between full and 1/8 scale, and every
-        // lap ends zooming (at 1/8).
+        // every time: each lap then resizes the image between full and 1/8 scale. Every lap
+        // ends on a still frame (`still`), at full scale: a zoom's frames are moving only for
+        // the wheel's settle time, wall-clock, so a lap that ended a frame after its last
+        // wheel step ended at 1/8 or at full scale as the machine's load had it (CI under load
+        // saw its first lap end at 6365968 requested bytes, the others at 5567152).
         .env("VKVOL_VIEW_FRAME_MS", "0.001")
         .output()
         .expect("run vkvol");

@@ -50,6 +50,9 @@ pub enum Wait {
     None,
     /// This many more presented frames.
     Frames(u32),
+    /// The view to stop moving (the wheel's settle time is wall-clock time, so a script that
+    /// must end on a still frame cannot count frames for it).
+    Still,
     /// The window to reach this size.
     Resize {
         /// Width asked for.
@@ -451,6 +454,14 @@ impl App {
                     }
                     return;
                 }
+                Wait::Still => {
+                    // about_to_wait wakes the loop when the wheel settles.
+                    if !self.interacting() {
+                        self.wait = Wait::Frames(1);
+                        self.redraw();
+                    }
+                    return;
+                }
                 Wait::Settled(_) | Wait::Estimated(_) => {
                     if self.refine_waiting(event_loop) {
                         return;
@@ -522,6 +533,7 @@ impl App {
                 self.wait = if n == 0 { Wait::None } else { Wait::Frames(n) };
                 self.redraw();
             }
+            Step::Command(Command::Still) => self.wait = Wait::Still,
             Step::Command(Command::Screenshot(p)) => self.screenshot(&p)?,
             Step::Command(Command::Save(p)) => self.save_scene(&p)?,
             Step::Command(Command::Open(p)) => {

@@ -7,6 +7,7 @@
 //! | `key K` | a key press: `r` reset camera, `i` isosurface on/off, `m` MIP on/off, `h` overlay |
 //! | `resize W H` | ask for a W x H window and wait until it has that size |
 //! | `frames N` | present N frames |
+//! | `still` | waits until the view stops moving (no drag, and the wheel's settle time has passed), then presents one frame: a still frame at full scale, however long the frames before took |
 //! | `screenshot FILE` | write the storage image (what `vkvol render` gives) as PNG |
 //! | `save FILE` | save the current scene as JSON |
 //! | `open FILE` | open a volume or scene, and wait until it is loaded |
@@ -64,6 +65,8 @@ pub enum Command {
     Resize(u32, u32),
     /// Frames to present.
     Frames(u32),
+    /// Wait until the view stops moving, then present a frame.
+    Still,
     /// Write the storage image here.
     Screenshot(PathBuf),
     /// Save the scene here.
@@ -250,11 +253,12 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
         "settle" => Command::Settle,
         "refine-status" => Command::RefineStatus(path()?),
         "estimate" => Command::Estimate(path()?),
-        "minimize" | "restore" if !args.is_empty() => {
+        "minimize" | "restore" | "still" if !args.is_empty() => {
             return Err(bad(line_no, line, "takes no arguments"));
         }
         "minimize" => Command::Minimize,
         "restore" => Command::Restore,
+        "still" => Command::Still,
         "tf" => {
             if args.len() != 3 {
                 return Err(bad(line_no, line, "expects `tf INDEX DENSITY OPACITY`"));
@@ -279,8 +283,8 @@ pub fn parse_line(line_no: usize, line: &str) -> Result<Option<Command>> {
                 line_no,
                 line,
                 &format!(
-                    "unknown command `{other}` (drag, wheel, key, resize, frames, screenshot, \
-                     save, open, minimize, restore, tf, stats)"
+                    "unknown command `{other}` (drag, wheel, key, resize, frames, still, \
+                     screenshot, save, open, minimize, restore, tf, stats)"
                 ),
             ));
         }
