@@ -9,7 +9,8 @@
 //! sphere, shaded, MIP, a clip plane, the camera inside the volume, anisotropic voxels.
 //!
 //! Planted bugs these fail on (tried, see the branch's report): an estimate off by 2x (the
-//! Richardson factor halved), and a refinement that never triggers (the step never shortened).
+//! Richardson factor halved), a refinement that never triggers (the step never shortened),
+//! and the verification skipped (the step the search met taken as it is).
 
 mod common;
 
@@ -165,6 +166,8 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
     let mut fewer = 0;
     let mut compared = 0;
     let mut regions = 0;
+    let mut worst: f64 = 0.0;
+    let mut near = 0;
     let mut failures = Vec::new();
     let mut estimates = 0;
     for case in cases() {
@@ -228,6 +231,8 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
             );
             compared += 1;
             fewer += usize::from(ours < theirs);
+            worst = worst.max(ours as f64 / theirs as f64);
+            near += usize::from(ours as f64 <= 1.06 * theirs as f64);
             if choice.threshold > 0.0 {
                 regions += 1;
                 let (probe, uniform) = choice.samples;
@@ -272,15 +277,19 @@ fn integral_error_holds_its_bound_against_the_truth_and_estimates_within_2x() {
          checked"
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-    // Measured: per-brick strides on 2 of 8 DVR scenes (smooth field and clip plane, 0.58x
-    // and 0.59x the best uniform step's samples), one uniform step on the rest (the smooth
-    // sphere's also under the best's); the issue's goal, fewer on most, is not met (see
-    // docs/studies/README.md). These floors hold what was measured, and fail where per-brick
-    // strides never trigger.
+    // Measured (round 13, with the verification): per-brick strides on 2 of 8 DVR scenes
+    // (smooth field and clip plane, 0.58x and 0.54x the best uniform step's samples); fewer
+    // samples than the best uniform step on 3 of 8 (the smooth sphere 0.41x besides), within
+    // 1.06x on 5 (shaded 1.05x, anisotropic 1.01x), the most 1.14x (sharp bands, which the
+    // verification leaves: its direct estimate does not meet; camera inside 1.13x). Without
+    // the verification: shaded 1.27x, anisotropic 1.25x, camera inside 1.57x. The issue's goal,
+    // fewer on most, is still not met in samples (see docs/studies/README.md). These floors
+    // hold what was measured, and fail where per-brick strides never trigger or the
+    // verification never lengthens the step.
     assert!(
-        regions >= 2 && fewer >= 3,
+        regions >= 2 && fewer >= 3 && near >= 5 && worst <= 1.15,
         "per-brick strides on {regions} of {compared} DVR scenes, fewer samples than the best \
-         uniform step on {fewer}"
+         uniform step on {fewer}, within 1.06x on {near}, at most {worst:.2}x its samples"
     );
 }
 

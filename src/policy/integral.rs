@@ -21,9 +21,28 @@
 //! and `h'/2`, at the order already fitted), and so on for at most [`MAX_MOVES`] moves; once a
 //! step met the targets and a longer one failed, a prediction outside that bracket is replaced
 //! by its geometric middle, and the search ends when the bracket is within [`BRACKET`]. The
-//! longest step whose estimate met the targets is taken; where none did, the shortest
-//! estimated. DVR's steps keep the scene's opacity correction (SPEC §3c asks for it), so every
-//! step converges to the same integral.
+//! longest step whose estimate met the targets is verified (below); where none did, the
+//! shortest estimated is taken. DVR's steps keep the scene's opacity correction (SPEC §3c
+//! asks for it), so every step converges to the same integral.
+//!
+//! # The verification
+//!
+//! The search's shares and its bracket cost samples on every scene (the step met is 0.63x-0.9x
+//! the longest uniform step that meets the bound, on the test scenes), while its estimate's
+//! error is largest where the order fitted at `render.step` is not the order at the step met
+//! (sharp bands: 2.01 fitted, about 1 there, so the factor is 1.33 where 2 was due). So the
+//! step met, `h_m`, is not the last word: one more probe at `h_c = h_m` times
+//! [`VERIFY_GROWTH`] is estimated directly against the finest uniform probe already drawn
+//! (step `h_f`, at most `h_m / 2`): the difference's RMSE and p99 times `1 / (1 - h_f / h_c)`,
+//! the factor of first order ([`estimate_against`]). That factor is the most cautious for any
+//! order of at least 1 (a higher order makes the finer image's own error a smaller share of
+//! the difference), and with `h_f / h_c <= 1 / (2√2)` it depends less on the order than
+//! Richardson's on a pair. The step taken is where that estimate, scaled down at first order,
+//! reaches [`VERIFY_RMSE_SHARE`] of `E` or [`VERIFY_P99_SHARE`] of `4 E`, between `h_m` and
+//! `h_c`: at any order of at least 1 the error there is no more than so scaled. The margins
+//! are the estimate's (the 99th percentile of the test scenes' 32² probes moves by up to 1.3x
+//! between neighbouring steps), not the step's; and the step moves continuously with the
+//! estimate, so the GPU's f32 probes and the reference's f64 ones choose alike.
 //!
 //! # Per-region steps (DVR)
 //!
@@ -76,6 +95,13 @@ pub const MAX_SHRINK: f64 = 1.0 / 16.0;
 /// The shortest step taken, as a share of `render.step` (bounds the probes' and the frame's
 /// samples).
 pub const MIN_SHARE: f64 = 1.0 / 64.0;
+
+/// The verification draws the step met times this (see the module).
+pub const VERIFY_GROWTH: f64 = std::f64::consts::SQRT_2;
+/// The step verified has a direct estimate's RMSE of at most this share of `E` ...
+pub const VERIFY_RMSE_SHARE: f64 = 0.85;
+/// ... and its 99th percentile at most this share of `4 E`.
+pub const VERIFY_P99_SHARE: f64 = 0.75;
 
 /// The per-brick thresholds tried are `2^(j - 8) E` for `j` up to this (`16 E` per step lets
 /// nearly every non-empty brick take the longest stride; on the test scenes the samples fall
@@ -191,6 +217,18 @@ pub fn estimate(coarse: &Frame, half: &Frame, quarter: Option<&Frame>, order: f6
         rmse: factor * d1.rmse,
         p99: factor * d1.p99,
         order,
+    }
+}
+
+/// The direct estimate of `coarse`'s error (step `h`) against `fine` (step `h_f < h`), at
+/// first order (the most cautious: see the module): `|I_h - I_f| / (1 - h_f / h)`.
+pub fn estimate_against(coarse: &Frame, fine: &Frame, ratio: f64) -> Estimate {
+    let d = compare(coarse, fine, f64::INFINITY).unwrap_or_default();
+    let factor = 1.0 / (1.0 - ratio.powf(MIN_ORDER));
+    Estimate {
+        rmse: factor * d.rmse,
+        p99: factor * d.p99,
+        order: MIN_ORDER,
     }
 }
 
@@ -406,7 +444,10 @@ fn choose_uniform<F: FnMut(Steps) -> Result<Probe>>(
         .filter(|(_, t)| t.meets(e))
         .max_by(|x, y| x.0.total_cmp(&y.0));
     let (step, estimate, ok) = match met {
-        Some(&(s, t)) => (s, t, true),
+        Some(&(s, t)) => {
+            let (s, t) = verify(e, s, t, probes)?;
+            (s, t, true)
+        }
         None => {
             let &(s, t) = tried
                 .iter()
@@ -423,6 +464,44 @@ fn choose_uniform<F: FnMut(Steps) -> Result<Probe>>(
         met: ok,
         probes: probes.drawn.len(),
     })
+}
+
+/// The verification (see the module): from the step met, `met` (whose estimate `est` met
+/// the targets), the step the direct estimate at `met` times [`VERIFY_GROWTH`] puts within the
+/// verification's shares at first order, between the two.
+fn verify<F: FnMut(Steps) -> Result<Probe>>(
+    e: f64,
+    met: f64,
+    est: Estimate,
+    probes: &mut Probes<'_, F>,
+) -> Result<(f64, Estimate)> {
+    let finest = probes
+        .drawn
+        .iter()
+        .filter(|(s, _)| s.threshold == 0.0)
+        .map(|(s, _)| s.step)
+        .fold(f64::INFINITY, f64::min);
+    let fine = probes.at(finest)?;
+    let longest = met * VERIFY_GROWTH;
+    let t = estimate_against(&probes.at(longest)?, &fine, finest / longest);
+    let ratio = (VERIFY_RMSE_SHARE * e / t.rmse.max(1e-12))
+        .min(VERIFY_P99_SHARE * 4.0 * e / t.p99.max(1e-12));
+    // A step in between is not drawn: at any order of at least 1 its error is at most the
+    // longest's scaled by the steps' ratio, and the step varies continuously with the
+    // estimate, so two renderers whose estimates differ by a little choose alike.
+    let h = (longest * ratio).min(longest);
+    if h <= met {
+        return Ok((met, est));
+    }
+    let scale = h / longest;
+    Ok((
+        h,
+        Estimate {
+            rmse: t.rmse * scale,
+            p99: t.p99 * scale,
+            order: t.order,
+        },
+    ))
 }
 
 #[cfg(test)]
@@ -529,16 +608,20 @@ mod tests {
 
     #[test]
     fn the_choice_meets_the_target_at_about_the_longest_step() {
-        // Error 2 h (first order): E = 1/255 with the shares needs h <= 0.7 E / 2 ~ 1.37e-3.
+        // Error 2 h (first order): E = 1/255 with the verification's share needs
+        // h <= 0.85 E / 2 ~ 1.67e-3, and the direct estimate is exact at first order, so the
+        // step verified is longer than the search's own limit 0.7 E / 2 ~ 1.37e-3.
         let e = 1.0 / 255.0;
         let choice = choose(e, 0.01, false, model(2.0, 1.0)).unwrap();
-        let limit = RMSE_SHARE * e / 2.0;
+        let limit = VERIFY_RMSE_SHARE * e / 2.0;
         assert!(choice.met, "{choice:?}");
         assert!(choice.step <= limit * (1.0 + 1e-9), "{choice:?}");
-        assert!(choice.step >= 0.5 * limit, "{choice:?}");
-        // Second order, error 50 h^2: the limit is sqrt(0.7 E / 50) ~ 7.5e-3.
+        assert!(choice.step > RMSE_SHARE * e / 2.0, "{choice:?}");
+        assert!((choice.estimate.rmse / (2.0 * choice.step) - 1.0).abs() < 1e-3);
+        // Second order, error 50 h^2: the first-order factor overestimates
+        // (`50 h (h + h_f)`), so the step stays within sqrt(0.85 E / 50) ~ 8.2e-3.
         let choice = choose(e, 0.01, false, model(50.0, 2.0)).unwrap();
-        let limit = (RMSE_SHARE * e / 50.0).sqrt();
+        let limit = (VERIFY_RMSE_SHARE * e / 50.0).sqrt();
         assert!(choice.met && choice.step <= limit * (1.0 + 1e-9) && choice.step >= 0.5 * limit);
         // A scene already far inside grows its step.
         let choice = choose(e, 0.01, false, model(1e-3, 2.0)).unwrap();
