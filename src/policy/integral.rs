@@ -153,6 +153,21 @@ pub struct Estimate {
     pub p99: f64,
     /// The convergence order it assumed (fitted, clamped).
     pub order: f64,
+    /// How it was made.
+    pub method: Method,
+}
+
+/// How an [`Estimate`] was made (see the module).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Richardson on a pair of probes at steps `h` and `h/2` ([`estimate`]).
+    Richardson,
+    /// Directly against the finest probe drawn, at first order ([`estimate_against`]; the
+    /// verification's).
+    Finest,
+    /// Against the Richardson extrapolation of the finest pair of probes (the per-brick
+    /// choice's judge).
+    Extrapolation,
 }
 
 impl Estimate {
@@ -163,13 +178,23 @@ impl Estimate {
 
     /// The figures in 1/255 and how they were obtained, for people.
     pub fn describe(&self, probe: (u32, u32)) -> String {
+        let how = match self.method {
+            Method::Richardson => "Richardson on {w}x{h} probes at steps h, h/2, h/4",
+            Method::Finest => {
+                "against the finest of the {w}x{h} probes, scaled at first order, after \
+                 Richardson on probes at steps h, h/2, h/4"
+            }
+            Method::Extrapolation => {
+                "against the Richardson extrapolation of the finest pair of the {w}x{h} probes"
+            }
+        };
+        let how = how
+            .replace("{w}", &probe.0.to_string())
+            .replace("{h}", &probe.1.to_string());
         format!(
-            "RMSE {:.2}/255, p99 {:.2}/255 (Richardson on {}x{} probes at steps h, h/2, h/4; \
-             order {:.2})",
+            "RMSE {:.2}/255, p99 {:.2}/255 ({how}; order {:.2})",
             self.rmse * 255.0,
             self.p99 * 255.0,
-            probe.0,
-            probe.1,
             self.order
         )
     }
@@ -217,6 +242,7 @@ pub fn estimate(coarse: &Frame, half: &Frame, quarter: Option<&Frame>, order: f6
         rmse: factor * d1.rmse,
         p99: factor * d1.p99,
         order,
+        method: Method::Richardson,
     }
 }
 
@@ -229,6 +255,7 @@ pub fn estimate_against(coarse: &Frame, fine: &Frame, ratio: f64) -> Estimate {
         rmse: factor * d.rmse,
         p99: factor * d.p99,
         order: MIN_ORDER,
+        method: Method::Finest,
     }
 }
 
@@ -344,6 +371,7 @@ fn choose_regions<F: FnMut(Steps) -> Result<Probe>>(
             rmse: d.rmse,
             p99: d.p99,
             order,
+            method: Method::Extrapolation,
         }
     };
     let h = uniform.step;
@@ -499,7 +527,7 @@ fn verify<F: FnMut(Steps) -> Result<Probe>>(
         Estimate {
             rmse: t.rmse * scale,
             p99: t.p99 * scale,
-            order: t.order,
+            ..t
         },
     ))
 }

@@ -438,6 +438,7 @@ pub fn estimate_error(scene: &Scene, volume: &Volume) -> integral::Estimate {
             rmse: f64::INFINITY,
             p99: f64::INFINITY,
             order: 0.0,
+            method: integral::Method::Richardson,
         },
     )
 }
