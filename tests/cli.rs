@@ -1,5 +1,7 @@
 //! End-to-end runs of the `vkvol` binary.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -13,17 +15,9 @@ fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-fn gpu_skipped() -> bool {
-    let skip = std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1");
-    if skip {
-        eprintln!("skipping GPU CLI test: VKVOL_SKIP_GPU=1");
-    }
-    skip
-}
-
 #[test]
 fn render_without_arguments_writes_the_default_scene() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let out = tmp("default.png");
@@ -63,7 +57,7 @@ fn render_without_arguments_writes_the_default_scene() {
 
 #[test]
 fn repeat_prints_the_timing_line() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let run = vkvol()
@@ -102,7 +96,7 @@ fn repeat_prints_the_timing_line() {
 
 #[test]
 fn the_gpu_image_matches_the_reference_image() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let (gpu, cpu) = (tmp("gpu.png"), tmp("cpu.png"));
@@ -181,7 +175,7 @@ fn integral_error_prints_its_step_and_the_estimate() {
     )
     .unwrap();
     let mut sides = vec![vec!["--reference"]];
-    if !gpu_skipped() {
+    if !common::gpu_skipped() {
         sides.push(vec!["--validate"]);
     }
     for side in sides {
@@ -230,7 +224,7 @@ fn integral_error_prints_its_step_and_the_estimate() {
 /// one, the summary line, the budget errors naming their flag before any output is written.
 #[test]
 fn paged_render_equals_unpaged_and_says_what_it_did() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let (paged, plain) = (tmp("paged.png"), tmp("plain.png"));
@@ -303,7 +297,7 @@ fn paged_render_equals_unpaged_and_says_what_it_did() {
 
 #[test]
 fn budgets_that_cannot_work_are_refused_naming_the_flag() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let out = tmp("refused.png");

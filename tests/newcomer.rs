@@ -2,6 +2,8 @@
 //! built binary, each message asserted. Most runs use `--reference` (the CPU renderer) on tiny
 //! images, so they need no GPU; the GPU ones skip with `VKVOL_SKIP_GPU=1`.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -54,14 +56,6 @@ fn succeeds(cmd: &mut Command) -> (String, String) {
     let (ok, out, err) = run(cmd);
     assert!(ok, "expected success:\n{out}\n{err}");
     (out, err)
-}
-
-fn gpu_skipped() -> bool {
-    let skip = std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1");
-    if skip {
-        eprintln!("skipping GPU newcomer test: VKVOL_SKIP_GPU=1");
-    }
-    skip
 }
 
 /// `../shared/volumes`, when present.
@@ -575,7 +569,7 @@ fn animations_and_output_formats() {
 
 #[test]
 fn gpu_render_of_a_volume_and_a_turntable_with_one_upload() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let d = dir("gpu");
@@ -619,7 +613,7 @@ fn display() -> bool {
 
 #[test]
 fn the_viewer_docks_its_panel_beside_the_render() {
-    if gpu_skipped() || !display() {
+    if common::gpu_skipped() || !display() {
         return;
     }
     let d = dir("viewer");

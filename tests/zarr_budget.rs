@@ -6,19 +6,13 @@
 //! - the exact render's loads read and stage their bricks in batches the host budget holds,
 //!   however large the GPU budget (its pool) is.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn vkvol() -> Command {
     Command::new(env!("CARGO_BIN_EXE_vkvol"))
-}
-
-fn gpu_skipped() -> bool {
-    let skip = std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1");
-    if skip {
-        eprintln!("skipping GPU CLI test: VKVOL_SKIP_GPU=1");
-    }
-    skip
 }
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -118,7 +112,7 @@ fn convert(scene: &Path, out: &Path) {
 
 #[test]
 fn a_zarr_render_holds_its_chunk_cache_inside_the_host_budget() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let dir = temp_dir("render");
@@ -170,7 +164,7 @@ fn a_zarr_render_holds_its_chunk_cache_inside_the_host_budget() {
 
 #[test]
 fn an_exact_render_loads_within_the_host_budget_under_a_larger_gpu_budget() {
-    if gpu_skipped() {
+    if common::gpu_skipped() {
         return;
     }
     let dir = temp_dir("batches");

@@ -61,8 +61,10 @@ pub(super) const REQUESTS_PER_RAY: usize = 12;
 pub(super) const WORD_RESIDENT: u32 = 0x8000_0000;
 /// Bytes of one ray's state (`RayState`).
 pub(super) const RAY_STATE_BYTES: u64 = 32;
+/// A ray's request words, in bytes.
+pub(super) const REQUEST_BYTES_PER_RAY: u64 = 4 * REQUESTS_PER_RAY as u64;
 /// Bytes a paged frame takes per pixel beside the pool: the ray's request words and state.
-pub const PAGED_BYTES_PER_PIXEL: u64 = 4 * REQUESTS_PER_RAY as u64 + RAY_STATE_BYTES;
+pub const PAGED_BYTES_PER_PIXEL: u64 = REQUEST_BYTES_PER_RAY + RAY_STATE_BYTES;
 
 /// What bindings 14 to 18 name while no paged volume is uploaded (a set's every binding must
 /// name a live resource).
@@ -457,11 +459,11 @@ impl Renderer {
         let Some(paged) = self.paged.as_mut() else {
             return Ok(());
         };
-        let want = pixels * (REQUESTS_PER_RAY as u64) * 4;
+        let want = pixels * REQUEST_BYTES_PER_RAY;
         let held =
             |b: &Option<Buffer>, per_pixel: u64| b.as_ref().map_or(0, |b| b.size / per_pixel);
-        let rays = held(&paged.requests, (REQUESTS_PER_RAY as u64) * 4)
-            .min(held(&paged.states, RAY_STATE_BYTES));
+        let rays =
+            held(&paged.requests, REQUEST_BYTES_PER_RAY).min(held(&paged.states, RAY_STATE_BYTES));
         if rays < pixels {
             paged.requests = None;
             paged.states = None;

@@ -8,7 +8,10 @@
 use std::collections::{BTreeSet, HashSet};
 
 use super::dispatch::{cmd_poison, cmd_read_back, no_target};
-use super::paged::{PAGED_EXACT, PagingParams, RAY_STATE_BYTES, REQUESTS_PER_RAY, WORD_RESIDENT};
+use super::paged::{
+    PAGED_EXACT, PagingParams, RAY_STATE_BYTES, REQUEST_BYTES_PER_RAY, REQUESTS_PER_RAY,
+    WORD_RESIDENT,
+};
 use super::params::{self, Params, VolumeShape};
 use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, pool};
 use crate::error::{Error, Result};
@@ -315,9 +318,6 @@ impl Asked {
 fn frame_rays(target: &super::target::Target) -> u64 {
     u64::from(target.width) * u64::from(target.height)
 }
-
-/// A ray's request words, in bytes.
-const REQUEST_BYTES_PER_RAY: u64 = 4 * REQUESTS_PER_RAY as u64;
 
 /// The requests of the frame's `rays` (the buffer may be held for a larger frame: the words
 /// past them are not this frame's).

@@ -62,11 +62,19 @@ impl Drop for Gpu {
     }
 }
 
+/// Whether `VKVOL_SKIP_GPU=1` says to skip the GPU tests (printing that this one is skipped).
+pub fn gpu_skipped() -> bool {
+    let skip = std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1");
+    if skip {
+        eprintln!("skipping GPU test: VKVOL_SKIP_GPU=1");
+    }
+    skip
+}
+
 /// The shared renderer on a device with validation on. Without a Vulkan device the tests fail,
 /// unless `VKVOL_SKIP_GPU=1` says to skip them (and they print that they did).
 pub fn renderer() -> Option<Gpu> {
-    if std::env::var("VKVOL_SKIP_GPU").is_ok_and(|v| v == "1") {
-        eprintln!("skipping GPU test: VKVOL_SKIP_GPU=1");
+    if gpu_skipped() {
         return None;
     }
     USERS.fetch_add(1, Ordering::SeqCst);

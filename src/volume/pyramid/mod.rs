@@ -429,7 +429,7 @@ impl Pyramid {
             return Ok(r.clone());
         }
         let dims = self.level_for_bricks(level, side)?;
-        let g = grid(dims, side);
+        let g = boxes_of(dims, [side; 3]);
         let bricks: Vec<[u32; 3]> = (0..g[2])
             .flat_map(|z| (0..g[1]).flat_map(move |y| (0..g[0]).map(move |x| [x, y, z])))
             .collect();
@@ -521,11 +521,6 @@ impl Pyramid {
 /// The min and max of `values` (`[u16::MAX, 0]` for none).
 fn minmax(values: impl Iterator<Item = u16>) -> [u16; 2] {
     values.fold([u16::MAX, 0], |[lo, hi], v| [lo.min(v), hi.max(v)])
-}
-
-/// Bricks per axis of a `dims` level in bricks of `side`.
-fn grid(dims: [u32; 3], side: u32) -> [u32; 3] {
-    dims.map(|n| n.div_ceil(side))
 }
 
 /// Boxes per axis of a `dims` level in boxes of `side` (x, y, z).
