@@ -226,7 +226,14 @@ pub fn pool_slots(
     // A slot costs its texels and its use stamp (4 bytes).
     let fit = budget.gpu_bytes.saturating_sub(tables) / (per_slot + 4);
     let side = u64::from(max_dim / pool::SLOT);
-    let mut slots = fit.min(side.pow(3)).min(u64::from(MAX_SLOTS)) as u32;
+    // No more slots than the pyramid has bricks: a volume that fits whole in the budget takes
+    // the atlas it fills, not the budget's (Engine's 293 bricks: 14 MiB, not 1 GiB). The
+    // smaller atlas also keeps its texel coordinates short, which is what keeps a resident
+    // paged image equal to the unpaged one byte for byte (docs/perf.md §13, fifth round).
+    let mut slots = fit
+        .min(side.pow(3))
+        .min(u64::from(MAX_SLOTS))
+        .min(u64::from(pages.entries)) as u32;
     // The atlas is a near-cube of slots and may hold more than asked: what it allocates must
     // fit the budget too (a cube root's rounding, at most a few hundred slots).
     let allocated = |n: u32| {
@@ -236,7 +243,8 @@ pub fn pool_slots(
     while slots > 0 && allocated(slots) > budget.gpu_bytes {
         slots -= 1;
     }
-    let needed = coarsest + MIN_FREE_SLOTS;
+    // A pool holding every brick needs no free slots.
+    let needed = (coarsest + MIN_FREE_SLOTS).min(pages.entries);
     if slots < needed {
         let mib = (tables + u64::from(needed) * per_slot).div_ceil(1 << 20);
         return Err(Error::Allocation {
@@ -665,6 +673,16 @@ mod tests {
             gpu_bytes: 64 << 20,
         };
         assert!(pool_slots(fine, &pages, Precision::U16, 4096).unwrap() > 17);
+        let huge = PoolBudget {
+            gpu_bytes: 16 << 30,
+        };
+        assert_eq!(
+            pool_slots(huge, &pages, Precision::U8, 4096).unwrap(),
+            pages.entries,
+            "a pool past the pyramid holds its bricks and no more"
+        );
+        let one = PageLayout::new(&[[20, 20, 20]]).unwrap();
+        assert_eq!(pool_slots(fine, &one, Precision::U8, 4096).unwrap(), 1);
         let shape = atlas_shape(1000, 4096);
         assert!(shape.iter().product::<u32>() >= 1000, "{shape:?}");
     }

@@ -359,6 +359,13 @@ impl Streamer {
             self.view = Some(view.clone());
             self.too_large_at = None;
         }
+        // A pool that holds every brick (`pool_slots` gives no more) never runs out.
+        if slots >= self.pages.entries {
+            let changed = self.coarsen != 0;
+            self.coarsen = 0;
+            self.too_large_at = None;
+            return changed;
+        }
         let need = read + asked;
         // The pinned slots can hold none of the set's finer bricks.
         let room = (slots as usize).saturating_sub(pinned);
@@ -630,5 +637,9 @@ mod tests {
         assert!(s.adapt(&b, 4, 0, 20, 1));
         assert_eq!(s.coarsen, 0);
         assert!(!s.adapt(&b, 4, 0, 20, 1));
+        // A pool of every brick is never coarsened, however much a frame reads and asks.
+        let all = s.pages.entries;
+        assert!(!s.adapt(&a, all as usize, 30, all, 1));
+        assert_eq!(s.coarsen, 0);
     }
 }
