@@ -40,9 +40,10 @@ const PASSES: &[(&str, &[&[&str]])] = &[
 const LAYOUTS: &[&str] = &["", "pairs", "corners"];
 
 /// The layouts of the marching passes (DVR, MIP, iso): [`LAYOUTS`] and the paged volume
-/// (`PAGED`: a brick pool in a plain 3D texture, `glsl/paging.glsl`), one paged path beside the
-/// unpaged ones.
-const MARCH_LAYOUTS: &[&str] = &["", "pairs", "corners", "paged"];
+/// (`PAGED`: a brick pool in a plain 3D texture, `glsl/paging.glsl`; `paged_pairs`: the pool
+/// in slice pairs, for CPU devices, which defines `PAGED` and `PAIRS`), one paged path beside
+/// the unpaged ones: the two pools differ in their texel reads only.
+const MARCH_LAYOUTS: &[&str] = &["", "pairs", "corners", "paged", "paged_pairs"];
 
 /// Features the paged path is not built with: adaptive steps and the precomputed gradient
 /// volume read level 0's whole-volume tables, which a paged volume does not have.
@@ -50,7 +51,8 @@ const NOT_PAGED: &[&str] = &["adaptive", "shade_volume"];
 
 /// Whether a combination is built ([`NOT_PAGED`]).
 fn built(features: &[&str]) -> bool {
-    !(features.contains(&"paged") && features.iter().any(|f| NOT_PAGED.contains(f)))
+    let paged = features.iter().any(|f| f.starts_with("paged"));
+    !(paged && features.iter().any(|f| NOT_PAGED.contains(f)))
 }
 
 /// Every combination of one choice per axis of `axes`.
@@ -233,9 +235,17 @@ fn compile(pass: &str, format: &str, features: &[&str]) -> Result<(Vec<u8>, naga
         .defines
         .insert("OUT_FORMAT".to_string(), format.to_string());
     for feature in features {
-        options
-            .defines
-            .insert(feature.to_uppercase(), "1".to_string());
+        // The pool in slice pairs is the paged path with the PAIRS binding and reads.
+        let defines: &[&str] = if *feature == "paged_pairs" {
+            &["paged", "pairs"]
+        } else {
+            std::slice::from_ref(feature)
+        };
+        for define in defines {
+            options
+                .defines
+                .insert(define.to_uppercase(), "1".to_string());
+        }
     }
     let module = naga::front::glsl::Frontend::default()
         .parse(&options, &exp.text)

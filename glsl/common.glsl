@@ -20,7 +20,7 @@ layout(set = 0, binding = 11) uniform texture2DArray volume_pairs;
 layout(set = 0, binding = 13) uniform utexture3D volume_corners;
 #else
 // Binding 0: the volume, R8_UNORM or R16_UNORM, sampled with binding 1 (PAGED: the brick pool,
-// glsl/paging.glsl).
+// glsl/paging.glsl; PAGED_PAIRS: binding 11 holds it).
 layout(set = 0, binding = 0) uniform texture3D volume_tex;
 #endif
 // Binding 1: linear filtering, clamp to edge: SPEC 2's trilinear rule.

@@ -3,7 +3,8 @@
 // src/render/pool.rs hold the host side of every table read here.
 //
 // The volume is a pyramid of levels cut into bricks of BRICK^3 voxels. A resident brick sits in
-// a slot of the pool, binding 0's 3D texture (the atlas, in the data's precision): SLOT^3 texels
+// a slot of the pool, binding 0's 3D texture (the atlas, in the data's precision; with PAIRS
+// binding 11's slice pairs, twice the bytes, as the unpaged PAIRS layout): SLOT^3 texels
 // holding the brick's voxels from 32 b - 2 to 32 b + 33 per axis (a two-voxel apron, clamped at
 // the level's edge). A sample's eight taps lie inside its brick's slot, so the sampler's trilinear
 // filter in the slot is the unpaged filter; the second apron voxel keeps the march's segments
@@ -214,6 +215,32 @@ uint paged_entry(uint index) {
     return paged_cached_entry;
 }
 
+// The trilinear value at texel coordinate x of a level (paged_texel) through a slot whose
+// atlas texel is x + offset (an integer offset). In slice pairs (PAIRS: layer z of an RG 2D
+// array holds atlas slice z and slice z + 1, the slot's last slice twice) the lerp along z
+// takes its weight and layer from x itself, so its weight is the unpaged layout's exactly,
+// whatever the atlas's size; the sampler's bilinear read takes x and y as the 3D pool does.
+float paged_atlas_read(vec3 x, vec3 offset) {
+#ifdef PAIRS
+    float layer = floor(x.z);
+    vec3 at = vec3((x.xy + offset.xy + 0.5) / pg.atlas_size.xy, layer + offset.z);
+    vec2 v = textureLod(sampler2DArray(volume_pairs, linear_clamp), at, 0.0).rg;
+    return mix(v.x, v.y, x.z - layer);
+#else
+    vec3 s = x + offset;
+    return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz, 0.0).r;
+#endif
+}
+
+// The voxel at atlas texel s.
+float paged_atlas_fetch(ivec3 s) {
+#ifdef PAIRS
+    return texelFetch(sampler2DArray(volume_pairs, linear_clamp), s, 0).r;
+#else
+    return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
+#endif
+}
+
 // SPEC 2's uvw of a point u in U.
 vec3 paged_uvw(vec3 u) {
     return u * 0.5 + 0.5;
@@ -254,10 +281,7 @@ float paged_trilinear(vec3 u) {
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
             // Texel x of the level is texel x - 32 b + 2 of the slot (an integer offset).
-            vec3 offset = paged_cached_origin + float(APRON) - vec3(b * BRICK);
-            vec3 s = x + offset;
-            return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz,
-                              0.0).r;
+            return paged_atlas_read(x, paged_cached_origin + float(APRON) - vec3(b * BRICK));
         }
         if (e == PAGE_EMPTY) {
             return -1.0;
@@ -282,7 +306,7 @@ float paged_voxel(ivec3 i) {
         uint e = paged_entry(index);
         if (e >= PAGE_FIRST_SLOT) {
             ivec3 s = ivec3(paged_cached_origin) + int(APRON) + ivec3(x - b * BRICK);
-            return texelFetch(sampler3D(volume_tex, linear_clamp), s, 0).r;
+            return paged_atlas_fetch(s);
         }
         if (e == PAGE_EMPTY) {
             return 0.0;

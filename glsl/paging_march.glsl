@@ -77,8 +77,7 @@ uvec3 paged_seg_brick_of(vec3 x, uvec3 g) {
 // The value at u through the segment's slot (the inner loop's read): paged_trilinear's texel
 // coordinate and filter, with the offset the segment looked up.
 float paged_seg_read(vec3 x, vec3 offset) {
-    vec3 s = x + offset;
-    return textureLod(sampler3D(volume_tex, linear_clamp), (s + 0.5) / pg.atlas_size.xyz, 0.0).r;
+    return paged_atlas_read(x, offset);
 }
 
 // Sample k's offset (k in the segment's run): its brick's.

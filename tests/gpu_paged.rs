@@ -1,6 +1,7 @@
 //! Paged volumes (SPEC §8) against unpaged ones on lavapipe with validation on: the complete
-//! paged image at `lod: 0` equals the unpaged image of the same volume in a plain 3D texture,
-//! with a pool smaller than the frame's working set (eviction and several passes forced); a
+//! paged image at `lod: 0` equals the unpaged image of the same volume in the layout whose
+//! filter the pool reads as (slice pairs on lavapipe; a plain 3D texture on a GPU, and in
+//! `a_pool_in_a_3d_texture_equals_unpaged`), with a pool smaller than the frame's working set (eviction and several passes forced); a
 //! fixed level equals the unpaged image of that level; while bricks are missing, the image is
 //! that of the resident (coarsest) level; a budget under the coarsest level is refused.
 
@@ -15,7 +16,7 @@ use vkvol::render::{
 };
 use vkvol::scene::Scene;
 use vkvol::volume::Volume;
-use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
+use vkvol::volume::bricks::{BrickSource, MemoryPyramid, Precision};
 
 /// A banded TF with sharp edges, so a wrong sample shows.
 const BANDED_TF: &str = r#""transfer_function": {"points": [
@@ -47,15 +48,16 @@ fn straddling_volume() -> Volume {
     common::u8_volume("straddling", dims, data)
 }
 
-/// The GPU budget of a pool of `slots` slots of `bytes` per voxel (tables under 64 KiB).
-fn budget(slots: u32, bytes: u64) -> PoolBudget {
+/// The GPU budget of a pool of at least `slots` slots of `slot_bytes` each: one slot more for
+/// the near-cube atlas's rounding (`pool_slots`), tables under 64 KiB.
+fn budget(slots: u32, slot_bytes: u64) -> PoolBudget {
     PoolBudget {
-        gpu_bytes: u64::from(slots) * u64::from(vkvol::render::pool::SLOT).pow(3) * bytes
-            + (64 << 10),
+        gpu_bytes: u64::from(slots + 1) * slot_bytes + (64 << 10),
     }
 }
 
-/// The unpaged image of `volume` in a plain 3D texture (the paged pool's filter).
+/// The unpaged image of `volume` in the layout whose filter the renderer's pool reads as (a
+/// plain 3D texture, or slice pairs on a CPU device).
 fn unpaged(r: &mut Renderer, scene: &Scene, volume: &Volume) -> Frame {
     let out = unpaged_rendered(r, scene, volume);
     assert_validation_silent(r.device());
@@ -70,7 +72,7 @@ fn paged(
     slots: u32,
     mode: PagedMode,
 ) -> PagedRendered {
-    let bytes = source.precision().bytes() as u64;
+    let bytes = r.pool_slot_bytes(source.precision());
     r.upload_paged(source, budget(slots, bytes))
         .expect("paged upload");
     let out = r
@@ -103,7 +105,19 @@ fn differing(a: &Frame, b: &Frame) -> usize {
 /// one texel coordinate differently in the atlas: a few samples off by a weight step are
 /// allowed, far under SPEC §7's DVR tolerance.
 fn check_equal(name: &str, scene: &Scene, volume: &Volume, pool: u32) {
+    check_equal_in(None, name, scene, volume, pool);
+}
+
+/// [`check_equal`] with the pool (and the unpaged volume) in `layout`, else the device's.
+fn check_equal_in(
+    layout: Option<VolumeLayout>,
+    name: &str,
+    scene: &Scene,
+    volume: &Volume,
+    pool: u32,
+) {
     let Some(mut r) = renderer() else { return };
+    r.set_volume_layout(layout);
     let want = unpaged(&mut r, scene, volume);
     assert!(drew(&want), "{name}: the unpaged image is empty");
     let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
@@ -194,6 +208,24 @@ fn paged_shaded_dvr_with_far_taps_equals_unpaged() {
         "far taps: {d}, {n} pixels"
     );
     assert_validation_silent(r.device());
+}
+
+/// The pool in a 3D texture (a GPU's) on any device, against the volume in one: DVR, shaded
+/// DVR and iso.
+#[test]
+fn a_pool_in_a_3d_texture_equals_unpaged() {
+    let volume = straddling_volume();
+    let in_3d = Some(VolumeLayout::Texture3D);
+    let s = scene(&format!(r#""render": {{"step": 0.01}}, {BANDED_TF}"#));
+    check_equal_in(in_3d, "paged_dvr_3d", &s, &volume, SMALL_POOL);
+    let s = scene(&format!(
+        r#""render": {{"step": 0.01, "shading": {{}}}}, {BANDED_TF}"#
+    ));
+    check_equal_in(in_3d, "paged_dvr_shaded_3d", &s, &volume, SMALL_POOL);
+    let s = scene(
+        r#""render": {"mode": "iso", "classification": "gray", "step": 0.01, "threshold": 0.45}"#,
+    );
+    check_equal_in(in_3d, "paged_iso_3d", &s, &volume, SMALL_POOL);
 }
 
 #[test]
@@ -404,11 +436,12 @@ fn thrash_completes() {
 fn a_budget_under_the_coarsest_level_is_refused() {
     let Some(mut r) = renderer() else { return };
     let pyramid = Arc::new(MemoryPyramid::new("small", Arc::new(straddling_volume())));
+    let slot = r.pool_slot_bytes(Precision::U8);
     let err = r
         .upload_paged(
             pyramid,
             PoolBudget {
-                gpu_bytes: u64::from(MIN_FREE_SLOTS) * u64::from(vkvol::render::pool::SLOT).pow(3),
+                gpu_bytes: u64::from(MIN_FREE_SLOTS) * slot,
             },
         )
         .expect_err("refused")
@@ -572,9 +605,11 @@ fn skipping_cells_inside_bricks_changes_no_image() {
 
 /// The unpaged render of `volume` in a plain 3D texture, with its sample count.
 fn unpaged_rendered(r: &mut Renderer, scene: &Scene, volume: &Volume) -> vkvol::render::Rendered {
-    r.set_volume_layout(Some(VolumeLayout::Texture3D));
+    let set = r.volume_layout();
+    let filter = r.pool_filter_layout();
+    r.set_volume_layout(Some(filter));
     r.upload_volume(volume).expect("upload");
     let out = r.render(scene, OutputFormat::Rgba32f).expect("render");
-    r.set_volume_layout(None);
+    r.set_volume_layout(set);
     out
 }

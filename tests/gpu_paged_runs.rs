@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use common::{assert_validation_silent, drew, max_diff, renderer};
-use vkvol::render::{OutputFormat, PagedMode, PoolBudget, VolumeLayout};
+use vkvol::render::{OutputFormat, PagedMode, PoolBudget};
 use vkvol::scene::Scene;
 use vkvol::volume::bricks::MemoryPyramid;
 
@@ -47,14 +47,15 @@ fn the_run_after_skipped_bricks_starts_at_their_exit() {
     )
     .expect("test scene parses");
     let volume = slab_volume();
-    r.set_volume_layout(Some(VolumeLayout::Texture3D));
+    let filter = r.pool_filter_layout();
+    r.set_volume_layout(Some(filter));
     r.upload_volume(&volume).expect("upload");
     let want = r.render(&scene, OutputFormat::Rgba32f).expect("render");
     r.set_volume_layout(None);
     assert_validation_silent(r.device());
     assert!(drew(&want.frame), "the unpaged image is empty");
     let source = Arc::new(MemoryPyramid::new("slab", Arc::new(volume)));
-    let slot = u64::from(vkvol::render::pool::SLOT).pow(3);
+    let slot = r.pool_slot_bytes(vkvol::volume::bricks::Precision::U8);
     let budget = PoolBudget {
         gpu_bytes: 64 * slot + (1 << 20),
     };

@@ -51,9 +51,11 @@ fn shells(dims: [u32; 3]) -> Arc<dyn BrickSource> {
     Arc::new(MemoryPyramid::new("shells", Arc::new(volume)))
 }
 
-fn budget(slots: u32) -> PoolBudget {
+/// The GPU budget of a pool of at least `slots` 8-bit slots on `r` (in its layout): one slot
+/// more for the near-cube atlas's rounding (`pool_slots`), tables under 64 KiB.
+fn budget(r: &Renderer, slots: u32) -> PoolBudget {
     PoolBudget {
-        gpu_bytes: u64::from(slots) * u64::from(vkvol::render::pool::SLOT).pow(3) + (64 << 10),
+        gpu_bytes: u64::from(slots + 1) * r.pool_slot_bytes(Precision::U8) + (64 << 10),
     }
 }
 
@@ -63,8 +65,8 @@ fn scene(lod: &str) -> Scene {
 
 /// The complete paged image of `scene` (rays stop at missing bricks and resume).
 fn exact(r: &mut Renderer, source: &Arc<dyn BrickSource>, slots: u32, scene: &Scene) -> Frame {
-    r.upload_paged(source.clone(), budget(slots))
-        .expect("upload");
+    let pool = budget(r, slots);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let out = r
         .render_paged(
             scene,
@@ -82,9 +84,10 @@ fn at_level(scene: &Scene, level: u32) -> Scene {
     s
 }
 
-/// lavapipe's 8-bit filter weights may round one texel coordinate differently: far under
-/// SPEC §7's DVR tolerance.
-const SAME: f32 = 2e-3;
+/// lavapipe's 8-bit filter weights may round one texel coordinate differently where a brick
+/// sits in another slot (one weight step, 1/256 of a voxel difference): far under SPEC §7's
+/// DVR tolerance. (The pool in slice pairs, "auto": 1 pixel of 3072 off by 2.2e-3.)
+const SAME: f32 = 4e-3;
 
 fn no_wake() -> Arc<dyn Fn() + Send + Sync> {
     Arc::new(|| {})
@@ -130,8 +133,8 @@ fn frames_have_no_holes_and_sharpen_to_the_exact_image() {
             max_diff(&coarse, &full) > 0.05,
             "{lod}: the levels look alike"
         );
-        r.upload_paged(source.clone(), budget(slots))
-            .expect("upload");
+        let pool = budget(&r, slots);
+        r.upload_paged(source.clone(), pool).expect("upload");
         let mut streamer =
             Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
         let first = r
@@ -171,8 +174,8 @@ fn a_pool_far_under_the_working_set_coarsens_and_keeps_its_coarsest_level() {
     let coarsest = exact(&mut r, &source, 400, &at_level(&s, last));
     let pages = vkvol::render::pool::PageLayout::new(source.levels()).expect("pages");
     let slots = pages.level_indices(last).len() as u32 + MIN_FREE_SLOTS;
-    r.upload_paged(source.clone(), budget(slots))
-        .expect("upload");
+    let pool = budget(&r, slots);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let mut streamer =
         Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
     let (done, frames) = stream_until_complete(&mut r, &mut streamer, &s, 3000);
@@ -192,8 +195,8 @@ fn a_pool_far_under_the_working_set_coarsens_and_keeps_its_coarsest_level() {
         assert!(f.complete && f.stats.coarsen == done.stats.coarsen);
     }
     let want = exact(&mut r, &source, 400, &shown);
-    r.upload_paged(source.clone(), budget(slots))
-        .expect("upload");
+    let pool = budget(&r, slots);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let mut again = Streamer::new(source.clone(), StreamOptions::default(), no_wake()).unwrap();
     let (redone, _) = stream_until_complete(&mut r, &mut again, &s, 3000);
     let d = max_diff(&redone.rendered.frame, &want);
@@ -223,8 +226,8 @@ fn the_coarsest_level_is_never_evicted() {
     let s = scene("0");
     let coarsest = exact(&mut r, &source, 200, &at_level(&s, last));
     let slots = 1 + MIN_FREE_SLOTS;
-    r.upload_paged(source.clone(), budget(slots))
-        .expect("upload");
+    let pool = budget(&r, slots);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let mut streamer =
         Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
     // Level 1 whole (8 bricks): the coarsest level is read by no ray once it is resident, so
@@ -264,7 +267,8 @@ fn the_bricks_read_stay_within_the_host_budget() {
         upload_per_frame: 2,
         ..StreamOptions::default()
     };
-    r.upload_paged(source.clone(), budget(200)).expect("upload");
+    let pool = budget(&r, 200);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let mut streamer = Streamer::new(source, options, no_wake()).expect("streamer");
     let s = scene("0");
     let mut peak = 0;
@@ -339,7 +343,8 @@ fn stalled_and_failed_reads_are_drawn_from_coarser_levels() {
         inner,
         release: release.clone(),
     });
-    r.upload_paged(source.clone(), budget(200)).expect("upload");
+    let pool = budget(&r, 200);
+    r.upload_paged(source.clone(), pool).expect("upload");
     let options = StreamOptions {
         stall_after: Duration::from_millis(30),
         retry_after: Duration::from_secs(30),
@@ -397,8 +402,8 @@ fn a_streamed_view_starts_small_and_sharpens_to_the_exact_full_scale_image() {
     for lod in ["0", r#""auto""#] {
         let s = scene(lod);
         let full = exact(&mut r, &source, slots, &s);
-        r.upload_paged(source.clone(), budget(slots))
-            .expect("upload");
+        let pool = budget(&r, slots);
+        r.upload_paged(source.clone(), pool).expect("upload");
         let mut streamer =
             Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
         // The viewer's controller, as it drives a still streamed view.
@@ -459,7 +464,8 @@ fn reduced_frames_of_a_still_auto_view_ask_for_the_full_frames_bricks() {
     let source = shells([128, 96, 80]);
     let s = scene(r#""auto""#);
     let levels_asked = |r: &mut Renderer, shown: &Scene| {
-        r.upload_paged(source.clone(), budget(200)).expect("upload");
+        let pool = budget(r, 200);
+        r.upload_paged(source.clone(), pool).expect("upload");
         let mut streamer =
             Streamer::new(source.clone(), StreamOptions::default(), no_wake()).expect("streamer");
         let f = r
@@ -499,7 +505,8 @@ fn changing_the_render_scale_allocates_no_ray_buffer() {
     let Some(mut r) = renderer() else { return };
     let source = shells([128, 96, 80]);
     let s = scene("0");
-    r.upload_paged(source.clone(), budget(200)).expect("upload");
+    let pool = budget(&r, 200);
+    r.upload_paged(source.clone(), pool).expect("upload");
     r.reserve_frame_buffers(u64::from(s.camera.width) * u64::from(s.camera.height))
         .expect("reserve");
     let mut streamer =

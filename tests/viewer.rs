@@ -434,10 +434,11 @@ fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
         return;
     }
     let (dir, scene) = workdir("paged-thrash");
-    // n = 256: 512 bricks of 32^3 at level 0, 64 at level 1, against a pool of about 25.
+    // n = 256: 512 bricks of 32^3 at level 0, 64 at level 1, against a pool of about 48 (slots
+    // in slice pairs, lavapipe's; 96 in a 3D texture).
     let text = common::VIEWER_SCENE.replace("\"n\": 41", "\"n\": 256");
     std::fs::write(&scene, text).expect("scene");
-    let (out, view) = view_paged(&dir, &scene, &["--gpu-budget", "4"], "60");
+    let (out, view) = view_paged(&dir, &scene, &["--gpu-budget", "6"], "60");
     let lines = stream_lines(&out);
     let last = lines.last().expect("a streamed frame");
     eprintln!("{} streamed frames, the last: {last:?}", lines.len());

@@ -179,10 +179,13 @@ fn an_exact_render_loads_within_the_host_budget_under_a_larger_gpu_budget() {
     let (base, _) = render_under(&tiny, &dir.join("tiny.png"), &cache, POOL_MIB);
     let (peak, line) = render_under(&big, &dir.join("big.png"), &cache, POOL_MIB);
     // On lavapipe the pool is host memory too, and its pages count once a brick is copied
-    // into them: the host budget and the slots the bricks took (36³ 16-bit voxels each, none
-    // evicted: the pool holds them all) above what the tiny volume's render holds. A load of
-    // every brick one pass asks for at once holds about 20 MiB more.
-    let slot_mib = (36.0f64 * 36.0 * 36.0 * 2.0) / (1024.0 * 1024.0);
+    // into them: the host budget and the slots the bricks took (36³ 16-bit voxels each, twice
+    // that in slice pairs, lavapipe's pool) above what the tiny volume's render holds. A load
+    // of every brick one pass asks for at once holds about 20 MiB more.
+    let Some(r) = common::renderer() else { return };
+    let slot_mib =
+        r.pool_slot_bytes(vkvol::volume::bricks::Precision::U16) as f64 / (1024.0 * 1024.0);
+    drop(r);
     let bound = HOST_MIB + f64::from(bricks_placed(&line)) * slot_mib;
     println!(
         "the 384³ render under --gpu-budget {POOL_MIB} peaks {:.1} MiB above the 32³ one \

@@ -52,10 +52,16 @@ fn pageable(scene: &Scene, size: u32) -> (Scene, Vec<&'static str>) {
 pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: usize) -> Result<()> {
     let device = gpu.open()?;
     let mut renderer = Renderer::new(&device)?;
+    // `unpaged` and `paged` take the user's layout (VKVOL_VOLUME_LAYOUT), else the device's.
+    let users_layout = VolumeLayout::from_env()?;
+    let pool = match renderer.pool_filter_layout() {
+        VolumeLayout::SlicePairs => "slice pairs",
+        _ => "a 3D texture",
+    };
     println!("device: {} ({})", device.info.name, device.info.driver);
     println!(
         "median of {repeats} dispatches after {WARMUP} warm-up ones, GPU timestamps; paged: every \
-         brick resident"
+         brick resident, the pool in {pool}; 3d: the whole volume in a 3D texture"
     );
     println!(
         "every column renders the paged form of the scene: the scene's step on the lattice \
@@ -86,19 +92,18 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
         for &size in sizes {
             let (s, changed) = pageable(scene, size);
             let pass = Pass::for_scene(&s);
-            renderer.set_volume_layout(None);
+            renderer.set_volume_layout(users_layout);
             renderer.upload_volume(&volume)?;
             let users = renderer.time_pass(&s, pass, WARMUP, repeats)?.median_ms();
             renderer.set_volume_layout(Some(VolumeLayout::Texture3D));
             renderer.upload_volume(&volume)?;
             let plain_timing = renderer.time_pass(&s, pass, WARMUP, repeats)?;
             let plain = plain_timing.median_ms();
-            renderer.set_volume_layout(None);
+            renderer.set_volume_layout(users_layout);
             let source = Arc::new(MemoryPyramid::new(name.clone(), volume.clone()));
             let pages = vkvol::render::pool::PageLayout::new(source.levels())
                 .ok_or_else(|| anyhow::anyhow!("{name}: too many levels to page"))?;
-            let slot =
-                u64::from(vkvol::render::pool::SLOT).pow(3) * source.precision().bytes() as u64;
+            let slot = renderer.pool_slot_bytes(source.precision());
             let pixels = u64::from(size) * u64::from(size);
             let budget = PoolBudget {
                 gpu_bytes: u64::from(pages.entries + vkvol::render::MIN_FREE_SLOTS) * slot

@@ -519,11 +519,13 @@ fn render_paged(
     // The budget against the coarsest level before any GPU work.
     let pages = vkvol::render::pool::PageLayout::new(source.levels())
         .ok_or_else(|| anyhow!("the volume has more levels than paging holds"))?;
+    let layout = vkvol::render::pool_layout(&device.info, vkvol::render::VolumeLayout::from_env()?);
     vkvol::render::pool_slots(
         budget,
         &pages,
         source.precision(),
-        device.info.max_image_dimension_3d,
+        layout,
+        vkvol::render::pool_max_dim(&device.info, layout),
     )
     .map_err(|e| anyhow!("--gpu-budget: {e}"))?;
     let mut renderer = Renderer::new(&device)?;

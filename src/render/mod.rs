@@ -30,7 +30,7 @@
 //! | 8 | pre-integration table, RGBA32F 2D texture ([`preint`]) |
 //! | 9 | precomputed gradients, RGBA16F 3D texture (shaded DVR, `-shade_volume`) |
 //! | 10 | the same image as a storage image, written by `gradients.comp` |
-//! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]) |
+//! | 11 | the volume as slice pairs, RG8 or RG16 2D array ([`VolumeLayout::SlicePairs`]), or the brick pool as them ([`VolumeLayout::PagedPairs`]) |
 //! | 12 | the blue-noise tile, R32_SFLOAT 64 x 64 2D texture ([`crate::scene::jitter`]) |
 //! | 13 | the volume as corner texels, RGBA16UI or RGBA32UI 3D texture ([`VolumeLayout::Corners`]) |
 //! | 14 | paging parameters (uniform buffer, `-paged` modules; `paged.rs`) |
@@ -80,7 +80,10 @@ use crate::vk::{
     ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
 pub use dispatch::{Finish, Prepared};
-pub use paged::{MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_slots};
+pub use paged::{
+    MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_layout, pool_max_dim,
+    pool_slot_bytes, pool_slots,
+};
 pub use paged_frame::{PagedMode, PagedRendered};
 pub use paged_stream::{StreamFrame, StreamOptions, StreamStats, Streamer};
 use params::Params;
@@ -123,8 +126,14 @@ pub enum VolumeLayout {
     Corners,
     /// Bricks of a level pyramid in a pool (a plain 3D texture of R8 or R16 slots with aprons)
     /// behind page tables (SPEC §8, `glsl/paging.glsl`): for volumes larger than the device, or
-    /// on request. Never chosen for a whole volume: [`Renderer::upload_paged`] makes it.
+    /// on request. Never chosen for a whole volume: [`Renderer::upload_paged`] makes it. The
+    /// pool of GPUs (their texture units filter 3D textures).
     Paged,
+    /// The brick pool as slice pairs (an RG8 or RG16 2D array of slots, each layer a slot's
+    /// slice beside its next, as [`VolumeLayout::SlicePairs`]): the pool of CPU devices, where
+    /// it halves the texel fetches of every read for twice the bytes a slot (`docs/perf.md`
+    /// §13, sixth round). [`Renderer::upload_paged`] makes it.
+    PagedPairs,
 }
 
 impl VolumeLayout {
@@ -154,6 +163,7 @@ impl VolumeLayout {
             VolumeLayout::SlicePairs => "-pairs",
             VolumeLayout::Corners => "-corners",
             VolumeLayout::Paged => "-paged",
+            VolumeLayout::PagedPairs => "-paged_pairs",
         }
     }
 
@@ -164,7 +174,13 @@ impl VolumeLayout {
             VolumeLayout::SlicePairs => 2,
             VolumeLayout::Corners => 8,
             VolumeLayout::Paged => 1,
+            VolumeLayout::PagedPairs => 2,
         }
+    }
+
+    /// Whether this is a brick pool's layout.
+    pub fn is_paged(self) -> bool {
+        matches!(self, VolumeLayout::Paged | VolumeLayout::PagedPairs)
     }
 }
 

@@ -20,8 +20,8 @@ use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::transfer::Lut;
 use crate::vk::{
-    Buffer, BufferDesc, DescriptorSet, Device, Image, ImageDesc, ImageKind, MemoryLocation,
-    raw as vk,
+    Buffer, BufferDesc, DescriptorSet, Device, DeviceInfo, Image, ImageDesc, ImageKind,
+    MemoryLocation, raw as vk,
 };
 use crate::volume::bricks::{BrickSource, Precision};
 
@@ -150,8 +150,10 @@ pub(super) struct PagedVolume {
     pub(super) source: Arc<dyn BrickSource>,
     pub(super) pages: PageLayout,
     pub(super) slots: SlotPool,
-    /// Binding 0 of the paged passes.
+    /// Binding 0 of the paged passes (11 in slice pairs).
     pub(super) atlas: Image,
+    /// [`VolumeLayout::Paged`] or [`VolumeLayout::PagedPairs`]: the passes' modules.
+    pub(super) layout: VolumeLayout,
     /// Slots per axis of the atlas.
     pub(super) atlas_slots: [u32; 3],
     /// Whether the atlas was written once (its layout is then SHADER_READ_ONLY_OPTIMAL).
@@ -206,23 +208,55 @@ fn extent_of(dims: [u32; 3], spacing: [f64; 3]) -> [f64; 3] {
     size.map(|s| s / longest)
 }
 
-/// Bytes one slot takes.
+/// Bytes one slot's voxels take on the host.
 pub(super) fn slot_bytes(precision: Precision) -> u64 {
     u64::from(pool::SLOT).pow(3) * precision.bytes() as u64
 }
 
-/// The slots a pool of `budget` bytes holds beside page tables of `entries` entries, and the
-/// slots the coarsest level needs: a clear error when they do not fit (before any GPU work).
+/// Bytes one slot takes in a pool laid out as `layout`.
+pub fn pool_slot_bytes(precision: Precision, layout: VolumeLayout) -> u64 {
+    slot_bytes(precision) * layout.bytes_per_voxel_byte()
+}
+
+/// The pool's layout on a device of `info`: slice pairs on a CPU device (they halve a read's
+/// texel fetches there, as the unpaged layout's do), a 3D texture on a GPU, unless `wanted`
+/// (`VKVOL_VOLUME_LAYOUT`, [`Renderer::set_volume_layout`]) asks for a 3D texture (`3d`) or
+/// for slice pairs (`pairs`, or `corners`, which no pool has: the nearest is pairs).
+pub fn pool_layout(info: &DeviceInfo, wanted: Option<VolumeLayout>) -> VolumeLayout {
+    match wanted {
+        Some(VolumeLayout::Texture3D | VolumeLayout::Paged) => VolumeLayout::Paged,
+        Some(VolumeLayout::SlicePairs | VolumeLayout::Corners | VolumeLayout::PagedPairs) => {
+            VolumeLayout::PagedPairs
+        }
+        None if info.is_cpu => VolumeLayout::PagedPairs,
+        None => VolumeLayout::Paged,
+    }
+}
+
+/// The longest side, in texels, of a pool laid out as `layout` on a device of `info` (slice
+/// pairs: a 2D array's side and its layers).
+pub fn pool_max_dim(info: &DeviceInfo, layout: VolumeLayout) -> u32 {
+    match layout {
+        VolumeLayout::PagedPairs => info.max_image_dimension_2d.min(info.max_image_array_layers),
+        _ => info.max_image_dimension_3d,
+    }
+}
+
+/// The slots a pool laid out as `layout` ([`pool_layout`]) within `budget` bytes holds beside
+/// page tables of `entries` entries, each side within `max_dim` texels ([`pool_max_dim`]), and
+/// the slots the coarsest level needs: a clear error when they do not fit (before any GPU
+/// work).
 pub fn pool_slots(
     budget: PoolBudget,
     pages: &PageLayout,
     precision: Precision,
+    layout: VolumeLayout,
     max_dim: u32,
 ) -> Result<u32> {
     let last = pages.levels.len() as u32 - 1;
     let coarsest = pages.level_indices(last).len() as u32;
     let tables = 4 * u64::from(pages.entries);
-    let per_slot = slot_bytes(precision);
+    let per_slot = pool_slot_bytes(precision, layout);
     // A slot costs its texels and its use stamp (4 bytes).
     let fit = budget.gpu_bytes.saturating_sub(tables) / (per_slot + 4);
     let side = u64::from(max_dim / pool::SLOT);
@@ -246,7 +280,7 @@ pub fn pool_slots(
     // A pool holding every brick needs no free slots.
     let needed = (coarsest + MIN_FREE_SLOTS).min(pages.entries);
     if slots < needed {
-        let mib = (tables + u64::from(needed) * per_slot).div_ceil(1 << 20);
+        let mib = allocated(needed).div_ceil(1 << 20);
         return Err(Error::Allocation {
             what: format!(
                 "the brick pool (GPU budget {} MiB)",
@@ -273,6 +307,21 @@ fn atlas_shape(slots: u32, max_dim: u32) -> [u32; 3] {
 }
 
 impl Renderer {
+    /// Bytes one slot of a pool takes on this renderer (its device and layout setting,
+    /// [`pool_layout`]).
+    pub fn pool_slot_bytes(&self, precision: Precision) -> u64 {
+        pool_slot_bytes(precision, pool_layout(&self.device.info, self.layout))
+    }
+
+    /// The unpaged layout whose filter a pool on this renderer reads as: a 3D texture
+    /// ([`VolumeLayout::Paged`]) or slice pairs ([`VolumeLayout::PagedPairs`]).
+    pub fn pool_filter_layout(&self) -> VolumeLayout {
+        match pool_layout(&self.device.info, self.layout) {
+            VolumeLayout::PagedPairs => VolumeLayout::SlicePairs,
+            _ => VolumeLayout::Texture3D,
+        }
+    }
+
     /// Holds the volume of `source` as bricks in a pool within `budget`, replacing any other
     /// volume, and loads and pins its coarsest level. Every level the source holds is paged (a
     /// source holding one level pins it whole).
@@ -293,11 +342,14 @@ impl Renderer {
             )
         })?;
         let precision = source.precision();
-        let max_dim = self.device.info.max_image_dimension_3d;
-        let slots = pool_slots(budget, &pages, precision, max_dim)?;
-        let format = match precision {
-            Precision::U8 => vk::Format::R8_UNORM,
-            Precision::U16 => vk::Format::R16_UNORM,
+        let layout = pool_layout(&self.device.info, self.layout);
+        let max_dim = pool_max_dim(&self.device.info, layout);
+        let slots = pool_slots(budget, &pages, precision, layout, max_dim)?;
+        let format = match (layout, precision) {
+            (VolumeLayout::PagedPairs, Precision::U8) => vk::Format::R8G8_UNORM,
+            (VolumeLayout::PagedPairs, Precision::U16) => vk::Format::R16G16_UNORM,
+            (_, Precision::U8) => vk::Format::R8_UNORM,
+            (_, Precision::U16) => vk::Format::R16_UNORM,
         };
         self.device.require_format(
             format,
@@ -317,7 +369,11 @@ impl Renderer {
             &self.device,
             &ImageDesc {
                 name: "brick pool",
-                kind: ImageKind::D3(sx, sy, sz),
+                kind: if layout == VolumeLayout::PagedPairs {
+                    ImageKind::D2Array(sx, sy, sz)
+                } else {
+                    ImageKind::D3(sx, sy, sz)
+                },
                 format,
                 usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
             },
@@ -369,7 +425,11 @@ impl Renderer {
             &[0u8; 16],
         )?;
         let dims = source.levels()[0];
-        let atlas_bytes = u64::from(sx) * u64::from(sy) * u64::from(sz) * precision.bytes() as u64;
+        let atlas_bytes = u64::from(sx)
+            * u64::from(sy)
+            * u64::from(sz)
+            * precision.bytes() as u64
+            * layout.bytes_per_voxel_byte();
         let mut paged = PagedVolume {
             extent: extent_of(dims, source.spacing()),
             dims,
@@ -377,6 +437,7 @@ impl Renderer {
             source,
             slots: SlotPool::new(slots),
             atlas,
+            layout,
             atlas_slots,
             atlas_written: false,
             page_table,
@@ -416,14 +477,19 @@ impl Renderer {
         Ok(())
     }
 
-    /// Points the set at `paged`'s resources: the atlas at binding 0, its tables at 14 to 18,
-    /// its placeholders at 6 and 7, the other layouts' bindings at theirs.
+    /// Points the set at `paged`'s resources: the atlas at binding 0 (slice pairs: 11), its
+    /// tables at 14 to 18, its placeholders at 6 and 7, the other layouts' bindings at theirs.
     fn bind_paged(&self, paged: &PagedVolume) {
         let sampled = vk::DescriptorType::SAMPLED_IMAGE;
         let read = vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL;
-        self.set.write_image(0, sampled, paged.atlas.view, read);
-        self.set
-            .write_image(11, sampled, self.volume_placeholders[1].view, read);
+        let pairs = paged.layout == VolumeLayout::PagedPairs;
+        let (at_0, at_11) = if pairs {
+            (self.volume_placeholders[0].view, paged.atlas.view)
+        } else {
+            (paged.atlas.view, self.volume_placeholders[1].view)
+        };
+        self.set.write_image(0, sampled, at_0, read);
+        self.set.write_image(11, sampled, at_11, read);
         self.set
             .write_image(13, sampled, self.volume_placeholders[2].view, read);
         self.set.write_buffer(
@@ -489,7 +555,8 @@ impl Renderer {
             )?);
             let extra = want + pixels * RAY_STATE_BYTES;
             paged.stats.gpu_bytes = paged.stats.gpu_bytes.max(
-                u64::from(paged.stats.slots) * slot_bytes(paged.source.precision())
+                u64::from(paged.stats.slots)
+                    * pool_slot_bytes(paged.source.precision(), paged.layout)
                     + 4 * u64::from(paged.pages.entries)
                     + extra,
             );
@@ -651,9 +718,6 @@ fn empty_ranges(key: &super::skipping::MaskKey, ranges: &[[f32; 2]]) -> u32 {
         .fold(0, |bits, (i, _)| bits | 1 << i)
 }
 
-/// The module-name layout of the paged passes.
-pub(super) const LAYOUT: VolumeLayout = VolumeLayout::Paged;
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -664,7 +728,8 @@ mod tests {
         let small = PoolBudget {
             gpu_bytes: 512 << 10,
         };
-        let err = pool_slots(small, &pages, Precision::U8, 4096)
+        let paged = VolumeLayout::Paged;
+        let err = pool_slots(small, &pages, Precision::U8, paged, 4096)
             .unwrap_err()
             .to_string();
         assert!(err.contains("coarsest level needs 1"), "{err}");
@@ -672,17 +737,20 @@ mod tests {
         let fine = PoolBudget {
             gpu_bytes: 64 << 20,
         };
-        assert!(pool_slots(fine, &pages, Precision::U16, 4096).unwrap() > 17);
+        assert!(pool_slots(fine, &pages, Precision::U16, paged, 4096).unwrap() > 17);
         let huge = PoolBudget {
             gpu_bytes: 16 << 30,
         };
         assert_eq!(
-            pool_slots(huge, &pages, Precision::U8, 4096).unwrap(),
+            pool_slots(huge, &pages, Precision::U8, paged, 4096).unwrap(),
             pages.entries,
             "a pool past the pyramid holds its bricks and no more"
         );
         let one = PageLayout::new(&[[20, 20, 20]]).unwrap();
-        assert_eq!(pool_slots(fine, &one, Precision::U8, 4096).unwrap(), 1);
+        assert_eq!(
+            pool_slots(fine, &one, Precision::U8, paged, 4096).unwrap(),
+            1
+        );
         let shape = atlas_shape(1000, 4096);
         assert!(shape.iter().product::<u32>() >= 1000, "{shape:?}");
     }

@@ -13,7 +13,7 @@ use super::paged::{
     WORD_RESIDENT,
 };
 use super::params::{self, Params, VolumeShape};
-use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, pool};
+use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, VolumeLayout, pool};
 use crate::error::{Error, Result};
 use crate::policy::lod::{Lod, LodFrame};
 use crate::scene::Scene;
@@ -81,7 +81,11 @@ impl Renderer {
                 ));
             }
         }
-        let variant = Variant::for_scene(scene, pass, super::paged::LAYOUT);
+        let layout = self
+            .paged
+            .as_ref()
+            .map_or(VolumeLayout::Paged, |p| p.layout);
+        let variant = Variant::for_scene(scene, pass, layout);
         if variant.shade == Some(ShadePath::Volume) {
             return Err(Error::scene(
                 "render.shading.gradients",

@@ -4,8 +4,10 @@
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use super::paged::{PagedVolume, slot_bytes};
+use super::VolumeLayout;
+use super::paged::{PagedVolume, pool_slot_bytes};
 use super::pool::{self, PAGE_EMPTY, PageLayout};
+use super::upload::slice_pairs;
 use crate::error::{Error, Result};
 use crate::vk::{
     Buffer, BufferDesc, Cmd, CommandPool, Device, Image, MemoryLocation, access, raw as vk,
@@ -78,7 +80,9 @@ impl PagedVolume {
         }
         let placed = self.slots.place(&wanted, self.pass, pin, keep);
         let bpp = self.source.precision().bytes() as u64;
-        let per_slot = slot_bytes(self.source.precision());
+        let per_slot = pool_slot_bytes(self.source.precision(), self.layout);
+        let pairs = self.layout == VolumeLayout::PagedPairs;
+        let slice = (pool::SLOT * pool::SLOT) as usize;
         let mut staging = Buffer::new(
             device,
             &BufferDesc {
@@ -96,11 +100,15 @@ impl PagedVolume {
             })?;
             for (n, p) in placed.iter().enumerate() {
                 let at = n * per_slot as usize;
-                let bytes: &[u8] = match &data[&p.brick] {
-                    Voxels::U8(v) => v,
-                    Voxels::U16(v) => bytemuck::cast_slice(v),
-                };
-                mapped[at..at + bytes.len()].copy_from_slice(bytes);
+                let to = &mut mapped[at..at + per_slot as usize];
+                match (&data[&p.brick], pairs) {
+                    (Voxels::U8(v), false) => to.copy_from_slice(v),
+                    (Voxels::U16(v), false) => to.copy_from_slice(bytemuck::cast_slice(v)),
+                    (Voxels::U8(v), true) => to.copy_from_slice(&slice_pairs(v, slice)),
+                    (Voxels::U16(v), true) => {
+                        to.copy_from_slice(bytemuck::cast_slice(&slice_pairs(v, slice)));
+                    }
+                }
                 let [nx, ny, _] = self.atlas_slots;
                 let s = p.slot;
                 let origin = [s % nx, (s / nx) % ny, s / (nx * ny)].map(|c| c * pool::SLOT);

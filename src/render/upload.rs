@@ -114,8 +114,8 @@ impl Renderer {
         self.stride_choice = None;
         self.point_gradients_at_placeholder();
         let image = match layout {
-            // layout_for never gives Paged (upload_paged holds bricks instead).
-            VolumeLayout::Texture3D | VolumeLayout::Paged => {
+            // layout_for never gives a pool (upload_paged holds bricks instead).
+            VolumeLayout::Texture3D | VolumeLayout::Paged | VolumeLayout::PagedPairs => {
                 upload_3d(&self.device, &mut self.commands, volume)?
             }
             VolumeLayout::SlicePairs => upload_pairs(&self.device, &mut self.commands, volume)?,
@@ -567,7 +567,7 @@ fn pairs_format(volume: &Volume) -> vk::Format {
 
 /// `voxels` (x fastest, `slice` voxels a slice) with each voxel followed by the one a slice
 /// further on, the last slice's by itself: layer z of the slice-pair layout.
-fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<T> {
+pub(super) fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<T> {
     let mut out = vec![T::default(); voxels.len() * 2];
     let slices: Vec<&[T]> = voxels.chunks_exact(slice).collect();
     for (z, pairs) in out.chunks_exact_mut(2 * slice).enumerate() {

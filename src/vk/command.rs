@@ -421,21 +421,36 @@ impl<'a> Cmd<'a> {
         };
     }
 
-    /// Records copies of boxes of `buffer` into `image` (TRANSFER_DST_OPTIMAL, one layer): each
+    /// Records copies of boxes of `buffer` into `image` (TRANSFER_DST_OPTIMAL): each
     /// `(offset, origin, size)` copies the texels tightly packed at byte `offset` of the buffer
-    /// into the box of `size` texels from `origin`. The caller keeps every box inside both.
+    /// into the box of `size` texels from `origin`, whose z is the layer in a 2D array. The
+    /// caller keeps every box inside both.
     pub fn copy_buffer_to_image_boxes(
         self,
         buffer: &Buffer,
         image: &Image,
         boxes: &[(u64, [u32; 3], [u32; 3])],
     ) {
+        let array = matches!(image.kind, super::ImageKind::D2Array(..));
         let regions: Vec<vk::BufferImageCopy> = boxes
             .iter()
             .map(|&(offset, [x, y, z], [w, h, d])| {
+                let (layers, z, d) = if array {
+                    (
+                        vk::ImageSubresourceLayers {
+                            base_array_layer: z,
+                            layer_count: d,
+                            ..color_layers()
+                        },
+                        0,
+                        1,
+                    )
+                } else {
+                    (color_layers(), z, d)
+                };
                 vk::BufferImageCopy::default()
                     .buffer_offset(offset)
-                    .image_subresource(color_layers())
+                    .image_subresource(layers)
                     .image_offset(vk::Offset3D {
                         x: x as i32,
                         y: y as i32,
