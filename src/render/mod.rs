@@ -41,8 +41,8 @@
 //!
 //! A volume is uploaded in one layout; the bindings of the others name placeholders, and every
 //! pass is built for each (`-pairs` modules read binding 11, `-corners` binding 13). A paged
-//! volume (`-paged` modules of DVR, MIP and iso) puts its brick pool at binding 0 and its tables
-//! at 14 to 18.
+//! volume (`-paged` modules of DVR, MIP and iso) puts its brick pool at binding 0 (in slice
+//! pairs, `-paged_pairs`, at 11) and its tables at 14 to 18.
 //!
 //! Choosing a mode picks a pipeline, never a branch inside one shader; so does choosing a feature
 //! inside DVR ([`Variant`]), and so do the scene's `FLAG_*` bits (a specialization constant,
