@@ -228,6 +228,84 @@ fn a_pool_in_a_3d_texture_equals_unpaged() {
     check_equal_in(in_3d, "paged_iso_3d", &s, &volume, SMALL_POOL);
 }
 
+/// `render.integral_error` over a paged volume (`vkvol render`): the uniform step the search
+/// chose on probes drawn through the pool, and the image of that step, which equals the unpaged
+/// image at the same step; for MIP (whose unpaged choice is uniform too) the same step as the
+/// unpaged renderer's, from its own probes.
+#[test]
+fn integral_error_on_a_paged_volume_takes_the_step_its_probes_chose() {
+    let Some(mut r) = renderer() else { return };
+    let volume = straddling_volume();
+    let bound = r#""integral_error": 0.0039216"#;
+    for (name, extra) in [
+        (
+            "dvr",
+            format!(
+                r#""render": {{"step": 0.02, {bound},
+                    "opacity_correction": {{"reference_step": 0.01}}}}, {BANDED_TF}"#
+            ),
+        ),
+        (
+            "mip",
+            format!(r#""render": {{"mode": "mip", "step": 0.02, "threshold": 0.2, {bound}}}"#),
+        ),
+    ] {
+        let s = scene(&extra);
+        let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
+        let got = paged(&mut r, &s, source, SMALL_POOL, EXACT);
+        let choice = r
+            .paged_integral_choice(&s)
+            .expect("choice")
+            .expect("integral_error applies");
+        assert_eq!(choice.threshold, 0.0, "{name}: a paged choice is uniform");
+        // A streamed frame never waits on reads, which the probes would.
+        let streamed = r
+            .render_paged(
+                &s,
+                OutputFormat::Rgba32f,
+                PagedMode::Streaming { upload_bricks: 4 },
+            )
+            .expect_err("a streamed frame refuses integral_error")
+            .to_string();
+        assert!(streamed.contains("not while it streams"), "{streamed}");
+        assert!(choice.met, "{name}: no step met the bound: {choice:?}");
+        assert!(
+            (choice.step / 0.02 - 1.0).abs() > 0.05,
+            "{name}: the step was not moved from render.step: {choice:?}"
+        );
+        let at_step = vkvol::scene::steps::stepped(&s, choice.step);
+        let want = unpaged(&mut r, &at_step, &volume);
+        let d = max_diff(&got.rendered.frame, &want);
+        let n = differing(&got.rendered.frame, &want);
+        eprintln!(
+            "{name}: paged integral_error step {:.5} ({} probes), {} passes, against unpaged \
+             at that step: max {d:.2e}, {n} pixels",
+            choice.step, choice.probes, got.passes
+        );
+        assert!(
+            d <= 2.0 / 255.0 && n * 200 <= want.pixels.len(),
+            "{name}: the paged image is not the image of the step chosen: {d}, {n} pixels"
+        );
+        if name == "mip" {
+            let filter = r.pool_filter_layout();
+            r.set_volume_layout(Some(filter));
+            r.upload_volume(&volume).expect("upload");
+            r.set_volume_layout(None);
+            let unpaged = r.integral_choice(&s).expect("choice").expect("applies");
+            // The step moves with the probes' 99th percentile, which moves by whole levels:
+            // the slots' rounding of a few pixels moves it within the 10% the GPU and the f64
+            // reference are held to (tests/integral_error.rs). Here 0.01466 against 0.01571.
+            assert!(
+                (choice.step / unpaged.step - 1.0).abs() < 0.1,
+                "mip: paged step {} against the unpaged renderer's {}: {choice:?} {unpaged:?}",
+                choice.step,
+                unpaged.step
+            );
+        }
+    }
+    assert_validation_silent(r.device());
+}
+
 #[test]
 fn paged_mip_equals_unpaged() {
     let s = scene(r#""render": {"mode": "mip", "step": 0.01, "threshold": 0.2}"#);

@@ -552,12 +552,21 @@ fn render_paged(
     );
     let summary = [
         format!("levels {} of {levels} read", used.join(",")),
+        // Over the whole render: integral_error's probes load bricks too.
         format!(
             "{} bricks loaded ({} empty)",
-            out.loaded, stats.bricks_empty
+            stats.bricks_loaded, stats.bricks_empty
         ),
         format!("{} passes", out.passes),
-        format!("pool {} slots", stats.slots),
+        format!(
+            "pool {} slots in {}",
+            stats.slots,
+            if layout == vkvol::render::VolumeLayout::PagedPairs {
+                "slice pairs"
+            } else {
+                "a 3D texture"
+            }
+        ),
         format!(
             "peak GPU {} (budget {})",
             paging::mib(stats.gpu_bytes),
@@ -574,6 +583,12 @@ fn render_paged(
         ),
     ];
     println!("paged: {}", summary.join(", "));
+    if let Some(c) = renderer.paged_integral_choice(scene)? {
+        println!(
+            "{} (uniform: a paged volume takes no per-brick strides)",
+            integral_line(scene, &c)
+        );
+    }
     drop(renderer);
     check_validation(device)
 }

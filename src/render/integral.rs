@@ -3,12 +3,17 @@
 //! choice for the last scene it was made for. Owns nothing but that choice.
 
 use super::dispatch::{Finish, no_target, same_but_camera};
+use super::paged_frame::no_paged;
 use super::params::FLAG_COUNT;
 use super::skipping::AdaptivePolicy;
-use super::{OutputFormat, Pass, Renderer};
+use super::{OutputFormat, PagedMode, Pass, Renderer};
 use crate::error::Result;
 use crate::policy::integral::{self, Choice, Estimate, Probe, Steps};
 use crate::scene::{Scene, steps};
+
+/// Passes a paged probe may take to complete (each loads what the last one missed; a probe reads
+/// the bricks of a frame at its level choice, far fewer than a pool of them).
+const PROBE_PASSES: u32 = 10_000;
 
 impl Renderer {
     /// The step `scene`'s `render.integral_error` takes, on probes this renderer draws (once
@@ -36,6 +41,53 @@ impl Renderer {
         })?;
         self.integral_choice = Some((scene.clone(), choice));
         Ok(Some(choice))
+    }
+
+    /// The step `scene`'s `render.integral_error` takes over the paged volume: SPEC §3c's
+    /// uniform step, chosen by the same search on probes drawn through the pool (exact paged
+    /// images of the levels the scene reads), once per scene and paged volume; `None` where it
+    /// asks for none. No per-brick strides: they walk the whole volume's brick tables, which a
+    /// paged volume does not have.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_paged`]; without a paged volume, `Error::Scene`.
+    pub fn paged_integral_choice(&mut self, scene: &Scene) -> Result<Option<Choice>> {
+        if !steps::integral_applies(scene) {
+            return Ok(None);
+        }
+        let paged = self.paged.as_ref().ok_or_else(no_paged)?;
+        if let Some((last, choice)) = &paged.integral
+            && last == scene
+        {
+            return Ok(Some(*choice));
+        }
+        let size = integral::probe_size(scene.camera.width, scene.camera.height);
+        let r = &scene.render;
+        let choice = integral::choose(r.integral_error, r.step, false, |s| {
+            self.paged_probe(&steps::probe(scene, s, size))
+        })?;
+        if let Some(paged) = self.paged.as_mut() {
+            paged.integral = Some((scene.clone(), choice));
+        }
+        Ok(Some(choice))
+    }
+
+    /// One probe of the paged volume: the exact image of `scene` in the probe target.
+    fn paged_probe(&mut self, scene: &Scene) -> Result<Probe> {
+        self.swap_probe_target();
+        let out = self.render_paged(
+            scene,
+            OutputFormat::Rgba32f,
+            PagedMode::Exact {
+                max_passes: PROBE_PASSES,
+            },
+        );
+        self.swap_probe_target();
+        let out = out?;
+        Ok(Probe {
+            frame: out.rendered.frame,
+            samples: out.rendered.samples,
+        })
     }
 
     /// The estimated error against the integral of `scene`'s image at its own step, or at the

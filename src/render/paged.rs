@@ -189,6 +189,9 @@ pub(super) struct PagedVolume {
     pub(super) load_batch: usize,
     /// The pass counter the slot-use stamps compare against.
     pub(super) pass: u32,
+    /// The last scene `render.integral_error` chose a step for on this volume, and the choice
+    /// ([`Renderer::paged_integral_choice`]).
+    pub(super) integral: Option<(Scene, crate::policy::integral::Choice)>,
     pub(super) dims: [u32; 3],
     pub(super) extent: [f64; 3],
     pub(super) voxel_bits: u32,
@@ -455,6 +458,7 @@ impl Renderer {
             cell_skipping: true,
             load_batch: load_batch(self.paged_host_bytes, precision),
             pass: 0,
+            integral: None,
             stats: PagedStats {
                 slots,
                 gpu_bytes: atlas_bytes + 4 * entries + 4 * u64::from(slots),

@@ -16,7 +16,7 @@ use super::params::{self, Params, VolumeShape};
 use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, VolumeLayout, pool};
 use crate::error::{Error, Result};
 use crate::policy::lod::{Lod, LodFrame};
-use crate::scene::Scene;
+use crate::scene::{Scene, steps};
 use crate::vk::{access, raw as vk};
 
 /// How a paged frame runs.
@@ -70,15 +70,24 @@ impl Renderer {
                 "is not supported on a paged volume yet",
             ));
         }
-        for (key, value) in [
-            ("render.adaptive_error", scene.render.adaptive_error),
-            ("render.integral_error", scene.render.integral_error),
-        ] {
-            if value > 0.0 {
+        if scene.render.adaptive_error > 0.0 {
+            return Err(Error::scene(
+                "render.adaptive_error",
+                "is not supported on a paged volume yet: set it to 0",
+            ));
+        }
+        if scene.render.integral_error > 0.0 {
+            // The choice draws exact probes, which would wait on reads: not in a streamed
+            // frame, which never does.
+            if !matches!(mode, PagedMode::Exact { .. }) {
                 return Err(Error::scene(
-                    key,
-                    "is not supported on a paged volume yet: set it to 0",
+                    "render.integral_error",
+                    "is supported on a paged volume by `vkvol render` only (an exact image), not \
+                     while it streams: set it to 0",
                 ));
+            }
+            if let Some(choice) = self.paged_integral_choice(scene)? {
+                return self.render_paged(&steps::stepped(scene, choice.step), format, mode);
             }
         }
         let layout = self
@@ -389,7 +398,7 @@ fn mark_slot_use(paged: &mut super::paged::PagedVolume) -> Result<u32> {
     Ok(levels)
 }
 
-fn no_paged() -> Error {
+pub(super) fn no_paged() -> Error {
     Error::scene("volume", "no paged volume was uploaded to the renderer")
 }
 
