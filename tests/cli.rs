@@ -220,6 +220,58 @@ fn integral_error_prints_its_step_and_the_estimate() {
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
 }
 
+/// A scene asking for what the paged passes do not have (adaptive steps, precomputed
+/// gradients) is drawn the nearest way they do, and the summary says so: the same image as the
+/// scene with the lattice and gradients on the fly.
+#[test]
+fn a_paged_render_says_what_it_drew_in_place_of_what_paging_lacks() {
+    if common::gpu_skipped() {
+        return;
+    }
+    let text = |render: &str| {
+        format!(
+            r#"{{"volume": {{"synthetic": {{"kind": "marschner_lobb", "n": 40}}}},
+                "camera": {{"width": 48, "height": 48}},
+                "render": {{"threshold": 0.2, "opacity_correction": {{"reference_step": 0.01}},
+                            {render}}}}}"#
+        )
+    };
+    let asked = tmp("drawn_as.json");
+    std::fs::write(
+        &asked,
+        text(r#""adaptive_error": 0.004, "shading": {"gradients": "precomputed"}"#),
+    )
+    .unwrap();
+    let plain = tmp("drawn_plain.json");
+    std::fs::write(&plain, text(r#""shading": {"gradients": "on_the_fly"}"#)).unwrap();
+    let mut images = Vec::new();
+    for (scene, png) in [(&asked, "drawn_as.png"), (&plain, "drawn_plain.png")] {
+        let run = vkvol()
+            .args(["--validate", "render", "--paged"])
+            .arg(scene)
+            .arg("--out")
+            .arg(tmp(png))
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(
+            run.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let said = stdout.contains(
+            "paged: drawn with the lattice (no adaptive steps), gradients on the fly (no \
+             precomputed gradients)",
+        );
+        assert_eq!(said, scene == &asked, "{stdout}");
+        images.push(std::fs::read(tmp(png)).unwrap());
+    }
+    assert!(
+        images[0] == images[1],
+        "the drawn image is not the plain scene's"
+    );
+}
+
 /// `vkvol render --paged` and the paging flags end to end: the exact image equals the unpaged
 /// one, the summary line, the budget errors naming their flag before any output is written.
 #[test]

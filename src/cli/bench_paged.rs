@@ -9,9 +9,9 @@ use anyhow::Result;
 
 use vkvol::render::{
     OutputFormat, PAGED_BYTES_PER_PIXEL, PagedMode, Pass, PoolBudget, Renderer, VolumeLayout,
-    percentile,
+    paged_form, percentile,
 };
-use vkvol::scene::{GradientSource, Scene};
+use vkvol::scene::Scene;
 use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
 
 use super::{GpuArgs, check_validation};
@@ -19,29 +19,14 @@ use super::{GpuArgs, check_validation};
 /// Warm-up dispatches before each timing.
 const WARMUP: usize = 3;
 
-/// The scene as the paged passes take it: no adaptive steps, no integral-error step policy, no
-/// pre-integration, gradients on the fly (what they do not support yet), at `size` x `size`.
-/// Returns it and what was changed (each row names it under `changes`).
+/// The scene as the paged passes draw it ([`paged_form`]), on the lattice at the scene's step
+/// (no integral-error step policy: the columns compare one step), at `size` x `size`. Returns
+/// it and what was changed (each row names it under `changes`).
 fn pageable(scene: &Scene, size: u32) -> (Scene, Vec<&'static str>) {
-    let mut s = scene.clone();
-    let mut changed = Vec::new();
-    if s.render.adaptive_error > 0.0 {
-        s.render.adaptive_error = 0.0;
-        changed.push("lattice");
-    }
+    let (mut s, mut changed) = paged_form(scene, false);
     if s.render.integral_error > 0.0 {
         s.render.integral_error = 0.0;
         changed.push("scene step (no integral_error)");
-    }
-    if s.render.preintegrated {
-        s.render.preintegrated = false;
-        changed.push("post-classified");
-    }
-    if let Some(sh) = s.render.shading.as_mut()
-        && sh.gradients == GradientSource::Precomputed
-    {
-        sh.gradients = GradientSource::OnTheFly;
-        changed.push("gradients on the fly");
     }
     s.camera.width = size;
     s.camera.height = size;

@@ -536,6 +536,8 @@ fn render_paged(
     let mode = vkvol::render::PagedMode::Exact {
         max_passes: MAX_PASSES,
     };
+    let (drawable, drawn_as) = vkvol::render::paged_form(scene, false);
+    let scene = &drawable;
     let out = renderer.render_paged(scene, format, mode)?;
     let seconds = started.elapsed().as_secs_f64();
     output::save_frame(&out.rendered.frame, &args.out, desc)?;
@@ -583,6 +585,9 @@ fn render_paged(
         ),
     ];
     println!("paged: {}", summary.join(", "));
+    if !drawn_as.is_empty() {
+        println!("paged: drawn with {}", drawn_as.join(", "));
+    }
     if let Some(c) = renderer.paged_integral_choice(scene)? {
         println!(
             "{} (uniform: a paged volume takes no per-brick strides)",

@@ -84,7 +84,7 @@ pub use paged::{
     MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_layout, pool_max_dim,
     pool_slot_bytes, pool_slots,
 };
-pub use paged_frame::{PagedMode, PagedRendered};
+pub use paged_frame::{PagedMode, PagedRendered, paged_form};
 pub use paged_stream::{StreamFrame, StreamOptions, StreamStats, Streamer};
 use params::Params;
 use target::Target;

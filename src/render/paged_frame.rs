@@ -398,6 +398,38 @@ fn mark_slot_use(paged: &mut super::paged::PagedVolume) -> Result<u32> {
     Ok(levels)
 }
 
+/// The scene a paged volume draws for `scene`, and what that changed, each named for the user
+/// (`vkvol render` prints them, the viewer's overlay shows them): what the paged passes do not
+/// have is drawn the nearest way they do. SPEC 3b's adaptive steps as the lattice they bound
+/// (the per-brick walk needs the whole volume's brick tables), pre-integration as the
+/// post-classified sum of the same integral, precomputed gradients as gradients on the fly, and
+/// in a streamed frame (`streamed`) `integral_error`'s choice as `render.step` (its probes wait
+/// on reads, which a streamed frame never does).
+pub fn paged_form(scene: &Scene, streamed: bool) -> (Scene, Vec<&'static str>) {
+    let mut s = scene.clone();
+    let mut changed = Vec::new();
+    let r = &mut s.render;
+    if r.adaptive_error > 0.0 {
+        r.adaptive_error = 0.0;
+        changed.push("the lattice (no adaptive steps)");
+    }
+    if r.preintegrated {
+        r.preintegrated = false;
+        changed.push("post-classified (no pre-integration)");
+    }
+    if streamed && r.integral_error > 0.0 {
+        r.integral_error = 0.0;
+        changed.push("render.step (integral_error's probes are vkvol render's)");
+    }
+    if let Some(sh) = r.shading.as_mut()
+        && sh.gradients == crate::scene::GradientSource::Precomputed
+    {
+        sh.gradients = crate::scene::GradientSource::OnTheFly;
+        changed.push("gradients on the fly (no precomputed gradients)");
+    }
+    (s, changed)
+}
+
 pub(super) fn no_paged() -> Error {
     Error::scene("volume", "no paged volume was uploaded to the renderer")
 }

@@ -133,6 +133,8 @@ pub struct StreamStats {
     pub host_peak: u64,
     /// The budget for them.
     pub host_budget: u64,
+    /// What the frame drew other than the scene asks ([`super::paged_form`]).
+    pub drawn_as: Vec<&'static str>,
 }
 
 /// A streamed frame.
@@ -531,7 +533,8 @@ impl Renderer {
         {
             streamer.uploads.pop_front();
         }
-        let shown = streamer.coarsened(scene);
+        let (drawable, drawn_as) = super::paged_form(scene, true);
+        let shown = streamer.coarsened(&drawable);
         let out = self.render_paged(&shown, format, PagedMode::Streaming { upload_bricks: 0 })?;
         streamer.queue(&out.asked);
         streamer.asked = out.asked.iter().copied().collect();
@@ -557,6 +560,7 @@ impl Renderer {
         stats.levels_asked = levels_asked;
         stats.working_set = paged_stats.slots_read + out.asked.len();
         stats.gpu_bytes = paged_stats.gpu_bytes;
+        stats.drawn_as = drawn_as;
         let complete = out.asked.is_empty() && streamer.ready.is_empty();
         Ok(StreamFrame {
             rendered: out.rendered,

@@ -480,6 +480,12 @@ pub fn figures(ui: &mut Ui, stats: &StreamStats, gpu_budget: u64) {
         mib(stats.host_peak),
         mib(stats.host_budget)
     ));
+    if !stats.drawn_as.is_empty() {
+        ui.label(
+            RichText::new(format!("paged: drawn with {}", stats.drawn_as.join(", ")))
+                .color(Color32::YELLOW),
+        );
+    }
     if stats.stalled > 0 || stats.failed > 0 {
         let text = format!(
             "stalled bricks: {} ({} failed{}), drawn from coarser levels",
