@@ -1,6 +1,9 @@
 //! `vkvol info VOLUME` on the pyramid (issue 26): the levels, whether and why the volume would
 //! be paged under the budgets (flags and environment), and a volume that must be paged is
-//! described from its header without being loaded. Runs the binary without a GPU.
+//! described from its header without being loaded. Runs the binary without a GPU, but for the
+//! pool the GPU budget holds on the device.
+
+mod common;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -30,6 +33,39 @@ fn info(args: &[&str], env: &[(&str, &str)]) -> (Output, String) {
         String::from_utf8_lossy(&out.stderr)
     );
     (out, text)
+}
+
+/// With a device, the pool the GPU budget holds for the pyramid, in the device's pool layout,
+/// or the error saying what it would take.
+#[test]
+fn info_sizes_the_pool_on_the_device() {
+    if common::gpu_skipped() {
+        return;
+    }
+    let dir = temp_dir("pool");
+    let path = dir.join("v.nrrd");
+    // 16-bit, 4 x 3 x 2 bricks at level 0, 2 x 2 x 1 at level 1, 1 at level 2: 29.
+    let v = synthetic::generate(FieldKind::Sphere, [128, 96, 40], [1.0; 3]).unwrap();
+    formats::save(&v, &path).unwrap();
+    let run = |mib: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+            .args(["info", path.to_str().unwrap(), "--gpu-budget", mib])
+            .env_remove("VKVOL_GPU_BUDGET_MIB")
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{out:?}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let text = run("64");
+    assert!(
+        text.contains("pool:      29 slots of 36³") && text.contains("(all of them)"),
+        "{text}"
+    );
+    let text = run("1");
+    assert!(
+        text.contains("pool:      GPU memory allocation failed") && text.contains("give at least"),
+        "{text}"
+    );
 }
 
 #[test]

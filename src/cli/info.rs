@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 
+use vkvol::render::{self, VolumeLayout};
 use vkvol::vk::raw::Format;
 use vkvol::volume::bricks::MemorySource;
 use vkvol::volume::budget::{self, Budgets, Paging};
@@ -223,6 +224,8 @@ fn volume_info(
 struct DeviceFacts {
     max_side: u32,
     gpu_default: u64,
+    /// The brick pool's layout on the device and its longest side in texels (no device: none).
+    pool: Option<(VolumeLayout, u32)>,
     /// Where the two came from, for the printout.
     source: String,
 }
@@ -238,6 +241,7 @@ impl DeviceFacts {
         let none = |why: String| DeviceFacts {
             max_side: NO_DEVICE.0,
             gpu_default: NO_DEVICE.1,
+            pool: None,
             source: format!("{why}: texture limit not checked, GPU budget default 1 GiB"),
         };
         if no_gpu {
@@ -246,9 +250,12 @@ impl DeviceFacts {
         match gpu.open() {
             Ok(device) => {
                 let i = &device.info;
+                // A bad VKVOL_VOLUME_LAYOUT is the renderer's error to give; here the device's.
+                let layout = render::pool_layout(i, VolumeLayout::from_env().ok().flatten());
                 DeviceFacts {
                     max_side: i.max_image_dimension_3d,
                     gpu_default: i.device_local_bytes / GPU_SHARE,
+                    pool: Some((layout, render::pool_max_dim(i, layout))),
                     source: format!(
                         "{}: 3D side up to {}, GPU budget default half of {}",
                         i.name,
@@ -286,10 +293,48 @@ fn print_pyramid(desc: &PyramidDesc, decision: &Paging, budgets: &Budgets, devic
         budget::size(budgets.host_bytes),
         device.source
     );
+    print_pool(desc, budgets, device);
     if decision.paged() {
         println!("paged:     yes: {}", decision.reasons.join("; "));
     } else {
         println!("paged:     no (fits one texture and both budgets)");
+    }
+}
+
+/// The brick pool the GPU budget holds for the pyramid, in the device's pool layout (a frame's
+/// ray state, which the render size decides, comes out of the same budget).
+fn print_pool(desc: &PyramidDesc, budgets: &Budgets, device: &DeviceFacts) {
+    let Some((layout, max_dim)) = device.pool else {
+        println!("pool:      (no device: not sized)");
+        return;
+    };
+    let dims: Vec<[u32; 3]> = desc.levels.iter().map(|l| l.dims).collect();
+    let Some(pages) = render::pool::PageLayout::new(&dims) else {
+        println!("pool:      too many levels or bricks to page");
+        return;
+    };
+    let budget = render::PoolBudget {
+        gpu_bytes: budgets.gpu_bytes,
+    };
+    let slot = render::pool_slot_bytes(desc.precision, layout);
+    let how = match layout {
+        VolumeLayout::PagedPairs => "slice pairs",
+        _ => "a 3D texture",
+    };
+    match render::pool_slots(budget, &pages, desc.precision, layout, max_dim) {
+        Ok(slots) => println!(
+            "pool:      {slots} slots of {side}³ ({}) in {how}, for the pyramid's {} bricks \
+             ({}), before a frame's ray state",
+            budget::size(slot),
+            pages.entries,
+            if slots >= pages.entries {
+                "all of them"
+            } else {
+                "the rest are streamed"
+            },
+            side = render::pool::SLOT
+        ),
+        Err(e) => println!("pool:      {e}"),
     }
 }
 
