@@ -299,14 +299,33 @@ pub fn pool_slots(
     Ok(slots)
 }
 
-/// Slots per axis of an atlas of at least `slots` slots, near a cube, each side within `max_dim`
-/// texels.
+/// Slots per axis of an atlas of at least `slots` slots, each side within `max_dim` texels: of
+/// the shapes whose longest side is at most twice the cube's, the one with the fewest slots
+/// (then the shortest longest side). The plain near-cube wasted up to 31% of a budget (13-17
+/// slots all took 3 x 3 x 2); a side past twice the cube's would round the atlas coordinates
+/// more (docs/perf.md §13, fifth round).
 fn atlas_shape(slots: u32, max_dim: u32) -> [u32; 3] {
     let side = (max_dim / pool::SLOT).max(1);
-    let x = (f64::from(slots).cbrt().ceil() as u32).clamp(1, side);
-    let y = (f64::from(slots.div_ceil(x)).sqrt().ceil() as u32).clamp(1, side);
-    let z = slots.div_ceil(x * y).clamp(1, side);
-    [x, y, z]
+    let n = slots.max(1);
+    let cube = (f64::from(n).cbrt().ceil() as u32).clamp(1, side);
+    let longest = (2 * cube).min(side);
+    let mut best = [cube, cube, cube.min(n.div_ceil(cube * cube).max(1))];
+    let total = |s: [u32; 3]| u64::from(s[0]) * u64::from(s[1]) * u64::from(s[2]);
+    for x in cube..=longest {
+        for y in 1..=x {
+            let z = n.div_ceil(x * y);
+            if z > longest {
+                continue;
+            }
+            let shape = [x, y, z];
+            let (t, b) = (total(shape), total(best));
+            let long = |s: [u32; 3]| s.into_iter().max().unwrap_or(1);
+            if total(best) < u64::from(n) || t < b || (t == b && long(shape) < long(best)) {
+                best = shape;
+            }
+        }
+    }
+    best
 }
 
 impl Renderer {
@@ -757,5 +776,22 @@ mod tests {
         );
         let shape = atlas_shape(1000, 4096);
         assert!(shape.iter().product::<u32>() >= 1000, "{shape:?}");
+        // Every count from 1 to 3000 gets an atlas that holds it, within twice the cube's side
+        // and the device's; 16 takes 16 (the near-cube gave 18), 17 no more than 18.
+        for n in 1..=3000u32 {
+            let shape = atlas_shape(n, 4096);
+            let cube = f64::from(n).cbrt().ceil() as u32;
+            assert!(shape.iter().product::<u32>() >= n, "{n}: {shape:?}");
+            assert!(
+                shape
+                    .iter()
+                    .all(|&s| s <= 2 * cube && s * pool::SLOT <= 4096),
+                "{n}: {shape:?}"
+            );
+        }
+        assert_eq!(atlas_shape(16, 4096).iter().product::<u32>(), 16);
+        assert!(atlas_shape(17, 4096).iter().product::<u32>() <= 18);
+        let small = atlas_shape(500, 3 * pool::SLOT);
+        assert!(small.iter().all(|&s| s <= 3), "{small:?}");
     }
 }
