@@ -9,6 +9,18 @@ fn vkvol() -> Command {
     Command::new(env!("CARGO_BIN_EXE_vkvol"))
 }
 
+/// Runs `cmd`, fails with its output unless it succeeds, and returns its stdout.
+fn stdout_of(cmd: &mut Command) -> String {
+    let run = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout).into_owned();
+    assert!(
+        run.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    stdout
+}
+
 fn tmp(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli");
     std::fs::create_dir_all(&dir).unwrap();
@@ -246,18 +258,12 @@ fn a_paged_render_says_what_it_drew_in_place_of_what_paging_lacks() {
     std::fs::write(&plain, text(r#""shading": {"gradients": "on_the_fly"}"#)).unwrap();
     let mut images = Vec::new();
     for (scene, png) in [(&asked, "drawn_as.png"), (&plain, "drawn_plain.png")] {
-        let run = vkvol()
-            .args(["--validate", "render", "--paged"])
-            .arg(scene)
-            .arg("--out")
-            .arg(tmp(png))
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&run.stdout);
-        assert!(
-            run.status.success(),
-            "{stdout}{}",
-            String::from_utf8_lossy(&run.stderr)
+        let stdout = stdout_of(
+            vkvol()
+                .args(["--validate", "render", "--paged"])
+                .arg(scene)
+                .arg("--out")
+                .arg(tmp(png)),
         );
         let said = stdout.contains(
             "paged: drawn with the lattice (no adaptive steps), gradients on the fly (no \
@@ -270,6 +276,11 @@ fn a_paged_render_says_what_it_drew_in_place_of_what_paging_lacks() {
         images[0] == images[1],
         "the drawn image is not the plain scene's"
     );
+    let drawn = vkvol::frame::Frame::load_png(&tmp("drawn_as.png")).unwrap();
+    assert!(
+        drawn.pixels.iter().any(|p| p[3] > 0.0),
+        "the paged image is empty"
+    );
 }
 
 /// `vkvol render --paged` and the paging flags end to end: the exact image equals the unpaged
@@ -281,26 +292,20 @@ fn paged_render_equals_unpaged_and_says_what_it_did() {
     }
     let (paged, plain) = (tmp("paged.png"), tmp("plain.png"));
     let _ = std::fs::remove_file(&paged);
-    let run = vkvol()
-        .args([
-            "--validate",
-            "render",
-            "--size",
-            "96x96",
-            "--paged",
-            "--gpu-budget",
-            "8",
-        ])
-        .arg("--out")
-        .arg(&paged)
-        .env("VKVOL_VOLUME_LAYOUT", "3d")
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}{}",
-        String::from_utf8_lossy(&run.stderr)
+    let stdout = stdout_of(
+        vkvol()
+            .args([
+                "--validate",
+                "render",
+                "--size",
+                "96x96",
+                "--paged",
+                "--gpu-budget",
+                "8",
+            ])
+            .arg("--out")
+            .arg(&paged)
+            .env("VKVOL_VOLUME_LAYOUT", "3d"),
     );
     for word in [
         "paged: levels",

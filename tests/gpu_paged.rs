@@ -253,6 +253,10 @@ fn integral_error_on_a_paged_volume_takes_the_step_its_probes_chose() {
         let s = scene(&extra);
         let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume.clone())));
         let got = paged(&mut r, &s, source, SMALL_POOL, EXACT);
+        assert!(
+            drew(&got.rendered.frame),
+            "{name}: the paged image is empty"
+        );
         let choice = r
             .paged_integral_choice(&s)
             .expect("choice")

@@ -39,10 +39,7 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
     let mut renderer = Renderer::new(&device)?;
     // `unpaged` and `paged` take the user's layout (VKVOL_VOLUME_LAYOUT), else the device's.
     let users_layout = VolumeLayout::from_env()?;
-    let pool = match renderer.pool_filter_layout() {
-        VolumeLayout::SlicePairs => "slice pairs",
-        _ => "a 3D texture",
-    };
+    let pool = renderer.pool_filter_layout().describe();
     println!("device: {} ({})", device.info.name, device.info.driver);
     println!(
         "median of {repeats} dispatches after {WARMUP} warm-up ones, GPU timestamps; paged: every \

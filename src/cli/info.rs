@@ -317,15 +317,12 @@ fn print_pool(desc: &PyramidDesc, budgets: &Budgets, device: &DeviceFacts) {
         gpu_bytes: budgets.gpu_bytes,
     };
     let slot = render::pool_slot_bytes(desc.precision, layout);
-    let how = match layout {
-        VolumeLayout::PagedPairs => "slice pairs",
-        _ => "a 3D texture",
-    };
     match render::pool_slots(budget, &pages, desc.precision, layout, max_dim) {
         Ok(slots) => println!(
-            "pool:      {slots} slots of {side}³ ({}) in {how}, for the pyramid's {} bricks \
+            "pool:      {slots} slots of {side}³ ({}) in {}, for the pyramid's {} bricks \
              ({}), before a frame's ray state",
             budget::size(slot),
+            layout.describe(),
             pages.entries,
             if slots >= pages.entries {
                 "all of them"

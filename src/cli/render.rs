@@ -560,15 +560,7 @@ fn render_paged(
             stats.bricks_loaded, stats.bricks_empty
         ),
         format!("{} passes", out.passes),
-        format!(
-            "pool {} slots in {}",
-            stats.slots,
-            if layout == vkvol::render::VolumeLayout::PagedPairs {
-                "slice pairs"
-            } else {
-                "a 3D texture"
-            }
-        ),
+        format!("pool {} slots in {}", stats.slots, layout.describe()),
         format!(
             "peak GPU {} (budget {})",
             paging::mib(stats.gpu_bytes),

@@ -178,9 +178,13 @@ impl VolumeLayout {
         }
     }
 
-    /// Whether this is a brick pool's layout.
-    pub fn is_paged(self) -> bool {
-        matches!(self, VolumeLayout::Paged | VolumeLayout::PagedPairs)
+    /// How the voxels sit, in words (a pool as its slots do).
+    pub fn describe(self) -> &'static str {
+        match self {
+            VolumeLayout::Texture3D | VolumeLayout::Paged => "a 3D texture",
+            VolumeLayout::SlicePairs | VolumeLayout::PagedPairs => "slice pairs",
+            VolumeLayout::Corners => "corner texels",
+        }
     }
 }
 

@@ -264,15 +264,15 @@ pub fn pool_slots(
     let fit = budget.gpu_bytes.saturating_sub(tables) / (per_slot + 4);
     let side = u64::from(max_dim / pool::SLOT);
     // No more slots than the pyramid has bricks: a volume that fits whole in the budget takes
-    // the atlas it fills, not the budget's (Engine's 293 bricks: 14 MiB, not 1 GiB). The
-    // smaller atlas also keeps its texel coordinates short, which is what keeps a resident
-    // paged image equal to the unpaged one byte for byte (docs/perf.md §13, fifth round).
+    // the atlas it fills, not the budget's (Engine's 585 bricks: 27 MiB of 8-bit 3D slots, not
+    // 1 GiB). The smaller atlas also keeps its texel coordinates short, which keeps a resident
+    // paged image nearer the unpaged one (docs/perf.md §13, fifth and sixth rounds).
     let mut slots = fit
         .min(side.pow(3))
         .min(u64::from(MAX_SLOTS))
         .min(u64::from(pages.entries)) as u32;
-    // The atlas is a near-cube of slots and may hold more than asked: what it allocates must
-    // fit the budget too (a cube root's rounding, at most a few hundred slots).
+    // The atlas ([`atlas_shape`]) may hold more slots than asked: what it allocates must fit
+    // the budget too.
     let allocated = |n: u32| {
         let [x, y, z] = atlas_shape(n, max_dim);
         u64::from(x) * u64::from(y) * u64::from(z) * per_slot + 4 * u64::from(n) + tables
@@ -309,23 +309,13 @@ fn atlas_shape(slots: u32, max_dim: u32) -> [u32; 3] {
     let n = slots.max(1);
     let cube = (f64::from(n).cbrt().ceil() as u32).clamp(1, side);
     let longest = (2 * cube).min(side);
-    let mut best = [cube, cube, cube.min(n.div_ceil(cube * cube).max(1))];
-    let total = |s: [u32; 3]| u64::from(s[0]) * u64::from(s[1]) * u64::from(s[2]);
-    for x in cube..=longest {
-        for y in 1..=x {
-            let z = n.div_ceil(x * y);
-            if z > longest {
-                continue;
-            }
-            let shape = [x, y, z];
-            let (t, b) = (total(shape), total(best));
-            let long = |s: [u32; 3]| s.into_iter().max().unwrap_or(1);
-            if total(best) < u64::from(n) || t < b || (t == b && long(shape) < long(best)) {
-                best = shape;
-            }
-        }
-    }
-    best
+    // The near-cube first (ties keep it), then every shape within twice its side: the search
+    // finds one wherever the device's sides hold n; where they do not, the largest cube they do.
+    std::iter::once([cube, cube, n.div_ceil(cube * cube)])
+        .chain((cube..=longest).flat_map(|x| (1..=x).map(move |y| [x, y, n.div_ceil(x * y)])))
+        .filter(|&[_, _, z]| z <= longest)
+        .min_by_key(|&[x, y, z]| (u64::from(x) * u64::from(y) * u64::from(z), x.max(z)))
+        .unwrap_or([cube; 3])
 }
 
 impl Renderer {

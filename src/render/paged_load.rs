@@ -7,7 +7,7 @@ use std::sync::Arc;
 use super::VolumeLayout;
 use super::paged::{PagedVolume, pool_slot_bytes};
 use super::pool::{self, PAGE_EMPTY, PageLayout};
-use super::upload::slice_pairs;
+use super::upload::write_slice_pairs;
 use crate::error::{Error, Result};
 use crate::vk::{
     Buffer, BufferDesc, Cmd, CommandPool, Device, Image, MemoryLocation, access, raw as vk,
@@ -104,9 +104,10 @@ impl PagedVolume {
                 match (&data[&p.brick], pairs) {
                     (Voxels::U8(v), false) => to.copy_from_slice(v),
                     (Voxels::U16(v), false) => to.copy_from_slice(bytemuck::cast_slice(v)),
-                    (Voxels::U8(v), true) => to.copy_from_slice(&slice_pairs(v, slice)),
+                    (Voxels::U8(v), true) => write_slice_pairs(v, slice, to),
+                    // The staging buffer's slots start at even offsets of aligned memory.
                     (Voxels::U16(v), true) => {
-                        to.copy_from_slice(bytemuck::cast_slice(&slice_pairs(v, slice)));
+                        write_slice_pairs(v, slice, bytemuck::cast_slice_mut(to));
                     }
                 }
                 let [nx, ny, _] = self.atlas_slots;

@@ -567,8 +567,15 @@ fn pairs_format(volume: &Volume) -> vk::Format {
 
 /// `voxels` (x fastest, `slice` voxels a slice) with each voxel followed by the one a slice
 /// further on, the last slice's by itself: layer z of the slice-pair layout.
-pub(super) fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<T> {
+fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<T> {
     let mut out = vec![T::default(); voxels.len() * 2];
+    write_slice_pairs(voxels, slice, &mut out);
+    out
+}
+
+/// [`slice_pairs`] into `out` (twice `voxels`' length): a pool slot's pairs go straight into
+/// the staging buffer.
+pub(super) fn write_slice_pairs<T: Copy>(voxels: &[T], slice: usize, out: &mut [T]) {
     let slices: Vec<&[T]> = voxels.chunks_exact(slice).collect();
     for (z, pairs) in out.chunks_exact_mut(2 * slice).enumerate() {
         let next = slices[(z + 1).min(slices.len() - 1)];
@@ -577,7 +584,6 @@ pub(super) fn slice_pairs<T: Copy + Default>(voxels: &[T], slice: usize) -> Vec<
             pair[1] = w;
         }
     }
-    out
 }
 
 /// Uploads `volume` as slice pairs: an RG 2D array (RG8 or RG16) whose layer z holds slice z
