@@ -2,7 +2,7 @@
 
 mod common;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn vkvol() -> Command {
@@ -326,11 +326,20 @@ fn paged_render_equals_unpaged_and_says_what_it_did() {
         .unwrap();
     assert!(run.status.success());
     let a = vkvol::frame::Frame::load_png(&paged).unwrap();
-    let b = vkvol::frame::Frame::load_png(&plain).unwrap();
     assert_eq!(a.pixels.len(), 96 * 96);
+    assert_paged_equals_unpaged(&paged, &plain);
+}
+
+/// Fails unless the PNGs `paged` and `plain` are the same image within what the atlas's
+/// rounding allows, and `paged` shows something.
+fn assert_paged_equals_unpaged(paged: &Path, plain: &Path) {
+    let a = vkvol::frame::Frame::load_png(paged).unwrap();
+    let b = vkvol::frame::Frame::load_png(plain).unwrap();
+    assert_eq!(a.pixels.len(), b.pixels.len(), "{}", paged.display());
     assert!(
         a.pixels.iter().any(|p| p[3] > 0.0),
-        "the paged image is empty"
+        "the paged image {} is empty",
+        paged.display()
     );
     let differ = a
         .pixels
@@ -348,7 +357,92 @@ fn paged_render_equals_unpaged_and_says_what_it_did() {
     // the whole volume's does not: a PNG level on a few pixels (gpu_paged.rs measures it).
     assert!(
         max <= 1.5 / 255.0 && differ * 200 <= a.pixels.len(),
-        "paged and unpaged PNGs differ in {differ} pixels, by {max} at most"
+        "{}: paged and unpaged PNGs differ in {differ} pixels, by {max} at most",
+        paged.display()
+    );
+}
+
+/// The RMSE (in 1/255) an `--estimate-error` line gives.
+fn estimated_rmse(stdout: &str) -> f64 {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("estimated error against the integral: RMSE "))
+        .unwrap_or_else(|| panic!("no estimate in: {stdout}"));
+    line["estimated error against the integral: RMSE ".len()..]
+        .split('/')
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no RMSE in: {line}"))
+}
+
+/// What `vkvol render` does for a volume held whole it does for a paged one: `--estimate-error`
+/// (on paged probes), `--repeat` (timed paged frames) and animations (frames through one pool
+/// smaller than the volume's bricks, so bricks are evicted and loaded again between frames),
+/// each giving what the unpaged render gives.
+#[test]
+fn a_paged_render_estimates_times_and_animates_as_an_unpaged_one() {
+    if common::gpu_skipped() {
+        return;
+    }
+    // 80³: 27 bricks at level 0 and 36 in all. In a 3D texture (on any device, as the unpaged
+    // render), 3 MiB holds fewer slots than that.
+    let scene = tmp("paged_more.json");
+    std::fs::write(
+        &scene,
+        r#"{"volume": {"synthetic": {"kind": "marschner_lobb", "n": 80}},
+            "camera": {"width": 96, "height": 72}, "render": {"step": 0.01}}"#,
+    )
+    .unwrap();
+    let paged_flags = ["--paged", "--gpu-budget", "3"];
+    let render = |extra: &[&str], out: &str| {
+        stdout_of(
+            vkvol()
+                .args(["--validate", "render"])
+                .arg(&scene)
+                .args(extra)
+                .arg("--out")
+                .arg(tmp(out))
+                .env("VKVOL_VOLUME_LAYOUT", "3d"),
+        )
+    };
+    let timed = ["--estimate-error", "--repeat", "2"];
+    let paged = render(&[&paged_flags[..], &timed].concat(), "more_paged.png");
+    let plain = render(&timed, "more_plain.png");
+    assert_paged_equals_unpaged(&tmp("more_paged.png"), &tmp("more_plain.png"));
+    assert!(paged.contains("(paged probes)"), "{paged}");
+    let (e_paged, e_plain) = (estimated_rmse(&paged), estimated_rmse(&plain));
+    assert!(
+        e_plain > 0.0 && (e_paged - e_plain).abs() <= 0.05 * e_plain,
+        "estimates: paged {e_paged}, unpaged {e_plain}/255"
+    );
+    let timing = paged
+        .lines()
+        .find(|l| l.starts_with("gpu_ms_median="))
+        .unwrap_or_else(|| panic!("no timing in: {paged}"));
+    assert!(
+        timing.contains(" samples=") && timing.contains(" passes="),
+        "{timing}"
+    );
+
+    let spin = ["--turntable", "3"];
+    let paged = render(&[&paged_flags[..], &spin].concat(), "spin_paged_%d.png");
+    render(&spin, "spin_plain_%d.png");
+    assert!(paged.contains("passes a frame"), "{paged}");
+    for i in 0..3 {
+        assert_paged_equals_unpaged(
+            &tmp(&format!("spin_paged_{i}.png")),
+            &tmp(&format!("spin_plain_{i}.png")),
+        );
+    }
+    let loaded: u64 = paged
+        .split(" bricks loaded")
+        .next()
+        .and_then(|s| s.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no bricks loaded in: {paged}"));
+    assert!(
+        loaded > 36,
+        "the frames loaded {loaded} bricks: no eviction between them"
     );
 }
 

@@ -428,6 +428,39 @@ fn until_complete_ends_the_view_when_it_completes() {
     );
 }
 
+/// A volume whose format is read only whole (MetaImage here; PVM and DICOM alike) pages from
+/// memory with `--paged`, as `vkvol render --paged` does, instead of opening whole.
+#[test]
+fn a_volume_read_only_whole_pages_from_memory() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged-memory");
+    let volume = dir.join("field.mha");
+    vkvol_ok(&["convert", path(&scene), path(&volume)]);
+    let text = common::VIEWER_SCENE.replace(
+        r#"{"synthetic": {"kind": "marschner_lobb", "n": 41}}"#,
+        r#"{"path": "field.mha"}"#,
+    );
+    assert_ne!(text, common::VIEWER_SCENE, "the scene names the file");
+    std::fs::write(&scene, text).expect("scene");
+    let (out, view) = view_paged(&dir, &scene, &[], "until 400");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("read whole, paged from memory"), "{stderr}");
+    assert!(
+        stream_lines(&out)
+            .last()
+            .is_some_and(|l| l["complete"] == "true"),
+        "{stderr}"
+    );
+    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the complete streamed frame differs from `vkvol render --paged`: {d}"
+    );
+    assert!(object_pixels(&view) > 500, "the scene shows the volume");
+}
+
 #[test]
 fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
     if !have_display() {

@@ -1,5 +1,6 @@
 //! `vkvol render --turntable N` and `--sweep-clip N`: N frames of one scene with one volume
-//! upload, a progress bar, and either one GIF or a numbered file per frame
+//! upload (or, for a paged volume, one brick pool that keeps its bricks from frame to frame:
+//! `render/paged.rs`), a progress bar, and either one GIF or a numbered file per frame
 //! (`frames/%03d.png`).
 
 use std::path::Path;
@@ -95,7 +96,8 @@ pub fn check_out(out: &Path, animation: Animation) -> Result<()> {
     Ok(())
 }
 
-/// Renders and writes the animation, on `device`, or on the CPU reference without one.
+/// Renders and writes the animation of a volume held whole, on `device`, or on the CPU
+/// reference without one.
 pub fn run(
     device: Option<Arc<Device>>,
     scene: &Scene,
@@ -105,18 +107,40 @@ pub fn run(
     desc: &OutputDesc,
     frame_ms: u32,
 ) -> Result<()> {
-    let reference = device.is_none();
+    let Some(device) = device else {
+        let mut draw = |s: &Scene, _: OutputFormat| Ok(vkvol::reference::render(s, volume));
+        return write(
+            &mut draw,
+            scene,
+            animation,
+            out,
+            desc,
+            frame_ms,
+            ", CPU reference",
+        );
+    };
+    let mut renderer = Renderer::new(&device)?;
+    // The one upload: every frame reuses the volume on the GPU.
+    renderer.upload_volume(volume)?;
+    let mut draw = |s: &Scene, format| Ok(renderer.render(s, format)?.frame);
+    write(&mut draw, scene, animation, out, desc, frame_ms, "")?;
+    drop(renderer);
+    check_validation(device)
+}
+
+/// Renders the animation's frames with `draw` and writes them: one GIF, or a file per frame as
+/// it is drawn. `how` ends the summary line (where the frames were drawn).
+pub fn write(
+    draw: &mut dyn FnMut(&Scene, OutputFormat) -> Result<Frame>,
+    scene: &Scene,
+    animation: Animation,
+    out: &Path,
+    desc: &OutputDesc,
+    frame_ms: u32,
+    how: &str,
+) -> Result<()> {
     let n = animation.frames();
     let gif = output::frame_path(out, 0).is_none();
-    let mut gpu_state = match device {
-        None => None,
-        Some(device) => {
-            let mut renderer = Renderer::new(&device)?;
-            // The one upload: every frame reuses the volume on the GPU.
-            renderer.upload_volume(volume)?;
-            Some((device, renderer))
-        }
-    };
     let format = if desc.bits16 || output::image_kind(out).ok() == Some(ImageKind::Exr) {
         OutputFormat::Rgba32f
     } else {
@@ -127,11 +151,7 @@ pub fn run(
     let mut frames: Vec<Frame> = Vec::new();
     for i in 0..n {
         bar(i, n, animation.flag());
-        let s = animation.scene(scene, i);
-        let frame = match &mut gpu_state {
-            Some((_, renderer)) => renderer.render(&s, format)?.frame,
-            None => vkvol::reference::render(&s, volume),
-        };
+        let frame = draw(&animation.scene(scene, i), format)?;
         if gif {
             frames.push(frame);
         } else if let Some(path) = output::frame_path(out, i) {
@@ -147,17 +167,10 @@ pub fn run(
         _ => out.display().to_string(),
     };
     println!(
-        "wrote {written} ({n} frames, {}x{}, {:.1} s{})",
+        "wrote {written} ({n} frames, {}x{}, {:.1} s{how})",
         scene.camera.width,
         scene.camera.height,
         started.elapsed().as_secs_f64(),
-        if reference { ", CPU reference" } else { "" }
     );
-    match gpu_state {
-        Some((device, renderer)) => {
-            drop(renderer);
-            check_validation(device)
-        }
-        None => Ok(()),
-    }
+    Ok(())
 }

@@ -9,7 +9,7 @@ use anyhow::Result;
 
 use vkvol::render::{
     OutputFormat, PAGED_BYTES_PER_PIXEL, PagedMode, Pass, PoolBudget, Renderer, VolumeLayout,
-    paged_form, percentile,
+    paged_form,
 };
 use vkvol::scene::Scene;
 use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
@@ -93,22 +93,13 @@ pub fn run(gpu: &GpuArgs, scenes: &[(String, Scene)], sizes: &[u32], repeats: us
                     + pixels * PAGED_BYTES_PER_PIXEL,
             };
             renderer.upload_paged(source, budget)?;
+            // The first frame loads what the view needs; the next ones find it resident.
             let exact = PagedMode::Exact {
                 max_passes: 1_000_000,
             };
-            // The first frame loads what the view needs; the next ones find it resident.
             renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
-            let mut ms = Vec::with_capacity(repeats);
-            let (mut passes, mut samples) = (0, 0);
-            for i in 0..WARMUP + repeats {
-                let out = renderer.render_paged(&s, OutputFormat::Rgba8, exact)?;
-                if i >= WARMUP {
-                    ms.push(out.rendered.gpu_ms);
-                    passes = passes.max(out.passes);
-                    samples = out.rendered.samples;
-                }
-            }
-            let paged = percentile(&ms, 0.5);
+            let (timing, passes) = renderer.time_paged(&s, OutputFormat::Rgba8, WARMUP, repeats)?;
+            let (paged, samples) = (timing.median_ms(), timing.samples);
             println!(
                 "{:<22} {:>5} {:>8.2}ms {:>8.2}ms {:>8.2}ms {:>7.2}x {:>7.2}x {:>8.2} {:>8.2} {:>6}  {}",
                 name,

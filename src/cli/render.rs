@@ -1,5 +1,6 @@
 //! `vkvol render`: one scene (or a volume file) to one image, on the GPU or the CPU reference,
 //! optionally timed; with `--turntable N` or `--sweep-clip N` an animation ([`super::animate`]).
+//! A volume that must be paged, or is asked to be, renders through the brick pool (`paged`).
 //!
 //! Everything the user gave is checked before any GPU work: the scene, the flags (errors name
 //! the flag), the output's folder and format.
@@ -11,18 +12,17 @@ use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, ColorSpace, OutputDesc};
 use vkvol::policy::integral;
-use vkvol::policy::lod::Lod;
 use vkvol::render::{OutputFormat, Pass, Renderer, stride};
 use vkvol::scene::jitter::FrameOffset;
 use vkvol::scene::{GradientFilter, Mode, Scene, camera};
 use vkvol::transfer::presets;
-use vkvol::volume::bricks::{BrickSource, MemoryPyramid};
-use vkvol::volume::budget;
-use vkvol::volume::pyramid::Pyramid;
+use vkvol::volume::bricks::MemoryPyramid;
 
 use super::animate::{self, Animation};
-use super::paging::{self, PagingArgs};
+use super::paging::PagingArgs;
 use super::{GpuArgs, check_validation, flag_error, load_scene, warn};
+
+mod paged;
 
 /// Arguments of `vkvol render`.
 #[derive(clap::Args, Debug)]
@@ -41,7 +41,8 @@ pub struct Args {
     /// scene's noise (blue noise where it has none) at its own offset.
     #[arg(long, value_name = "N")]
     accumulate: Option<u32>,
-    /// Time the pass: N dispatches after a warm-up; prints `gpu_ms_median=<ms> samples=<n>`.
+    /// Time the pass: N dispatches after a warm-up; prints `gpu_ms_median=<ms> samples=<n>`
+    /// (a paged volume: N exact frames, and `passes=<n>`, the most one took).
     #[arg(long, value_name = "N")]
     repeat: Option<usize>,
     /// Override the image width.
@@ -364,12 +365,11 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     }
     // Paging is decided from the volume's header, before any voxel is generated or read.
     let paged = match &device {
-        Some(device) if loaded.is_none() && animation.is_none() => {
-            paged_source(device, &scene, &args)?
-        }
-        _ => {
+        Some(device) if loaded.is_none() => paged::source(device, &scene, &args.paging)?,
+        Some(_) => None,
+        None => {
             if loaded.is_none() {
-                refuse_unholdable(&scene, &args)?;
+                paged::refuse_unholdable(&scene, &args.paging)?;
             }
             None
         }
@@ -377,20 +377,29 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     if let Some((source, reason)) = paged {
         // The paged render owns the device from here (it checks validation as it drops it).
         let device = device.ok_or_else(|| anyhow!("a paged volume needs a Vulkan device"))?;
-        if args.repeat.is_some() || args.accumulate.is_some() {
-            bail!(
-                "--repeat and --accumulate take a volume held whole, not a paged one (`vkvol \
-                 bench --paged` times paged frames)"
-            );
-        }
-        let format = output_format(&desc, &args)?;
-        return render_paged(device, &scene, source, format, &args, &desc, &reason);
+        return paged::render(device, &scene, source, &args, &desc, &reason, animation);
     }
     let volume = match loaded {
         Some(v) if args.downsample.is_none() => v,
         _ => vkvol::load_scene_volume(&scene)?,
     };
     announce_slow(&scene, volume.extent());
+    // A format read only whole pages from memory (`--paged`, `render.lod`, or past the device).
+    let reason = match &device {
+        Some(device) => args.paging.reason(&scene, &volume, &device.info)?,
+        None => None,
+    };
+    if let Some(reason) = reason {
+        let device = device.ok_or_else(|| anyhow!("a paged volume needs a Vulkan device"))?;
+        let name = args
+            .scene
+            .as_ref()
+            .map_or("the built-in scene's volume".into(), |p| {
+                p.display().to_string()
+            });
+        let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume)));
+        return paged::render(device, &scene, source, &args, &desc, &reason, animation);
+    }
     if let Some(a) = animation {
         return animate::run(device, &scene, &volume, a, &args.out, &desc, args.frame_ms);
     }
@@ -426,19 +435,6 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
         return Ok(());
     };
     let format = output_format(&desc, &args)?;
-    if let Some(reason) = args.paging.reason(&scene, &volume, &device.info)? {
-        if args.repeat.is_some() {
-            bail!("--repeat times a whole volume: not with a paged one (`vkvol bench --paged`)");
-        }
-        let name = args
-            .scene
-            .as_ref()
-            .map_or("the built-in scene's volume".into(), |p| {
-                p.display().to_string()
-            });
-        let source = Arc::new(MemoryPyramid::new(name, Arc::new(volume)));
-        return render_paged(device, &scene, source, format, &args, &desc, &reason);
-    }
     let mut renderer = Renderer::new(&device)?;
     renderer.upload_volume(&volume)?;
     let rendered = match args.accumulate {
@@ -485,166 +481,6 @@ pub fn run(gpu: &GpuArgs, args: Args) -> Result<()> {
     check_validation(device)
 }
 
-/// `vkvol render` of a paged volume: the exact image in passes, and the summary line (levels
-/// read, bricks loaded, passes, peak GPU and host memory, time to complete).
-fn render_paged(
-    device: Arc<vkvol::vk::Device>,
-    scene: &Scene,
-    source: Arc<dyn BrickSource>,
-    format: OutputFormat,
-    args: &Args,
-    desc: &OutputDesc,
-    reason: &str,
-) -> Result<()> {
-    let started = std::time::Instant::now();
-    let total_budget = args.paging.gpu_budget_bytes(&device.info)?;
-    // The rays' request words and states (per pixel) come out of the budget; the pool gets
-    // the rest.
-    let pixels = u64::from(scene.camera.width) * u64::from(scene.camera.height);
-    let frame_bytes = pixels * vkvol::render::PAGED_BYTES_PER_PIXEL;
-    if frame_bytes >= total_budget {
-        bail!(
-            "--gpu-budget: {} does not hold the rays' state of a {}x{} image ({}): raise it",
-            paging::mib(total_budget),
-            scene.camera.width,
-            scene.camera.height,
-            paging::mib(frame_bytes)
-        );
-    }
-    let budget = vkvol::render::PoolBudget {
-        gpu_bytes: total_budget - frame_bytes,
-    };
-    let host_budget = args.paging.host_budget_bytes()?;
-    let levels = source.levels().len();
-    // The budget against the coarsest level before any GPU work.
-    let pages = vkvol::render::pool::PageLayout::new(source.levels())
-        .ok_or_else(|| anyhow!("the volume has more levels than paging holds"))?;
-    let layout = vkvol::render::pool_layout(&device.info, vkvol::render::VolumeLayout::from_env()?);
-    vkvol::render::pool_slots(
-        budget,
-        &pages,
-        source.precision(),
-        layout,
-        vkvol::render::pool_max_dim(&device.info, layout),
-    )
-    .map_err(|e| anyhow!("--gpu-budget: {e}"))?;
-    let mut renderer = Renderer::new(&device)?;
-    // The loads hold their bricks twice (read, staged) in host memory: half of what the
-    // source's own cache leaves of the host budget, the rest for the process and the image.
-    renderer.set_paged_host_bytes(host_budget.saturating_sub(source.cache_bytes()) / 2);
-    renderer.upload_paged(source, budget)?;
-    let mode = vkvol::render::PagedMode::Exact {
-        max_passes: MAX_PASSES,
-    };
-    let (drawable, drawn_as) = vkvol::render::paged_form(scene, false);
-    let scene = &drawable;
-    let out = renderer.render_paged(scene, format, mode)?;
-    let seconds = started.elapsed().as_secs_f64();
-    output::save_frame(&out.rendered.frame, &args.out, desc)?;
-    let stats = renderer.paged_stats().cloned().unwrap_or_default();
-    let used: Vec<String> = (0..levels)
-        .filter(|l| stats.levels_used & (1 << l) != 0)
-        .map(|l| l.to_string())
-        .collect();
-    println!(
-        "wrote {} ({}x{}, paged: {reason})",
-        args.out.display(),
-        scene.camera.width,
-        scene.camera.height
-    );
-    let summary = [
-        format!("levels {} of {levels} read", used.join(",")),
-        // Over the whole render: integral_error's probes load bricks too.
-        format!(
-            "{} bricks loaded ({} empty)",
-            stats.bricks_loaded, stats.bricks_empty
-        ),
-        format!("{} passes", out.passes),
-        format!("pool {} slots in {}", stats.slots, layout.describe()),
-        format!(
-            "peak GPU {} (budget {})",
-            paging::mib(stats.gpu_bytes),
-            paging::mib(total_budget)
-        ),
-        format!(
-            "peak host {} (budget {})",
-            paging::peak_rss().map_or("unknown".into(), paging::mib),
-            paging::mib(host_budget)
-        ),
-        format!(
-            "{seconds:.2} s to complete ({:.1} ms GPU)",
-            out.rendered.gpu_ms
-        ),
-    ];
-    println!("paged: {}", summary.join(", "));
-    if !drawn_as.is_empty() {
-        println!("paged: drawn with {}", drawn_as.join(", "));
-    }
-    if let Some(c) = renderer.paged_integral_choice(scene)? {
-        println!(
-            "{} (uniform: a paged volume takes no per-brick strides)",
-            integral_line(scene, &c)
-        );
-    }
-    drop(renderer);
-    check_validation(device)
-}
-
-/// The paged source for `scene` when its volume must be paged on `device` (past its 3D texture
-/// limit, the GPU or the host budget: decided from the header alone) or paging is asked for
-/// (`--paged`, `render.lod` other than 0), with the reason; `None` for a volume
-/// held whole, or one whose format is read only whole (those page from memory, see `run`).
-/// Files and fields are read through the level pyramid, which builds and caches on disk the
-/// levels a source lacks.
-fn paged_source(
-    device: &Arc<vkvol::vk::Device>,
-    scene: &Scene,
-    args: &Args,
-) -> Result<Option<(Arc<dyn BrickSource>, String)>> {
-    let Ok(pyramid_desc) = vkvol::open::paged_desc(scene) else {
-        return Ok(None);
-    };
-    let budgets = args.paging.budgets(device.info.device_local_bytes / 2)?;
-    let decision = budget::would_page(&pyramid_desc, device.info.max_image_dimension_3d, &budgets)?;
-    let reason = if decision.paged() {
-        decision.reasons.join("; ")
-    } else if args.paging.paged {
-        "--paged".into()
-    } else if scene.render.lod_policy() != Lod::Fixed(0) {
-        "render.lod reads coarser levels".into()
-    } else {
-        return Ok(None);
-    };
-    let opened = vkvol::open::open_paged_source(scene, budgets.host_bytes)?;
-    let options = args.paging.pyramid_options(&budgets)?;
-    let mut progress = super::progress(std::time::Instant::now());
-    let pyramid = Pyramid::open(opened.source, &opened.identity, &options, &mut progress)?;
-    for note in pyramid.notes() {
-        eprintln!("vkvol: {note}");
-    }
-    Ok(Some((Arc::new(pyramid), reason)))
-}
-
-/// The CPU reference and animations hold the volume whole: one that must be paged (from its
-/// header alone: over the host budget or the unpaged loader's limit) is refused before any
-/// voxel is generated or read.
-fn refuse_unholdable(scene: &Scene, args: &Args) -> Result<()> {
-    let Ok(pyramid_desc) = vkvol::open::paged_desc(scene) else {
-        return Ok(());
-    };
-    let budgets = args.paging.budgets(u64::MAX)?;
-    let decision = budget::would_page(&pyramid_desc, u32::MAX, &budgets)?;
-    if decision.paged() {
-        bail!(
-            "{} cannot be held whole ({}): --reference and animations need it whole; render it \
-             on the GPU, paged, or give `volume.load.downsample`",
-            pyramid_desc.name,
-            decision.reasons.join("; ")
-        );
-    }
-    Ok(())
-}
-
 /// The output image's format: 32-bit float for 16-bit PNGs and OpenEXR, else 8-bit.
 fn output_format(desc: &OutputDesc, args: &Args) -> Result<OutputFormat> {
     Ok(
@@ -655,10 +491,6 @@ fn output_format(desc: &OutputDesc, args: &Args) -> Result<OutputFormat> {
         },
     )
 }
-
-/// Passes a paged render may take before it gives up (a pool that holds the coarsest level and
-/// a frame's few bricks converges well before).
-const MAX_PASSES: u32 = 1_000_000;
 
 /// What `render.integral_error` chose, in one line.
 fn integral_line(scene: &Scene, c: &integral::Choice) -> String {

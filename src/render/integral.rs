@@ -107,6 +107,21 @@ impl Renderer {
         })
     }
 
+    /// [`Renderer::estimate_error`] over the paged volume: the same Richardson estimate, on
+    /// probes drawn through the pool (or the estimate `integral_error`'s choice made there).
+    ///
+    /// # Errors
+    /// As [`Renderer::render_paged`]; without a paged volume, `Error::Scene`.
+    pub fn paged_estimate_error(&mut self, scene: &Scene) -> Result<Estimate> {
+        if let Some(choice) = self.paged_integral_choice(scene)? {
+            return Ok(choice.estimate);
+        }
+        let size = integral::probe_size(scene.camera.width, scene.camera.height);
+        integral::estimate_at(scene.render.step, |s| {
+            self.paged_probe(&steps::probe(scene, s, size))
+        })
+    }
+
     /// The scene a frame of `scene` draws where it asks for steps against the integral: the
     /// chosen lattice, with the chosen per-brick threshold (drawn with the per-brick walk on,
     /// [`Renderer::per_brick`]).

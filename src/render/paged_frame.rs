@@ -13,11 +13,16 @@ use super::paged::{
     WORD_RESIDENT,
 };
 use super::params::{self, Params, VolumeShape};
+use super::timing::Timing;
 use super::{OutputFormat, Pass, Rendered, Renderer, ShadePath, Variant, VolumeLayout, pool};
 use crate::error::{Error, Result};
 use crate::policy::lod::{Lod, LodFrame};
 use crate::scene::{Scene, steps};
 use crate::vk::{access, raw as vk};
+
+/// Passes a timed frame may take ([`Renderer::time_paged`]): a pool smaller than the view's
+/// bricks loads in every frame, and each frame still completes.
+const TIMED_PASSES: u32 = 1_000_000;
 
 /// How a paged frame runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -207,6 +212,39 @@ impl Renderer {
             loaded,
             asked: requested.into_iter().collect(),
         })
+    }
+
+    /// Times exact paged frames of `scene` as [`Renderer::time_pass`] times unpaged ones:
+    /// `repeats` frames after `warmup`, each frame's GPU time summed over its passes (one pass
+    /// where the pool holds what the view reads). Returns the timing, with one frame's samples,
+    /// and the most passes a timed frame took.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_paged`].
+    pub fn time_paged(
+        &mut self,
+        scene: &Scene,
+        format: OutputFormat,
+        warmup: usize,
+        repeats: usize,
+    ) -> Result<(Timing, u32)> {
+        let exact = PagedMode::Exact {
+            max_passes: TIMED_PASSES,
+        };
+        let mut timing = Timing {
+            ms: Vec::with_capacity(repeats),
+            samples: 0,
+        };
+        let mut passes = 0;
+        for i in 0..warmup + repeats {
+            let out = self.render_paged(scene, format, exact)?;
+            if i >= warmup {
+                timing.ms.push(out.rendered.gpu_ms);
+                timing.samples = out.rendered.samples;
+                passes = passes.max(out.passes);
+            }
+        }
+        Ok((timing, passes))
     }
 
     /// The paging parameters of `scene` over the paged volume (the mode left to the caller).

@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::policy::lod::Lod;
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
 use crate::scene::Scene;
-use crate::volume::bricks::BrickSource;
+use crate::volume::bricks::{BrickSource, MemoryPyramid};
 use crate::volume::budget::{self, Budgets};
 use crate::volume::pyramid::{Pyramid, PyramidOptions, default_cache_dir};
 
@@ -104,7 +104,7 @@ impl App {
             return true;
         };
         let Ok(desc) = crate::open::paged_desc(&self.scene) else {
-            return false;
+            return self.request_paged_from_memory();
         };
         let info = &r.gpu.device().info;
         let (max_dim, device_bytes) = (info.max_image_dimension_3d, info.device_local_bytes);
@@ -129,44 +129,71 @@ impl App {
                 return true;
             }
         };
-        let key = volume_key(&self.scene);
-        if self.loaded_key.as_ref() == Some(&key) {
-            self.shown = None;
-            return true;
-        }
         let cache_dir = self
             .options
             .paging
             .cache_dir
             .clone()
             .or_else(default_cache_dir);
-        let (tx, rx) = channel();
-        let (scene, wake) = (self.scene.clone(), self.stream.wake.clone());
-        std::thread::spawn(move || {
-            let open = || -> Opening {
-                let cache_dir = cache_dir.ok_or_else(|| {
-                    Error::Viewer(
-                        "no cache folder: neither XDG_CACHE_HOME nor HOME is set; give \
-                         --cache-dir"
-                            .into(),
-                    )
-                })?;
-                let opened = crate::open::open_paged_source(&scene, budgets.host_bytes)?;
-                let options = PyramidOptions {
-                    cache_dir,
-                    host_budget: budgets.host_bytes,
-                };
-                let pyramid =
-                    Pyramid::open(opened.source, &opened.identity, &options, &mut |_, _, _| {})?;
-                Ok((Arc::new(pyramid) as Arc<dyn BrickSource>, reason))
+        let scene = self.scene.clone();
+        self.open_paged(move || {
+            let cache_dir = cache_dir.ok_or_else(|| {
+                Error::Viewer(
+                    "no cache folder: neither XDG_CACHE_HOME nor HOME is set; give --cache-dir"
+                        .into(),
+                )
+            })?;
+            let opened = crate::open::open_paged_source(&scene, budgets.host_bytes)?;
+            let options = PyramidOptions {
+                cache_dir,
+                host_budget: budgets.host_bytes,
             };
+            let pyramid =
+                Pyramid::open(opened.source, &opened.identity, &options, &mut |_, _, _| {})?;
+            Ok((Arc::new(pyramid) as Arc<dyn BrickSource>, reason))
+        });
+        true
+    }
+
+    /// Where paging is asked for (`--paged`, `render.lod`) and the volume's format is read only
+    /// whole (PVM, DICOM, a compressed file): loads it whole on a background thread and pages
+    /// it from memory, as `vkvol render` does; returns whether it did.
+    fn request_paged_from_memory(&mut self) -> bool {
+        let reason = if self.options.paging.paged {
+            "--paged"
+        } else if self.scene.render.lod_policy() != Lod::Fixed(0) {
+            "render.lod reads coarser levels"
+        } else {
+            return false;
+        };
+        let scene = self.scene.clone();
+        let name = volume_key(&scene).trim_start_matches("file ").to_string();
+        self.open_paged(move || {
+            let volume = crate::load_scene_volume(&scene)?;
+            let pyramid = MemoryPyramid::new(name, Arc::new(volume));
+            let reason = format!("{reason}; read whole, paged from memory");
+            Ok((Arc::new(pyramid) as Arc<dyn BrickSource>, reason))
+        });
+        true
+    }
+
+    /// Runs `open` on a background thread for the scene's volume, unless it is the one loaded
+    /// (then it is shown again); [`App::take_paged`] takes the result.
+    fn open_paged(&mut self, open: impl FnOnce() -> Opening + Send + 'static) {
+        let key = volume_key(&self.scene);
+        if self.loaded_key.as_ref() == Some(&key) {
+            self.shown = None;
+            return;
+        }
+        let (tx, rx) = channel();
+        let wake = self.stream.wake.clone();
+        std::thread::spawn(move || {
             // The receiver is gone only when the viewer closed or another volume was asked for.
             let _ = tx.send(open());
             wake(UserEvent::Loaded);
         });
         self.panel.loading = Some(format!("{} (paged)", key.trim_start_matches("file ")));
         self.stream.opening = Some((key, rx));
-        true
     }
 
     /// Takes a finished paged open: the pool on the GPU within the budget (less the rays'
