@@ -376,11 +376,11 @@ fn estimated_rmse(stdout: &str) -> f64 {
 }
 
 /// What `vkvol render` does for a volume held whole it does for a paged one: `--estimate-error`
-/// (on paged probes), `--repeat` (timed paged frames) and animations (frames through one pool
-/// smaller than the volume's bricks, so bricks are evicted and loaded again between frames),
-/// each giving what the unpaged render gives.
+/// (on paged probes), `--repeat` (timed paged frames), `--accumulate` (jittered frames' mean)
+/// and animations (frames through one pool smaller than the volume's bricks, so bricks are
+/// evicted and loaded again between frames), each giving what the unpaged render gives.
 #[test]
-fn a_paged_render_estimates_times_and_animates_as_an_unpaged_one() {
+fn a_paged_render_estimates_times_refines_and_animates_as_an_unpaged_one() {
     if common::gpu_skipped() {
         return;
     }
@@ -423,6 +423,13 @@ fn a_paged_render_estimates_times_and_animates_as_an_unpaged_one() {
         timing.contains(" samples=") && timing.contains(" passes="),
         "{timing}"
     );
+
+    // Progressive refinement's mean: each frame's jitter at its own offset, as unpaged.
+    let mean = ["--accumulate", "4"];
+    let paged = render(&[&paged_flags[..], &mean].concat(), "mean_paged.png");
+    render(&mean, "mean_plain.png");
+    assert!(paged.contains("the mean of 4 frames"), "{paged}");
+    assert_paged_equals_unpaged(&tmp("mean_paged.png"), &tmp("mean_plain.png"));
 
     let spin = ["--turntable", "3"];
     let paged = render(&[&paged_flags[..], &spin].concat(), "spin_paged_%d.png");

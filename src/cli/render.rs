@@ -534,15 +534,26 @@ fn estimate_line(scene: &Scene, e: &integral::Estimate) -> String {
 /// The mean of `n` frames of `scene`, frame `i` reading its noise at [`FrameOffset::frame`]:
 /// accumulated in f64 from float frames; its time and samples are the sums over the frames.
 fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::render::Rendered> {
+    accumulate_frames(n, |offset| {
+        renderer.set_frame_offset(offset);
+        let one = renderer.render(scene, OutputFormat::Rgba32f);
+        renderer.set_frame_offset(FrameOffset::NONE);
+        Ok(one?)
+    })
+}
+
+/// The mean of the `n` float frames `draw` renders, each given its noise's offset, with the
+/// sums of their times and samples; prints how the running mean converges towards the last.
+fn accumulate_frames(
+    n: u32,
+    mut draw: impl FnMut(FrameOffset) -> Result<vkvol::render::Rendered>,
+) -> Result<vkvol::render::Rendered> {
     let mut sum = vkvol::frame::Accumulation::default();
     let (mut gpu_ms, mut samples, mut flags) = (0.0, 0, 0);
     // The running mean at each power of two, to say how it converges towards the last.
     let mut means = Vec::new();
     for i in 0..n {
-        renderer.set_frame_offset(FrameOffset::frame(i));
-        let one = renderer.render(scene, OutputFormat::Rgba32f);
-        renderer.set_frame_offset(FrameOffset::NONE);
-        let one = one?;
+        let one = draw(FrameOffset::frame(i))?;
         sum.add(&one.frame);
         gpu_ms += one.gpu_ms;
         samples += one.samples;
@@ -562,7 +573,7 @@ fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::r
         }
     }
     Ok(vkvol::render::Rendered {
-        frame: sum.mean(),
+        frame: last,
         gpu_ms,
         samples,
         flags,

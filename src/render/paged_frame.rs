@@ -119,6 +119,8 @@ impl Renderer {
             voxel_bits: paged.voxel_bits,
         };
         let mut params = Params::new(scene, shape, &lut);
+        // Progressive refinement's frames read the noise at their own offset.
+        params.set_frame_offset(self.frame_offset);
         params.flags |= params::FLAG_COUNT;
         // DVR's lanes read on together through samples that add nothing (the vote): without the
         // whole volume's bricks to judge where it pays, wherever the policy allows it.

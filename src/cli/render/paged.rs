@@ -1,7 +1,8 @@
 //! `vkvol render` of a paged volume (SPEC §8): a renderer over the brick pool, sized to the
 //! budgets, whose frames are exact images drawn in passes. One image, with the summary (levels
 //! read, bricks loaded, passes, peak GPU and host memory, time to complete), its estimated error
-//! (`--estimate-error`) and its timing (`--repeat`); or an animation, whose frames share the
+//! (`--estimate-error`), its timing (`--repeat`) and progressive refinement's mean
+//! (`--accumulate`); or an animation, whose frames share the
 //! pool, so a brick loaded for one frame is there for the next while the pool holds it.
 
 use std::sync::Arc;
@@ -13,6 +14,7 @@ use vkvol::output::{self, OutputDesc};
 use vkvol::policy::lod::Lod;
 use vkvol::render::{OutputFormat, PagedMode, PagedRendered, Renderer, VolumeLayout, paged_form};
 use vkvol::scene::Scene;
+use vkvol::scene::jitter::FrameOffset;
 use vkvol::vk::Device;
 use vkvol::volume::bricks::BrickSource;
 use vkvol::volume::budget;
@@ -21,7 +23,7 @@ use vkvol::volume::pyramid::Pyramid;
 use super::super::animate::{self, Animation};
 use super::super::check_validation;
 use super::super::paging::{self, PagingArgs};
-use super::{Args, estimate_line, integral_line, output_format};
+use super::{Args, accumulate_frames, estimate_line, integral_line, output_format};
 
 /// Passes a paged frame may take before it gives up (a pool that holds the coarsest level and
 /// a frame's few bricks converges well before).
@@ -106,22 +108,36 @@ impl PagedRender {
         })
     }
 
-    /// The exact image of `scene`, drawn as the paged passes can ([`paged_form`]); returns the
-    /// scene it drew with it.
-    fn frame(&mut self, scene: &Scene, format: OutputFormat) -> Result<(Scene, PagedRendered)> {
+    /// The scene the paged passes draw for `scene` ([`paged_form`]), noting what it changed
+    /// for the summary.
+    fn drawable(&mut self, scene: &Scene) -> Scene {
         let (drawable, drawn_as) = paged_form(scene, false);
         for d in drawn_as {
             if !self.drawn_as.contains(&d) {
                 self.drawn_as.push(d);
             }
         }
+        drawable
+    }
+
+    /// The exact image of `scene` (a [`PagedRender::drawable`] one), its noise read at
+    /// `offset`.
+    fn frame(
+        &mut self,
+        scene: &Scene,
+        format: OutputFormat,
+        offset: FrameOffset,
+    ) -> Result<PagedRendered> {
         let mode = PagedMode::Exact {
             max_passes: MAX_PASSES,
         };
-        let out = self.renderer.render_paged(&drawable, format, mode)?;
+        self.renderer.set_frame_offset(offset);
+        let out = self.renderer.render_paged(scene, format, mode);
+        self.renderer.set_frame_offset(FrameOffset::NONE);
+        let out = out?;
         self.passes = self.passes.max(out.passes);
         self.gpu_ms += out.rendered.gpu_ms;
-        Ok((drawable, out))
+        Ok(out)
     }
 
     /// The summary of everything drawn so far, `frames` of them: one line, and a second that
@@ -189,13 +205,13 @@ pub(super) fn render(
     reason: &str,
     animation: Option<Animation>,
 ) -> Result<()> {
-    if args.accumulate.is_some() {
-        bail!("--accumulate takes a volume held whole, not a paged one");
-    }
     let size = [scene.camera.width, scene.camera.height];
     let mut paged = PagedRender::open(device, source, size, &args.paging)?;
     if let Some(a) = animation {
-        let mut draw = |s: &Scene, format| Ok(paged.frame(s, format)?.1.rendered.frame);
+        let mut draw = |s: &Scene, format| {
+            let s = paged.drawable(s);
+            Ok(paged.frame(&s, format, FrameOffset::NONE)?.rendered.frame)
+        };
         let how = format!(", paged: {reason}");
         animate::write(&mut draw, scene, a, &args.out, desc, args.frame_ms, &how)?;
         for line in paged.summary(a.frames()) {
@@ -204,18 +220,29 @@ pub(super) fn render(
         return paged.finish();
     }
     let format = output_format(desc, args)?;
-    let (scene, out) = paged.frame(scene, format)?;
-    let scene = &scene;
+    let scene = &paged.drawable(scene);
+    let (rendered, frames) = match args.accumulate {
+        None => (paged.frame(scene, format, FrameOffset::NONE)?.rendered, 1),
+        Some(n) => {
+            let mean = accumulate_frames(n, |offset| {
+                Ok(paged.frame(scene, OutputFormat::Rgba32f, offset)?.rendered)
+            })?;
+            (mean, n as usize)
+        }
+    };
     // Said before the estimate and the timing, which draw more.
-    let summary = paged.summary(1);
-    output::save_frame(&out.rendered.frame, &args.out, desc)?;
+    let summary = paged.summary(frames);
+    output::save_frame(&rendered.frame, &args.out, desc)?;
     println!(
         "wrote {} ({}x{}, paged: {reason}, {} samples)",
         args.out.display(),
         scene.camera.width,
         scene.camera.height,
-        out.rendered.samples
+        rendered.samples
     );
+    if let Some(n) = args.accumulate {
+        println!("the mean of {n} frames (time and samples: their sums)");
+    }
     for line in summary {
         println!("{line}");
     }
