@@ -101,6 +101,65 @@ fn the_mean_of_n_frames_is_the_headless_accumulate_n_image() {
     );
 }
 
+/// A paged view refines too, once its streamed frame is complete: the mean of its N jittered
+/// streamed frames is `vkvol render --paged --accumulate N`.
+#[test]
+fn a_complete_paged_view_refines_to_the_paged_accumulate_image() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged");
+    let (shot, status, cache) = (
+        dir.join("view.png"),
+        dir.join("status.jsonl"),
+        dir.join("cache"),
+    );
+    let paged = ["--paged", "--cache-dir", path(&cache)];
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(&scene),
+        "--no-overlay",
+        "--refine",
+    ];
+    args.extend(paged);
+    args.extend(["--frames", "1"]);
+    let status_line = format!("refine-status {}", path(&status));
+    let shot_line = format!("screenshot {}", path(&shot));
+    for input in ["refine-cap 8", "settle", &status_line, &shot_line] {
+        args.extend(["--input", input]);
+    }
+    vkvol_ok(&args);
+    let s = &statuses(&status)[0];
+    assert_eq!(
+        (s["frames"].as_u64(), s["settled"].as_str()),
+        (Some(8), Some("Cap")),
+        "{s}"
+    );
+    let mean = load(&shot);
+    let accumulated = |n: &str, png: &str| {
+        let out = dir.join(png);
+        let mut args = vec!["--validate", "render", path(&scene), "--accumulate", n];
+        args.extend(paged);
+        args.extend(["-o", path(&out)]);
+        vkvol_ok(&args);
+        load(&out)
+    };
+    let eight = accumulated("8", "acc8.png");
+    let d = compare(&mean, &eight, 1.0 / 255.0).expect("same size");
+    eprintln!("paged viewer mean of 8 against --paged --accumulate 8: {d}");
+    assert!(
+        d.max_abs <= MEAN_MAX && d.rmse <= MEAN_RMSE,
+        "the paged view's mean of 8 frames differs from `vkvol render --paged --accumulate 8`: {d}"
+    );
+    let one = accumulated("1", "acc1.png");
+    let d1 = compare(&one, &eight, 1.0 / 255.0).expect("same size");
+    assert!(
+        d1.max_abs > 4.0 / 255.0,
+        "one frame is too close to the mean of 8 for this test to tell them apart: {d1}"
+    );
+}
+
 #[test]
 fn refinement_settles_and_then_draws_nothing() {
     if !have_display() {

@@ -291,6 +291,48 @@ impl Gpu {
             .renderer
             .target_image()
             .map(|i| (i.raw, extent_2d(i.extent())));
+        self.showing_mean = false;
+        Ok(frame)
+    }
+
+    /// [`Gpu::render_stream`] as frame `index` of progressive refinement (`scene` with jitter:
+    /// [`super::refine::frame_scene`]): marched into an RGBA32F target with the noise of
+    /// [`FrameOffset::frame`]`(index)` and added to the accumulator's mean, which is shown. A
+    /// streamed frame is waited for, so its mean is taken at once, not in the next draw.
+    ///
+    /// # Errors
+    /// As [`Gpu::render_stream`]; the accumulator's errors.
+    pub fn render_stream_accumulated(
+        &mut self,
+        scene: &Scene,
+        streamer: &mut crate::render::Streamer,
+        index: u32,
+    ) -> Result<crate::render::StreamFrame> {
+        self.wait_all()?;
+        self.pending = None;
+        self.pending_index = None;
+        let size = (scene.camera.width, scene.camera.height);
+        match self.accumulator.as_mut() {
+            Some(a) => a.fit(size)?,
+            None => self.accumulator = Some(Accumulator::new(&self.device, size)?),
+        }
+        self.renderer.set_frame_offset(FrameOffset::frame(index));
+        let frame = self
+            .renderer
+            .render_stream(scene, OutputFormat::Rgba32f, streamer);
+        self.renderer.set_frame_offset(FrameOffset::NONE);
+        let frame = frame?;
+        let (Some(a), Some(image)) = (&self.accumulator, self.renderer.target_image()) else {
+            return Err(Error::Viewer("refinement: no streamed frame to add".into()));
+        };
+        let mut shown = None;
+        a.submit_and_wait(|cmd| {
+            shown = Some(a.cmd_accumulate(cmd, image, index)?);
+            Ok(())
+        })?;
+        self.target = shown;
+        self.showing_mean = true;
+        self.accumulated = Some(index);
         Ok(frame)
     }
 

@@ -305,8 +305,14 @@ impl App {
         }
         let wanted = self.render_scene();
         if self.shown.as_ref() == Some(&wanted) && self.stream.complete {
+            // A complete view, still and at full scale, refines as one held whole does.
+            if self.refines() {
+                self.refine_streamed(wanted)?;
+            }
             return Ok(true);
         }
+        self.refine.clear();
+        self.panel.figures.refine = None;
         let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
         else {
             return Ok(true);
@@ -345,8 +351,10 @@ impl App {
                 let mut stats = f.stats;
                 stats.host_budget = stats.host_budget.max(1);
                 self.panel.figures.stream = Some((stats, self.stream.gpu_budget));
-                // Complete at a reduced scale while still: the next frame sharpens.
-                if f.again || (self.scale.sharpens_next() && self.drag.is_none()) {
+                // Complete at a reduced scale while still: the next frame sharpens; complete
+                // at full scale: the next one refines, where refinement is on.
+                let refines = f.complete && self.options.refine && self.scale.divisor == 1;
+                if f.again || (self.scale.sharpens_next() && self.drag.is_none()) || refines {
                     r.window.request_redraw();
                 }
             }
@@ -360,6 +368,43 @@ impl App {
         }
         self.shown = Some(wanted);
         Ok(true)
+    }
+
+    /// The next frame of the progressive refinement of `wanted`, a complete streamed view
+    /// ([`App::refine_frame`] for a paged volume): a jittered streamed frame added to the mean.
+    /// A frame whose jittered samples read a brick not resident yet (drawn from a coarser
+    /// level) is not the view's: the mean starts again from the complete view once it is read.
+    fn refine_streamed(&mut self, wanted: Scene) -> Result<()> {
+        let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
+        else {
+            return Ok(());
+        };
+        if self.refine.is_of(&wanted)
+            && let Some((index, change)) = r.gpu.accumulated_change()?
+        {
+            self.refine.measured_frame(index, change);
+        }
+        let Some(index) = self.refine.next(&wanted) else {
+            self.panel.figures.refine = Some(self.refine.describe());
+            return Ok(());
+        };
+        let frame = super::refine::frame_scene(&wanted);
+        match r.gpu.render_stream_accumulated(&frame, streamer, index) {
+            Ok(f) if f.complete => {}
+            Ok(_) => {
+                self.refine.clear();
+                self.stream.complete = false;
+                r.window.request_redraw();
+            }
+            Err(e @ Error::Scene { .. }) => {
+                self.panel.error = Some(e.to_string());
+                self.failed = Some(e.to_string());
+                self.refine.clear();
+            }
+            Err(e) => return Err(e),
+        }
+        self.panel.figures.refine = Some(self.refine.describe());
+        Ok(())
     }
 
     /// Caps the streamed frame `s` to the pixels whose ray state the GPU budget holds (a window
