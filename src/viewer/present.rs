@@ -308,14 +308,8 @@ impl Gpu {
         streamer: &mut crate::render::Streamer,
         index: u32,
     ) -> Result<crate::render::StreamFrame> {
-        self.wait_all()?;
         self.pending = None;
-        self.pending_index = None;
-        let size = (scene.camera.width, scene.camera.height);
-        match self.accumulator.as_mut() {
-            Some(a) => a.fit(size)?,
-            None => self.accumulator = Some(Accumulator::new(&self.device, size)?),
-        }
+        self.ready_accumulator(scene)?;
         self.renderer.set_frame_offset(FrameOffset::frame(index));
         let frame = self
             .renderer
@@ -389,6 +383,18 @@ impl Gpu {
     /// # Errors
     /// As [`Gpu::render`]; the accumulator's errors.
     pub fn render_accumulated(&mut self, scene: &Scene, index: u32, count: bool) -> Result<()> {
+        self.ready_accumulator(scene)?;
+        self.renderer.set_frame_offset(FrameOffset::frame(index));
+        let prepared = self
+            .renderer
+            .prepare_for_target_as(scene, count, OutputFormat::Rgba32f);
+        self.renderer.set_frame_offset(FrameOffset::NONE);
+        self.hold_prepared(prepared, count, Some(index))
+    }
+
+    /// Waits for the frames in flight (which may blit the mean) and sizes the accumulator for
+    /// `scene`'s frames; no refinement frame is pending after.
+    fn ready_accumulator(&mut self, scene: &Scene) -> Result<()> {
         self.wait_all()?;
         self.pending_index = None;
         let size = (scene.camera.width, scene.camera.height);
@@ -396,12 +402,7 @@ impl Gpu {
             Some(a) => a.fit(size)?,
             None => self.accumulator = Some(Accumulator::new(&self.device, size)?),
         }
-        self.renderer.set_frame_offset(FrameOffset::frame(index));
-        let prepared = self
-            .renderer
-            .prepare_for_target_as(scene, count, OutputFormat::Rgba32f);
-        self.renderer.set_frame_offset(FrameOffset::NONE);
-        self.hold_prepared(prepared, count, Some(index))
+        Ok(())
     }
 
     /// The refinement frame last submitted and the largest change it made to the mean, once
