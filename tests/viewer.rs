@@ -461,6 +461,79 @@ fn a_volume_read_only_whole_pages_from_memory() {
     assert!(object_pixels(&view) > 500, "the scene shows the volume");
 }
 
+/// A volume read whole that is over the GPU budget pages from memory without `--paged`, as
+/// `vkvol render` does, instead of failing to upload.
+#[test]
+fn a_volume_read_whole_over_the_gpu_budget_pages_from_memory() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = workdir("paged-over-budget");
+    // 160³ 16-bit voxels: 7.8 MiB, over a 6 MiB budget.
+    let field = common::VIEWER_SCENE.replace("\"n\": 41", "\"n\": 160");
+    std::fs::write(&scene, &field).expect("scene");
+    let volume = dir.join("field.mha");
+    vkvol_ok(&["convert", path(&scene), path(&volume)]);
+    let text = field.replace(
+        r#"{"synthetic": {"kind": "marschner_lobb", "n": 160}}"#,
+        r#"{"path": "field.mha"}"#,
+    );
+    assert_ne!(text, field, "the scene names the file");
+    std::fs::write(&scene, &text).expect("scene");
+    let shot = dir.join("view.png");
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args(["--validate", "view", path(&scene), "--gpu-budget", "6"])
+        .args([
+            "--no-overlay",
+            "--until-complete",
+            "400",
+            "--screenshot",
+            path(&shot),
+        ])
+        .env("VKVOL_STREAM_LOG", "1")
+        .output()
+        .expect("run vkvol");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("over the GPU budget 6.0 MiB; read whole, paged from memory"),
+        "{stderr}"
+    );
+    // The pool holds fewer bricks than the view reads: drawn coarsened, the exact paged image
+    // of the level it settled at.
+    let last = stream_lines(&out).pop().expect("a streamed frame");
+    assert_eq!(last["complete"], "true", "{last:?}");
+    let coarsen = &last["coarsen"];
+    let coarse = dir.join("coarse.json");
+    std::fs::write(
+        &coarse,
+        text.replace(
+            "\"step\": 0.02",
+            &format!("\"step\": 0.02, \"lod\": {coarsen}"),
+        ),
+    )
+    .expect("scene");
+    let rendered = dir.join("render.png");
+    vkvol_ok(&[
+        "--validate",
+        "render",
+        path(&coarse),
+        "--gpu-budget",
+        "6",
+        "-o",
+        path(&rendered),
+    ]);
+    let d = compare(&load(&shot), &load(&rendered), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the view differs from `vkvol render` at lod {coarsen}: {d}"
+    );
+    assert!(
+        object_pixels(&load(&shot)) > 500,
+        "the scene shows the volume"
+    );
+}
+
 #[test]
 fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
     if !have_display() {

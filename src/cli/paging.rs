@@ -11,7 +11,7 @@ use vkvol::policy::lod::Lod;
 use vkvol::scene::Scene;
 use vkvol::vk::DeviceInfo;
 use vkvol::volume::Volume;
-use vkvol::volume::budget::Budgets;
+use vkvol::volume::budget::{self, Budgets};
 use vkvol::volume::pyramid::{PyramidOptions, default_cache_dir};
 
 /// The paging flags.
@@ -113,20 +113,14 @@ impl PagingArgs {
         if scene.render.lod_policy() != Lod::Fixed(0) {
             return Ok(Some("render.lod reads coarser levels".into()));
         }
-        let limit = device.max_image_dimension_3d;
-        if volume.dims.iter().any(|&d| d > limit) {
-            return Ok(Some(format!(
-                "{}x{}x{} is past the device's 3D texture limit ({limit})",
-                volume.dims[0], volume.dims[1], volume.dims[2]
-            )));
-        }
-        let budget = self.gpu_budget_bytes(device)?;
-        if volume.gpu_bytes() > budget {
-            return Ok(Some(format!(
-                "{} is over the GPU budget ({})",
-                mib(volume.gpu_bytes()),
-                mib(budget)
-            )));
+        let reasons = budget::device_reasons(
+            volume.dims,
+            volume.gpu_bytes(),
+            device.max_image_dimension_3d,
+            self.gpu_budget_bytes(device)?,
+        );
+        if !reasons.is_empty() {
+            return Ok(Some(reasons.join("; ")));
         }
         Ok(None)
     }

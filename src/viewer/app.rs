@@ -27,6 +27,7 @@ use crate::frame::Frame;
 use crate::render::stride;
 use crate::scene::Scene;
 use crate::vk::DeviceDesc;
+use crate::volume::Volume;
 
 /// How long after the last wheel step the image stays at interactive quality.
 pub(super) const WHEEL_SETTLE: Duration = Duration::from_millis(150);
@@ -92,7 +93,7 @@ pub(super) struct App {
     pub refine: super::refine::Refinement,
     /// The settled view's error estimate, and the volume it reads.
     pub estimator: super::refine::Estimator,
-    pub volume: Option<Arc<crate::volume::Volume>>,
+    pub volume: Option<Arc<Volume>>,
     /// The render scale ([`super::scale`]).
     pub scale: RenderScale,
     /// Render at full scale whatever the view does (a screenshot's frame).
@@ -275,21 +276,19 @@ impl App {
         self.panel.loading = None;
         match done.result {
             Ok((volume, histogram)) if done.key == volume_key(&self.scene) => {
-                let Some(r) = self.running.as_mut() else {
-                    return;
+                // One that cannot be one texture here pages from memory; else it goes up whole.
+                let taken = match self.page_loaded(done.key.clone(), &volume, histogram.clone()) {
+                    Ok(true) => Ok(()),
+                    Ok(false) => self.upload_whole(done.key, volume, histogram),
+                    Err(e) => Err(e),
                 };
-                if let Err(e) = r.gpu.upload_volume(&volume) {
+                if let Err(e) = taken {
                     self.panel.error = Some(format!("upload: {e}"));
                     if self.headless() {
                         self.fail(event_loop, e);
                     }
                     return;
                 }
-                self.loaded_key = Some(done.key);
-                self.volume = Some(volume);
-                self.panel.histogram = Some(histogram);
-                self.panel.error = None;
-                self.shown = None;
             }
             Ok(_) => {}
             Err(e) => {
@@ -302,6 +301,25 @@ impl App {
         if let Some(r) = &self.running {
             r.window.request_redraw();
         }
+    }
+
+    /// Puts the loaded `volume` (the volume of `key`) on the GPU as one texture.
+    fn upload_whole(
+        &mut self,
+        key: String,
+        volume: Arc<Volume>,
+        histogram: Vec<u32>,
+    ) -> Result<()> {
+        let Some(r) = self.running.as_mut() else {
+            return Ok(());
+        };
+        r.gpu.upload_volume(&volume)?;
+        self.loaded_key = Some(key);
+        self.volume = Some(volume);
+        self.panel.histogram = Some(histogram);
+        self.panel.error = None;
+        self.shown = None;
+        Ok(())
     }
 
     /// Renders the target if the scene (or its interactive quality) changed. Scene errors are

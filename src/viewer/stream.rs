@@ -22,6 +22,7 @@ use crate::error::{Error, Result};
 use crate::policy::lod::Lod;
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
 use crate::scene::Scene;
+use crate::volume::Volume;
 use crate::volume::bricks::{BrickSource, MemoryPyramid};
 use crate::volume::budget::{self, Budgets};
 use crate::volume::pyramid::{Pyramid, PyramidOptions, default_cache_dir};
@@ -177,6 +178,37 @@ impl App {
         true
     }
 
+    /// Pages a volume the loader read whole from memory where it cannot be one texture on this
+    /// device within the GPU budget (past the 3D texture limit, or over the budget), as `vkvol
+    /// render` does; returns whether it did (else the caller uploads it whole).
+    ///
+    /// # Errors
+    /// The budgets' errors and those of the paged upload.
+    pub(super) fn page_loaded(
+        &mut self,
+        key: String,
+        volume: &Arc<Volume>,
+        histogram: Vec<u32>,
+    ) -> Result<bool> {
+        let Some(r) = self.running.as_ref() else {
+            return Ok(false);
+        };
+        let info = &r.gpu.device().info;
+        let (max_dim, device_bytes) = (info.max_image_dimension_3d, info.device_local_bytes);
+        let budgets = self.paging_budgets(device_bytes)?;
+        let reasons =
+            budget::device_reasons(volume.dims, volume.gpu_bytes(), max_dim, budgets.gpu_bytes);
+        if reasons.is_empty() {
+            return Ok(false);
+        }
+        let name = key.trim_start_matches("file ").to_string();
+        let source = Arc::new(MemoryPyramid::new(name, volume.clone()));
+        let reason = format!("{}; read whole, paged from memory", reasons.join("; "));
+        self.upload_paged(key, Ok((source, reason)))?;
+        self.panel.histogram = Some(histogram);
+        Ok(true)
+    }
+
     /// Runs `open` on a background thread for the scene's volume, unless it is the one loaded
     /// (then it is shown again); [`App::take_paged`] takes the result.
     fn open_paged(&mut self, open: impl FnOnce() -> Opening + Send + 'static) {
@@ -243,6 +275,8 @@ impl App {
                 .saturating_sub(reserved * PAGED_BYTES_PER_PIXEL),
         };
         self.stream.active = None;
+        // The volume held whole before this one is not what the view shows any more.
+        self.volume = None;
         r.gpu.upload_paged(source.clone(), budget)?;
         // The full-scale frame's rays, once: every render scale (and a smaller window) reuses
         // them; a window grown past them allocates again, within the reservation.

@@ -132,21 +132,13 @@ pub fn would_page(desc: &PyramidDesc, max_texture_side: u32, budgets: &Budgets) 
         }
     }
     let level0 = &desc.levels[0];
-    let longest = level0.dims.iter().copied().max().unwrap_or(0);
     let voxels: u64 = level0.dims.iter().map(|&n| u64::from(n)).product();
-    let mut reasons = Vec::new();
-    if longest > max_texture_side {
-        reasons.push(format!(
-            "its longest side {longest} is over the device's 3D texture limit {max_texture_side}"
-        ));
-    }
-    if level0.bytes > budgets.gpu_bytes {
-        reasons.push(format!(
-            "its {} are over the GPU budget {}",
-            size(level0.bytes),
-            size(budgets.gpu_bytes)
-        ));
-    }
+    let mut reasons = device_reasons(
+        level0.dims,
+        level0.bytes,
+        max_texture_side,
+        budgets.gpu_bytes,
+    );
     if level0.bytes > budgets.host_bytes {
         reasons.push(format!(
             "its {} are over the host budget {}",
@@ -160,6 +152,33 @@ pub fn would_page(desc: &PyramidDesc, max_texture_side: u32, budgets: &Budgets) 
         ));
     }
     Ok(Paging { reasons })
+}
+
+/// Why a volume of `dims` taking `bytes` on the device cannot be one 3D texture on a device
+/// whose textures are at most `max_texture_side` a side, within `gpu_budget` bytes: its longest
+/// side, its bytes, or both; none where it can. A volume held whole for one of these reasons
+/// is paged from memory.
+pub fn device_reasons(
+    dims: [u32; 3],
+    bytes: u64,
+    max_texture_side: u32,
+    gpu_budget: u64,
+) -> Vec<String> {
+    let longest = dims.iter().copied().max().unwrap_or(0);
+    let mut reasons = Vec::new();
+    if longest > max_texture_side {
+        reasons.push(format!(
+            "its longest side {longest} is over the device's 3D texture limit {max_texture_side}"
+        ));
+    }
+    if bytes > gpu_budget {
+        reasons.push(format!(
+            "its {} are over the GPU budget {}",
+            size(bytes),
+            size(gpu_budget)
+        ));
+    }
+    reasons
 }
 
 /// `W x H x D`.
