@@ -3,11 +3,11 @@
 //! `render/paged.rs`), a progress bar, and either one GIF or a numbered file per frame
 //! (`frames/%03d.png`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 
 use vkvol::frame::Frame;
 use vkvol::output::{self, ImageKind, OutputDesc};
@@ -149,16 +149,34 @@ pub fn write(
     let started = Instant::now();
     let mut bar = progress(started);
     let mut frames: Vec<Frame> = Vec::new();
-    for i in 0..n {
-        bar(i, n, animation.flag());
-        let frame = draw(&animation.scene(scene, i), format)?;
-        if gif {
-            frames.push(frame);
-        } else if let Some(path) = output::frame_path(out, i) {
-            output::save_frame(&frame, &path, desc)?;
+    // Numbered frames are written under staging names and renamed once every frame is drawn:
+    // an animation that fails part way (a paged volume's file truncated while it renders)
+    // leaves the folder as it was.
+    let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
+    let mut draw_all = || -> Result<()> {
+        for i in 0..n {
+            bar(i, n, animation.flag());
+            let frame = draw(&animation.scene(scene, i), format)?;
+            if gif {
+                frames.push(frame);
+            } else if let Some(path) = output::frame_path(out, i) {
+                let part = staging_path(&path);
+                staged.push((part.clone(), path));
+                output::save_frame(&frame, &part, desc)?;
+            }
         }
+        bar(n, n, animation.flag());
+        Ok(())
+    };
+    if let Err(e) = draw_all() {
+        for (part, _) in &staged {
+            let _ = std::fs::remove_file(part);
+        }
+        return Err(e.context(format!("{}: no frame was written", animation.flag())));
     }
-    bar(n, n, animation.flag());
+    for (part, path) in &staged {
+        std::fs::rename(part, path).with_context(|| format!("writing {}", path.display()))?;
+    }
     if gif {
         output::save_gif(&frames, out, frame_ms, desc.transparent)?;
     }
@@ -173,4 +191,87 @@ pub fn write(
         started.elapsed().as_secs_f64(),
     );
     Ok(())
+}
+
+/// Where frame `path` is written until the whole animation is drawn: a hidden name beside it,
+/// with its extension (which picks the format).
+fn staging_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let ext = path
+        .extension()
+        .map_or_else(String::new, |e| e.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.partial.{ext}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vkvol::output::ColorSpace;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn an_animation_that_fails_part_way_leaves_the_folder_as_it_was() {
+        let dir = std::env::temp_dir().join(format!("vkvol-animate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // A frame from an earlier run, which the failed one must not replace.
+        std::fs::write(dir.join("f1.png"), b"earlier").unwrap();
+        let mut scene = Scene::builtin_default();
+        scene.camera.width = 4;
+        scene.camera.height = 3;
+        let desc = OutputDesc {
+            bits16: false,
+            transparent: false,
+            color_space: ColorSpace::Srgb,
+        };
+        let out = dir.join("f%d.png");
+        let mut drawn = 0;
+        let mut failing = |s: &Scene, _: OutputFormat| {
+            drawn += 1;
+            if drawn == 3 {
+                bail!("a brick read failed");
+            }
+            Ok(Frame::filled(s.camera.width, s.camera.height, [0.5; 4]))
+        };
+        let e = write(
+            &mut failing,
+            &scene,
+            Animation::Turntable(4),
+            &out,
+            &desc,
+            80,
+            "",
+        )
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("a brick read failed"), "{e:#}");
+        assert_eq!(names(&dir), ["f1.png"], "the failed run left files");
+        assert_eq!(std::fs::read(dir.join("f1.png")).unwrap(), b"earlier");
+
+        let mut fine = |s: &Scene, _: OutputFormat| {
+            Ok(Frame::filled(s.camera.width, s.camera.height, [0.5; 4]))
+        };
+        write(
+            &mut fine,
+            &scene,
+            Animation::Turntable(4),
+            &out,
+            &desc,
+            80,
+            "",
+        )
+        .unwrap();
+        assert_eq!(names(&dir), ["f0.png", "f1.png", "f2.png", "f3.png"]);
+        assert_ne!(std::fs::read(dir.join("f1.png")).unwrap(), b"earlier");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
