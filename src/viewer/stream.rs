@@ -65,7 +65,14 @@ pub(super) struct Stream {
     reserved_pixels: u64,
     /// The render size the reservation last capped a frame to, if it did.
     capped: Option<(u32, u32)>,
+    /// The view whose refinement restarted (a jittered frame read a brick not resident), and
+    /// how many times: past [`MAX_REFINE_RESTARTS`] it is left unrefined, so that a pool
+    /// with no room for the jittered samples' bricks cannot keep the viewer busy.
+    refine_restarts: Option<(Scene, u32)>,
 }
+
+/// Restarts of one view's refinement before it is left as its streamed frame.
+const MAX_REFINE_RESTARTS: u32 = 3;
 
 impl Stream {
     /// Streaming state waking the event loop through `proxy`.
@@ -86,6 +93,7 @@ impl Stream {
             gpu_budget: 0,
             reserved_pixels: 0,
             capped: None,
+            refine_restarts: None,
         }
     }
 }
@@ -409,6 +417,13 @@ impl App {
     /// A frame whose jittered samples read a brick not resident yet (drawn from a coarser
     /// level) is not the view's: the mean starts again from the complete view once it is read.
     fn refine_streamed(&mut self, wanted: Scene) -> Result<()> {
+        let restarts = match &self.stream.refine_restarts {
+            Some((s, n)) if *s == wanted => *n,
+            _ => 0,
+        };
+        if restarts >= MAX_REFINE_RESTARTS {
+            return Ok(());
+        }
         let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
         else {
             return Ok(());
@@ -428,6 +443,7 @@ impl App {
             Ok(_) => {
                 self.refine.clear();
                 self.stream.complete = false;
+                self.stream.refine_restarts = Some((wanted, restarts + 1));
                 r.window.request_redraw();
             }
             Err(e @ Error::Scene { .. }) => {
