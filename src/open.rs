@@ -117,6 +117,19 @@ pub fn open_paged_source(scene: &Scene, host_budget: u64) -> Result<sources::Ope
     sources::open(&volume_key(scene)?, host_budget)
 }
 
+/// Why `scene` is paged where the user asks for it whatever its size (`--paged`, given as
+/// `paged_flag`, or `render.lod` other than 0), or `None`: the rule `vkvol render` and the
+/// viewer both apply beside the size checks.
+pub fn paging_asked(scene: &Scene, paged_flag: bool) -> Option<&'static str> {
+    if paged_flag {
+        Some("--paged")
+    } else if scene.render.lod_policy() != crate::policy::lod::Lod::Fixed(0) {
+        Some("render.lod reads coarser levels")
+    } else {
+        None
+    }
+}
+
 /// The level pyramid of the volume `scene` names, from headers alone (no voxel generated or
 /// read): what [`crate::volume::budget::would_page`] decides from, before anything loads.
 ///

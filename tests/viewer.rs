@@ -289,13 +289,17 @@ fn stream_lines(out: &Output) -> Vec<std::collections::HashMap<String, String>> 
 /// screenshot after `frames` frames (`--frames`), or once complete (a value `until N`:
 /// `--until-complete N`).
 fn view_paged(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output, Frame) {
+    view_streamed(dir, scene, &[&["--paged"], extra].concat(), frames)
+}
+
+/// [`view_paged`] without `--paged`: the viewer decides whether the volume pages.
+fn view_streamed(dir: &Path, scene: &Path, extra: &[&str], frames: &str) -> (Output, Frame) {
     let shot = dir.join("view.png");
     let cache = dir.join("cache");
     let mut args = vec![
         "--validate",
         "view",
         path(scene),
-        "--paged",
         "--cache-dir",
         path(&cache),
         "--no-overlay",
@@ -340,6 +344,45 @@ fn render_paged(dir: &Path, scene: &Path) -> Frame {
     load(&rendered)
 }
 
+/// Fails unless `view` is `vkvol render --paged` of `scene` (within one PNG level) and shows
+/// the volume.
+fn assert_is_the_paged_render(view: &Frame, dir: &Path, scene: &Path) {
+    let d = compare(view, &render_paged(dir, scene), 1.0 / 255.0).expect("same size");
+    assert!(
+        d.max_abs <= 1.0 / 255.0 + 1e-6,
+        "the streamed frame differs from `vkvol render --paged` of {}: {d}",
+        scene.display()
+    );
+    assert!(object_pixels(view) > 500, "the scene shows the volume");
+}
+
+/// `scene` at `"lod": level` (the viewer's scene has `"step": 0.02`), written beside it.
+fn at_lod(scene: &Path, level: &str) -> PathBuf {
+    let text = std::fs::read_to_string(scene).expect("scene");
+    let coarse = scene.with_file_name("coarse.json");
+    let with_lod = text.replace(
+        "\"step\": 0.02",
+        &format!("\"step\": 0.02, \"lod\": {level}"),
+    );
+    assert_ne!(with_lod, text, "the scene has its step");
+    std::fs::write(&coarse, with_lod).expect("scene");
+    coarse
+}
+
+/// Writes `n`³ of the viewer's field as a MetaImage (a format read only whole) in `dir`, and
+/// `scene` naming it.
+fn metaimage_scene(dir: &Path, scene: &Path, n: u32) {
+    let field = common::VIEWER_SCENE.replace("\"n\": 41", &format!("\"n\": {n}"));
+    std::fs::write(scene, &field).expect("scene");
+    vkvol_ok(&["convert", path(scene), path(&dir.join("field.mha"))]);
+    let text = field.replace(
+        &format!(r#"{{"synthetic": {{"kind": "marschner_lobb", "n": {n}}}}}"#),
+        r#"{"path": "field.mha"}"#,
+    );
+    assert_ne!(text, field, "the scene names the file");
+    std::fs::write(scene, text).expect("scene");
+}
+
 #[test]
 fn a_paged_volume_streams_to_the_exact_paged_render() {
     if !have_display() {
@@ -376,12 +419,7 @@ fn a_paged_volume_streams_to_the_exact_paged_render() {
         .iter()
         .find(|l| l["complete"] == "true" && l["scale"] == "1");
     assert_eq!(done.map(|l| l["render"].as_str()), Some("160x120"));
-    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
-    assert!(
-        d.max_abs <= 1.0 / 255.0 + 1e-6,
-        "the complete streamed frame differs from `vkvol render --paged`: {d}"
-    );
-    assert!(object_pixels(&view) > 500, "the scene shows the volume");
+    assert_is_the_paged_render(&view, &dir, &scene);
 }
 
 /// `--until-complete N` ends a streamed view at its first complete full-scale frame (a script
@@ -409,11 +447,7 @@ fn until_complete_ends_the_view_when_it_completes() {
         1,
         "the run went on past the complete frame: {lines:?}"
     );
-    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
-    assert!(
-        d.max_abs <= 1.0 / 255.0 + 1e-6,
-        "the complete streamed frame differs from `vkvol render --paged`: {d}"
-    );
+    assert_is_the_paged_render(&view, &dir, &scene);
     let cache = dir.join("cache");
     let run = Command::new(env!("CARGO_BIN_EXE_vkvol"))
         .args(["view", path(&scene), "--paged", "--cache-dir", path(&cache)])
@@ -436,14 +470,7 @@ fn a_volume_read_only_whole_pages_from_memory() {
         return;
     }
     let (dir, scene) = workdir("paged-memory");
-    let volume = dir.join("field.mha");
-    vkvol_ok(&["convert", path(&scene), path(&volume)]);
-    let text = common::VIEWER_SCENE.replace(
-        r#"{"synthetic": {"kind": "marschner_lobb", "n": 41}}"#,
-        r#"{"path": "field.mha"}"#,
-    );
-    assert_ne!(text, common::VIEWER_SCENE, "the scene names the file");
-    std::fs::write(&scene, text).expect("scene");
+    metaimage_scene(&dir, &scene, 41);
     let (out, view) = view_paged(&dir, &scene, &[], "until 400");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("read whole, paged from memory"), "{stderr}");
@@ -453,12 +480,7 @@ fn a_volume_read_only_whole_pages_from_memory() {
             .is_some_and(|l| l["complete"] == "true"),
         "{stderr}"
     );
-    let d = compare(&view, &render_paged(&dir, &scene), 1.0 / 255.0).expect("same size");
-    assert!(
-        d.max_abs <= 1.0 / 255.0 + 1e-6,
-        "the complete streamed frame differs from `vkvol render --paged`: {d}"
-    );
-    assert!(object_pixels(&view) > 500, "the scene shows the volume");
+    assert_is_the_paged_render(&view, &dir, &scene);
 }
 
 /// A volume read whole that is over the GPU budget pages from memory without `--paged`, as
@@ -470,31 +492,9 @@ fn a_volume_read_whole_over_the_gpu_budget_pages_from_memory() {
     }
     let (dir, scene) = workdir("paged-over-budget");
     // 160³ 16-bit voxels: 7.8 MiB, over a 6 MiB budget.
-    let field = common::VIEWER_SCENE.replace("\"n\": 41", "\"n\": 160");
-    std::fs::write(&scene, &field).expect("scene");
-    let volume = dir.join("field.mha");
-    vkvol_ok(&["convert", path(&scene), path(&volume)]);
-    let text = field.replace(
-        r#"{"synthetic": {"kind": "marschner_lobb", "n": 160}}"#,
-        r#"{"path": "field.mha"}"#,
-    );
-    assert_ne!(text, field, "the scene names the file");
-    std::fs::write(&scene, &text).expect("scene");
-    let shot = dir.join("view.png");
-    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
-        .args(["--validate", "view", path(&scene), "--gpu-budget", "6"])
-        .args([
-            "--no-overlay",
-            "--until-complete",
-            "400",
-            "--screenshot",
-            path(&shot),
-        ])
-        .env("VKVOL_STREAM_LOG", "1")
-        .output()
-        .expect("run vkvol");
+    metaimage_scene(&dir, &scene, 160);
+    let (out, view) = view_streamed(&dir, &scene, &["--gpu-budget", "6"], "until 400");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
     assert!(
         stderr.contains("over the GPU budget 6.0 MiB; read whole, paged from memory"),
         "{stderr}"
@@ -503,35 +503,7 @@ fn a_volume_read_whole_over_the_gpu_budget_pages_from_memory() {
     // of the level it settled at.
     let last = stream_lines(&out).pop().expect("a streamed frame");
     assert_eq!(last["complete"], "true", "{last:?}");
-    let coarsen = &last["coarsen"];
-    let coarse = dir.join("coarse.json");
-    std::fs::write(
-        &coarse,
-        text.replace(
-            "\"step\": 0.02",
-            &format!("\"step\": 0.02, \"lod\": {coarsen}"),
-        ),
-    )
-    .expect("scene");
-    let rendered = dir.join("render.png");
-    vkvol_ok(&[
-        "--validate",
-        "render",
-        path(&coarse),
-        "--gpu-budget",
-        "6",
-        "-o",
-        path(&rendered),
-    ]);
-    let d = compare(&load(&shot), &load(&rendered), 1.0 / 255.0).expect("same size");
-    assert!(
-        d.max_abs <= 1.0 / 255.0 + 1e-6,
-        "the view differs from `vkvol render` at lod {coarsen}: {d}"
-    );
-    assert!(
-        object_pixels(&load(&shot)) > 500,
-        "the scene shows the volume"
-    );
+    assert_is_the_paged_render(&view, &dir, &at_lod(&scene, &last["coarsen"]));
 }
 
 #[test]
@@ -552,18 +524,7 @@ fn a_pool_under_the_working_set_coarsens_the_view_and_completes() {
     assert!(coarsen > 0, "the view was not coarsened");
     assert_eq!(last["complete"], "true", "it did not settle: {last:?}");
     // Drawn at the coarsened level: the exact paged image at `lod` = that level.
-    let coarse = dir.join("coarse.json");
-    let text = std::fs::read_to_string(&scene).expect("scene");
-    let text = text.replace(
-        "\"step\": 0.02",
-        &format!("\"step\": 0.02, \"lod\": {coarsen}"),
-    );
-    std::fs::write(&coarse, text).expect("scene");
-    let d = compare(&view, &render_paged(&dir, &coarse), 1.0 / 255.0).expect("same size");
-    assert!(
-        d.max_abs <= 1.0 / 255.0 + 1e-6,
-        "the coarsened frame differs from `vkvol render` at lod {coarsen}: {d}"
-    );
+    assert_is_the_paged_render(&view, &dir, &at_lod(&scene, &coarsen.to_string()));
 }
 
 #[test]

@@ -235,41 +235,32 @@ mod tests {
             color_space: ColorSpace::Srgb,
         };
         let out = dir.join("f%d.png");
-        let mut drawn = 0;
-        let mut failing = |s: &Scene, _: OutputFormat| {
-            drawn += 1;
-            if drawn == 3 {
-                bail!("a brick read failed");
-            }
-            Ok(Frame::filled(s.camera.width, s.camera.height, [0.5; 4]))
+        // Four frames, the one numbered `fail` (if any) failing as a brick read would.
+        let turn = |fail: Option<usize>| {
+            let mut drawn = 0;
+            let mut draw = |s: &Scene, _: OutputFormat| {
+                drawn += 1;
+                if Some(drawn) == fail {
+                    bail!("a brick read failed");
+                }
+                Ok(Frame::filled(s.camera.width, s.camera.height, [0.5; 4]))
+            };
+            write(
+                &mut draw,
+                &scene,
+                Animation::Turntable(4),
+                &out,
+                &desc,
+                80,
+                "",
+            )
         };
-        let e = write(
-            &mut failing,
-            &scene,
-            Animation::Turntable(4),
-            &out,
-            &desc,
-            80,
-            "",
-        )
-        .unwrap_err();
+        let e = turn(Some(3)).unwrap_err();
         assert!(format!("{e:#}").contains("a brick read failed"), "{e:#}");
         assert_eq!(names(&dir), ["f1.png"], "the failed run left files");
         assert_eq!(std::fs::read(dir.join("f1.png")).unwrap(), b"earlier");
 
-        let mut fine = |s: &Scene, _: OutputFormat| {
-            Ok(Frame::filled(s.camera.width, s.camera.height, [0.5; 4]))
-        };
-        write(
-            &mut fine,
-            &scene,
-            Animation::Turntable(4),
-            &out,
-            &desc,
-            80,
-            "",
-        )
-        .unwrap();
+        turn(None).unwrap();
         assert_eq!(names(&dir), ["f0.png", "f1.png", "f2.png", "f3.png"]);
         assert_ne!(std::fs::read(dir.join("f1.png")).unwrap(), b"earlier");
         let _ = std::fs::remove_dir_all(&dir);

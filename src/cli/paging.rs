@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use vkvol::Error;
-use vkvol::policy::lod::Lod;
 use vkvol::scene::Scene;
 use vkvol::vk::DeviceInfo;
 use vkvol::volume::Volume;
@@ -107,11 +106,8 @@ impl PagingArgs {
         volume: &Volume,
         device: &DeviceInfo,
     ) -> Result<Option<String>> {
-        if self.paged {
-            return Ok(Some("--paged".into()));
-        }
-        if scene.render.lod_policy() != Lod::Fixed(0) {
-            return Ok(Some("render.lod reads coarser levels".into()));
+        if let Some(asked) = vkvol::open::paging_asked(scene, self.paged) {
+            return Ok(Some(asked.into()));
         }
         let reasons = budget::device_reasons(
             volume.dims,

@@ -19,7 +19,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoopProxy};
 use super::app::{App, UserEvent};
 use super::loader::volume_key;
 use crate::error::{Error, Result};
-use crate::policy::lod::Lod;
+use crate::open::paging_asked;
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
 use crate::scene::Scene;
 use crate::volume::Volume;
@@ -121,10 +121,8 @@ impl App {
             let decision = budget::would_page(&desc, max_dim, &budgets)?;
             let reason = if decision.paged() {
                 decision.reasons.join("; ")
-            } else if self.options.paging.paged {
-                "--paged".into()
-            } else if self.scene.render.lod_policy() != Lod::Fixed(0) {
-                "render.lod reads coarser levels".into()
+            } else if let Some(asked) = paging_asked(&self.scene, self.options.paging.paged) {
+                asked.to_string()
             } else {
                 return Ok(None);
             };
@@ -168,11 +166,7 @@ impl App {
     /// whole (PVM, DICOM, a compressed file): loads it whole on a background thread and pages
     /// it from memory, as `vkvol render` does; returns whether it did.
     fn request_paged_from_memory(&mut self) -> bool {
-        let reason = if self.options.paging.paged {
-            "--paged"
-        } else if self.scene.render.lod_policy() != Lod::Fixed(0) {
-            "render.lod reads coarser levels"
-        } else {
+        let Some(reason) = paging_asked(&self.scene, self.options.paging.paged) else {
             return false;
         };
         let scene = self.scene.clone();

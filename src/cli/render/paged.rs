@@ -11,7 +11,6 @@ use std::time::Instant;
 use anyhow::{Result, anyhow, bail};
 
 use vkvol::output::{self, OutputDesc};
-use vkvol::policy::lod::Lod;
 use vkvol::render::{OutputFormat, PagedMode, PagedRendered, Renderer, VolumeLayout, paged_form};
 use vkvol::scene::Scene;
 use vkvol::scene::jitter::FrameOffset;
@@ -286,10 +285,8 @@ pub(super) fn source(
     let decision = budget::would_page(&pyramid_desc, device.info.max_image_dimension_3d, &budgets)?;
     let reason = if decision.paged() {
         decision.reasons.join("; ")
-    } else if args.paged {
-        "--paged".into()
-    } else if scene.render.lod_policy() != Lod::Fixed(0) {
-        "render.lod reads coarser levels".into()
+    } else if let Some(asked) = vkvol::open::paging_asked(scene, args.paged) {
+        asked.to_string()
     } else {
         return Ok(None);
     };
