@@ -575,6 +575,58 @@ fn auto_levels_follow_the_distance_rule() {
     assert!(drew(&got.rendered.frame));
 }
 
+/// The probes of `--estimate-error` (and of `integral_error`) on a paged volume are drawn at a
+/// fraction of the frame's size; at `"auto"` they read the levels the frame reads, not the
+/// coarser ones their own larger pixels would pick.
+#[test]
+fn paged_probes_read_the_levels_of_their_frame() {
+    let volume = straddling_volume();
+    let at = |w, h| {
+        small_scene(
+            &format!(r#", "render": {{"step": 0.01, "lod": "auto", "lod_bias": 1}}, {BANDED_TF}"#),
+            w,
+            h,
+        )
+    };
+    // 320 x 256, probed at 160 x 128 (`policy::integral::probe_size`).
+    let (frame, probe_sized) = (at(320, 256), at(160, 128));
+    let pyramid = Arc::new(MemoryPyramid::new("probes", Arc::new(volume)));
+    let Some(mut r) = renderer() else { return };
+    // Room for every brick (the pool takes no more slots than the pyramid's bricks).
+    paged(&mut r, &frame, pyramid, 200, EXACT);
+    // The levels a view reads, drawn again with all it reads resident: one pass (a first
+    // frame's passes also count the coarser levels its rays read before they stopped at a
+    // brick not yet loaded).
+    let mut levels_of = |s: &Scene| {
+        r.render_paged(s, OutputFormat::Rgba32f, EXACT)
+            .expect("paged render");
+        let got = r
+            .render_paged(s, OutputFormat::Rgba32f, EXACT)
+            .expect("paged render");
+        assert_eq!(got.passes, 1);
+        assert!(drew(&got.rendered.frame), "the paged image is empty");
+        r.paged_stats().expect("paged").levels_used
+    };
+    let (frame_levels, own_levels) = (levels_of(&frame), levels_of(&probe_sized));
+    assert_ne!(
+        frame_levels, own_levels,
+        "the probe's size picks the frame's levels anyway: the test shows nothing"
+    );
+    let e = r.paged_estimate_error(&frame).expect("estimate");
+    let probe_levels = r.paged_stats().expect("paged").levels_used;
+    eprintln!(
+        "frame levels {frame_levels:#b}, probe-sized frame {own_levels:#b}, last probe's \
+         {probe_levels:#b}, estimate RMSE {:.3}/255",
+        e.rmse * 255.0
+    );
+    assert_eq!(
+        probe_levels, frame_levels,
+        "the probes read other levels than their frame"
+    );
+    assert!(e.rmse > 0.0 && e.rmse.is_finite(), "{e:?}");
+    assert_validation_silent(r.device());
+}
+
 /// `"auto"` where a view reads levels 0 and 1 by distance, against the f64 reference on the
 /// same levels (SPEC 8: every paged image has a CPU image to equal), DVR, MIP and iso, within
 /// the texture-filter tolerance.

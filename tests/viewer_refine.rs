@@ -319,6 +319,77 @@ fn the_settled_view_shows_the_estimate_error_figure() {
     );
 }
 
+/// A settled paged view shows the error estimate `vkvol render --paged --estimate-error`
+/// prints: the same probes, drawn through the pool as streamed frames (one a redraw, never
+/// waiting on a read), at the view's levels (`"auto"`, a view large enough that its probes are
+/// drawn at half its size).
+#[test]
+fn a_settled_paged_view_shows_the_paged_estimate() {
+    if !have_display() {
+        return;
+    }
+    let (dir, _) = workdir("paged_estimate");
+    let scene = dir.join("auto.json");
+    let text = common::VIEWER_SCENE
+        .replace(r#""n": 41"#, r#""n": 96"#)
+        .replace(
+            r#""width": 160, "height": 120"#,
+            r#""width": 320, "height": 256"#,
+        )
+        .replace(
+            r#""step": 0.02"#,
+            r#""step": 0.02, "lod": "auto", "lod_bias": 1"#,
+        );
+    std::fs::write(&scene, text).expect("scene");
+    let (file, cache) = (dir.join("estimate.jsonl"), dir.join("cache"));
+    let paged = ["--paged", "--cache-dir", path(&cache)];
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(&scene),
+        "--no-overlay",
+        "--refine",
+    ];
+    args.extend(paged);
+    args.extend(["--frames", "1"]);
+    let estimate = format!("estimate {}", path(&file));
+    for input in ["refine-cap 2", "settle", &estimate] {
+        args.extend(["--input", input]);
+    }
+    vkvol_ok(&args);
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&file)
+            .expect("estimate file")
+            .trim(),
+    )
+    .expect("a JSON line");
+    let (rmse, p99) = (
+        line["rmse_levels"].as_f64().expect("rmse"),
+        line["p99_levels"].as_f64().expect("p99"),
+    );
+    let png = dir.join("r.png");
+    let mut args = vec!["--validate", "render", path(&scene), "--estimate-error"];
+    args.extend(paged);
+    args.extend(["-o", path(&png)]);
+    let stdout = String::from_utf8_lossy(&vkvol_ok(&args).stdout).into_owned();
+    assert!(stdout.contains("(paged probes)"), "{stdout}");
+    let (cli_rmse, cli_p99) = estimate_figures(&stdout);
+    eprintln!(
+        "paged viewer RMSE {rmse:.3}/255 p99 {p99:.3}/255; --paged --estimate-error \
+         {cli_rmse}/255 {cli_p99}/255"
+    );
+    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made: {line}");
+    // The CLI prints two decimals; the probes' bricks may sit in other slots (SPEC 7), which
+    // moves a few pixels by a filter weight step. Probes at their own size's levels (coarser
+    // here) gave RMSE 19.72 against 20.73.
+    let close = |a: f64, b: f64| (a - b).abs() <= 0.02 * b.max(a) + 0.01;
+    assert!(
+        close(rmse, cli_rmse) && close(p99, cli_p99),
+        "the paged view's estimate ({rmse:.3}, {p99:.3}) is not --estimate-error's ({cli_rmse}, \
+         {cli_p99})"
+    );
+}
+
 /// The OME-Zarr fixtures of `tests/zarr_fixtures.py` (ome-zarr-py, in the venv `.ci/run`
 /// makes), or `None`, saying so, without the venv.
 fn zarr_fixtures(dir: &Path) -> Option<PathBuf> {

@@ -45,7 +45,7 @@ impl Renderer {
 
     /// The step `scene`'s `render.integral_error` takes over the paged volume: SPEC §3c's
     /// uniform step, chosen by the same search on probes drawn through the pool (exact paged
-    /// images of the levels the scene reads), once per scene and paged volume; `None` where it
+    /// images of the levels the scene's frame reads), once per scene and paged volume; `None` where it
     /// asks for none. No per-brick strides: they walk the whole volume's brick tables, which a
     /// paged volume does not have.
     ///
@@ -64,7 +64,7 @@ impl Renderer {
         let size = integral::probe_size(scene.camera.width, scene.camera.height);
         let r = &scene.render;
         let choice = integral::choose(r.integral_error, r.step, false, |s| {
-            self.paged_probe(&steps::probe(scene, s, size))
+            self.paged_probe(&steps::probe(scene, s, size), scene.camera.height)
         })?;
         if let Some(paged) = self.paged.as_mut() {
             paged.integral = Some((scene.clone(), choice));
@@ -72,22 +72,37 @@ impl Renderer {
         Ok(Some(choice))
     }
 
-    /// One probe of the paged volume: the exact image of `scene` in the probe target.
-    fn paged_probe(&mut self, scene: &Scene) -> Result<Probe> {
-        self.swap_probe_target();
-        let out = self.render_paged(
-            scene,
-            OutputFormat::Rgba32f,
-            PagedMode::Exact {
-                max_passes: PROBE_PASSES,
-            },
-        );
-        self.swap_probe_target();
-        let out = out?;
+    /// One probe of the paged volume: the exact image of `scene` in the probe target, at the
+    /// levels of the frame `frame_height` pixels high that it probes.
+    fn paged_probe(&mut self, scene: &Scene, frame_height: u32) -> Result<Probe> {
+        let out = self.as_paged_probe(frame_height, |r| {
+            r.render_paged(
+                scene,
+                OutputFormat::Rgba32f,
+                PagedMode::Exact {
+                    max_passes: PROBE_PASSES,
+                },
+            )
+        })?;
         Ok(Probe {
             frame: out.rendered.frame,
             samples: out.rendered.samples,
         })
+    }
+
+    /// Runs `f` drawing into the probe target at the levels of a frame `frame_height` pixels
+    /// high (a paged probe), then restores the target.
+    pub(super) fn as_paged_probe<T>(
+        &mut self,
+        frame_height: u32,
+        f: impl FnOnce(&mut Renderer) -> T,
+    ) -> T {
+        self.swap_probe_target();
+        self.probe_lod_height = Some(frame_height);
+        let out = f(self);
+        self.probe_lod_height = None;
+        self.swap_probe_target();
+        out
     }
 
     /// The estimated error against the integral of `scene`'s image at its own step, or at the
@@ -118,7 +133,7 @@ impl Renderer {
         }
         let size = integral::probe_size(scene.camera.width, scene.camera.height);
         integral::estimate_at(scene.render.step, |s| {
-            self.paged_probe(&steps::probe(scene, s, size))
+            self.paged_probe(&steps::probe(scene, s, size), scene.camera.height)
         })
     }
 

@@ -341,6 +341,10 @@ pub struct Renderer {
     target: Option<Target>,
     /// Where adaptive steps' probes draw ([`Renderer::adaptive_stride`]).
     probe_target: Option<Target>,
+    /// Set while a paged probe draws: the height of the frame it probes, whose pixels pick
+    /// `"auto"`'s levels (SPEC §8) in place of the probe's own, so that a probe at a fraction
+    /// of the frame's size reads the levels the frame reads.
+    probe_lod_height: Option<u32>,
     /// The last DVR scene users' adaptive steps were decided for, and the decision
     /// (`None`: the per-brick scheme; else the stride, 1 for the lattice).
     stride_choice: Option<(Scene, Option<f64>)>,
@@ -483,6 +487,7 @@ impl Renderer {
             params,
             target: None,
             probe_target: None,
+            probe_lod_height: None,
             stride_choice: None,
             integral_choice: None,
             paged_host_bytes: u64::MAX,

@@ -256,7 +256,7 @@ impl Renderer {
         let half_world = paged.extent.map(|e| scene.model.scale * e);
         let frame = LodFrame::new(
             scene.camera.fov_y_deg,
-            scene.camera.height,
+            self.probe_lod_height.unwrap_or(scene.camera.height),
             paged.dims,
             half_world,
             levels,

@@ -29,6 +29,7 @@ use super::paged_load::read_brick;
 use super::pool::PageLayout;
 use super::{OutputFormat, PagedMode, Rendered, Renderer};
 use crate::error::{Error, Result};
+use crate::policy::integral::Probe;
 use crate::policy::lod::Lod;
 use crate::scene::{LodSetting, Scene};
 use crate::volume::Voxels;
@@ -492,6 +493,40 @@ impl Renderer {
         format: OutputFormat,
         streamer: &mut Streamer,
     ) -> Result<StreamFrame> {
+        self.stream_frame(scene, format, streamer, true)
+    }
+
+    /// One streamed probe for the error estimate of a view `frame_height` pixels high
+    /// (`scene`: the view at a probe's step and size, `steps::probe`), in the probe target:
+    /// [`Renderer::render_stream`] at the view's levels and coarsening, which the probe leaves
+    /// as they are. Returns the probe once it read every brick it wanted.
+    ///
+    /// # Errors
+    /// As [`Renderer::render_stream`].
+    pub fn stream_probe(
+        &mut self,
+        scene: &Scene,
+        frame_height: u32,
+        streamer: &mut Streamer,
+    ) -> Result<Option<Probe>> {
+        let out = self.as_paged_probe(frame_height, |r| {
+            r.stream_frame(scene, OutputFormat::Rgba32f, streamer, false)
+        })?;
+        Ok(out.complete.then_some(Probe {
+            frame: out.rendered.frame,
+            samples: out.rendered.samples,
+        }))
+    }
+
+    /// [`Renderer::render_stream`]; `adapt`: the frame decides the coarsening of the views
+    /// after it (a probe does not).
+    fn stream_frame(
+        &mut self,
+        scene: &Scene,
+        format: OutputFormat,
+        streamer: &mut Streamer,
+        adapt: bool,
+    ) -> Result<StreamFrame> {
         streamer.take_done();
         let paged = self.paged.as_mut().ok_or_else(|| {
             Error::scene("volume", "no paged volume was uploaded to the renderer")
@@ -539,13 +574,14 @@ impl Renderer {
         streamer.queue(&out.asked);
         streamer.asked = out.asked.iter().copied().collect();
         let paged_stats = self.paged_stats().cloned().unwrap_or_default();
-        let changed = streamer.adapt(
-            scene,
-            paged_stats.slots_read,
-            out.asked.len(),
-            paged_stats.slots,
-            paged_stats.pinned,
-        );
+        let changed = adapt
+            && streamer.adapt(
+                scene,
+                paged_stats.slots_read,
+                out.asked.len(),
+                paged_stats.slots,
+                paged_stats.pinned,
+            );
         let levels_asked = out
             .asked
             .iter()

@@ -24,6 +24,7 @@ mod scaling;
 pub mod script;
 pub mod sources;
 mod stream;
+mod stream_estimate;
 pub mod tf_editor;
 pub mod ui;
 

@@ -295,6 +295,23 @@ impl Gpu {
         Ok(frame)
     }
 
+    /// One streamed frame of an error-estimate probe of a view `frame_height` pixels high, in
+    /// the renderer's probe target ([`crate::render::Renderer::stream_probe`]): the image
+    /// shown is left as it is.
+    ///
+    /// # Errors
+    /// As [`Gpu::render_stream`].
+    pub fn stream_probe(
+        &mut self,
+        scene: &Scene,
+        frame_height: u32,
+        streamer: &mut crate::render::Streamer,
+    ) -> Result<Option<crate::policy::integral::Probe>> {
+        // The probe rebinds the renderer's output: no frame in flight may use the old binding.
+        self.wait_all()?;
+        self.renderer.stream_probe(scene, frame_height, streamer)
+    }
+
     /// [`Gpu::render_stream`] as frame `index` of progressive refinement (`scene` with jitter:
     /// [`super::refine::frame_scene`]): marched into an RGBA32F target with the noise of
     /// [`FrameOffset::frame`]`(index)` and added to the accumulator's mean, which is shown. A

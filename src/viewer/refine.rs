@@ -418,11 +418,13 @@ impl Accumulator {
 /// The settled view's estimated error against the integral: what `vkvol render
 /// --estimate-error` prints (RMSE and p99 in 1/255, Richardson on probes at steps h, h/2,
 /// h/4), computed once per settled scene by the f64 reference on a thread of its own, off the
-/// frame path. A result for a scene no longer shown is kept but not shown.
+/// frame path (a paged view's probes are drawn through the pool instead, and [`Estimator::set`]
+/// takes their estimate). A result for a scene no longer shown is kept but not shown.
 pub struct Estimator {
     wake: Arc<dyn Fn() + Send + Sync>,
     running: Option<(Scene, Receiver<Estimate>)>,
-    done: Option<(Scene, Estimate)>,
+    /// The last estimate, its scene, and what drew its probes.
+    done: Option<(Scene, Estimate, &'static str)>,
 }
 
 impl Estimator {
@@ -438,7 +440,7 @@ impl Estimator {
     /// Starts the estimate of `scene` over `volume` unless it is done or running; while one for
     /// another scene runs, nothing (ask again once it finished).
     pub fn request(&mut self, scene: &Scene, volume: &Arc<Volume>) {
-        if self.done.as_ref().is_some_and(|(s, _)| s == scene) || self.running.is_some() {
+        if self.done.as_ref().is_some_and(|(s, ..)| s == scene) || self.running.is_some() {
             return;
         }
         let (tx, rx) = channel();
@@ -458,7 +460,7 @@ impl Estimator {
         };
         match rx.try_recv() {
             Ok(e) => {
-                self.done = Some((scene.clone(), e));
+                self.done = Some((scene.clone(), e, "f64 reference"));
                 self.running = None;
                 true
             }
@@ -470,6 +472,11 @@ impl Estimator {
         }
     }
 
+    /// Takes the estimate of `scene` that `how` drew (the paged view's probes).
+    pub fn set(&mut self, scene: &Scene, estimate: Estimate, how: &'static str) {
+        self.done = Some((scene.clone(), estimate, how));
+    }
+
     /// Whether an estimate is running.
     pub fn busy(&self) -> bool {
         self.running.is_some()
@@ -479,16 +486,16 @@ impl Estimator {
     pub fn of(&self, scene: &Scene) -> Option<Estimate> {
         self.done
             .as_ref()
-            .filter(|(s, _)| s == scene)
-            .map(|(_, e)| *e)
+            .filter(|(s, ..)| s == scene)
+            .map(|(_, e, _)| *e)
     }
 
     /// The overlay's line for `scene` (`--estimate-error`'s figure), once done.
     pub fn describe(&self, scene: &Scene) -> Option<String> {
-        let e = self.of(scene)?;
+        let (_, e, how) = self.done.as_ref().filter(|(s, ..)| s == scene)?;
         let probe = integral::probe_size(scene.camera.width, scene.camera.height);
         Some(format!(
-            "estimated error against the integral: {} (f64 reference, of one frame)",
+            "estimated error against the integral: {} ({how}, of one frame)",
             e.describe(probe)
         ))
     }

@@ -18,6 +18,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoopProxy};
 
 use super::app::{App, UserEvent};
 use super::loader::volume_key;
+use super::stream_estimate::{MAX_PROBE_FRAMES, StreamedEstimate};
 use crate::error::{Error, Result};
 use crate::open::paging_asked;
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
@@ -69,6 +70,8 @@ pub(super) struct Stream {
     /// how many times: past [`MAX_REFINE_RESTARTS`] it is left unrefined, so that a pool
     /// with no room for the jittered samples' bricks cannot keep the viewer busy.
     refine_restarts: Option<(Scene, u32)>,
+    /// The settled view's error estimate while its probes stream.
+    estimate: Option<StreamedEstimate>,
 }
 
 /// Restarts of one view's refinement before it is left as its streamed frame.
@@ -94,6 +97,7 @@ impl Stream {
             reserved_pixels: 0,
             capped: None,
             refine_restarts: None,
+            estimate: None,
         }
     }
 }
@@ -428,7 +432,18 @@ impl App {
             self.refine.measured_frame(index, change);
         }
         let Some(index) = self.refine.next(&wanted) else {
-            self.panel.figures.refine = Some(self.refine.describe());
+            // Settled: the error estimate, one probe frame a redraw.
+            self.estimate_streamed(&wanted)?;
+            let mut text = self.refine.describe();
+            match (self.estimator.describe(&wanted), &self.stream.estimate) {
+                (Some(e), _) => text = format!("{text}\n{e}"),
+                (None, Some(s)) if s.gave_up() => text.push_str(&format!(
+                    "\nno error estimate: its probes read bricks the pool did not hold in \
+                     {MAX_PROBE_FRAMES} frames"
+                )),
+                (None, _) => text.push_str("\nestimating the error ..."),
+            }
+            self.panel.figures.refine = Some(text);
             return Ok(());
         };
         let frame = super::refine::frame_scene(&wanted);
@@ -448,6 +463,43 @@ impl App {
             Err(e) => return Err(e),
         }
         self.panel.figures.refine = Some(self.refine.describe());
+        Ok(())
+    }
+
+    /// The next streamed probe of the settled view `wanted`'s error estimate
+    /// ([`StreamedEstimate`]), until the estimate is in or gave up; each asks for the next
+    /// redraw. Scene errors (a scene a probe cannot draw) are shown in the overlay.
+    ///
+    /// # Errors
+    /// Device errors.
+    fn estimate_streamed(&mut self, wanted: &Scene) -> Result<()> {
+        if self.estimator.of(wanted).is_some() {
+            return Ok(());
+        }
+        let mut probes = match self.stream.estimate.take() {
+            Some(p) if p.is_of(wanted) => p,
+            _ => StreamedEstimate::new(wanted),
+        };
+        let (Some(r), Some((_, streamer)), Some(probe)) = (
+            self.running.as_mut(),
+            self.stream.active.as_mut(),
+            probes.next_probe(),
+        ) else {
+            self.stream.estimate = Some(probes);
+            return Ok(());
+        };
+        match r.gpu.stream_probe(&probe, wanted.camera.height, streamer) {
+            Ok(drawn) => match probes.took(drawn) {
+                Some(e) => self.estimator.set(wanted, e, "paged probes"),
+                None => r.window.request_redraw(),
+            },
+            Err(e @ Error::Scene { .. }) => {
+                self.panel.error = Some(e.to_string());
+                self.failed = Some(e.to_string());
+            }
+            Err(e) => return Err(e),
+        }
+        self.stream.estimate = Some(probes);
         Ok(())
     }
 
