@@ -288,6 +288,10 @@ float paged_trilinear(vec3 u) {
         }
         paged_missed = true;
         paged_request(index);
+        // An exact pass stops the ray here: no coarser level is read (or asked for) in its place.
+        if ((pg.mode.x & PAGED_EXACT) != 0u) {
+            return -1.0;
+        }
     }
     return -1.0;  // unreachable: the coarsest level is pinned
 }
@@ -313,6 +317,9 @@ float paged_voxel(ivec3 i) {
         }
         paged_missed = true;
         paged_request(index);
+        if ((pg.mode.x & PAGED_EXACT) != 0u) {
+            return 0.0;
+        }
         t = t / 2u;
     }
     return 0.0;

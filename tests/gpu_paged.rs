@@ -463,10 +463,12 @@ fn a_fixed_level_equals_the_unpaged_image_of_that_level() {
     eprintln!("fixed level 1: {} passes, max diff {d:.2e}", got.passes);
     assert!(drew(&want));
     assert!(d <= 2.0 / 255.0, "level 1 paged against unpaged: {d}");
+    // An exact frame's rays stop at a missing brick without reading a coarser level in its
+    // place (they used to read level 2 there, and ask for its bricks).
     assert_eq!(
         r.paged_stats().expect("paged").levels_used,
-        0b110,
-        "levels 1 and 2 read"
+        0b010,
+        "level 1 read, and only it"
     );
 }
 
@@ -594,16 +596,11 @@ fn paged_probes_read_the_levels_of_their_frame() {
     let Some(mut r) = renderer() else { return };
     // Room for every brick (the pool takes no more slots than the pyramid's bricks).
     paged(&mut r, &frame, pyramid, 200, EXACT);
-    // The levels a view reads, drawn again with all it reads resident: one pass (a first
-    // frame's passes also count the coarser levels its rays read before they stopped at a
-    // brick not yet loaded).
+    // The levels an exact image of a view reads.
     let mut levels_of = |s: &Scene| {
-        r.render_paged(s, OutputFormat::Rgba32f, EXACT)
-            .expect("paged render");
         let got = r
             .render_paged(s, OutputFormat::Rgba32f, EXACT)
             .expect("paged render");
-        assert_eq!(got.passes, 1);
         assert!(drew(&got.rendered.frame), "the paged image is empty");
         r.paged_stats().expect("paged").levels_used
     };
