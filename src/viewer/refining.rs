@@ -144,6 +144,11 @@ impl App {
             ),
             _ => return false,
         };
+        if matches!(self.wait, Wait::Estimated(_)) && self.estimate_gave_up(&self.scene) {
+            let e = "estimate: the paged view's probes read bricks the pool could not hold";
+            self.fail(event_loop, Error::Viewer(e.into()));
+            return true;
+        }
         if !done {
             if Instant::now() > deadline {
                 let e = format!("{what} ({})", self.refine.describe());

@@ -503,6 +503,15 @@ impl App {
         Ok(())
     }
 
+    /// Whether the estimate of the paged view `scene` gave up (its probes read bricks the pool
+    /// did not hold in [`MAX_PROBE_FRAMES`] frames).
+    pub(super) fn estimate_gave_up(&self, scene: &Scene) -> bool {
+        self.stream
+            .estimate
+            .as_ref()
+            .is_some_and(|e| e.is_of(scene) && e.gave_up())
+    }
+
     /// Caps the streamed frame `s` to the pixels whose ray state the GPU budget holds (a window
     /// made larger than the one the volume opened in), keeping its aspect; the overlay and
     /// stderr say so. The blit scales it onto the render area.
