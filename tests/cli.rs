@@ -441,15 +441,18 @@ fn a_paged_render_estimates_times_refines_and_animates_as_an_unpaged_one() {
             &tmp(&format!("spin_plain_{i}.png")),
         );
     }
-    let loaded: u64 = paged
-        .split(" bricks loaded")
-        .next()
-        .and_then(|s| s.rsplit(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no bricks loaded in: {paged}"));
+    let figure = |before: &str| -> u64 {
+        paged
+            .split(before)
+            .next()
+            .and_then(|s| s.rsplit(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no figure before {before:?} in: {paged}"))
+    };
+    let (loaded, slots) = (figure(" bricks loaded"), figure(" slots in"));
     assert!(
-        loaded > 36,
-        "the frames loaded {loaded} bricks: no eviction between them"
+        loaded > slots,
+        "the frames loaded {loaded} bricks into {slots} slots: no eviction between them"
     );
 }
 

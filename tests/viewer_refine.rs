@@ -390,6 +390,93 @@ fn a_settled_paged_view_shows_the_paged_estimate() {
     );
 }
 
+/// A paged view whose scene asks for `integral_error` is drawn, once complete and still, at the
+/// step its streamed probes choose: the image `vkvol render --paged` draws (which chooses on
+/// exact probes), and the settled view's estimate is that choice's, as `--estimate-error`
+/// prints it.
+#[test]
+fn a_paged_view_draws_at_the_step_integral_error_chooses() {
+    if !have_display() {
+        return;
+    }
+    let (dir, _) = workdir("paged_integral");
+    let scene = dir.join("integral.json");
+    let text = common::VIEWER_SCENE
+        .replace(r#""n": 41"#, r#""n": 96"#)
+        .replace(
+            r#""step": 0.02"#,
+            r#""step": 0.02, "integral_error": 0.0039216,
+                "opacity_correction": {"reference_step": 0.01}"#,
+        );
+    std::fs::write(&scene, text).expect("scene");
+    let (shot, file, cache) = (
+        dir.join("view.png"),
+        dir.join("estimate.jsonl"),
+        dir.join("cache"),
+    );
+    let paged = ["--paged", "--cache-dir", path(&cache)];
+    // Without refinement: the complete view's own frame.
+    let mut args = vec!["--validate", "view", path(&scene), "--no-overlay"];
+    args.extend(paged);
+    args.extend(["--until-complete", "1000", "--screenshot", path(&shot)]);
+    vkvol_ok(&args);
+    let mut args = vec![
+        "--validate",
+        "view",
+        path(&scene),
+        "--no-overlay",
+        "--refine",
+    ];
+    args.extend(paged);
+    args.extend(["--frames", "1"]);
+    let estimate = format!("estimate {}", path(&file));
+    for input in ["refine-cap 2", "settle", &estimate] {
+        args.extend(["--input", input]);
+    }
+    vkvol_ok(&args);
+    let (png, plain_png) = (dir.join("r.png"), dir.join("plain.png"));
+    let mut args = vec!["--validate", "render", path(&scene), "--estimate-error"];
+    args.extend(paged);
+    args.extend(["-o", path(&png)]);
+    let stdout = String::from_utf8_lossy(&vkvol_ok(&args).stdout).into_owned();
+    let (cli_rmse, _) = estimate_figures(&stdout);
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&file)
+            .expect("estimate file")
+            .trim(),
+    )
+    .expect("a JSON line");
+    let rmse = line["rmse_levels"].as_f64().expect("rmse");
+    let view = load(&shot);
+    let d = compare(&view, &load(&png), 1.0 / 255.0).expect("same size");
+    eprintln!(
+        "paged view against vkvol render --paged at integral_error: {d}; estimates {rmse:.3} / \
+         {cli_rmse}"
+    );
+    // The two choose on the same probes (streamed or exact), so they take the same step; a
+    // few pixels may round to the neighbouring level where bricks sit in other slots.
+    assert!(
+        d.max_abs <= 2.0 / 255.0 + 1e-6 && d.rmse <= 0.2 / 255.0,
+        "the paged view is not `vkvol render --paged`'s image at the chosen step: {d}"
+    );
+    assert!(
+        (rmse - cli_rmse).abs() <= 0.02 * cli_rmse + 0.01,
+        "the settled view's estimate {rmse:.3} is not the choice's {cli_rmse}"
+    );
+    // And the chosen step is not the scene's: at render.step the image is another.
+    let stepped = std::fs::read_to_string(&scene)
+        .expect("scene")
+        .replace(r#", "integral_error": 0.0039216"#, "");
+    let plain_scene = dir.join("plain.json");
+    std::fs::write(&plain_scene, stepped).expect("scene");
+    vkvol_ok(&["render", path(&plain_scene), "-o", path(&plain_png)]);
+    let far = compare(&view, &load(&plain_png), 1.0 / 255.0).expect("same size");
+    assert!(
+        far.max_abs > 4.0 / 255.0,
+        "the image at render.step is too close to tell the steps apart: {far}"
+    );
+}
+
 /// The OME-Zarr fixtures of `tests/zarr_fixtures.py` (ome-zarr-py, in the venv `.ci/run`
 /// makes), or `None`, saying so, without the venv.
 fn zarr_fixtures(dir: &Path) -> Option<PathBuf> {

@@ -294,17 +294,6 @@ impl<F: FnMut(Steps) -> Result<Probe>> Probes<'_, F> {
     }
 }
 
-/// The steps of the probes that estimate the error of an image at `step`: h, h/2 and h/4.
-pub fn estimate_steps(step: f64) -> [f64; 3] {
-    [step, step / 2.0, step / 4.0]
-}
-
-/// The estimated error of the image at `step` from its probes' frames at [`estimate_steps`].
-pub fn estimate_from(frames: [&Frame; 3]) -> Estimate {
-    let [h, half, quarter] = frames;
-    estimate(h, half, Some(quarter), MIN_ORDER)
-}
-
 /// The estimated error of the image at `step`, on probes `render(step)` draws.
 ///
 /// # Errors
@@ -314,9 +303,12 @@ pub fn estimate_at(step: f64, mut render: impl FnMut(Steps) -> Result<Probe>) ->
         render: &mut render,
         drawn: Vec::new(),
     };
-    let [a, b, c] = estimate_steps(step);
-    let (a, b, c) = (probes.at(a)?, probes.at(b)?, probes.at(c)?);
-    Ok(estimate_from([&a, &b, &c]))
+    let (a, b, c) = (
+        probes.at(step)?,
+        probes.at(step / 2.0)?,
+        probes.at(step / 4.0)?,
+    );
+    Ok(estimate(&a, &b, Some(&c), MIN_ORDER))
 }
 
 /// The steps for a bound `e` (output units) from the start step `h0` (see the module), on

@@ -37,7 +37,7 @@ fn steps_of(choice: Option<f64>) -> stride::Steps {
 }
 
 /// Whether `a` and `b` differ in their camera at most.
-pub(super) fn same_but_camera(a: &Scene, b: &Scene) -> bool {
+pub fn same_but_camera(a: &Scene, b: &Scene) -> bool {
     let mut a = a.clone();
     a.camera = b.camera.clone();
     a == *b

@@ -79,7 +79,7 @@ use crate::vk::{
     Buffer, BufferDesc, CommandPool, ComputePipeline, DescriptorSet, Device, Image, ImageDesc,
     ImageKind, MemoryLocation, Sampler, SetLayout, TimestampPool, raw as vk,
 };
-pub use dispatch::{Finish, Prepared};
+pub use dispatch::{Finish, Prepared, same_but_camera};
 pub use paged::{
     MIN_FREE_SLOTS, PAGED_BYTES_PER_PIXEL, PagedStats, PoolBudget, pool_layout, pool_max_dim,
     pool_slot_bytes, pool_slots,

@@ -443,8 +443,8 @@ fn mark_slot_use(paged: &mut super::paged::PagedVolume) -> Result<u32> {
 /// have is drawn the nearest way they do. SPEC 3b's adaptive steps as the lattice they bound
 /// (the per-brick walk needs the whole volume's brick tables), pre-integration as the
 /// post-classified sum of the same integral, precomputed gradients as gradients on the fly, and
-/// in a streamed frame (`streamed`) `integral_error`'s choice as `render.step` (its probes wait
-/// on reads, which a streamed frame never does).
+/// in a streamed frame (`streamed`) `integral_error`'s choice as `render.step` (the viewer
+/// draws a view at the chosen step once its streamed probes have chosen it).
 pub fn paged_form(scene: &Scene, streamed: bool) -> (Scene, Vec<&'static str>) {
     let mut s = scene.clone();
     let mut changed = Vec::new();
@@ -459,7 +459,7 @@ pub fn paged_form(scene: &Scene, streamed: bool) -> (Scene, Vec<&'static str>) {
     }
     if streamed && r.integral_error > 0.0 {
         r.integral_error = 0.0;
-        changed.push("render.step (integral_error's probes are vkvol render's)");
+        changed.push("render.step (until integral_error's probes choose a step)");
     }
     if let Some(sh) = r.shading.as_mut()
         && sh.gradients == crate::scene::GradientSource::Precomputed

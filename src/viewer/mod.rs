@@ -24,7 +24,7 @@ mod scaling;
 pub mod script;
 pub mod sources;
 mod stream;
-mod stream_estimate;
+mod stream_probes;
 pub mod tf_editor;
 pub mod ui;
 

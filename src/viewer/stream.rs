@@ -18,11 +18,12 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoopProxy};
 
 use super::app::{App, UserEvent};
 use super::loader::volume_key;
-use super::stream_estimate::{MAX_PROBE_FRAMES, StreamedEstimate};
+use super::stream_probes::{MAX_PROBE_FRAMES, StreamedProbes};
 use crate::error::{Error, Result};
 use crate::open::paging_asked;
+use crate::policy::integral::{Choice, Probe};
 use crate::render::{PAGED_BYTES_PER_PIXEL, PoolBudget, StreamOptions, StreamStats, Streamer};
-use crate::scene::Scene;
+use crate::scene::{Scene, steps};
 use crate::volume::Volume;
 use crate::volume::bricks::{BrickSource, MemoryPyramid};
 use crate::volume::budget::{self, Budgets};
@@ -70,8 +71,13 @@ pub(super) struct Stream {
     /// how many times: past [`MAX_REFINE_RESTARTS`] it is left unrefined, so that a pool
     /// with no room for the jittered samples' bricks cannot keep the viewer busy.
     refine_restarts: Option<(Scene, u32)>,
-    /// The settled view's error estimate while its probes stream.
-    estimate: Option<StreamedEstimate>,
+    /// The still view's probes (`integral_error`'s choice, the settled view's error estimate)
+    /// while they stream.
+    probes: Option<StreamedProbes>,
+    /// The last view `integral_error` chose a step for, and the choice: its frames draw at that
+    /// step, and so do those of a view that differs from it in its camera only, while no choice
+    /// of their own is made (a moving view keeps the step of the view it moves from).
+    choice: Option<(Scene, Choice)>,
 }
 
 /// Restarts of one view's refinement before it is left as its streamed frame.
@@ -97,7 +103,8 @@ impl Stream {
             reserved_pixels: 0,
             capped: None,
             refine_restarts: None,
-            estimate: None,
+            probes: None,
+            choice: None,
         }
     }
 }
@@ -323,10 +330,18 @@ impl App {
             .unwrap_or((self.scene.camera.width, self.scene.camera.height));
         self.stream.complete
             && self.scale.divisor == 1
-            && self
-                .shown
-                .as_ref()
-                .is_some_and(|s| (s.camera.width, s.camera.height) == full)
+            && self.shown.as_ref().is_some_and(|s| {
+                (s.camera.width, s.camera.height) == full && !self.choosing_steps(s)
+            })
+    }
+
+    /// Whether `integral_error`'s step for the view `s` is still to be chosen (its probes
+    /// stream), so that its frame is not yet the one it will draw.
+    fn choosing_steps(&self, s: &Scene) -> bool {
+        steps::integral_applies(s)
+            && !self.stream.choice.as_ref().is_some_and(|(c, _)| c == s)
+            && !self.estimate_gave_up(s)
+            && self.failed.is_none()
     }
 
     /// Whether the volume on the GPU is the streamed one.
@@ -345,20 +360,26 @@ impl App {
         }
         let wanted = self.render_scene();
         if self.shown.as_ref() == Some(&wanted) && self.stream.complete {
-            // A complete view, still and at full scale, refines as one held whole does.
-            if self.refines() {
+            // A complete view, still and at full scale: integral_error's step first (the view
+            // is drawn again at it), then refinement, as for a volume held whole.
+            let still = !self.interacting() && self.scale.divisor == 1;
+            let choosing = still && self.choose_streamed(&wanted)?;
+            self.panel.figures.integral = self.integral_line(&wanted);
+            if !choosing && self.refines() {
                 self.refine_streamed(wanted)?;
             }
             return Ok(true);
         }
         self.refine.clear();
         self.panel.figures.refine = None;
+        let began = Instant::now();
+        let drawn = self.drawn_scene(&wanted);
+        self.panel.figures.integral = self.integral_line(&wanted);
         let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
         else {
             return Ok(true);
         };
-        let began = Instant::now();
-        match r.gpu.render_stream(&wanted, streamer) {
+        match r.gpu.render_stream(&drawn, streamer) {
             Ok(f) => {
                 // The streamed frame is marched and waited for here: its wall time is its cost.
                 let ms = began.elapsed().as_secs_f64() * 1e3;
@@ -422,8 +443,7 @@ impl App {
         if restarts >= MAX_REFINE_RESTARTS {
             return Ok(());
         }
-        let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
-        else {
+        let Some(r) = self.running.as_mut() else {
             return Ok(());
         };
         if self.refine.is_of(&wanted)
@@ -435,18 +455,22 @@ impl App {
             // Settled: the error estimate, one probe frame a redraw.
             self.estimate_streamed(&wanted)?;
             let mut text = self.refine.describe();
-            match (self.estimator.describe(&wanted), &self.stream.estimate) {
-                (Some(e), _) => text = format!("{text}\n{e}"),
-                (None, Some(s)) if s.gave_up() => text.push_str(&format!(
+            match self.estimator.describe(&wanted) {
+                Some(e) => text = format!("{text}\n{e}"),
+                None if self.estimate_gave_up(&wanted) => text.push_str(&format!(
                     "\nno error estimate: its probes read bricks the pool did not hold in \
                      {MAX_PROBE_FRAMES} frames"
                 )),
-                (None, _) => text.push_str("\nestimating the error ..."),
+                None => text.push_str("\nestimating the error ..."),
             }
             self.panel.figures.refine = Some(text);
             return Ok(());
         };
-        let frame = super::refine::frame_scene(&wanted);
+        let frame = super::refine::frame_scene(&self.drawn_scene(&wanted));
+        let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
+        else {
+            return Ok(());
+        };
         match r.gpu.render_stream_accumulated(&frame, streamer, index) {
             Ok(f) if f.complete => {}
             Ok(_) => {
@@ -466,9 +490,131 @@ impl App {
         Ok(())
     }
 
-    /// The next streamed probe of the settled view `wanted`'s error estimate
-    /// ([`StreamedEstimate`]), until the estimate is in or gave up; each asks for the next
-    /// redraw. Scene errors (a scene a probe cannot draw) are shown in the overlay.
+    /// The still view `wanted`'s probes: those drawn so far, or none for another view.
+    fn take_probes(&mut self, wanted: &Scene) -> StreamedProbes {
+        match self.stream.probes.take() {
+            Some(p) if p.is_of(wanted) => p,
+            _ => StreamedProbes::new(wanted),
+        }
+    }
+
+    /// Runs `search` over `wanted`'s probes, drawing the next one as a streamed frame
+    /// ([`StreamedProbes`]), and asks for the next redraw while it is not done. Scene errors
+    /// (a scene a probe cannot draw) are shown in the overlay, as `None`.
+    ///
+    /// # Errors
+    /// Device errors.
+    fn probe_streamed<T>(
+        &mut self,
+        wanted: &Scene,
+        search: impl FnOnce(
+            &mut StreamedProbes,
+            &mut dyn FnMut(&Scene) -> Result<Option<Probe>>,
+        ) -> Result<Option<T>>,
+    ) -> Result<Option<T>> {
+        let mut probes = self.take_probes(wanted);
+        let (Some(r), Some((_, streamer))) = (self.running.as_mut(), self.stream.active.as_mut())
+        else {
+            self.stream.probes = Some(probes);
+            return Ok(None);
+        };
+        let height = wanted.camera.height;
+        let out = search(&mut probes, &mut |probe| {
+            r.gpu.stream_probe(probe, height, streamer)
+        });
+        if matches!(out, Ok(None)) && !probes.gave_up() {
+            r.window.request_redraw();
+        }
+        self.stream.probes = Some(probes);
+        match out {
+            Err(e @ Error::Scene { .. }) => {
+                self.panel.error = Some(e.to_string());
+                self.failed = Some(e.to_string());
+                Ok(None)
+            }
+            out => out,
+        }
+    }
+
+    /// The next streamed probe of `integral_error`'s choice for the complete, still view
+    /// `wanted`, until it is made (SPEC §3c's uniform step, as `vkvol render --paged` makes
+    /// it); true while it draws probes, or once it chose a step other than the one the view
+    /// was drawn at (which is then drawn again).
+    ///
+    /// # Errors
+    /// Device errors.
+    fn choose_streamed(&mut self, wanted: &Scene) -> Result<bool> {
+        if !steps::integral_applies(wanted)
+            || self
+                .stream
+                .choice
+                .as_ref()
+                .is_some_and(|(s, _)| s == wanted)
+        {
+            return Ok(false);
+        }
+        let drawn_at = self.drawn_scene(wanted).render.step;
+        let Some(choice) = self.probe_streamed(wanted, |p, draw| p.choice(draw))? else {
+            return Ok(
+                self.stream.probes.as_ref().is_some_and(|p| !p.gave_up()) && self.failed.is_none()
+            );
+        };
+        self.stream.choice = Some((wanted.clone(), choice));
+        if choice.step == drawn_at {
+            return Ok(false);
+        }
+        self.stream.complete = false;
+        if let Some(r) = &self.running {
+            r.window.request_redraw();
+        }
+        Ok(true)
+    }
+
+    /// The scene a streamed frame of `wanted` draws: at `integral_error`'s chosen step where
+    /// one was made for it, or for the view it moves from; else `wanted` (whose paged form
+    /// draws `render.step`, and says so, until the choice is made).
+    pub(super) fn drawn_scene(&self, wanted: &Scene) -> Scene {
+        match &self.stream.choice {
+            Some((s, c))
+                if steps::integral_applies(wanted)
+                    && (s == wanted || crate::render::same_but_camera(s, wanted)) =>
+            {
+                steps::stepped(wanted, c.step)
+            }
+            _ => wanted.clone(),
+        }
+    }
+
+    /// The overlay's line on `integral_error`'s step for the paged view `wanted`, where it asks
+    /// for one.
+    fn integral_line(&self, wanted: &Scene) -> Option<String> {
+        if !steps::integral_applies(wanted) {
+            return None;
+        }
+        let e = wanted.render.integral_error * 255.0;
+        Some(match &self.stream.choice {
+            Some((s, c)) if s == wanted => format!(
+                "integral_error {e:.2}/255: step {:.5}, chosen on {} paged probes",
+                c.step, c.probes
+            ),
+            Some((s, c)) if crate::render::same_but_camera(s, wanted) => format!(
+                "integral_error {e:.2}/255: step {:.5}, the last view's (chosen again once still)",
+                c.step
+            ),
+            _ if self.estimate_gave_up(wanted) => format!(
+                "integral_error {e:.2}/255: no step chosen (its probes read bricks the pool did \
+                 not hold in {MAX_PROBE_FRAMES} frames); drawn at render.step"
+            ),
+            _ => format!(
+                "integral_error {e:.2}/255: choosing the step on paged probes once the view is \
+                 complete and still; drawn at render.step until then"
+            ),
+        })
+    }
+
+    /// The next streamed probe of the settled view `wanted`'s error estimate, until it is in
+    /// or gave up: the estimate of its image at the step it is drawn at, or the one
+    /// `integral_error`'s choice made.
     ///
     /// # Errors
     /// Device errors.
@@ -476,40 +622,28 @@ impl App {
         if self.estimator.of(wanted).is_some() {
             return Ok(());
         }
-        let mut probes = match self.stream.estimate.take() {
-            Some(p) if p.is_of(wanted) => p,
-            _ => StreamedEstimate::new(wanted),
-        };
-        let (Some(r), Some((_, streamer)), Some(probe)) = (
-            self.running.as_mut(),
-            self.stream.active.as_mut(),
-            probes.next_probe(),
-        ) else {
-            self.stream.estimate = Some(probes);
+        if let Some((s, c)) = &self.stream.choice
+            && s == wanted
+        {
+            let e = c.estimate;
+            self.estimator
+                .set(wanted, e, "paged probes, integral_error's choice");
             return Ok(());
-        };
-        match r.gpu.stream_probe(&probe, wanted.camera.height, streamer) {
-            Ok(drawn) => match probes.took(drawn) {
-                Some(e) => self.estimator.set(wanted, e, "paged probes"),
-                None => r.window.request_redraw(),
-            },
-            Err(e @ Error::Scene { .. }) => {
-                self.panel.error = Some(e.to_string());
-                self.failed = Some(e.to_string());
-            }
-            Err(e) => return Err(e),
         }
-        self.stream.estimate = Some(probes);
+        let step = self.drawn_scene(wanted).render.step;
+        if let Some(e) = self.probe_streamed(wanted, |p, draw| p.estimate(step, draw))? {
+            self.estimator.set(wanted, e, "paged probes");
+        }
         Ok(())
     }
 
-    /// Whether the estimate of the paged view `scene` gave up (its probes read bricks the pool
-    /// did not hold in [`MAX_PROBE_FRAMES`] frames).
+    /// Whether the probes of the paged view `scene` gave up (they read bricks the pool did not
+    /// hold in [`MAX_PROBE_FRAMES`] frames).
     pub(super) fn estimate_gave_up(&self, scene: &Scene) -> bool {
         self.stream
-            .estimate
+            .probes
             .as_ref()
-            .is_some_and(|e| e.is_of(scene) && e.gave_up())
+            .is_some_and(|p| p.is_of(scene) && p.gave_up())
     }
 
     /// Caps the streamed frame `s` to the pixels whose ray state the GPU budget holds (a window

@@ -55,6 +55,8 @@ pub struct Figures {
     pub stream: Option<(crate::render::StreamStats, u64)>,
     /// Progressive refinement's state ([`super::refine::Refinement::describe`]), when it runs.
     pub refine: Option<String>,
+    /// `integral_error`'s step for a paged view, where its scene asks for one.
+    pub integral: Option<String>,
 }
 
 /// The panel's own state (what is not in the scene).
@@ -269,6 +271,9 @@ fn figures(ui: &mut Ui, panel: &Panel, actions: &mut Vec<Action>) {
     }
     if let Some((stats, gpu_budget)) = &f.stream {
         super::stream::figures(ui, stats, *gpu_budget);
+    }
+    if let Some(t) = &f.integral {
+        ui.label(t);
     }
     if let Some(r) = &f.refine {
         ui.label(r).on_hover_text(super::refine::HOVER);
