@@ -492,34 +492,9 @@ fn output_format(desc: &OutputDesc, args: &Args) -> Result<OutputFormat> {
     )
 }
 
-/// What `render.integral_error` chose, in one line.
+/// `render.integral_error`'s line: what it chose ([`integral::Choice::describe`]).
 fn integral_line(scene: &Scene, c: &integral::Choice) -> String {
-    let steps = if c.threshold > 0.0 {
-        format!(
-            "per-brick strides of 1-8 lattice steps over step {:.6} ({:.3}x render.step), \
-             threshold {:.2e} per step ({:.0}% of the uniform step's samples on the probe)",
-            c.step,
-            c.step / scene.render.step,
-            c.threshold,
-            100.0 * c.samples.0 as f64 / c.samples.1.max(1) as f64
-        )
-    } else {
-        format!(
-            "step {:.6} ({:.3}x render.step)",
-            c.step,
-            c.step / scene.render.step
-        )
-    };
-    format!(
-        "integral_error {:.2}/255: {steps}, {} probes{}",
-        scene.render.integral_error * 255.0,
-        c.probes,
-        if c.met {
-            ""
-        } else {
-            "; no step estimated met the bound, the shortest tried is taken"
-        }
-    )
+    c.describe(scene.render.integral_error, scene.render.step)
 }
 
 /// The `--estimate-error` line.

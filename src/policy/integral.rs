@@ -218,6 +218,39 @@ pub struct Choice {
     pub probes: usize,
 }
 
+impl Choice {
+    /// What was chosen for a bound `integral_error` from `render.step`, as `vkvol render`
+    /// prints it and the viewer's overlay shows it.
+    pub fn describe(&self, integral_error: f64, render_step: f64) -> String {
+        let steps = if self.threshold > 0.0 {
+            format!(
+                "per-brick strides of 1-8 lattice steps over step {:.6} ({:.3}x render.step), \
+                 threshold {:.2e} per step ({:.0}% of the uniform step's samples on the probe)",
+                self.step,
+                self.step / render_step,
+                self.threshold,
+                100.0 * self.samples.0 as f64 / self.samples.1.max(1) as f64
+            )
+        } else {
+            format!(
+                "step {:.6} ({:.3}x render.step)",
+                self.step,
+                self.step / render_step
+            )
+        };
+        format!(
+            "integral_error {:.2}/255: {steps}, {} probes{}",
+            integral_error * 255.0,
+            self.probes,
+            if self.met {
+                ""
+            } else {
+                "; no step estimated met the bound, the shortest tried is taken"
+            }
+        )
+    }
+}
+
 /// The probe's size for a frame of `width x height`.
 pub fn probe_size(width: u32, height: u32) -> (u32, u32) {
     let f = (width.min(height) / PROBE_SIDE).max(1);

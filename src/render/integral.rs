@@ -43,6 +43,11 @@ impl Renderer {
         Ok(Some(choice))
     }
 
+    /// The last choice `render.integral_error` made here, and the scene it was made for.
+    pub fn last_integral_choice(&self) -> Option<(&Scene, Choice)> {
+        self.integral_choice.as_ref().map(|(s, c)| (s, *c))
+    }
+
     /// The step `scene`'s `render.integral_error` takes over the paged volume: SPEC §3c's
     /// uniform step, chosen by the same search on probes drawn through the pool (exact paged
     /// images of the levels the scene's frame reads), once per scene and paged volume; `None` where it

@@ -379,6 +379,12 @@ impl App {
                 self.panel.figures.adaptive = stride::applies(frame)
                     .then(|| r.gpu.adaptive_steps().map(|(_, steps)| steps))
                     .flatten();
+                // And one that asks for steps against the integral chose them then.
+                let render = &frame.render;
+                self.panel.figures.integral = crate::scene::steps::integral_applies(frame)
+                    .then(|| r.gpu.integral_choice())
+                    .flatten()
+                    .map(|(_, c)| c.describe(render.integral_error, render.step));
                 if count {
                     r.gpu.samples = None;
                 }

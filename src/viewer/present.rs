@@ -347,6 +347,11 @@ impl Gpu {
         Ok(frame)
     }
 
+    /// The step `render.integral_error` last chose (SPEC 3c), and the scene it probed.
+    pub fn integral_choice(&self) -> Option<(&Scene, crate::policy::integral::Choice)> {
+        self.renderer.last_integral_choice()
+    }
+
     /// The adaptive steps the renderer last decided (SPEC 3b), for the scene it probed.
     pub fn adaptive_steps(&self) -> Option<(&Scene, Steps)> {
         self.renderer.last_adaptive_steps()

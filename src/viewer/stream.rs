@@ -591,15 +591,15 @@ impl App {
         if !steps::integral_applies(wanted) {
             return None;
         }
-        let e = wanted.render.integral_error * 255.0;
+        let r = &wanted.render;
+        let e = r.integral_error * 255.0;
         Some(match &self.stream.choice {
-            Some((s, c)) if s == wanted => format!(
-                "integral_error {e:.2}/255: step {:.5}, chosen on {} paged probes",
-                c.step, c.probes
-            ),
+            Some((s, c)) if s == wanted => {
+                format!("{}, on paged probes", c.describe(r.integral_error, r.step))
+            }
             Some((s, c)) if crate::render::same_but_camera(s, wanted) => format!(
-                "integral_error {e:.2}/255: step {:.5}, the last view's (chosen again once still)",
-                c.step
+                "{}, the last view's (chosen again once still)",
+                c.describe(r.integral_error, r.step)
             ),
             _ if self.estimate_gave_up(wanted) => format!(
                 "integral_error {e:.2}/255: no step chosen (its probes read bricks the pool did \
