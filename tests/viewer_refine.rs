@@ -27,19 +27,56 @@ fn workdir(name: &str) -> (PathBuf, PathBuf) {
 
 /// Runs the viewer on `scene` with refinement on and the scripted `inputs`.
 fn view(scene: &Path, inputs: &[&str]) {
+    view_with(scene, &[], inputs);
+}
+
+/// [`view`] with the flags `extra`.
+fn view_with(scene: &Path, extra: &[&str], inputs: &[&str]) {
     let mut args = vec![
         "--validate",
         "view",
         path(scene),
         "--no-overlay",
         "--refine",
-        "--frames",
-        "1",
     ];
+    args.extend(extra);
+    args.extend(["--frames", "1"]);
     for i in inputs {
         args.extend(["--input", i]);
     }
     vkvol_ok(&args);
+}
+
+/// The settled view's error estimate of `scene` (the viewer with the flags `extra`, its mean
+/// capped at `cap` frames), as the script's `estimate` writes it: RMSE and p99 in 1/255.
+fn view_estimate(scene: &Path, extra: &[&str], cap: u32) -> (f64, f64) {
+    let file = scene.with_extension("estimate.jsonl");
+    let (cap, estimate) = (
+        format!("refine-cap {cap}"),
+        format!("estimate {}", path(&file)),
+    );
+    view_with(scene, extra, &[&cap, "settle", &estimate]);
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&file)
+            .expect("estimate file")
+            .trim(),
+    )
+    .expect("a JSON line");
+    let figure = |key: &str| {
+        line[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key}: {line}"))
+    };
+    (figure("rmse_levels"), figure("p99_levels"))
+}
+
+/// What `vkvol render --estimate-error` prints for `scene` with the flags `extra`.
+fn render_estimate(scene: &Path, extra: &[&str]) -> String {
+    let png = scene.with_extension("render.png");
+    let mut args = vec!["--validate", "render", path(scene), "--estimate-error"];
+    args.extend(extra);
+    args.extend(["-o", path(&png)]);
+    String::from_utf8_lossy(&vkvol_ok(&args).stdout).into_owned()
 }
 
 /// The `refine-status` lines written to `file`.
@@ -278,39 +315,13 @@ fn the_settled_view_shows_the_estimate_error_figure() {
     if !have_display() {
         return;
     }
-    let (dir, scene) = workdir("estimate");
-    let file = dir.join("estimate.jsonl");
-    view(
-        &scene,
-        &[
-            "refine-cap 4",
-            "settle",
-            &format!("estimate {}", path(&file)),
-        ],
-    );
-    let line: serde_json::Value = serde_json::from_str(
-        std::fs::read_to_string(&file)
-            .expect("estimate file")
-            .trim(),
-    )
-    .expect("a JSON line");
-    let (rmse, p99) = (
-        line["rmse_levels"].as_f64().expect("rmse"),
-        line["p99_levels"].as_f64().expect("p99"),
-    );
-    let out = vkvol_ok(&[
-        "--validate",
-        "render",
-        path(&scene),
-        "--estimate-error",
-        "-o",
-        path(&dir.join("r.png")),
-    ]);
-    let (cli_rmse, cli_p99) = estimate_figures(&String::from_utf8_lossy(&out.stdout));
+    let (_, scene) = workdir("estimate");
+    let (rmse, p99) = view_estimate(&scene, &[], 4);
+    let (cli_rmse, cli_p99) = estimate_figures(&render_estimate(&scene, &[]));
     eprintln!(
         "viewer (reference) RMSE {rmse:.3}/255 p99 {p99:.3}/255; --estimate-error (GPU) {cli_rmse}/255 {cli_p99}/255"
     );
-    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made: {line}");
+    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made");
     // The CLI prints two decimals; the GPU and the f64 reference draw the probes alike.
     let close = |a: f64, b: f64| (a - b).abs() <= 0.05 * b.max(a) + 0.01;
     assert!(
@@ -341,44 +352,17 @@ fn a_settled_paged_view_shows_the_paged_estimate() {
             r#""step": 0.02, "lod": "auto", "lod_bias": 1"#,
         );
     std::fs::write(&scene, text).expect("scene");
-    let (file, cache) = (dir.join("estimate.jsonl"), dir.join("cache"));
+    let cache = dir.join("cache");
     let paged = ["--paged", "--cache-dir", path(&cache)];
-    let mut args = vec![
-        "--validate",
-        "view",
-        path(&scene),
-        "--no-overlay",
-        "--refine",
-    ];
-    args.extend(paged);
-    args.extend(["--frames", "1"]);
-    let estimate = format!("estimate {}", path(&file));
-    for input in ["refine-cap 2", "settle", &estimate] {
-        args.extend(["--input", input]);
-    }
-    vkvol_ok(&args);
-    let line: serde_json::Value = serde_json::from_str(
-        std::fs::read_to_string(&file)
-            .expect("estimate file")
-            .trim(),
-    )
-    .expect("a JSON line");
-    let (rmse, p99) = (
-        line["rmse_levels"].as_f64().expect("rmse"),
-        line["p99_levels"].as_f64().expect("p99"),
-    );
-    let png = dir.join("r.png");
-    let mut args = vec!["--validate", "render", path(&scene), "--estimate-error"];
-    args.extend(paged);
-    args.extend(["-o", path(&png)]);
-    let stdout = String::from_utf8_lossy(&vkvol_ok(&args).stdout).into_owned();
+    let (rmse, p99) = view_estimate(&scene, &paged, 2);
+    let stdout = render_estimate(&scene, &paged);
     assert!(stdout.contains("(paged probes)"), "{stdout}");
     let (cli_rmse, cli_p99) = estimate_figures(&stdout);
     eprintln!(
         "paged viewer RMSE {rmse:.3}/255 p99 {p99:.3}/255; --paged --estimate-error \
          {cli_rmse}/255 {cli_p99}/255"
     );
-    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made: {line}");
+    assert!(rmse > 0.0 && p99 > 0.0, "an estimate was made");
     // The CLI prints two decimals; the probes' bricks may sit in other slots (SPEC 7), which
     // moves a few pixels by a filter weight step. Probes at their own size's levels (coarser
     // here) gave RMSE 19.72 against 20.73.
@@ -409,45 +393,17 @@ fn a_paged_view_draws_at_the_step_integral_error_chooses() {
                 "opacity_correction": {"reference_step": 0.01}"#,
         );
     std::fs::write(&scene, text).expect("scene");
-    let (shot, file, cache) = (
-        dir.join("view.png"),
-        dir.join("estimate.jsonl"),
-        dir.join("cache"),
-    );
+    let (shot, cache) = (dir.join("view.png"), dir.join("cache"));
     let paged = ["--paged", "--cache-dir", path(&cache)];
     // Without refinement: the complete view's own frame.
     let mut args = vec!["--validate", "view", path(&scene), "--no-overlay"];
     args.extend(paged);
     args.extend(["--until-complete", "1000", "--screenshot", path(&shot)]);
     vkvol_ok(&args);
-    let mut args = vec![
-        "--validate",
-        "view",
-        path(&scene),
-        "--no-overlay",
-        "--refine",
-    ];
-    args.extend(paged);
-    args.extend(["--frames", "1"]);
-    let estimate = format!("estimate {}", path(&file));
-    for input in ["refine-cap 2", "settle", &estimate] {
-        args.extend(["--input", input]);
-    }
-    vkvol_ok(&args);
-    let (png, plain_png) = (dir.join("r.png"), dir.join("plain.png"));
-    let mut args = vec!["--validate", "render", path(&scene), "--estimate-error"];
-    args.extend(paged);
-    args.extend(["-o", path(&png)]);
-    let stdout = String::from_utf8_lossy(&vkvol_ok(&args).stdout).into_owned();
-    let (cli_rmse, _) = estimate_figures(&stdout);
-    let line: serde_json::Value = serde_json::from_str(
-        std::fs::read_to_string(&file)
-            .expect("estimate file")
-            .trim(),
-    )
-    .expect("a JSON line");
-    let rmse = line["rmse_levels"].as_f64().expect("rmse");
+    let (rmse, _) = view_estimate(&scene, &paged, 2);
+    let (cli_rmse, _) = estimate_figures(&render_estimate(&scene, &paged));
     let view = load(&shot);
+    let png = scene.with_extension("render.png");
     let d = compare(&view, &load(&png), 1.0 / 255.0).expect("same size");
     eprintln!(
         "paged view against vkvol render --paged at integral_error: {d}; estimates {rmse:.3} / \
@@ -467,7 +423,7 @@ fn a_paged_view_draws_at_the_step_integral_error_chooses() {
     let stepped = std::fs::read_to_string(&scene)
         .expect("scene")
         .replace(r#", "integral_error": 0.0039216"#, "");
-    let plain_scene = dir.join("plain.json");
+    let (plain_scene, plain_png) = (dir.join("plain.json"), dir.join("plain.png"));
     std::fs::write(&plain_scene, stepped).expect("scene");
     vkvol_ok(&["render", path(&plain_scene), "-o", path(&plain_png)]);
     let far = compare(&view, &load(&plain_png), 1.0 / 255.0).expect("same size");
