@@ -144,7 +144,7 @@ impl App {
             ),
             _ => return false,
         };
-        if matches!(self.wait, Wait::Estimated(_)) && self.estimate_gave_up(&self.scene) {
+        if matches!(self.wait, Wait::Estimated(_)) && self.probes_gave_up(&self.scene) {
             let e = "estimate: the paged view's probes read bricks the pool could not hold";
             self.fail(event_loop, Error::Viewer(e.into()));
             return true;

@@ -340,7 +340,7 @@ impl App {
     fn choosing_steps(&self, s: &Scene) -> bool {
         steps::integral_applies(s)
             && !self.stream.choice.as_ref().is_some_and(|(c, _)| c == s)
-            && !self.estimate_gave_up(s)
+            && !self.probes_gave_up(s)
             && self.failed.is_none()
     }
 
@@ -457,7 +457,7 @@ impl App {
             let mut text = self.refine.describe();
             match self.estimator.describe(&wanted) {
                 Some(e) => text = format!("{text}\n{e}"),
-                None if self.estimate_gave_up(&wanted) => text.push_str(&format!(
+                None if self.probes_gave_up(&wanted) => text.push_str(&format!(
                     "\nno error estimate: its probes read bricks the pool did not hold in \
                      {MAX_PROBE_FRAMES} frames"
                 )),
@@ -601,7 +601,7 @@ impl App {
                 "{}, the last view's (chosen again once still)",
                 c.describe(r.integral_error, r.step)
             ),
-            _ if self.estimate_gave_up(wanted) => format!(
+            _ if self.probes_gave_up(wanted) => format!(
                 "integral_error {e:.2}/255: no step chosen (its probes read bricks the pool did \
                  not hold in {MAX_PROBE_FRAMES} frames); drawn at render.step"
             ),
@@ -639,7 +639,7 @@ impl App {
 
     /// Whether the probes of the paged view `scene` gave up (they read bricks the pool did not
     /// hold in [`MAX_PROBE_FRAMES`] frames).
-    pub(super) fn estimate_gave_up(&self, scene: &Scene) -> bool {
+    pub(super) fn probes_gave_up(&self, scene: &Scene) -> bool {
         self.stream
             .probes
             .as_ref()
