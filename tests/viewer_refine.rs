@@ -433,6 +433,68 @@ fn a_paged_view_draws_at_the_step_integral_error_chooses() {
     );
 }
 
+/// A paged view that moves keeps the step `integral_error` chose for the view it moves from
+/// (until its own is chosen once it is still), rather than falling back to `render.step`: the
+/// stream log's `step=` of every frame after the first choice.
+#[test]
+fn a_moving_paged_view_keeps_the_step_it_chose() {
+    if !have_display() {
+        return;
+    }
+    let (dir, _) = workdir("paged_integral_move");
+    let scene = dir.join("integral.json");
+    let text = common::VIEWER_SCENE
+        .replace(r#""n": 41"#, r#""n": 96"#)
+        .replace(
+            r#""step": 0.02"#,
+            r#""step": 0.02, "integral_error": 0.0039216,
+                "opacity_correction": {"reference_step": 0.01}"#,
+        );
+    std::fs::write(&scene, text).expect("scene");
+    let cache = dir.join("cache");
+    let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
+        .args([
+            "--validate",
+            "view",
+            path(&scene),
+            "--no-overlay",
+            "--paged",
+        ])
+        .args(["--cache-dir", path(&cache), "--until-complete", "1000"])
+        .args(["--input", "frames 100", "--input", "drag 80 60 100 66"])
+        .env("VKVOL_STREAM_LOG", "1")
+        .output()
+        .expect("run vkvol");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let steps: Vec<f64> = stderr
+        .lines()
+        .filter(|l| l.starts_with("vkvol view: stream frame="))
+        .map(|l| {
+            l.split_whitespace()
+                .find_map(|w| w.strip_prefix("step="))
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("no step in {l}"))
+        })
+        .collect();
+    let first = steps
+        .iter()
+        .position(|&s| s != 0.02)
+        .unwrap_or_else(|| panic!("no frame at a chosen step: {steps:?}"));
+    let after = &steps[first..];
+    eprintln!("steps from frame {first}: {after:?}");
+    // The still view's frame at its chosen step, the moved view's at that step too, then the
+    // moved view's at its own (the CLI chooses 0.002198 for it, 0.004272 before the drag).
+    assert!(
+        after.len() >= 3 && after.last() != Some(&after[0]),
+        "no new choice after the drag: {steps:?}"
+    );
+    assert!(
+        after.iter().all(|&s| s != 0.02),
+        "a frame after the choice fell back to render.step: {steps:?}"
+    );
+}
+
 /// The OME-Zarr fixtures of `tests/zarr_fixtures.py` (ome-zarr-py, in the venv `.ci/run`
 /// makes), or `None`, saying so, without the venv.
 fn zarr_fixtures(dir: &Path) -> Option<PathBuf> {

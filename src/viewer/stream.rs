@@ -396,7 +396,7 @@ impl App {
                     eprintln!(
                         "vkvol view: stream frame={} t_ms={:.0} frame_ms={ms:.0} render={w}x{h} \
                          scale={} requested={} queued={} resident={} loaded={} coarsen={} \
-                         stalled={} complete={}",
+                         stalled={} complete={} step={}",
                         self.stream.frames,
                         self.stream.started.elapsed().as_secs_f64() * 1e3,
                         super::scale::RenderScale::describe(self.scale.divisor),
@@ -406,7 +406,8 @@ impl App {
                         s.loaded_total,
                         s.coarsen,
                         s.stalled,
-                        f.complete
+                        f.complete,
+                        drawn.render.step
                     );
                 }
                 let mut stats = f.stats;
