@@ -374,16 +374,10 @@ fn a_settled_paged_view_shows_the_paged_estimate() {
     );
 }
 
-/// A paged view whose scene asks for `integral_error` is drawn, once complete and still, at the
-/// step its streamed probes choose: the image `vkvol render --paged` draws (which chooses on
-/// exact probes), and the settled view's estimate is that choice's, as `--estimate-error`
-/// prints it.
-#[test]
-fn a_paged_view_draws_at_the_step_integral_error_chooses() {
-    if !have_display() {
-        return;
-    }
-    let (dir, _) = workdir("paged_integral");
+/// A fresh folder `name` with the viewer's scene at 96³ asking for `integral_error` 1/255 (at
+/// `render.step` 0.02, which it does not meet).
+fn integral_scene(name: &str) -> (PathBuf, PathBuf) {
+    let (dir, _) = workdir(name);
     let scene = dir.join("integral.json");
     let text = common::VIEWER_SCENE
         .replace(r#""n": 41"#, r#""n": 96"#)
@@ -393,6 +387,19 @@ fn a_paged_view_draws_at_the_step_integral_error_chooses() {
                 "opacity_correction": {"reference_step": 0.01}"#,
         );
     std::fs::write(&scene, text).expect("scene");
+    (dir, scene)
+}
+
+/// A paged view whose scene asks for `integral_error` is drawn, once complete and still, at the
+/// step its streamed probes choose: the image `vkvol render --paged` draws (which chooses on
+/// exact probes), and the settled view's estimate is that choice's, as `--estimate-error`
+/// prints it.
+#[test]
+fn a_paged_view_draws_at_the_step_integral_error_chooses() {
+    if !have_display() {
+        return;
+    }
+    let (dir, scene) = integral_scene("paged_integral");
     let (shot, cache) = (dir.join("view.png"), dir.join("cache"));
     let paged = ["--paged", "--cache-dir", path(&cache)];
     // Without refinement: the complete view's own frame.
@@ -441,16 +448,7 @@ fn a_moving_paged_view_keeps_the_step_it_chose() {
     if !have_display() {
         return;
     }
-    let (dir, _) = workdir("paged_integral_move");
-    let scene = dir.join("integral.json");
-    let text = common::VIEWER_SCENE
-        .replace(r#""n": 41"#, r#""n": 96"#)
-        .replace(
-            r#""step": 0.02"#,
-            r#""step": 0.02, "integral_error": 0.0039216,
-                "opacity_correction": {"reference_step": 0.01}"#,
-        );
-    std::fs::write(&scene, text).expect("scene");
+    let (dir, scene) = integral_scene("paged_integral_move");
     let cache = dir.join("cache");
     let out = Command::new(env!("CARGO_BIN_EXE_vkvol"))
         .args([
