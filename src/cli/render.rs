@@ -510,10 +510,7 @@ fn estimate_line(scene: &Scene, e: &integral::Estimate) -> String {
 /// accumulated in f64 from float frames; its time and samples are the sums over the frames.
 fn accumulate(renderer: &mut Renderer, scene: &Scene, n: u32) -> Result<vkvol::render::Rendered> {
     accumulate_frames(n, |offset| {
-        renderer.set_frame_offset(offset);
-        let one = renderer.render(scene, OutputFormat::Rgba32f);
-        renderer.set_frame_offset(FrameOffset::NONE);
-        Ok(one?)
+        Ok(renderer.at_frame_offset(offset, |r| r.render(scene, OutputFormat::Rgba32f))?)
     })
 }
 

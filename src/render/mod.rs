@@ -514,6 +514,19 @@ impl Renderer {
         self.frame_offset = offset;
     }
 
+    /// Runs `f` with the frames reading their noise at `offset`
+    /// ([`Renderer::set_frame_offset`]), then back at [`FrameOffset::NONE`].
+    pub fn at_frame_offset<T>(
+        &mut self,
+        offset: FrameOffset,
+        f: impl FnOnce(&mut Renderer) -> T,
+    ) -> T {
+        self.frame_offset = offset;
+        let out = f(self);
+        self.frame_offset = FrameOffset::NONE;
+        out
+    }
+
     /// The device this renderer runs on.
     pub fn device(&self) -> &Arc<Device> {
         &self.device

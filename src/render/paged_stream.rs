@@ -496,7 +496,8 @@ impl Renderer {
         self.stream_frame(scene, format, streamer, true)
     }
 
-    /// One streamed probe for the error estimate of a view `frame_height` pixels high
+    /// One streamed probe (of `integral_error`'s choice or of the error estimate) of a view
+    /// `frame_height` pixels high
     /// (`scene`: the view at a probe's step and size, `steps::probe`), in the probe target:
     /// [`Renderer::render_stream`] at the view's levels and coarsening, which the probe leaves
     /// as they are. Returns the probe once it read every brick it wanted.

@@ -295,8 +295,8 @@ impl Gpu {
         Ok(frame)
     }
 
-    /// One streamed frame of an error-estimate probe of a view `frame_height` pixels high, in
-    /// the renderer's probe target ([`crate::render::Renderer::stream_probe`]): the image
+    /// One streamed frame of a probe (of `integral_error`'s choice or of the error estimate)
+    /// of a view `frame_height` pixels high, in the renderer's probe target ([`crate::render::Renderer::stream_probe`]): the image
     /// shown is left as it is.
     ///
     /// # Errors
@@ -327,12 +327,11 @@ impl Gpu {
     ) -> Result<crate::render::StreamFrame> {
         self.pending = None;
         self.ready_accumulator(scene)?;
-        self.renderer.set_frame_offset(FrameOffset::frame(index));
         let frame = self
             .renderer
-            .render_stream(scene, OutputFormat::Rgba32f, streamer);
-        self.renderer.set_frame_offset(FrameOffset::NONE);
-        let frame = frame?;
+            .at_frame_offset(FrameOffset::frame(index), |r| {
+                r.render_stream(scene, OutputFormat::Rgba32f, streamer)
+            })?;
         let (Some(a), Some(image)) = (&self.accumulator, self.renderer.target_image()) else {
             return Err(Error::Viewer("refinement: no streamed frame to add".into()));
         };
@@ -406,11 +405,11 @@ impl Gpu {
     /// As [`Gpu::render`]; the accumulator's errors.
     pub fn render_accumulated(&mut self, scene: &Scene, index: u32, count: bool) -> Result<()> {
         self.ready_accumulator(scene)?;
-        self.renderer.set_frame_offset(FrameOffset::frame(index));
         let prepared = self
             .renderer
-            .prepare_for_target_as(scene, count, OutputFormat::Rgba32f);
-        self.renderer.set_frame_offset(FrameOffset::NONE);
+            .at_frame_offset(FrameOffset::frame(index), |r| {
+                r.prepare_for_target_as(scene, count, OutputFormat::Rgba32f)
+            });
         self.hold_prepared(prepared, count, Some(index))
     }
 

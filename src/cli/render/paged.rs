@@ -130,10 +130,9 @@ impl PagedRender {
         let mode = PagedMode::Exact {
             max_passes: MAX_PASSES,
         };
-        self.renderer.set_frame_offset(offset);
-        let out = self.renderer.render_paged(scene, format, mode);
-        self.renderer.set_frame_offset(FrameOffset::NONE);
-        let out = out?;
+        let out = self
+            .renderer
+            .at_frame_offset(offset, |r| r.render_paged(scene, format, mode))?;
         self.passes = self.passes.max(out.passes);
         self.gpu_ms += out.rendered.gpu_ms;
         Ok(out)
